@@ -450,24 +450,40 @@ fn next_gear_consts(
     return gear_consts(p, sc, inp, gear);
 }
 
+// The candidate `index` of a step, evaluated on its own (its gear's constants computed here).
+fn candidate_at(
+    p: GpuParams,
+    sc: StepConsts,
+    inp: GpuStep,
+    st: State,
+    index: u32,
+    saturate: bool,
+) -> Candidate {
+    let gc = next_gear_consts(p, sc, inp, GearConsts(), index);
+    return evaluate(p, sc, gc, inp, st, index, saturate, F32_MAX);
+}
+
 // ecms::decide: the feasible candidate of least H, strict < over increasing index (ties to the
 // lower index); when none is feasible, the fallback candidate delivering the most wheel torque
-// (strict >, ties to the lower index), and the step is unmet.
+// (strict >, ties to the lower index), and the step is unmet. As in the Rust twin, the loops keep
+// only the best index and its H or torque, and the chosen candidate is evaluated again, whole.
 fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
     let sc = step_consts(p, inp, st);
-    var best = Candidate();
-    best.h = F32_MAX;
+    var best_h = F32_MAX;
+    var best_index = 0u;
     var found = false;
     var gc = GearConsts();
     for (var index = 0u; index < sc.n_candidates; index++) {
         gc = next_gear_consts(p, sc, inp, gc, index);
-        let c = evaluate(p, sc, gc, inp, st, index, false, best.h);
-        if c.feasible && c.h < best.h {
-            best = c;
+        let c = evaluate(p, sc, gc, inp, st, index, false, best_h);
+        if c.feasible && c.h < best_h {
+            best_h = c.h;
+            best_index = index;
             found = true;
         }
     }
     if found {
+        var best = candidate_at(p, sc, inp, st, best_index, false);
         if p.alpha_g_per_ah == 0.0 {
             best.sigma = sigma_of(p, best.c_rate);
         }
@@ -480,10 +496,10 @@ fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
         let c = evaluate(p, sc, gc, inp, st, index, true, F32_MAX);
         if c.t_wh > best_t {
             best_t = c.t_wh;
-            best = c;
+            best_index = index;
         }
     }
-    return Decision(best, true);
+    return Decision(candidate_at(p, sc, inp, st, best_index, true), true);
 }
 
 // ecms::apply: state update (4.25) and accumulators. The accumulators are this chunk's partial

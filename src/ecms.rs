@@ -311,6 +311,7 @@ pub fn control(pt: &Powertrain, mode: Mode, index: u32) -> (u32, f64) {
 /// `<` of `decide`: its severity factor (a pow and an exp) is then not computed, and it returns
 /// feasible with that lower bound as `h` and `sigma` 0. The decision is the same.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 pub fn evaluate(
     pt: &Powertrain,
     p: &Params,
@@ -511,6 +512,7 @@ struct BatteryPoint {
 }
 
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn battery_point(
     p: &Params,
     vc: &VariantConsts,
@@ -556,32 +558,61 @@ pub fn decide(
     st: &State,
 ) -> (Candidate, bool) {
     let sc = step_consts(pt, p, vc, inp, st);
-    let mut best = Candidate {
-        h: f64::INFINITY,
-        ..Default::default()
+    let (index, unmet) = match search(pt, p, vc, &sc, inp, st) {
+        Some(index) => (index, false),
+        None => (fallback(pt, p, vc, &sc, inp, st), true),
     };
-    let mut found = false;
-    for index in 0..sc.n_candidates {
-        let c = evaluate(pt, p, vc, &sc, inp, st, index, false, best.h);
-        if c.feasible && c.h < best.h {
-            best = c;
-            found = true;
-        }
-    }
-    let unmet = !found;
-    if unmet {
-        let mut best_t = f64::NEG_INFINITY;
-        for index in 0..sc.n_candidates {
-            let c = evaluate(pt, p, vc, &sc, inp, st, index, true, f64::INFINITY);
-            if c.t_wh > best_t {
-                best_t = c.t_wh;
-                best = c;
-            }
-        }
-    }
+    // The chosen candidate again, whole: the same inputs give the same numbers (its bound was
+    // above its H when it won, so the aging term was computed then too).
+    let mut best = evaluate(pt, p, vc, &sc, inp, st, index, unmet, f64::INFINITY);
     best.sigma = severity(p, vc, best.c_rate);
     energy_terms(&mut best, p, &sc, inp.dt_s);
     (best, unmet)
+}
+
+/// The search of `decide`: the feasible candidate of least H, ties to the lower index; None when
+/// no candidate is feasible. Only the index and H are kept: with `evaluate` inlined, the terms
+/// that the comparison does not read are not computed, and no candidate is copied.
+fn search(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+) -> Option<u32> {
+    let mut best_h = f64::INFINITY;
+    let mut best = None;
+    for index in 0..sc.n_candidates {
+        let c = evaluate(pt, p, vc, sc, inp, st, index, false, best_h);
+        if c.feasible && c.h < best_h {
+            best_h = c.h;
+            best = Some(index);
+        }
+    }
+    best
+}
+
+/// The fallback of `decide` when no candidate is feasible: the saturated candidate delivering the
+/// most wheel torque, ties to the lower index.
+fn fallback(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+) -> u32 {
+    let mut best_t = f64::NEG_INFINITY;
+    let mut best = 0;
+    for index in 0..sc.n_candidates {
+        let c = evaluate(pt, p, vc, sc, inp, st, index, true, f64::INFINITY);
+        if c.t_wh > best_t {
+            best_t = c.t_wh;
+            best = index;
+        }
+    }
+    best
 }
 
 /// Applies a decision: state update (4.25) and accumulators.

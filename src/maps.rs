@@ -67,22 +67,25 @@ pub fn uniform_inv_step(axis: &[f64]) -> Option<f64> {
 /// `segment` for an evenly spaced axis of `n` points from `x0`, 1 / spacing `inv_step`: the
 /// segment index is computed, not searched. The same (i, t) as `segment` up to rounding (at a
 /// grid point it may give (i - 1, 1) for (i, 0): the same interpolated value).
+#[inline]
 pub fn segment_uniform(x0: f64, inv_step: f64, n: usize, x: f64) -> (usize, f64) {
     if n < 2 {
         return (0, 0.0);
     }
     let u = (x - x0) * inv_step;
-    let last = (n - 2) as f64;
+    // Through u32, not usize: on baseline x86-64 the f64 <-> u32 conversions are one instruction
+    // each, the f64 <-> u64 ones a branchy sequence (an axis never has 2^32 points).
+    let last = (n - 2) as u32 as f64;
     if u >= last + 1.0 {
         return (n - 2, 1.0);
     }
     if !(u > 0.0) {
         return (0, 0.0);
     }
-    // u > 0: truncation is the floor (and a cast, where f64::floor is a libm call on baseline
-    // x86-64).
-    let i = (u as usize as f64).min(last);
-    (i as usize, (u - i).clamp(0.0, 1.0))
+    // 0 < u < last + 1: truncation is the floor (and a cast, where f64::floor is a libm call on
+    // baseline x86-64).
+    let i = (u as u32 as f64).min(last);
+    (i as u32 as usize, (u - i).clamp(0.0, 1.0))
 }
 
 /// Checks an axis: at least 2 points, all finite, strictly increasing (`name` goes in the message).
@@ -189,6 +192,7 @@ impl Grid2 {
 
     /// `eval` with the speed axis already located (`segment(&self.y, y)`): a step shares one
     /// speed among all its candidates, so the search is done once per step or gear.
+    #[inline]
     pub fn eval_at_speed(&self, x: f64, speed_segment: (usize, f64)) -> f64 {
         let (i, tx) = match self.x_inv_step {
             Some(inv) => segment_uniform(self.x[0], inv, self.x.len(), x),
@@ -236,6 +240,7 @@ impl MachineMaps {
     }
 
     /// `efficiency_at` with the speed axis already located (`segment(&efficiency.y, w)`).
+    #[inline]
     pub fn efficiency_at_speed(&self, t_nm: f64, speed_segment: (usize, f64)) -> f64 {
         let t = if self.efficiency.x[0] >= 0.0 {
             t_nm.abs()

@@ -1138,42 +1138,63 @@ fn adaptive_ecms_pulls_the_soc_towards_the_reference() {
 /// 600 s of WLTC class 3b, for variants with aging priced, `decide` picks the candidate (and H) of
 /// a brute-force argmin over every candidate evaluated in full.
 #[test]
-fn aging_prune_keeps_every_decision() {
+fn decide_matches_a_full_search() {
+    // `decide` prunes the aging term against the best H so far, keeps only the best index in its
+    // loops and evaluates the winner again: the chosen candidate must be, field for field, the
+    // one a plain search (every candidate evaluated in full, the whole candidate kept) picks, on
+    // met steps and on the fallback's unmet ones.
     use hevsweep::ecms::{self, Accum, State, VariantConsts};
     let d = base_design();
     let pt = &d.powertrain;
     let c = wltc3b();
     let steps = c.step_inputs();
     let vars = hevsweep::gpu::sample::random_variants(&d.base, 12, 21);
-    let mut checked = 0;
-    for v in &vars {
+    let (mut met, mut unmet_seen) = (0, 0);
+    for (n, v) in vars.iter().enumerate() {
         let mut p = v.params;
         p.alpha_g_per_ah = p.alpha_g_per_ah.max(0.5);
+        if n % 3 == 0 {
+            // Start at the bottom of the window, so that the fallback is exercised too.
+            p.soc_initial = p.soc_min;
+        }
         let vc = VariantConsts::new(&p, c.distance_m());
         let mut st = State::initial(&p);
         let mut acc = Accum::default();
-        for (k, inp) in steps.iter().take(600).enumerate() {
+        for (k, inp) in steps.iter().enumerate() {
             let (got, unmet) = ecms::decide(pt, &p, &vc, inp, &st);
             let sc = ecms::step_consts(pt, &p, &vc, inp, &st);
+            let all: Vec<_> = (0..sc.n_candidates)
+                .map(|i| ecms::evaluate(pt, &p, &vc, &sc, inp, &st, i, false, f64::INFINITY))
+                .collect();
             let mut best: Option<ecms::Candidate> = None;
-            for i in 0..sc.n_candidates {
-                let e = ecms::evaluate(pt, &p, &vc, &sc, inp, &st, i, false, f64::INFINITY);
+            for e in &all {
                 if e.feasible && best.is_none_or(|b| e.h < b.h) {
-                    best = Some(e);
+                    best = Some(*e);
                 }
             }
-            match best {
-                Some(b) => {
-                    assert!(!unmet);
-                    assert_eq!(got.index, b.index, "step {k}");
-                    assert_eq!(got.h, b.h);
-                    assert_eq!(got.sigma, b.sigma);
-                    checked += 1;
+            let want_unmet = best.is_none();
+            let mut want = best.unwrap_or_else(|| {
+                let mut b: Option<ecms::Candidate> = None;
+                for i in 0..sc.n_candidates {
+                    let e = ecms::evaluate(pt, &p, &vc, &sc, inp, &st, i, true, f64::INFINITY);
+                    if b.is_none_or(|b| e.t_wh > b.t_wh) {
+                        b = Some(e);
+                    }
                 }
-                None => assert!(unmet),
+                b.unwrap()
+            });
+            want.sigma = ecms::severity(&p, &vc, want.c_rate);
+            ecms::energy_terms(&mut want, &p, &sc, inp.dt_s);
+            assert_eq!(unmet, want_unmet, "variant {n} step {k}");
+            assert_eq!(got, want, "variant {n} step {k}");
+            if unmet {
+                unmet_seen += 1;
+            } else {
+                met += 1;
             }
             ecms::apply(&got, unmet, &p, inp, &mut st, &mut acc);
         }
     }
-    assert!(checked > 12 * 500, "{checked}");
+    assert!(met > 12 * 1500, "{met}");
+    assert!(unmet_seen > 0, "no unmet step was exercised");
 }
