@@ -33,7 +33,7 @@ const _: () = assert!(std::mem::size_of::<GpuCurve1>() == 16);
 
 /// A 2-D grid inside the table array: torque axis `x_off..x_off + nx`, speed axis
 /// `y_off..y_off + ny`, values `z_off..z_off + nx * ny` (row-major over torque, as `Grid2::z`);
-/// `x_inv_step` is `Grid2::x_inv_step` (0 when the torque axis is not evenly spaced).
+/// `x_inv_step` is `Grid2::x_uniform`'s 1 / spacing (0 when the torque axis is not evenly spaced).
 /// WGSL twin: `GpuGrid2` (shaders/shared/layout.wgsl).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -337,7 +337,7 @@ pub fn pack_tables(pt: &Powertrain) -> PackedTables {
         y_off: push(&g.y),
         ny: g.y.len() as u32,
         z_off: push(&g.z),
-        x_inv_step: g.x_inv_step.unwrap_or(0.0) as f32,
+        x_inv_step: g.x_uniform.map_or(0.0, |a| a.inv_step) as f32,
         ..Default::default()
     };
     let fuel_gps = grid(&pt.engine.fuel_gps);

@@ -67,25 +67,57 @@ pub fn uniform_inv_step(axis: &[f64]) -> Option<f64> {
 /// `segment` for an evenly spaced axis of `n` points from `x0`, 1 / spacing `inv_step`: the
 /// segment index is computed, not searched. The same (i, t) as `segment` up to rounding (at a
 /// grid point it may give (i - 1, 1) for (i, 0): the same interpolated value).
-#[inline]
 pub fn segment_uniform(x0: f64, inv_step: f64, n: usize, x: f64) -> (usize, f64) {
     if n < 2 {
         return (0, 0.0);
     }
-    let u = (x - x0) * inv_step;
-    // Through u32, not usize: on baseline x86-64 the f64 <-> u32 conversions are one instruction
-    // each, the f64 <-> u64 ones a branchy sequence (an axis never has 2^32 points).
-    let last = (n - 2) as u32 as f64;
-    if u >= last + 1.0 {
-        return (n - 2, 1.0);
+    UniformAxis::with_step(x0, inv_step, n).segment(x)
+}
+
+/// An evenly spaced axis with what `segment_uniform` needs per lookup computed once.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UniformAxis {
+    pub x0: f64,
+    /// 1 / spacing.
+    pub inv_step: f64,
+    /// Index of the last segment (points - 2), and points - 1 as f64 (the end in units of steps).
+    last: usize,
+    end: f64,
+}
+
+impl UniformAxis {
+    /// The axis of `axis` when its points are evenly spaced (`uniform_inv_step`), else None.
+    pub fn of(axis: &[f64]) -> Option<UniformAxis> {
+        uniform_inv_step(axis).map(|inv| UniformAxis::with_step(axis[0], inv, axis.len()))
     }
-    if !(u > 0.0) {
-        return (0, 0.0);
+
+    fn with_step(x0: f64, inv_step: f64, n: usize) -> UniformAxis {
+        debug_assert!(n >= 2);
+        UniformAxis {
+            x0,
+            inv_step,
+            last: n - 2,
+            end: (n - 1) as f64,
+        }
     }
-    // 0 < u < last + 1: truncation is the floor (and a cast, where f64::floor is a libm call on
-    // baseline x86-64).
-    let i = (u as u32 as f64).min(last);
-    (i as u32 as usize, (u - i).clamp(0.0, 1.0))
+
+    /// The segment of x and its weight, clamped to the axis.
+    #[inline]
+    pub fn segment(&self, x: f64) -> (usize, f64) {
+        let u = (x - self.x0) * self.inv_step;
+        if u >= self.end {
+            return (self.last, 1.0);
+        }
+        if !(u > 0.0) {
+            return (0, 0.0);
+        }
+        // 0 < u < points - 1: the truncation is the floor (and a cast, where f64::floor is a
+        // libm call on baseline x86-64), at most the last segment, and u - i is exact, in [0, 1).
+        // Through u32, not usize: on baseline x86-64 the f64 <-> u32 conversions are one
+        // instruction each, the f64 <-> u64 ones a branchy sequence (no axis has 2^32 points).
+        let i = u as u32;
+        (i as usize, u - i as f64)
+    }
 }
 
 /// Checks an axis: at least 2 points, all finite, strictly increasing (`name` goes in the message).
@@ -148,10 +180,10 @@ pub struct Grid2 {
     pub x: Vec<f64>,
     pub y: Vec<f64>,
     pub z: Vec<f64>,
-    /// 1 / spacing of the torque axis when its points are evenly spaced (within 1e-9 of its
-    /// span), else None: the per-candidate torque lookup is then an index computation, not a
-    /// search (`segment_uniform`).
-    pub x_inv_step: Option<f64>,
+    /// The torque axis when its points are evenly spaced (within 1e-9 of its span), else None:
+    /// the per-candidate torque lookup is then an index computation, not a search
+    /// (`UniformAxis::segment`).
+    pub x_uniform: Option<UniformAxis>,
 }
 
 impl Grid2 {
@@ -176,12 +208,12 @@ impl Grid2 {
                 k % y.len()
             ));
         }
-        let x_inv_step = uniform_inv_step(&x);
+        let x_uniform = UniformAxis::of(&x);
         Ok(Grid2 {
             x,
             y,
             z,
-            x_inv_step,
+            x_uniform,
         })
     }
 
@@ -194,18 +226,16 @@ impl Grid2 {
     /// speed among all its candidates, so the search is done once per step or gear.
     #[inline]
     pub fn eval_at_speed(&self, x: f64, speed_segment: (usize, f64)) -> f64 {
-        let (i, tx) = match self.x_inv_step {
-            Some(inv) => segment_uniform(self.x[0], inv, self.x.len(), x),
+        let (i, tx) = match &self.x_uniform {
+            Some(axis) => axis.segment(x),
             None => segment(&self.x, x),
         };
         let (j, ty) = speed_segment;
         let ny = self.y.len();
-        let z00 = self.z[i * ny + j];
-        let z01 = self.z[i * ny + j + 1];
-        let z10 = self.z[(i + 1) * ny + j];
-        let z11 = self.z[(i + 1) * ny + j + 1];
-        let lo = z00 + ty * (z01 - z00);
-        let hi = z10 + ty * (z11 - z10);
+        let k = i * ny + j;
+        let (z0, z1) = (&self.z[k..k + 2], &self.z[k + ny..k + ny + 2]);
+        let lo = z0[0] + ty * (z0[1] - z0[0]);
+        let hi = z1[0] + ty * (z1[1] - z1[0]);
         lo + tx * (hi - lo)
     }
 }
@@ -673,9 +703,9 @@ mod tests {
         let y = vec![0.0, 100.0];
         let z: Vec<f64> = even.iter().flat_map(|t| [t * t, 2.0 * t]).collect();
         let g = Grid2::new(even.clone(), y.clone(), z.clone()).unwrap();
-        assert_eq!(g.x_inv_step, Some(0.1));
+        assert_eq!(g.x_uniform.map(|a| a.inv_step), Some(0.1));
         let searched = Grid2 {
-            x_inv_step: None,
+            x_uniform: None,
             ..g.clone()
         };
         for &(tq, w) in &[(-243.3, 10.0), (0.0, 50.0), (17.77, 99.0), (249.9, 0.0)] {

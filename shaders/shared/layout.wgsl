@@ -17,7 +17,7 @@ struct GpuGrid2 {
     y_off: u32,
     ny: u32,
     z_off: u32,
-    // 1 / spacing of an evenly spaced torque axis, 0 otherwise (Grid2::x_inv_step).
+    // 1 / spacing of an evenly spaced torque axis, 0 otherwise (Grid2::x_uniform).
     x_inv_step: f32,
     _pad1: u32,
     _pad2: u32,
