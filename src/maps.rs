@@ -102,6 +102,8 @@ impl UniformAxis {
     }
 
     /// The segment of x and its weight, clamped to the axis.
+    // `!(u > 0.0)`, not `u <= 0.0`: a NaN x takes the first segment with weight 0.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     #[inline]
     pub fn segment(&self, x: f64) -> (usize, f64) {
         let u = (x - self.x0) * self.inv_step;
@@ -209,12 +211,7 @@ impl Grid2 {
             ));
         }
         let x_uniform = UniformAxis::of(&x);
-        Ok(Grid2 {
-            x,
-            y,
-            z,
-            x_uniform,
-        })
+        Ok(Grid2 { x, y, z, x_uniform })
     }
 
     /// Bilinear interpolation at (torque x, speed y), each coordinate clamped to its axis.

@@ -332,7 +332,10 @@ fn rejects_a_missing_map_file() {
     let abs = format!("{}/designs/maps/mg_torque_curve.csv", root().display());
     let t = edit(&base_text(), &abs, "maps/no_such_curve.csv");
     let (dir, _path, r) = load_text(&t);
-    let msg = r.err().expect("accepted a missing map").to_string();
+    let Err(e) = r else {
+        panic!("accepted a missing map")
+    };
+    let msg = e.to_string();
     let want = dir.path().join("maps/no_such_curve.csv");
     assert!(msg.contains(&want.display().to_string()), "{msg}");
     assert!(msg.contains("cannot read"), "{msg}");
@@ -342,10 +345,10 @@ fn rejects_a_missing_map_file() {
 fn rejects_a_missing_design_file() {
     let dir = tempdir();
     let path = dir.path().join("nope.toml");
-    let msg = Design::load(&path)
-        .err()
-        .expect("loaded a missing file")
-        .to_string();
+    let Err(e) = Design::load(&path) else {
+        panic!("loaded a missing file")
+    };
+    let msg = e.to_string();
     assert!(
         msg.contains(&path.display().to_string()) && msg.contains("cannot read"),
         "{msg}"
