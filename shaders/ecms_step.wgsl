@@ -465,8 +465,9 @@ fn candidate_at(
 
 // ecms::decide: the feasible candidate of least H, strict < over increasing index (ties to the
 // lower index); when none is feasible, the fallback candidate delivering the most wheel torque
-// (strict >, ties to the lower index), and the step is unmet. As in the Rust twin, the loops keep
-// only the best index and its H or torque, and the chosen candidate is evaluated again, whole.
+// (strict >, ties to the lower index), and the step is unmet. Its two loops are the twins of
+// ecms::search and ecms::fallback: they keep only the best index and its H or torque, and the
+// chosen candidate is evaluated again, whole (candidate_at).
 fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
     let sc = step_consts(p, inp, st);
     var best_h = F32_MAX;
