@@ -334,13 +334,10 @@ fn evaluate(
         return c;
     }
 
-    // Aging: cell C-rate (MODEL.md "Aging"). The fallback reports every candidate's severity
-    // factor; the search computes it below only when H needs it.
+    // Aging: cell C-rate (MODEL.md "Aging"). The severity factor is computed below only when H
+    // needs it; decide computes the chosen candidate's.
     let i_cell = abs(cur.i) / p.n_parallel;
     c.c_rate = i_cell / p.cell_capacity_ah;
-    if saturate {
-        c.sigma = sigma_of(p, c.c_rate);
-    }
 
     // Delivered wheel torque and the energy terms apply needs.
     if sc.mode == MODE_STANDSTILL {
@@ -369,9 +366,7 @@ fn evaluate(
     let lower = energy + penalty;
     c.h = lower;
     if p.alpha_g_per_ah > 0.0 && lower < bound {
-        if !saturate {
-            c.sigma = sigma_of(p, c.c_rate);
-        }
+        c.sigma = sigma_of(p, c.c_rate);
         c.h = energy + p.alpha_g_per_ah * c.sigma * i_cell / 3600.0 + penalty;
     }
     return c;
@@ -485,9 +480,7 @@ fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
     }
     if found {
         var best = candidate_at(p, sc, inp, st, best_index, false);
-        if p.alpha_g_per_ah == 0.0 {
-            best.sigma = sigma_of(p, best.c_rate);
-        }
+        best.sigma = sigma_of(p, best.c_rate);
         return Decision(best, false);
     }
     var best_t = -F32_MAX;
@@ -500,7 +493,9 @@ fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
             best_index = index;
         }
     }
-    return Decision(candidate_at(p, sc, inp, st, best_index, true), true);
+    var best = candidate_at(p, sc, inp, st, best_index, true);
+    best.sigma = sigma_of(p, best.c_rate);
+    return Decision(best, true);
 }
 
 // ecms::apply: state update (4.25) and accumulators. The accumulators are this chunk's partial
