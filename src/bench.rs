@@ -18,6 +18,7 @@ use crate::ecms::{self, Mode, State, VariantConsts};
 use crate::error::Result;
 use crate::gpu::{Gpu, OnFailure};
 use crate::params::Params;
+use crate::procedure::{self, Procedure};
 
 /// One backend on one case: the line `--json` prints.
 #[derive(Clone, Debug, Serialize)]
@@ -44,6 +45,17 @@ pub struct BenchRow {
     /// This row's variant-cycles per second over the CPU row's of the same case (GPU rows only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gpu_over_cpu: Option<f64>,
+    /// "wltp" for a row of the whole procedure per variant (CS calibration and CD test); absent
+    /// for a single cycle.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub procedure: Option<String>,
+    /// Procedure rows: cycles driven per variant (calibration runs and CD phases, counted in
+    /// steps over the cycle's steps), the mean of the last run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cycles_per_variant: Option<f64>,
+    /// Procedure rows: variants through the whole procedure per second.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub procedures_per_s: Option<f64>,
 }
 
 /// Candidates enumerated over the cycle for one variant. The step kind, hence the count, depends
@@ -122,7 +134,48 @@ impl Case<'_> {
             variant_cycles_per_s: n as f64 / wall_s,
             candidate_evals_per_s: n as f64 * self.candidates as f64 / wall_s,
             gpu_over_cpu: None,
+            procedure: None,
+            cycles_per_variant: None,
+            procedures_per_s: None,
         }
+    }
+
+    /// The WLTP procedure (`procedure::run`) on the first `n` variants, `runs` times, through the
+    /// segment simulator `sim`. Work is counted in variant-steps driven, so a row's
+    /// variant-cycles are cycle equivalents (a CD phase counts as its share of the cycle) and its
+    /// candidate evaluations use the base variant's mean per step.
+    pub fn procedure(
+        &self,
+        backend: &str,
+        adapter: &str,
+        n: usize,
+        proc: &Procedure,
+        sim: &mut procedure::Segment,
+        setup_s: f64,
+    ) -> Result<BenchRow> {
+        let vars = &self.variants[..n];
+        let mut walls = Vec::with_capacity(self.runs);
+        let mut steps_driven = 0u64;
+        for _ in 0..self.runs {
+            steps_driven = 0;
+            let mut counted = |ps: &[Params], c: &Cycle| {
+                steps_driven += (ps.len() * c.steps()) as u64;
+                sim(ps, c)
+            };
+            let t = Instant::now();
+            let out = procedure::run(vars, self.cycle, proc, &mut counted)?;
+            walls.push(t.elapsed().as_secs_f64());
+            std::hint::black_box(out);
+        }
+        let mut row = self.row(backend, adapter, n, walls, setup_s);
+        let cycles = steps_driven as f64 / self.cycle.steps().max(1) as f64;
+        let per_step = row.candidates_per_step;
+        row.variant_cycles_per_s = cycles / row.wall_s;
+        row.candidate_evals_per_s = steps_driven as f64 * per_step / row.wall_s;
+        row.procedure = Some("wltp".into());
+        row.cycles_per_variant = Some(cycles / n as f64);
+        row.procedures_per_s = Some(n as f64 / row.wall_s);
+        Ok(row)
     }
 
     /// The CPU path on the first `n` variants, `runs` times.
@@ -178,7 +231,8 @@ pub fn cpu_adapter() -> String {
 pub fn table(rows: &[BenchRow]) -> String {
     use std::fmt::Write;
     let mut t = String::new();
-    let _ = writeln!(
+    let procedure = rows.iter().any(|r| r.procedure.is_some());
+    let _ = write!(
         t,
         "{:<7} {:>9} {:>7} {:>6} {:>9} {:>9} {:>12} {:>14} {:>8}",
         "backend",
@@ -191,8 +245,16 @@ pub fn table(rows: &[BenchRow]) -> String {
         "cand-evals/s",
         "gpu/cpu"
     );
+    if procedure {
+        let _ = write!(t, " {:>8} {:>9}", "cyc/var", "proc/s");
+    }
+    let _ = writeln!(t);
+    let opt = |x: Option<f64>, prec: usize| {
+        x.map(|x| format!("{x:.prec$}"))
+            .unwrap_or_else(|| "-".into())
+    };
     for r in rows {
-        let _ = writeln!(
+        let _ = write!(
             t,
             "{:<7} {:>9} {:>7} {:>6.1} {:>9.3} {:>9.3} {:>12.1} {:>14.3e} {:>8}",
             r.backend,
@@ -203,10 +265,17 @@ pub fn table(rows: &[BenchRow]) -> String {
             r.wall_s,
             r.variant_cycles_per_s,
             r.candidate_evals_per_s,
-            r.gpu_over_cpu
-                .map(|x| format!("{x:.2}"))
-                .unwrap_or_else(|| "-".into())
+            opt(r.gpu_over_cpu, 2)
         );
+        if procedure {
+            let _ = write!(
+                t,
+                " {:>8} {:>9}",
+                opt(r.cycles_per_variant, 2),
+                opt(r.procedures_per_s, 2)
+            );
+        }
+        let _ = writeln!(t);
     }
     t
 }

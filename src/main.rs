@@ -685,6 +685,10 @@ fn devices() -> Result<()> {
 struct BenchArgs {
     #[arg(default_value = "designs/renegade_4xe.toml")]
     design: PathBuf,
+    /// single (default): one cycle per variant; wltp: the whole WLTP procedure per variant (the CS
+    /// test's calibration and the CD test), the rows counting the cycles it drives.
+    #[command(flatten)]
+    proc_args: ProcArgs,
     /// Drive cycle CSV; without it, the design's own cycle.
     #[arg(long)]
     cycle: Option<PathBuf>,
@@ -748,9 +752,10 @@ fn bench(a: BenchArgs) -> Result<()> {
     if cpu_max == 0 && !use_gpu {
         bail!("--no-cpu and --no-gpu leave nothing to run");
     }
-    let design = Design::load(&a.design)?;
+    let design = load_design(&a.design, &a.proc_args)?;
     let given: Vec<PathBuf> = a.cycle.iter().cloned().collect();
     let base_cycle = cycles_for(&design, &given)?.remove(0);
+    let proc = wltp(&design).then_some(&design.settings.procedure);
     let (gpu, setup_s) = if use_gpu {
         let t = std::time::Instant::now();
         match Gpu::open_any(config) {
@@ -801,10 +806,24 @@ fn bench(a: BenchArgs) -> Result<()> {
                 };
                 let mut case_rows = Vec::new();
                 if cpu_max > 0 {
-                    case_rows.push(case.cpu(n.min(cpu_max), &cpu_adapter));
+                    case_rows.push(match proc {
+                        Some(pr) => {
+                            let mut sim = simulator(&Engine::Cpu, &pt);
+                            case.procedure("cpu", &cpu_adapter, n.min(cpu_max), pr, &mut sim, 0.0)?
+                        }
+                        None => case.cpu(n.min(cpu_max), &cpu_adapter),
+                    });
                 }
                 if let Some(g) = &gpu {
-                    let mut r = case.gpu(g, setup_s)?;
+                    let mut r = match proc {
+                        Some(pr) => {
+                            let mut sim = |ps: &[Params], c: &Cycle| {
+                                Ok(g.run(&pt, ps, c, false, OnFailure::Error)?.ends)
+                            };
+                            case.procedure("gpu", &g.adapter.describe(), n, pr, &mut sim, setup_s)?
+                        }
+                        None => case.gpu(g, setup_s)?,
+                    };
                     r.gpu_over_cpu = case_rows
                         .first()
                         .map(|c| r.variant_cycles_per_s / c.variant_cycles_per_s);
@@ -817,7 +836,12 @@ fn bench(a: BenchArgs) -> Result<()> {
                 }
                 if !a.json {
                     eprintln!(
-                        "case: {} ({} steps), {} gears x {} splits, {} variants",
+                        "case: {}{} ({} steps), {} gears x {} splits, {} variants",
+                        if proc.is_some() {
+                            "WLTP procedure on "
+                        } else {
+                            ""
+                        },
                         cycle.name,
                         cycle.steps(),
                         pt.gear_ratios.len(),

@@ -781,6 +781,37 @@ fn bench_json_lines_count_the_work() {
     assert_fails_with(&o, &["--n-split"]);
 }
 
+/// `bench --procedure wltp --json`: a procedure row per case, its rates consistent with its
+/// cycles driven, and the flag's value checked.
+#[test]
+fn bench_procedure_rows() {
+    let o = hevsweep(&[
+        "bench",
+        "--procedure",
+        "wltp",
+        "--variants",
+        "2",
+        "--runs",
+        "1",
+        "--no-gpu",
+        "--json",
+    ]);
+    assert_ok(&o);
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["procedure"], "wltp");
+    assert_eq!(v["variants"], 2);
+    let wall = v["wall_s"].as_f64().unwrap();
+    let cyc = v["cycles_per_variant"].as_f64().unwrap();
+    // Two bracket runs of the calibration and at least two CD cycles (the confirmation one).
+    assert!(cyc >= 4.0, "{cyc} cycles per variant");
+    let vc = v["variant_cycles_per_s"].as_f64().unwrap();
+    assert!((vc * wall - 2.0 * cyc).abs() < 1e-6 * vc * wall, "{v}");
+    let pps = v["procedures_per_s"].as_f64().unwrap();
+    assert!((pps * wall - 2.0).abs() < 1e-9, "{v}");
+    let o = hevsweep(&["bench", "--procedure", "weekly", "--no-gpu"]);
+    assert_fails_with(&o, &["--procedure"]);
+}
+
 #[test]
 fn uf_prints_the_utility_factor() {
     let o = hevsweep(&["uf", "--km", "50", "--json"]);

@@ -463,3 +463,45 @@ fn procedure_on_the_gpu_matches_the_cpu_path() {
     // Bigger packs drive more CD cycles.
     assert!(fc[0].n_cd_cycles < fc[2].n_cd_cycles, "{fc:?}");
 }
+
+#[test]
+fn bench_counts_the_cycles_the_procedure_drives() {
+    // A procedure row's cycles per variant are the variant-steps handed to the simulator over the
+    // cycle's steps: the calibration's simulations (`iterations`, both bracket ends included) plus
+    // the CD cycles driven, since the phases cut the cycle into its steps.
+    let d = base_design();
+    let c = wltc3b();
+    let vars = vec![
+        params_with(&d.base, &[("battery.n_parallel", 4.0)]),
+        params_with(&d.base, &[("battery.n_parallel", 12.0)]),
+    ];
+    let proc = wltp_settings(&d).procedure;
+    let case = hevsweep::bench::Case {
+        pt: &d.powertrain,
+        variants: &vars,
+        cycle: &c,
+        candidates: hevsweep::bench::candidates_per_cycle(&d.powertrain, &d.base, &c),
+        runs: 1,
+    };
+    let mut sim = cpu_sim(&d.powertrain);
+    let row = case
+        .procedure("cpu", "test", 2, &proc, &mut sim, 0.0)
+        .unwrap();
+    let runs = procedure::run(&vars, &c, &proc, &mut cpu_sim(&d.powertrain)).unwrap();
+    let want: f64 = runs
+        .iter()
+        .map(|r| (r.iterations + r.cycles_driven()) as f64)
+        .sum::<f64>()
+        / 2.0;
+    assert!(runs.iter().all(|r| r.cycles_driven() >= 2));
+    let got = row.cycles_per_variant.unwrap();
+    assert!(
+        (got - want).abs() < 1e-9,
+        "cycles per variant {got}, expected {want}"
+    );
+    assert_eq!(row.procedure.as_deref(), Some("wltp"));
+    assert!((row.procedures_per_s.unwrap() * row.wall_s - 2.0).abs() < 1e-9);
+    assert!((row.variant_cycles_per_s * row.wall_s - 2.0 * want).abs() < 1e-6);
+    let t = hevsweep::bench::table(&[row]);
+    assert!(t.lines().next().unwrap().ends_with("proc/s"), "{t}");
+}
