@@ -111,6 +111,12 @@ pub struct Use {
     pub daily_km: Vec<f64>,
     pub daily_share: Vec<f64>,
     pub days_per_year: f64,
+    /// Calendar aging at rest (`aging::calendar_rate`) beside the cycle aging, combined so:
+    /// None: cycle aging only.
+    pub calendar: Option<aging::Combine>,
+    /// The SoC the pack rests at between drives, for calendar aging; None: soc_max (recharged on
+    /// arrival).
+    pub rest_soc: Option<f64>,
 }
 
 /// What a design says about the procedure, its charger and its use (all optional sections).
@@ -138,6 +144,8 @@ pub const KEYS: &[&str] = &[
     "use.daily_km",
     "use.daily_share",
     "use.days_per_year",
+    "use.calendar_aging",
+    "use.rest_soc",
 ];
 
 fn num(v: &Value, key: &str) -> std::result::Result<f64, String> {
@@ -217,7 +225,8 @@ impl Settings {
                     }
                     "charger.power_kw" => s.charger.power_kw = num(v, &key)?,
                     "charger.efficiency" => s.charger.efficiency = num(v, &key)?,
-                    "use.daily_km" | "use.daily_share" | "use.days_per_year" => {}
+                    "use.daily_km" | "use.daily_share" | "use.days_per_year"
+                    | "use.calendar_aging" | "use.rest_soc" => {}
                     _ => {
                         return Err(format!(
                             "unknown key {key} (known: {})",
@@ -247,10 +256,30 @@ impl Settings {
                 Some(v) => num(v, "use.days_per_year")?,
                 None => return Err("[use] needs use.days_per_year".into()),
             };
+            let calendar = match t.get("calendar_aging") {
+                None => None,
+                Some(v) => match v.as_str() {
+                    Some("off") => None,
+                    Some("shared") => Some(aging::Combine::Shared),
+                    Some("max") => Some(aging::Combine::Max),
+                    Some("sum") => Some(aging::Combine::Sum),
+                    _ => {
+                        return Err(format!(
+                            "use.calendar_aging must be \"off\", \"shared\", \"sum\" or \"max\", got {v}"
+                        ))
+                    }
+                },
+            };
+            let rest_soc = match t.get("rest_soc") {
+                None => None,
+                Some(v) => Some(num(v, "use.rest_soc")?),
+            };
             s.usage = Some(Use {
                 daily_km,
                 daily_share,
                 days_per_year,
+                calendar,
+                rest_soc,
             });
         }
         s.check(base)?;
@@ -326,6 +355,16 @@ impl Settings {
                     "use.days_per_year must be in (0, 366], got {}",
                     u.days_per_year
                 ));
+            }
+            if let Some(r) = u.rest_soc {
+                if !(0.0..=1.0).contains(&r) {
+                    return Err(format!("use.rest_soc must be in [0, 1], got {r}"));
+                }
+                if u.calendar.is_none() {
+                    return Err("use.rest_soc is only used with calendar aging \
+                                (use.calendar_aging = \"shared\", \"sum\" or \"max\")"
+                        .into());
+                }
             }
         }
         Ok(())
@@ -729,7 +768,7 @@ pub fn drive_at(run: &WltpRun, d_km: f64, cs_distance_m: f64) -> (f64, f64) {
 /// Years and km to end of life under daily use (MODEL.md "Aging" and "Battery life under daily
 /// use"): each day drives its distance from `soc_max` and recharges to `soc_max` at the charger's
 /// C-rate; the day's severity-weighted Ah (drive + charge, Wang's law through the severity factor)
-/// against Gamma(c_nom, T_nom).
+/// against Gamma(c_nom, T_nom), with calendar aging at rest when `use.calendar_aging` selects it ((A.2) to (A.4)).
 pub fn daily_life(
     pt: &Powertrain,
     run: &WltpRun,
@@ -748,11 +787,23 @@ pub fn daily_life(
         ah_day += share * (a_drive + sigma * ah_chg);
         km_day += share * d;
     }
-    let gamma = aging::gamma_ah(p.c_nom, p.t_nom_k, p.eol_loss_pct);
-    let years = if ah_day > 0.0 {
-        gamma / (ah_day * u.days_per_year)
-    } else {
-        f64::INFINITY
+    let years = match u.calendar {
+        // (A.2) to (A.4): calendar aging at the rest SoC with the cycle aging.
+        Some(combine) => aging::years_to_eol(
+            aging::calendar_rate(u.rest_soc.unwrap_or(p.soc_max), p.cell_temp_k),
+            ah_day * u.days_per_year,
+            aging::rate_term(p.c_nom, p.t_nom_k),
+            p.eol_loss_pct,
+            combine,
+        ),
+        None => {
+            let gamma = aging::gamma_ah(p.c_nom, p.t_nom_k, p.eol_loss_pct);
+            if ah_day > 0.0 {
+                gamma / (ah_day * u.days_per_year)
+            } else {
+                f64::INFINITY
+            }
+        }
     };
     Life {
         ah_eff_per_day: ah_day,

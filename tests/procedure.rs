@@ -301,6 +301,8 @@ fn daily_use_life_hand_worked() {
         daily_km: vec![5.0, 30.0],
         daily_share: vec![0.5, 0.5],
         days_per_year: 250.0,
+        calendar: None,
+        rest_soc: None,
     };
     let life = procedure::daily_life(&d.powertrain, &run, &charger, &usage, 20_000.0);
     // Each day recharges at the C-rate of its own SoC range (OCV and resistance there).
@@ -321,6 +323,58 @@ fn daily_use_life_hand_worked() {
     let years = gamma / (per_day * 250.0);
     assert!((life.years_to_eol - years).abs() < 1e-9 * years);
     assert!((life.km_to_eol - years * 250.0 * 17.5).abs() < 1e-6 * life.km_to_eol);
+
+    // With calendar aging at a rest SoC of 0.9. Sum (A.2): the years at which the calendar loss
+    // (A.1) and the cycle loss (Wang's law at the nominal rate on the year's A_eff) add to the EOL
+    // loss. Max (A.3): the sooner of the calendar life and the cycle life above.
+    let b = aging::CAL_B;
+    let t_c = p.cell_temp_k - 273.15;
+    let cal_rate =
+        |soc: f64| (b[0] * (100.0 * soc).powf(b[1]) + b[2]) * (b[3] * t_c.powf(b[4]) + b[5]);
+    let sum = Use {
+        calendar: Some(aging::Combine::Sum),
+        rest_soc: Some(0.9),
+        ..usage.clone()
+    };
+    let life_sum = procedure::daily_life(&d.powertrain, &run, &charger, &sum, 20_000.0);
+    assert_eq!(life_sum.ah_eff_per_day, life.ah_eff_per_day);
+    let y = life_sum.years_to_eol;
+    let cal_loss = cal_rate(0.9) * (12.0 * y).powf(b[6]);
+    let cyc_loss = aging::capacity_loss_pct(p.c_nom, p.t_nom_k, per_day * 250.0 * y);
+    assert!(
+        (cal_loss + cyc_loss - p.eol_loss_pct).abs() < 1e-9,
+        "{cal_loss} + {cyc_loss} at {y} years"
+    );
+    assert!(
+        y < years,
+        "calendar aging must shorten the life: {y} vs {years}"
+    );
+    assert!((life_sum.km_to_eol - y * 250.0 * 17.5).abs() < 1e-6 * life_sum.km_to_eol);
+    let max = Use {
+        calendar: Some(aging::Combine::Max),
+        ..sum.clone()
+    };
+    let life_max = procedure::daily_life(&d.powertrain, &run, &charger, &max, 20_000.0);
+    let shared = Use {
+        calendar: Some(aging::Combine::Shared),
+        ..sum.clone()
+    };
+    let life_shared = procedure::daily_life(&d.powertrain, &run, &charger, &shared, 20_000.0);
+    assert!(y < life_shared.years_to_eol && life_shared.years_to_eol < life_max.years_to_eol);
+    let cal_years = (p.eol_loss_pct / cal_rate(0.9)).powf(1.0 / b[6]) / 12.0;
+    let want = cal_years.min(years);
+    assert!(
+        (life_max.years_to_eol - want).abs() < 1e-9 * want,
+        "{life_max:?} vs {want}"
+    );
+    assert!(life_max.years_to_eol > y);
+    // The rest SoC defaults to soc_max, and a fuller pack ages faster.
+    let full = Use {
+        rest_soc: None,
+        ..sum.clone()
+    };
+    let life_full = procedure::daily_life(&d.powertrain, &run, &charger, &full, 20_000.0);
+    assert!(p.soc_max > 0.9 && life_full.years_to_eol < y);
 }
 
 /// The base design's text with `extra` appended and `replace` applied.
@@ -388,6 +442,27 @@ fn bad_keys_in_the_new_sections_are_rejected_naming_file_and_key() {
             vec![("s_price = 2.77", "s_price = 0.0")],
             "",
             "ecms.s_price",
+        ),
+        (
+            vec![("calendar_aging = \"shared\"", "calendar_aging = true")],
+            "",
+            "use.calendar_aging",
+        ),
+        (
+            vec![(
+                "calendar_aging = \"shared\"",
+                "calendar_aging = \"shared\"\nrest_soc = 1.2",
+            )],
+            "",
+            "use.rest_soc",
+        ),
+        (
+            vec![(
+                "calendar_aging = \"shared\"",
+                "calendar_aging = \"off\"\nrest_soc = 0.5",
+            )],
+            "",
+            "use.rest_soc",
         ),
     ] {
         let e = design_text(&replace, extra).unwrap_err().to_string();

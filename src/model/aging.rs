@@ -50,6 +50,125 @@ pub fn severity(c_rate: f64, temp_k: f64, c_nom: f64, t_nom_k: f64) -> f64 {
     (rate_term(c_rate, temp_k) / rate_term(c_nom, t_nom_k)).powf(1.0 / Z)
 }
 
+/// Calendar aging of the A123 Nanophosphate LiFePO4/C cell (Swierczynski, Stroe, Stan,
+/// Teodorescu, Kaer, IEEE Trans. Ind. Appl. 51 (2015) 3453; its parameters as TUM's SimSES
+/// carries them, model "CLFP_Goebel"):
+/// Q_loss,cal [%] = (b1 SoC%^b2 + b3) (b4 T_C^b5 + b6) t^b7, SoC in percent, T in degrees C,
+/// t in months (MODEL.md "Battery life under daily use", (A.1)).
+pub const CAL_B: [f64; 7] = [0.019, 0.823, 0.5195, 3.258e-9, 5.087, 0.295, 0.8];
+/// The temperature range (degrees C) the calendar law is evaluated in: outside it the end value
+/// holds (the law's T^b5 is undefined below 0 degrees C; its tests ran up to 60).
+pub const CAL_TEMP_C: [f64; 2] = [0.0, 60.0];
+
+/// The calendar law's rate (b1 SoC%^b2 + b3) (b4 T_C^b5 + b6): loss in % per month^b7, at rest
+/// SoC `soc` (0..1) and cell temperature `temp_k`.
+pub fn calendar_rate(soc: f64, temp_k: f64) -> f64 {
+    let b = CAL_B;
+    let t_c = (temp_k - 273.15).clamp(CAL_TEMP_C[0], CAL_TEMP_C[1]);
+    let soc_pct = (soc * 100.0).clamp(0.0, 100.0);
+    (b[0] * soc_pct.powf(b[1]) + b[2]) * (b[3] * t_c.powf(b[4]) + b[5])
+}
+
+/// Calendar capacity loss (%) after `months` at rest at (soc, T) (A.1).
+pub fn calendar_loss_pct(soc: f64, temp_k: f64, months: f64) -> f64 {
+    calendar_rate(soc, temp_k) * months.max(0.0).powf(CAL_B[6])
+}
+
+/// How calendar and cycle aging combine into one capacity loss.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Combine {
+    /// One shared state, the capacity lost (A.4): both laws describe the loss of cyclable lithium
+    /// (to the growing SEI), so each adds loss at the rate its own law has at the loss already
+    /// reached, dQ/dt = g_cal(Q) + g_cyc(Q), the equivalent-time rule used for changing stress.
+    /// It lies between the two bounds below.
+    Shared,
+    /// The sum of the two losses (A.2), the usual superposition (Schmalstieg et al., J. Power
+    /// Sources 257 (2014) 325, add their calendar and cycle laws). Wang's cycle tests ran for
+    /// months, so the calendar loss inside their fit is small beside the cycle loss it fits.
+    /// Each law starts on its own steep early part, so the sum leans pessimistic.
+    Sum,
+    /// The larger of the two losses (A.3): an optimistic bound, as if one mechanism (lithium lost
+    /// to the growing SEI) drove both. TUM's SimSES pairs these two laws so ("CLFP_Goebel":
+    /// Goebel, Hesse et al., IEEE Trans. Power Syst., 2016, doi 10.1109/TPWRS.2016.2626392).
+    Max,
+}
+
+/// Years to the capacity loss `eol_pct` under calendar aging at rate `cal_rate`
+/// (`calendar_rate`) and cycle aging of `ah_eff_per_year` severity-weighted Ah a year at Wang's
+/// nominal rate term `rate_nom`:
+/// - (A.2) Sum: the y with cal_rate (12 y)^b7 + rate_nom (A_year y)^z = eol. Both terms rise
+///   with y, so the root lies below either life alone and bisection finds it.
+/// - (A.3) Max: the sooner of the two lives, calendar (eol / cal_rate)^(1/b7) / 12 and cycle
+///   Gamma_nom / A_year.
+/// - (A.4) Shared: y = integral from 0 to eol of dQ / (g_cal(Q) + g_cyc(Q)), where a law
+///   Q = K y^a has the rate g(Q) = a K^(1/a) Q^(1 - 1/a) at loss Q (K_cal = cal_rate 12^b7,
+///   a = b7; K_cyc = rate_nom A_year^z, a = z). With one term alone it gives that law's life.
+pub fn years_to_eol(
+    cal_rate: f64,
+    ah_eff_per_year: f64,
+    rate_nom: f64,
+    eol_pct: f64,
+    combine: Combine,
+) -> f64 {
+    let cycle_years = if ah_eff_per_year > 0.0 {
+        (eol_pct / rate_nom).powf(1.0 / Z) / ah_eff_per_year
+    } else {
+        f64::INFINITY
+    };
+    let calendar_years = if cal_rate > 0.0 {
+        (eol_pct / cal_rate).powf(1.0 / CAL_B[6]) / 12.0
+    } else {
+        f64::INFINITY
+    };
+    let mut hi = cycle_years.min(calendar_years);
+    if combine == Combine::Max || !hi.is_finite() {
+        return hi;
+    }
+    if combine == Combine::Shared {
+        return shared_state_years(
+            (cal_rate * 12f64.powf(CAL_B[6]), CAL_B[6]),
+            (rate_nom * ah_eff_per_year.powf(Z), Z),
+            eol_pct,
+        );
+    }
+    let loss =
+        |y: f64| cal_rate * (12.0 * y).powf(CAL_B[6]) + rate_nom * (ah_eff_per_year * y).powf(Z);
+    let mut lo = 0.0;
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if loss(mid) < eol_pct {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// (A.4): the years to `eol_pct` of dQ/dt = sum of a K^(1/a) Q^(1 - 1/a) over the laws (K, a),
+/// a law with K = 0 adding nothing. The integrand 1 / (dQ/dt) is 0 at Q = 0 and rises as a power
+/// of Q; with Q = eol x^4 it becomes a smooth power of x, integrated by the midpoint rule.
+fn shared_state_years(cal: (f64, f64), cyc: (f64, f64), eol_pct: f64) -> f64 {
+    let rate = |(k, a): (f64, f64), q: f64| {
+        if k > 0.0 {
+            a * k.powf(1.0 / a) * q.powf(1.0 - 1.0 / a)
+        } else {
+            0.0
+        }
+    };
+    const N: usize = 4096;
+    let mut years = 0.0;
+    for i in 0..N {
+        let x = (i as f64 + 0.5) / N as f64;
+        let q = eol_pct * x.powi(4);
+        years += 4.0 * eol_pct * x.powi(3) / (rate(cal, q) + rate(cyc, q));
+    }
+    years / N as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -90,5 +209,56 @@ mod tests {
         let s = severity(5.0, 308.15, 1.0, 298.15);
         let r = gamma_ah(1.0, 298.15, 20.0) / gamma_ah(5.0, 308.15, 20.0);
         assert!((s - r).abs() / r < 1e-12);
+    }
+
+    #[test]
+    fn calendar_law_by_hand() {
+        // (0.019 x 50^0.823 + 0.5195)(3.258e-9 x 25^5.087 + 0.295) 166^0.8 = 20.026 % (Python,
+        // double precision): the law's 166-month life to 80 % at 25 degrees C and SoC 0.5.
+        let l = calendar_loss_pct(0.5, 298.15, 166.0);
+        assert!((l - 20.026171490293383).abs() < 1e-9, "{l}");
+        // At SoC 0.95 and 25 degrees C: 115.758 months to 20 %.
+        let r = calendar_rate(0.95, 298.15);
+        let months = (20.0 / r).powf(1.0 / CAL_B[6]);
+        assert!((months - 115.75807713990164).abs() < 1e-6, "{months}");
+        // Fuller and warmer age faster; below 0 degrees C the 0-degree value holds.
+        assert!(calendar_rate(0.9, 298.15) > calendar_rate(0.3, 298.15));
+        assert!(calendar_rate(0.5, 318.15) > calendar_rate(0.5, 298.15));
+        assert_eq!(calendar_rate(0.5, 253.15), calendar_rate(0.5, 273.15));
+        assert_eq!(calendar_loss_pct(0.5, 298.15, 0.0), 0.0);
+    }
+
+    #[test]
+    fn combined_life_by_hand() {
+        let rate_nom = rate_term(1.0, 298.15);
+        let cal = calendar_rate(0.95, 298.15);
+        let gamma = gamma_ah(1.0, 298.15, 20.0);
+        let per_year = gamma / 25.0; // 25 years of cycle life alone
+        let cal_alone = (20.0 / cal).powf(1.0 / CAL_B[6]) / 12.0;
+        assert!((cal_alone - 115.75807713990164 / 12.0).abs() < 1e-6);
+        // Max: the sooner life, here the calendar's 9.65 years; with a 5-year cycle life, that.
+        let y = years_to_eol(cal, per_year, rate_nom, 20.0, Combine::Max);
+        assert!((y - cal_alone).abs() < 1e-12 * cal_alone, "{y}");
+        let y5 = years_to_eol(cal, gamma / 5.0, rate_nom, 20.0, Combine::Max);
+        assert!((y5 - 5.0).abs() < 1e-9, "{y5}");
+        // Sum: the losses add to the EOL loss at the root, below either life.
+        let y = years_to_eol(cal, per_year, rate_nom, 20.0, Combine::Sum);
+        assert!(y > 0.0 && y < cal_alone, "{y} vs {cal_alone}");
+        let loss = calendar_loss_pct(0.95, 298.15, 12.0 * y)
+            + capacity_loss_pct(1.0, 298.15, per_year * y);
+        assert!((loss - 20.0).abs() < 1e-9, "{loss}");
+        // Shared (A.4): between the two bounds; the integral computed independently (Python,
+        // midpoint rule on 20000 points of Q = 20 x^4) gives 6.745877 years.
+        let ys = years_to_eol(cal, per_year, rate_nom, 20.0, Combine::Shared);
+        assert!((ys - 6.745877130006078).abs() < 1e-5, "{ys}");
+        assert!(y < ys && ys < cal_alone);
+        // Either term alone gives back its own life, whichever the combination.
+        for c in [Combine::Max, Combine::Sum, Combine::Shared] {
+            let yc = years_to_eol(0.0, per_year, rate_nom, 20.0, c);
+            assert!((yc - 25.0).abs() < 1e-6 * 25.0, "{c:?}: {yc}");
+            let y = years_to_eol(cal, 0.0, rate_nom, 20.0, c);
+            assert!((y - cal_alone).abs() < 1e-6 * cal_alone, "{c:?}: {y}");
+            assert!(years_to_eol(0.0, 0.0, rate_nom, 20.0, c).is_infinite());
+        }
     }
 }
