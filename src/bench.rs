@@ -180,17 +180,31 @@ impl Case<'_> {
 
     /// The CPU path on the first `n` variants, `runs` times.
     pub fn cpu(&self, n: usize, adapter: &str) -> BenchRow {
+        self.cpu_with(n, adapter, "cpu", |vars| {
+            cpu::run_batch(self.pt, vars, self.cycle)
+        })
+    }
+
+    /// A CPU-side simulator `run` (the ECMS path, or the DP) on the first `n` variants, `runs`
+    /// times; the rows say `backend`.
+    pub fn cpu_with<T>(
+        &self,
+        n: usize,
+        adapter: &str,
+        backend: &str,
+        run: impl Fn(&[Params]) -> T,
+    ) -> BenchRow {
         let vars = &self.variants[..n];
         let walls = (0..self.runs)
             .map(|_| {
                 let t = Instant::now();
-                let ends = cpu::run_batch(self.pt, vars, self.cycle);
+                let ends = run(vars);
                 let s = t.elapsed().as_secs_f64();
                 std::hint::black_box(ends);
                 s
             })
             .collect();
-        self.row("cpu", adapter, n, walls, 0.0)
+        self.row(backend, adapter, n, walls, 0.0)
     }
 
     /// The GPU path on every variant, `runs` times (the device was opened by the caller, whose

@@ -82,6 +82,8 @@ pub struct Design {
     pub sweep: Option<Table>,
     /// The `[procedure]`, `[charger]` and `[use]` sections (`crate::procedure`).
     pub settings: crate::procedure::Settings,
+    /// The `[controller]` section (`crate::dp`): the energy manager and the DP's grid.
+    pub controller: crate::dp::ControllerSettings,
     /// `ecms.s_price`: the one declared price of battery energy (the equivalence factor) at which
     /// every variant's battery energy change is turned into fuel in reports (`fuel_corr_g`, the
     /// CS correction); the base design's `ecms.s` when not given.
@@ -110,7 +112,7 @@ impl Design {
                         return Err(err(format!("{key} must be a string")));
                     }
                 }
-                "variants" | "sweep" | "procedure" | "charger" | "use" => {}
+                "variants" | "sweep" | "procedure" | "charger" | "use" | "controller" => {}
                 k if SECTIONS.contains(&k) => {
                     let Some(section) = value.as_table() else {
                         return Err(err(format!("[{k}] must be a table")));
@@ -149,6 +151,7 @@ impl Design {
         }
         base.validate().map_err(err)?;
         let settings = crate::procedure::Settings::parse(&table, &base).map_err(err)?;
+        let controller = crate::dp::ControllerSettings::parse(&table).map_err(err)?;
         let s_price = match lookup(&table, "ecms.s_price") {
             None => base.s,
             Some(v) => {
@@ -223,6 +226,7 @@ impl Design {
                 Some(_) => return Err(err("[sweep] must be a table".into())),
             },
             settings,
+            controller,
             s_price,
         })
     }

@@ -7,6 +7,7 @@ pub mod bench;
 pub mod cpu;
 pub mod cycle;
 pub mod design;
+pub mod dp;
 pub mod ecms;
 pub mod error;
 pub mod gpu;

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 use hevsweep::cycle::{self, Cycle};
 use hevsweep::design::Design;
+use hevsweep::dp::{self, Controller, ControllerSettings};
 use hevsweep::gpu::{self, Gpu, GpuConfig, OnFailure, Want};
 use hevsweep::model::aging;
 use hevsweep::params::Params;
@@ -38,6 +39,21 @@ struct ProcArgs {
     /// The utility factor's normalisation distance d_n (km): 800 (EU 2017/1151), 2200 (Euro 6e-bis).
     #[arg(long = "dn-km")]
     dn_km: Option<f64>,
+    /// The energy manager: ecms (default, or the design's [controller] kind) or dp (dynamic
+    /// programming over the SoC, charge-sustaining, CPU path; docs/MODEL.md).
+    #[arg(long, value_enum)]
+    controller: Option<Controller>,
+    /// DP: SoC grid points over [soc_min, soc_max] (default: the design's controller.soc_points).
+    #[arg(long = "soc-points")]
+    soc_points: Option<usize>,
+    /// DP: the SoC grid's range "MIN,MAX" (default: the design's controller.soc_grid_min and
+    /// soc_grid_max, or the variant's SoC window).
+    #[arg(
+        long = "soc-grid",
+        value_delimiter = ',',
+        allow_negative_numbers = true
+    )]
+    soc_grid: Vec<f64>,
 }
 
 #[derive(Subcommand)]
@@ -425,6 +441,45 @@ fn load_design(path: &Path, pa: &ProcArgs) -> Result<Design> {
     if let Some(d) = pa.dn_km {
         design.settings.procedure.dn_km = d;
     }
+    if let Some(c) = pa.controller {
+        design.controller.kind = c;
+    }
+    if let Some(n) = pa.soc_points {
+        if !(3..=100_001).contains(&n) {
+            bail!("--soc-points must be from 3 to 100001, got {n}");
+        }
+        design.controller.dp.soc_points = n;
+    }
+    if !pa.soc_grid.is_empty() && pa.soc_grid.len() != 2 {
+        bail!(
+            "--soc-grid takes MIN,MAX, got {} value(s)",
+            pa.soc_grid.len()
+        );
+    }
+    if let [a, b] = pa.soc_grid[..] {
+        if !(0.0 <= a && a < b && b <= 1.0) {
+            bail!("--soc-grid must be MIN,MAX with 0 <= MIN < MAX <= 1, got {a},{b}");
+        }
+        design.controller.dp.soc_range = Some((a, b));
+    }
+    if dp(&design)
+        && design
+            .sweep
+            .as_ref()
+            .is_some_and(|t| t.contains_key("calibrate"))
+    {
+        bail!(
+            "{}: [sweep.calibrate] calibrates the ECMS's s; the DP controller has no s to calibrate",
+            path.display()
+        );
+    }
+    if dp(&design) && wltp(&design) {
+        bail!(
+            "{}: the DP controller is charge-sustaining only; the WLTP procedure's charge-depleting \
+             test needs the ECMS (--controller ecms)",
+            path.display()
+        );
+    }
     design
         .settings
         .check(&design.base)
@@ -436,14 +491,38 @@ fn wltp(design: &Design) -> bool {
     design.settings.procedure.kind == Kind::Wltp
 }
 
-/// The segment simulator of a chosen path (a study's `Simulate`).
+fn dp(design: &Design) -> bool {
+    design.controller.kind == Controller::Dp
+}
+
+/// The path of a design's runs: the DP runs on the CPU path only (there is no WGSL DP kernel), so
+/// `--backend auto` takes the CPU path there and `--backend gpu` is refused.
+fn backend_for(design: &Design, b: Backend, config: GpuConfig) -> Result<Engine> {
+    if dp(design) {
+        if b == Backend::Gpu {
+            bail!("--backend gpu: the DP controller runs on the CPU path only");
+        }
+        eprintln!("backend: {} (the DP controller)", cpu_line());
+        return Ok(Engine::Cpu);
+    }
+    choose_backend(b, config)
+}
+
+/// The segment simulator of a chosen path and controller (a study's `Simulate`).
 fn simulator<'a>(
     engine: &'a Engine,
     pt: &'a hevsweep::design::Powertrain,
+    ctl: &'a ControllerSettings,
 ) -> impl FnMut(&[Params], &Cycle) -> hevsweep::error::Result<Vec<cpu::RunEnd>> + 'a {
-    move |ps: &[Params], c: &Cycle| match engine {
-        Engine::Cpu => Ok(cpu::run_batch(pt, ps, c)),
-        Engine::Gpu(g, on_failure) => Ok(g.run(pt, ps, c, false, *on_failure)?.ends),
+    move |ps: &[Params], c: &Cycle| match (engine, ctl.kind) {
+        (Engine::Cpu, Controller::Dp) => Ok(dp::run_batch(pt, ps, c, &ctl.dp)),
+        (Engine::Cpu, Controller::Ecms) => Ok(cpu::run_batch(pt, ps, c)),
+        (Engine::Gpu(..), Controller::Dp) => Err(hevsweep::Error::Usage(
+            "the DP controller runs on the CPU path only".into(),
+        )),
+        (Engine::Gpu(g, on_failure), Controller::Ecms) => {
+            Ok(g.run(pt, ps, c, false, *on_failure)?.ends)
+        }
     }
 }
 
@@ -474,7 +553,7 @@ fn run(
         design.variants.truncate(n);
     }
     let cycles = cycles_for(&design, cycle_paths)?;
-    let engine = choose_backend(backend, config)?;
+    let engine = backend_for(&design, backend, config)?;
     report::ensure_dir(out)?;
     let t0 = std::time::Instant::now();
     if wltp(&design) {
@@ -484,7 +563,7 @@ fn run(
                 cycles.len()
             );
         }
-        let mut sim = simulator(&engine, &design.powertrain);
+        let mut sim = simulator(&engine, &design.powertrain, &design.controller);
         let rows = study::design_rows(&design, &cycles[0], &mut sim)?;
         let wall = t0.elapsed().as_secs_f64();
         let path = out.join("results.csv");
@@ -495,10 +574,20 @@ fn run(
     }
     let mut rows: Vec<Outcome> = Vec::new();
     for c in &cycles {
-        match &engine {
-            Engine::Cpu => rows.extend(hevsweep::simulate_cpu(&design, c)),
-            Engine::Gpu(g, on_failure) => {
+        match (&engine, design.controller.kind) {
+            (Engine::Cpu, Controller::Ecms) => rows.extend(hevsweep::simulate_cpu(&design, c)),
+            (Engine::Gpu(g, on_failure), Controller::Ecms) => {
                 rows.extend(hevsweep::simulate_gpu(g, &design, c, *on_failure)?)
+            }
+            (_, Controller::Dp) => {
+                let params: Vec<Params> = design.variants.iter().map(|v| v.params).collect();
+                let ends = dp::run_batch(&design.powertrain, &params, c, &design.controller.dp);
+                rows.extend(gpu::validate::outcomes(
+                    &design.powertrain,
+                    &design.variants,
+                    c,
+                    &ends,
+                ));
             }
         }
     }
@@ -522,7 +611,7 @@ fn sweep_cmd(
 ) -> Result<()> {
     let design = load_design(design_path, pa)?;
     let cycles = study::study_cycles(&design, cycle_paths, weights)?;
-    let engine = choose_backend(backend, config)?;
+    let engine = backend_for(&design, backend, config)?;
     match &engine {
         Engine::Cpu => {
             opts.backend = "cpu".into();
@@ -534,7 +623,7 @@ fn sweep_cmd(
         }
     }
     let pt = design.powertrain.clone();
-    let mut sim = simulator(&engine, &pt);
+    let mut sim = simulator(&engine, &pt, &design.controller);
     let r = study::run_study(&design, &cycles, &opts, &mut sim)?;
     print!("{}", r.text);
     Ok(())
@@ -576,6 +665,12 @@ fn validate_cmd(
         bail!("--repeat must be at least 1");
     }
     let design = load_design(design_path, pa)?;
+    if dp(&design) {
+        bail!(
+            "validate compares the CPU and GPU paths; the DP controller has no GPU path yet \
+             (--controller ecms)"
+        );
+    }
     let cycles: Vec<Cycle> = cycles_for(&design, cycle_paths)?
         .into_iter()
         .map(|c| if repeat > 1 { c.repeat(repeat) } else { c })
@@ -736,7 +831,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         ..gpu_config(a.chunk_steps)
     };
     let cpu_max = if a.no_cpu { 0 } else { a.cpu_max };
-    let use_gpu = !a.no_gpu;
+    let mut use_gpu = !a.no_gpu;
     if a.runs == 0 {
         bail!("--runs must be at least 1");
     }
@@ -756,6 +851,15 @@ fn bench(a: BenchArgs) -> Result<()> {
     let given: Vec<PathBuf> = a.cycle.iter().cloned().collect();
     let base_cycle = cycles_for(&design, &given)?.remove(0);
     let proc = wltp(&design).then_some(&design.settings.procedure);
+    if dp(&design) {
+        if cpu_max == 0 {
+            bail!("--no-cpu: the DP controller runs on the CPU path only");
+        }
+        if use_gpu {
+            eprintln!("bench: the DP controller runs on the CPU path only; no GPU rows");
+        }
+        use_gpu = false;
+    }
     let (gpu, setup_s) = if use_gpu {
         let t = std::time::Instant::now();
         match Gpu::open_any(config) {
@@ -808,8 +912,14 @@ fn bench(a: BenchArgs) -> Result<()> {
                 if cpu_max > 0 {
                     case_rows.push(match proc {
                         Some(pr) => {
-                            let mut sim = simulator(&Engine::Cpu, &pt);
+                            let mut sim = simulator(&Engine::Cpu, &pt, &design.controller);
                             case.procedure("cpu", &cpu_adapter, n.min(cpu_max), pr, &mut sim, 0.0)?
+                        }
+                        None if dp(&design) => {
+                            let opts = design.controller.dp;
+                            case.cpu_with(n.min(cpu_max), &cpu_adapter, "cpu-dp", |vs| {
+                                dp::run_batch(&pt, vs, &cycle, &opts)
+                            })
                         }
                         None => case.cpu(n.min(cpu_max), &cpu_adapter),
                     });
@@ -929,12 +1039,12 @@ fn trace(
         );
     }
     let mut v = checked_variant(&set, variant, design_path)?;
-    let engine = choose_backend(backend, GpuConfig::default())?;
+    let engine = backend_for(&design, backend, GpuConfig::default())?;
     let mut cycle = cycle;
     if wltp(&design) {
         // The CD test, whole: the procedure run for this variant gives the calibrated s and the
         // cycles driven; the trace drives them back to back from soc_max.
-        let mut sim = simulator(&engine, &design.powertrain);
+        let mut sim = simulator(&engine, &design.powertrain, &design.controller);
         let run =
             procedure::run(&[v.params], &cycle, &design.settings.procedure, &mut sim)?.remove(0);
         let n = run.cycles_driven().max(1) as usize;
@@ -947,6 +1057,9 @@ fn trace(
         cycle = cycle.repeat(n);
     }
     let (steps, end) = match engine {
+        Engine::Cpu if dp(&design) => {
+            dp::trace_variant(&design.powertrain, &v.params, &cycle, &design.controller.dp)
+        }
         Engine::Cpu => cpu::trace_variant(&design.powertrain, &v.params, &cycle),
         Engine::Gpu(g, on_failure) => {
             let run = g.run(&design.powertrain, &[v.params], &cycle, true, on_failure)?;
@@ -1147,7 +1260,7 @@ fn validate_wltp(
         let mut times = Vec::new();
         for engine in [&cpu_engine, &gpu_engine] {
             let t0 = std::time::Instant::now();
-            let mut sim = simulator(engine, pt);
+            let mut sim = simulator(engine, pt, &design.controller);
             let runs = procedure::run(&params, c, &design.settings.procedure, &mut sim)?;
             let d = c.distance_m();
             figures.push(

@@ -897,3 +897,80 @@ fn run_with_the_wltp_procedure_writes_its_columns() {
     assert!(uf_2200 < get("uf_cd") - 0.2, "{uf_2200}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--controller dp` on run and trace (CPU path): charge-sustaining rows whose fuel matches the
+/// library's DP, a trace of one row per step; the combinations it cannot serve are refused.
+#[test]
+fn controller_dp_on_run_and_trace() {
+    let dir = tempdir();
+    // The first 120 s of WLTC class 3b.
+    let text = std::fs::read_to_string(root().join("cycles/wltc_class3b.csv")).unwrap();
+    let cut: String = text.lines().take(122).map(|l| format!("{l}\n")).collect();
+    let cyc = dir.path().join("cut.csv");
+    write(&cyc, &cut);
+    let cyc_s = cyc.to_str().unwrap();
+    let out = dir.path().join("dp");
+    let args = [
+        "--controller",
+        "dp",
+        "--soc-points",
+        "201",
+        "--soc-grid",
+        "0.45,0.55",
+    ];
+    let mut run = vec!["run", "designs/renegade_4xe.toml", "--cycle", cyc_s];
+    run.extend(args);
+    run.extend(["--out", out.to_str().unwrap()]);
+    let o = hevsweep(&run);
+    assert_ok(&o);
+    let (h, rows) = read_csv(&out.join("results.csv"));
+    assert_eq!(rows.len(), 1);
+    let d = base_design();
+    let c = Cycle::load(&cyc).unwrap();
+    let opts = hevsweep::dp::DpOptions {
+        soc_points: 201,
+        soc_range: Some((0.45, 0.55)),
+    };
+    let end = hevsweep::dp::run_variant(
+        &d.powertrain,
+        &d.base,
+        &c.step_inputs(),
+        c.distance_m(),
+        &opts,
+    );
+    let fuel: f64 = rows[0][col(&h, "fuel_g")].parse().unwrap();
+    assert!(
+        (fuel - end.acc.fuel_g).abs() <= 1e-9 * fuel.max(1.0),
+        "{fuel} vs {}",
+        end.acc.fuel_g
+    );
+    let dsoc: f64 = rows[0][col(&h, "delta_soc")].parse().unwrap();
+    assert!(dsoc >= -5e-4, "charge-sustaining within the grid: {dsoc}");
+
+    let tr = dir.path().join("trace.csv");
+    let mut trace = vec!["trace", "designs/renegade_4xe.toml", "--cycle", cyc_s];
+    trace.extend(args);
+    trace.extend(["--out", tr.to_str().unwrap()]);
+    let o = hevsweep(&trace);
+    assert_ok(&o);
+    let (_, trows) = read_csv(&tr);
+    assert_eq!(trows.len(), c.steps());
+
+    for (extra, word) in [
+        (vec!["--backend", "gpu"], "CPU path only"),
+        (vec!["--procedure", "wltp"], "charge-sustaining only"),
+        (vec!["--soc-points", "2"], "--soc-points"),
+        (vec!["--soc-grid", "0.6,0.4"], "--soc-grid"),
+    ] {
+        let mut a = run.clone();
+        a.extend(extra);
+        assert_fails_with(&hevsweep(&a), &[word]);
+    }
+    let o = hevsweep(&[
+        "validate",
+        "designs/renegade_4xe.toml",
+        "--controller",
+        "dp",
+    ]);
+    assert_fails_with(&o, &["no GPU path"]);
+}

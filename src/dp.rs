@@ -1,0 +1,419 @@
+//! The optimal benchmark: deterministic dynamic programming over the SoC (MODEL.md "Dynamic
+//! programming"), the f64 CPU reference.
+//!
+//! The DP uses the ECMS's own model and candidates: at a grid state (SoC, engine on or off) it
+//! calls `ecms::evaluate` for every candidate of the step, exactly as `ecms::decide` does, and
+//! prices a candidate by the ECMS's terms without the equivalence factor: fuel (g), the start
+//! penalty, and alpha times the severity-weighted cell throughput (D.1). Its state moves to the
+//! candidate's own `soc_next` and engine state.
+//!
+//! Boundaries follow the level-set method (Elbert, Ebbesen and Guzzella, IEEE TCST 21 (2013)
+//! 924): beside the cost-to-go J it carries a level-set function psi, the least terminal-constraint
+//! violation reachable from a state (D.3). psi_N(x) = target - x, and a state is feasible when
+//! psi <= 0. A candidate may be chosen only if psi at its next state is <= 0; where none is, the
+//! state keeps the candidate of least psi, and its J stays finite (the cost along that path). No
+//! penalty enters J, and interpolating J next to an infeasible neighbour never marks a feasible
+//! state infeasible.
+//!
+//! The forward pass starts at the variant's real initial SoC and, at every step, re-optimises
+//! over the candidates with J and psi of the next step interpolated at each candidate's exact next
+//! SoC. The decision is then applied with `ecms::apply`, so every accumulator, and so every
+//! results.csv column, comes from the same step physics as an ECMS run.
+
+use rayon::prelude::*;
+
+use crate::cpu::RunEnd;
+use crate::cycle::{Cycle, StepInput};
+use crate::design::Powertrain;
+use crate::ecms::{self, Accum, Candidate, State, VariantConsts};
+use crate::params::Params;
+
+/// Which energy manager runs a variant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Controller {
+    /// The adaptive, aging-aware ECMS (the default).
+    Ecms,
+    /// Dynamic programming over the SoC: the optimal benchmark (CPU path).
+    Dp,
+}
+
+/// The DP's options (`[controller]` in a design).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DpOptions {
+    /// SoC grid points (both ends included).
+    pub soc_points: usize,
+    /// The grid's SoC range; None: the variant's window [soc_min, soc_max]. A narrower range
+    /// buys resolution for the same points, and constrains the DP to stay inside it (a
+    /// charge-sustaining optimum rarely strays far from its start). Either way the grid is
+    /// widened to hold the initial SoC and the target.
+    pub soc_range: Option<(f64, f64)>,
+}
+
+impl Default for DpOptions {
+    fn default() -> DpOptions {
+        DpOptions {
+            soc_points: 201,
+            soc_range: None,
+        }
+    }
+}
+
+/// The `[controller]` section: which energy manager, and the DP's grid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControllerSettings {
+    pub kind: Controller,
+    pub dp: DpOptions,
+}
+
+impl Default for ControllerSettings {
+    fn default() -> ControllerSettings {
+        ControllerSettings {
+            kind: Controller::Ecms,
+            dp: DpOptions::default(),
+        }
+    }
+}
+
+/// The keys of `[controller]`.
+pub const KEYS: &[&str] = &[
+    "controller.kind",
+    "controller.soc_points",
+    "controller.soc_grid_min",
+    "controller.soc_grid_max",
+];
+
+impl ControllerSettings {
+    /// Reads the optional `[controller]` section; an error names the key.
+    pub fn parse(table: &toml::Table) -> std::result::Result<ControllerSettings, String> {
+        let mut s = ControllerSettings::default();
+        let Some(v) = table.get("controller") else {
+            return Ok(s);
+        };
+        let Some(t) = v.as_table() else {
+            return Err("[controller] must be a table".into());
+        };
+        for (k, v) in t {
+            match k.as_str() {
+                "kind" => {
+                    s.kind = match v.as_str() {
+                        Some("ecms") => Controller::Ecms,
+                        Some("dp") => Controller::Dp,
+                        _ => {
+                            return Err(format!(
+                                "controller.kind must be \"ecms\" or \"dp\", got {v}"
+                            ))
+                        }
+                    }
+                }
+                "soc_points" => s.dp.soc_points = match v.as_integer() {
+                    Some(n) if (3..=100_001).contains(&n) => n as usize,
+                    _ => return Err(format!(
+                        "controller.soc_points must be a whole number from 3 to 100001, got {v}"
+                    )),
+                },
+                "soc_grid_min" | "soc_grid_max" => {}
+                _ => {
+                    return Err(format!(
+                        "unknown key controller.{k} (known: {})",
+                        KEYS.join(", ")
+                    ))
+                }
+            }
+        }
+        let bound = |k: &str| -> std::result::Result<Option<f64>, String> {
+            match t.get(k) {
+                None => Ok(None),
+                Some(v) => match v.as_float().or(v.as_integer().map(|i| i as f64)) {
+                    Some(x) if (0.0..=1.0).contains(&x) => Ok(Some(x)),
+                    _ => Err(format!("controller.{k} must be a SoC in [0, 1], got {v}")),
+                },
+            }
+        };
+        s.dp.soc_range = match (bound("soc_grid_min")?, bound("soc_grid_max")?) {
+            (None, None) => None,
+            (Some(a), Some(b)) if a < b => Some((a, b)),
+            (Some(a), Some(b)) => {
+                return Err(format!(
+                    "controller.soc_grid_min ({a}) must be below controller.soc_grid_max ({b})"
+                ))
+            }
+            _ => {
+                return Err(
+                    "controller.soc_grid_min and controller.soc_grid_max go together".into(),
+                )
+            }
+        };
+        Ok(s)
+    }
+}
+
+/// A state's psi below this is feasible (psi is a SoC difference; the margin absorbs the rounding
+/// of the interpolation).
+const PSI_FEASIBLE: f64 = 1e-12;
+
+/// The SoC grid: `n` points from `lo` to `hi`.
+#[derive(Clone, Copy, Debug)]
+struct Grid {
+    lo: f64,
+    step: f64,
+    n: usize,
+}
+
+impl Grid {
+    fn x(&self, i: usize) -> f64 {
+        if i + 1 == self.n {
+            self.lo + self.step * (self.n - 1) as f64
+        } else {
+            self.lo + self.step * i as f64
+        }
+    }
+
+    fn holds(&self, x: f64) -> bool {
+        let span = self.step * (self.n - 1) as f64;
+        let tol = 1e-12 * span.max(1.0);
+        x >= self.lo - tol && x <= self.lo + span + tol
+    }
+
+    /// Linear interpolation of `v` (one value per point) at x, held at the ends.
+    fn interp(&self, v: &[f64], x: f64) -> f64 {
+        let f = ((x - self.lo) / self.step).clamp(0.0, (self.n - 1) as f64);
+        let i = (f.floor() as usize).min(self.n - 2);
+        let t = f - i as f64;
+        if t == 0.0 {
+            v[i]
+        } else {
+            v[i] + t * (v[i + 1] - v[i])
+        }
+    }
+}
+
+/// The stage cost of a candidate (D.1): fuel over the step, the start penalty, and the aging
+/// price alpha sigma |I_cell| dt / 3600, the ECMS's H times dt without the electricity term.
+fn stage_cost(c: &Candidate, p: &Params, st: &State, dt: f64) -> f64 {
+    let start = c.gear > 0 && !st.engine_on;
+    let aging = if p.alpha_g_per_ah > 0.0 {
+        p.alpha_g_per_ah * c.sigma * (c.i_a.abs() / p.n_parallel) * dt / 3600.0
+    } else {
+        0.0
+    };
+    c.mdot_gps * dt + aging + if start { p.start_penalty_g } else { 0.0 }
+}
+
+/// The cost-to-go and level-set tables of one step's successor: per engine layer, one value per
+/// grid point.
+struct NextTables<'a> {
+    grid: Grid,
+    layers: usize,
+    j: &'a [f64],
+    psi: &'a [f64],
+}
+
+impl NextTables<'_> {
+    fn at(&self, x: f64, engine_on: bool) -> (f64, f64) {
+        let l = if self.layers == 2 && engine_on { 1 } else { 0 };
+        let n = self.grid.n;
+        (
+            self.grid.interp(&self.j[l * n..(l + 1) * n], x),
+            self.grid.interp(&self.psi[l * n..(l + 1) * n], x),
+        )
+    }
+}
+
+/// The choice at one state (D.2, D.3): among the candidates whose next state has psi <= 0, the one
+/// of least stage cost + J; when there is none, the one of least psi (ties to the lower cost +
+/// J, then to the lower index). None when no candidate is feasible for the step physics.
+/// Returns (index, cost-to-go, psi).
+#[allow(clippy::too_many_arguments)]
+fn choose(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+    next: &NextTables,
+) -> Option<(u32, f64, f64)> {
+    let sc = ecms::step_consts(pt, p, vc, inp, st);
+    let mut best_ok: Option<(u32, f64)> = None;
+    let mut best_psi: Option<(u32, f64, f64)> = None;
+    for index in 0..sc.n_candidates {
+        let c = ecms::evaluate(pt, p, vc, &sc, inp, st, index, false, f64::INFINITY);
+        // Outside the grid the DP knows no cost-to-go: such a candidate is not a choice.
+        if !c.feasible || !next.grid.holds(c.soc_next) {
+            continue;
+        }
+        let (j1, psi1) = next.at(c.soc_next, c.gear > 0);
+        let total = stage_cost(&c, p, st, inp.dt_s) + j1;
+        if psi1 <= PSI_FEASIBLE && best_ok.is_none_or(|(_, j)| total < j) {
+            best_ok = Some((index, total));
+        }
+        if best_psi.is_none_or(|(_, j, s)| psi1 < s || (psi1 == s && total < j)) {
+            best_psi = Some((index, total, psi1));
+        }
+    }
+    let (bi, bj, bpsi) = best_psi?;
+    Some(match best_ok {
+        Some((i, j)) => (i, j, bpsi),
+        None => (bi, bj, bpsi),
+    })
+}
+
+/// The step decision where no candidate is feasible: the ECMS's fallback (the saturated candidate
+/// delivering the most wheel torque), the step unmet, and its next state's J and psi.
+fn fallback(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+    next: &NextTables,
+) -> (Candidate, f64, f64) {
+    let (c, _) = ecms::decide(pt, p, vc, inp, st);
+    let (j1, psi1) = next.at(c.soc_next, c.gear > 0);
+    (c, stage_cost(&c, p, st, inp.dt_s) + j1, psi1)
+}
+
+/// One variant under DP over a cycle's steps (the terminal condition SoC_end >= `target`): the
+/// backward pass over the SoC grid, then the forward pass from the variant's initial SoC. Returns
+/// the end of the run and every step's decision (the candidate index, with `layout::UNMET_BIT` on
+/// unmet steps, as the GPU path records them, so `cpu::replay_variant` traces them).
+pub fn solve_variant(
+    pt: &Powertrain,
+    p: &Params,
+    steps: &[StepInput],
+    distance_m: f64,
+    opts: &DpOptions,
+    target: f64,
+) -> (RunEnd, Vec<u32>) {
+    let vc = VariantConsts::new(p, distance_m);
+    // The grid spans the SoC window (or the given range), widened to hold the initial SoC and
+    // the target.
+    let (lo, hi) = opts.soc_range.unwrap_or((p.soc_min, p.soc_max));
+    let lo = lo.min(p.soc_initial).min(target);
+    let hi = hi.max(p.soc_initial).max(target);
+    let n = opts.soc_points.max(3);
+    let grid = Grid {
+        lo,
+        step: (hi - lo) / (n - 1) as f64,
+        n,
+    };
+    // The engine state matters only through the start penalty.
+    let layers = if p.start_penalty_g > 0.0 { 2 } else { 1 };
+    let width = layers * n;
+    let k_steps = steps.len();
+    let mut j = vec![0.0; (k_steps + 1) * width];
+    let mut psi = vec![0.0; (k_steps + 1) * width];
+    // (D.3) at the end: psi_N(x) = target - x, J_N = 0.
+    for l in 0..layers {
+        for i in 0..n {
+            psi[k_steps * width + l * n + i] = target - grid.x(i);
+        }
+    }
+    // The distance at the start of each step (the ECMS's SoC reference reads it; the DP's cost
+    // does not, but step_consts takes the state whole).
+    let mut dist = Vec::with_capacity(k_steps);
+    let mut d = 0.0;
+    for inp in steps {
+        dist.push(d);
+        d += inp.v_mps * inp.dt_s;
+    }
+    for k in (0..k_steps).rev() {
+        let (head, tail) = j.split_at_mut((k + 1) * width);
+        let (phead, ptail) = psi.split_at_mut((k + 1) * width);
+        let next = NextTables {
+            grid,
+            layers,
+            j: &tail[..width],
+            psi: &ptail[..width],
+        };
+        let inp = &steps[k];
+        let cells: Vec<(f64, f64)> = (0..width)
+            .into_par_iter()
+            .map(|node| {
+                let st = State {
+                    soc: grid.x(node % n),
+                    engine_on: node / n == 1,
+                    distance_m: dist[k],
+                };
+                match choose(pt, p, &vc, inp, &st, &next) {
+                    Some((_, jv, pv)) => (jv, pv),
+                    None => {
+                        let (_, jv, pv) = fallback(pt, p, &vc, inp, &st, &next);
+                        (jv, pv)
+                    }
+                }
+            })
+            .collect();
+        for (node, (jv, pv)) in cells.into_iter().enumerate() {
+            head[k * width + node] = jv;
+            phead[k * width + node] = pv;
+        }
+    }
+
+    // The forward pass.
+    let mut st = State::initial(p);
+    let mut acc = Accum::default();
+    let mut decisions = Vec::with_capacity(k_steps);
+    for (k, inp) in steps.iter().enumerate() {
+        let next = NextTables {
+            grid,
+            layers,
+            j: &j[(k + 1) * width..(k + 2) * width],
+            psi: &psi[(k + 1) * width..(k + 2) * width],
+        };
+        let (c, unmet) = match choose(pt, p, &vc, inp, &st, &next) {
+            Some((index, _, _)) => {
+                let sc = ecms::step_consts(pt, p, &vc, inp, &st);
+                let mut c = ecms::evaluate(pt, p, &vc, &sc, inp, &st, index, false, f64::INFINITY);
+                c.sigma = ecms::severity(p, &vc, c.c_rate);
+                ecms::energy_terms(&mut c, p, &sc, inp.dt_s);
+                (c, false)
+            }
+            None => (fallback(pt, p, &vc, inp, &st, &next).0, true),
+        };
+        decisions.push(c.index | if unmet { crate::layout::UNMET_BIT } else { 0 });
+        ecms::apply(&c, unmet, p, inp, &mut st, &mut acc);
+    }
+    (RunEnd { acc, state: st }, decisions)
+}
+
+/// [`solve_variant`] charge-sustaining (SoC_end >= SoC_initial), the end of the run only.
+pub fn run_variant(
+    pt: &Powertrain,
+    p: &Params,
+    steps: &[StepInput],
+    distance_m: f64,
+    opts: &DpOptions,
+) -> RunEnd {
+    solve_variant(pt, p, steps, distance_m, opts, p.soc_initial).0
+}
+
+/// One variant's DP trace over a cycle (charge-sustaining): the forward pass's decisions replayed
+/// by `cpu::replay_variant`, so its rows are the ECMS trace's.
+pub fn trace_variant(
+    pt: &Powertrain,
+    p: &Params,
+    cycle: &Cycle,
+    opts: &DpOptions,
+) -> (Vec<crate::cpu::TraceStep>, RunEnd) {
+    let steps = cycle.step_inputs();
+    let (_, decisions) = solve_variant(pt, p, &steps, cycle.distance_m(), opts, p.soc_initial);
+    crate::cpu::replay_variant(pt, p, cycle, &decisions)
+        .expect("the DP's decisions are candidates of this path's own steps")
+}
+
+/// Every variant over one cycle under DP, charge-sustaining (SoC_end >= SoC_initial); results in
+/// variant order. Each variant's backward pass runs its grid points in parallel.
+pub fn run_batch(
+    pt: &Powertrain,
+    variants: &[Params],
+    cycle: &Cycle,
+    opts: &DpOptions,
+) -> Vec<RunEnd> {
+    let steps = cycle.step_inputs();
+    let d = cycle.distance_m();
+    variants
+        .iter()
+        .map(|p| run_variant(pt, p, &steps, d, opts))
+        .collect()
+}

@@ -1,0 +1,301 @@
+//! The DP controller (src/dp.rs): against brute force over every control sequence of a tiny
+//! problem, against the ECMS at the same final SoC, the level-set boundary, and its design keys.
+
+mod common;
+
+use common::*;
+use hevsweep::cpu;
+use hevsweep::cycle::{Cycle, StepInput};
+use hevsweep::design::Powertrain;
+use hevsweep::dp::{self, Controller, DpOptions};
+use hevsweep::ecms::{self, State, VariantConsts};
+use hevsweep::params::Params;
+
+/// The first `n` samples of a cycle.
+fn head(c: &Cycle, n: usize) -> Cycle {
+    Cycle {
+        name: format!("{}_head{n}", c.name),
+        time_s: c.time_s[..n].to_vec(),
+        speed_mps: c.speed_mps[..n].to_vec(),
+        grade: c.grade[..n].to_vec(),
+        phase: c.phase.get(..n).map(<[u32]>::to_vec).unwrap_or_default(),
+    }
+}
+
+/// A cycle from speeds (km/h) at 1 s.
+fn trace_kmh(v: &[f64]) -> Cycle {
+    let mut text = String::from("time_s,speed_kmh\n");
+    for (i, x) in v.iter().enumerate() {
+        text.push_str(&format!("{i},{x}\n"));
+    }
+    Cycle::parse("tiny", &text).unwrap()
+}
+
+/// The least cost over every control sequence (each step: every candidate feasible from the
+/// exact state), with SoC_end >= target; the cost is the DP's stage cost (fuel, start penalty,
+/// aging price). Returns (cost, final SoC) of the best, or None when no sequence reaches target.
+fn brute_force(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    steps: &[StepInput],
+    st: State,
+    target: f64,
+) -> Option<(f64, f64)> {
+    let Some((inp, rest)) = steps.split_first() else {
+        return (st.soc >= target).then_some((0.0, st.soc));
+    };
+    let sc = ecms::step_consts(pt, p, vc, inp, &st);
+    let mut best: Option<(f64, f64)> = None;
+    for index in 0..sc.n_candidates {
+        let c = ecms::evaluate(pt, p, vc, &sc, inp, &st, index, false, f64::INFINITY);
+        if !c.feasible {
+            continue;
+        }
+        let start = c.gear > 0 && !st.engine_on;
+        let cost = c.mdot_gps * inp.dt_s
+            + if start { p.start_penalty_g } else { 0.0 }
+            + p.alpha_g_per_ah * c.sigma * (c.i_a.abs() / p.n_parallel) * inp.dt_s / 3600.0;
+        let next = State {
+            soc: c.soc_next,
+            engine_on: c.gear > 0,
+            distance_m: st.distance_m + inp.v_mps * inp.dt_s,
+        };
+        if let Some((rest_cost, soc)) = brute_force(pt, p, vc, rest, next, target) {
+            if best.is_none_or(|(b, _)| cost + rest_cost < b) {
+                best = Some((cost + rest_cost, soc));
+            }
+        }
+    }
+    best
+}
+
+/// The base powertrain with 3 splits (u = -1, 0, 1): 19 traction candidates, 3 braking.
+fn tiny_powertrain() -> Powertrain {
+    let mut pt = base_design().powertrain;
+    pt.n_split = 3;
+    pt
+}
+
+/// Five steps at 40 to 50 km/h: two accelerating, a cruise, two braking. Every gear is a choice
+/// and u = -1 charges, so about 19^3 x 3^2 = 62,000 sequences differ in fuel and SoC.
+fn tiny_cycle() -> Cycle {
+    trace_kmh(&[40.0, 45.0, 50.0, 50.0, 45.0, 40.0])
+}
+
+#[test]
+fn dp_equals_brute_force_on_a_tiny_problem() {
+    let pt = tiny_powertrain();
+    let d = base_design();
+    // A start penalty and an aging price, so that the engine layer and the aging term of the
+    // cost both matter.
+    let cycle = tiny_cycle();
+    let steps = cycle.step_inputs();
+    let p = params_with(
+        &d.base,
+        &[
+            ("engine.start_penalty_g", 0.4),
+            ("ecms.alpha_g_per_ah", 50.0),
+        ],
+    );
+    let vc = VariantConsts::new(&p, cycle.distance_m());
+    for target in [p.soc_initial - 1e-3, p.soc_initial, p.soc_initial + 2e-4] {
+        let brute = brute_force(&pt, &p, &vc, &steps, State::initial(&p), target)
+            .expect("a sequence reaches the target");
+        // A fine grid over a narrow range around the start: the interpolation error is then far
+        // below the gap between sequences.
+        let opts = DpOptions {
+            soc_points: 4001,
+            soc_range: Some((p.soc_initial - 0.004, p.soc_initial + 0.004)),
+        };
+        let (end, decisions) =
+            dp::solve_variant(&pt, &p, &steps, cycle.distance_m(), &opts, target);
+        assert_eq!(decisions.len(), steps.len());
+        assert_eq!(end.acc.unmet_steps, 0);
+        // The DP's own sequence is one of the brute force's: its cost is at least the least.
+        let dp_cost = end.acc.fuel_g + p.alpha_g_per_ah * end.acc.ah_eff_cell;
+        assert!(
+            (dp_cost - brute.0).abs() <= 1e-6 * brute.0.max(1.0),
+            "target {target}: DP {dp_cost} g, brute force {} g",
+            brute.0
+        );
+        assert!(
+            end.state.soc >= target - 2e-6,
+            "{} < {target}",
+            end.state.soc
+        );
+    }
+}
+
+#[test]
+fn dp_never_burns_more_than_the_ecms_at_the_same_final_soc() {
+    let d = base_design();
+    let pt = &d.powertrain;
+    // The low phase of WLTC class 3b cut to its first 300 s, for three packs and two aging
+    // weights.
+    let cycle = head(&wltc3b(), 301);
+    let steps = cycle.step_inputs();
+    for sets in [
+        vec![],
+        vec![("battery.n_parallel", 6.0)],
+        vec![("battery.n_parallel", 18.0), ("ecms.alpha_g_per_ah", 100.0)],
+    ] {
+        let p = params_with(&d.base, &sets);
+        let ecms_end = cpu::run_batch(pt, &[p], &cycle).remove(0);
+        // 2.5e-5 SoC between points, below the 1e-4 to 1e-3 a step moves: coarser grids are off
+        // by up to 1 % on so short a cycle (docs/VALIDATION.md).
+        let opts = DpOptions {
+            soc_points: 1601,
+            soc_range: Some((p.soc_initial - 0.02, p.soc_initial + 0.02)),
+        };
+        let (dp_end, _) = dp::solve_variant(
+            pt,
+            &p,
+            &steps,
+            cycle.distance_m(),
+            &opts,
+            ecms_end.state.soc,
+        );
+        let cost = |e: &cpu::RunEnd| e.acc.fuel_g + p.alpha_g_per_ah * e.acc.ah_eff_cell;
+        let (c_dp, c_ecms) = (cost(&dp_end), cost(&ecms_end));
+        // Within the grid's spacing of the ECMS's final SoC.
+        assert!(
+            dp_end.state.soc >= ecms_end.state.soc - 2.5e-5,
+            "{sets:?}: DP ends at {}, ECMS at {}",
+            dp_end.state.soc,
+            ecms_end.state.soc
+        );
+        assert!(
+            c_dp <= c_ecms * (1.0 + 1e-3),
+            "{sets:?}: DP {c_dp} g against ECMS {c_ecms} g"
+        );
+    }
+}
+
+#[test]
+fn the_level_set_keeps_a_barely_reachable_target_feasible() {
+    // A target just below the most charge the cycle can put in: a penalty-free level set must
+    // still find the charging path, and a target above it returns the path of most charge.
+    let pt = tiny_powertrain();
+    let d = base_design();
+    let cycle = tiny_cycle();
+    let steps = cycle.step_inputs();
+    let p = d.base;
+    let vc = VariantConsts::new(&p, cycle.distance_m());
+    // The most charge: brute force on -SoC_end (target far below, cost = -soc via a search).
+    fn max_soc(
+        pt: &Powertrain,
+        p: &Params,
+        vc: &VariantConsts,
+        steps: &[StepInput],
+        st: State,
+    ) -> f64 {
+        let Some((inp, rest)) = steps.split_first() else {
+            return st.soc;
+        };
+        let sc = ecms::step_consts(pt, p, vc, inp, &st);
+        (0..sc.n_candidates)
+            .filter_map(|i| {
+                let c = ecms::evaluate(pt, p, vc, &sc, inp, &st, i, false, f64::INFINITY);
+                c.feasible.then(|| {
+                    let next = State {
+                        soc: c.soc_next,
+                        engine_on: c.gear > 0,
+                        distance_m: st.distance_m + inp.v_mps * inp.dt_s,
+                    };
+                    max_soc(pt, p, vc, rest, next)
+                })
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+    let top = max_soc(&pt, &p, &vc, &steps, State::initial(&p));
+    assert!(top > p.soc_initial + 1e-4, "the cycle can charge: {top}");
+    let opts = DpOptions {
+        soc_points: 4001,
+        soc_range: Some((p.soc_initial - 0.004, p.soc_initial + 0.004)),
+    };
+    let spacing = 0.008 / 4000.0;
+    let near = top - 3.0 * spacing;
+    let (end, _) = dp::solve_variant(&pt, &p, &steps, cycle.distance_m(), &opts, near);
+    assert!(
+        end.state.soc >= near - spacing,
+        "{} < {near}",
+        end.state.soc
+    );
+    let brute = brute_force(&pt, &p, &vc, &steps, State::initial(&p), near).unwrap();
+    assert!(
+        end.acc.fuel_g <= brute.0 * (1.0 + 1e-3) + 1e-9,
+        "{} vs {}",
+        end.acc.fuel_g,
+        brute.0
+    );
+    // Unreachable: the least violation, i.e. the most charge.
+    let (end, _) = dp::solve_variant(&pt, &p, &steps, cycle.distance_m(), &opts, top + 0.01);
+    assert!(
+        (end.state.soc - top).abs() <= spacing,
+        "{} vs the most charge {top}",
+        end.state.soc
+    );
+}
+
+#[test]
+fn the_dp_grid_is_consistent_across_ranges() {
+    // The same nodes through two ranges (0.001 apart from 0.15 over the whole window, and from
+    // 0.45 over [0.45, 0.55]) give the same result when the optimum stays inside the narrow one.
+    let d = base_design();
+    let cycle = head(&wltc3b(), 201);
+    let p = d.base;
+    let steps = cycle.step_inputs();
+    let whole = DpOptions {
+        soc_points: 801,
+        soc_range: None,
+    };
+    let narrow = DpOptions {
+        soc_points: 101,
+        soc_range: Some((0.45, 0.55)),
+    };
+    assert_eq!((p.soc_min, p.soc_max), (0.15, 0.95));
+    let a = dp::run_variant(&d.powertrain, &p, &steps, cycle.distance_m(), &whole);
+    let b = dp::run_variant(&d.powertrain, &p, &steps, cycle.distance_m(), &narrow);
+    assert!(
+        (a.acc.fuel_g - b.acc.fuel_g).abs() <= 1e-9 * a.acc.fuel_g.max(1.0),
+        "{} vs {}",
+        a.acc.fuel_g,
+        b.acc.fuel_g
+    );
+    assert!(a.state.soc >= p.soc_initial - 1e-3);
+}
+
+#[test]
+fn controller_keys_are_read_and_bad_ones_refused() {
+    let text = std::fs::read_to_string(base_design_path()).unwrap();
+    let path = root().join("designs/dp_test.toml");
+    let ok = format!("{text}\n[controller]\nkind = \"dp\"\nsoc_points = 51\nsoc_grid_min = 0.3\nsoc_grid_max = 0.7\n");
+    let d = hevsweep::design::Design::parse(&path, &ok).unwrap();
+    assert_eq!(d.controller.kind, Controller::Dp);
+    assert_eq!(d.controller.dp.soc_points, 51);
+    assert_eq!(d.controller.dp.soc_range, Some((0.3, 0.7)));
+    assert_eq!(base_design().controller.kind, Controller::Ecms);
+    for (extra, word) in [
+        ("kind = \"pmp\"", "controller.kind"),
+        ("soc_points = 2", "controller.soc_points"),
+        ("soc_points = 1.5", "controller.soc_points"),
+        ("soc_grid_min = 0.3", "soc_grid_max go together"),
+        (
+            "soc_grid_min = 0.7\nsoc_grid_max = 0.3",
+            "controller.soc_grid_min",
+        ),
+        (
+            "soc_grid_min = -0.1\nsoc_grid_max = 0.3",
+            "controller.soc_grid_min",
+        ),
+        ("grid = 3", "controller.grid"),
+    ] {
+        let bad = format!("{text}\n[controller]\n{extra}\n");
+        let e = hevsweep::design::Design::parse(&path, &bad)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("dp_test.toml"), "no file in: {e}");
+        assert!(e.contains(word), "no {word} in: {e}");
+    }
+}
