@@ -36,6 +36,20 @@ pub enum Controller {
     Ecms,
     /// Dynamic programming over the SoC: the optimal benchmark (CPU path).
     Dp,
+    /// A study's ECMS rows with the DP of the same variants beside them (`fuel_dp_g`,
+    /// `dp_gap_pct`).
+    Both,
+}
+
+/// The DP beside an ECMS row (`--controller both`): written after the row's other columns.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct DpGap {
+    /// The DP's fuel over the cycle (g), charge-sustaining from the row's initial SoC.
+    pub fuel_dp_g: f64,
+    pub soc_final_dp: f64,
+    /// The ECMS's fuel corrected to the DP's final SoC at `ecms.s_price`, minus the DP's fuel,
+    /// over the DP's fuel (%).
+    pub dp_gap_pct: f64,
 }
 
 /// The DP's options (`[controller]` in a design).
@@ -99,19 +113,24 @@ impl ControllerSettings {
                     s.kind = match v.as_str() {
                         Some("ecms") => Controller::Ecms,
                         Some("dp") => Controller::Dp,
+                        Some("both") => Controller::Both,
                         _ => {
                             return Err(format!(
-                                "controller.kind must be \"ecms\" or \"dp\", got {v}"
+                                "controller.kind must be \"ecms\", \"dp\" or \"both\", got {v}"
                             ))
                         }
                     }
                 }
-                "soc_points" => s.dp.soc_points = match v.as_integer() {
-                    Some(n) if (3..=100_001).contains(&n) => n as usize,
-                    _ => return Err(format!(
+                "soc_points" => {
+                    s.dp.soc_points = match v.as_integer() {
+                        Some(n) if (3..=100_001).contains(&n) => n as usize,
+                        _ => {
+                            return Err(format!(
                         "controller.soc_points must be a whole number from 3 to 100001, got {v}"
-                    )),
-                },
+                    ))
+                        }
+                    }
+                }
                 "soc_grid_min" | "soc_grid_max" => {}
                 _ => {
                     return Err(format!(

@@ -39,8 +39,9 @@ struct ProcArgs {
     /// The utility factor's normalisation distance d_n (km): 800 (EU 2017/1151), 2200 (Euro 6e-bis).
     #[arg(long = "dn-km")]
     dn_km: Option<f64>,
-    /// The energy manager: ecms (default, or the design's [controller] kind) or dp (dynamic
-    /// programming over the SoC, charge-sustaining, CPU path; docs/MODEL.md).
+    /// The energy manager: ecms (default, or the design's [controller] kind), dp (dynamic
+    /// programming over the SoC, charge-sustaining, CPU path; docs/MODEL.md), or both (sweep: the
+    /// ECMS rows with the DP's fuel_dp_g and dp_gap_pct beside them).
     #[arg(long, value_enum)]
     controller: Option<Controller>,
     /// DP: SoC grid points over [soc_min, soc_max] (default: the design's controller.soc_points).
@@ -495,6 +496,17 @@ fn dp(design: &Design) -> bool {
     design.controller.kind == Controller::Dp
 }
 
+/// `--controller both` is a study's comparison (its rows gain the DP's columns).
+fn not_both(design: &Design, cmd: &str) -> Result<()> {
+    if design.controller.kind == Controller::Both {
+        bail!(
+            "{cmd}: --controller both compares the two in a study's results.csv (hevsweep sweep); \
+             use --controller ecms or dp here"
+        );
+    }
+    Ok(())
+}
+
 /// The path of a design's runs: the DP runs on the CPU path only (there is no WGSL DP kernel), so
 /// `--backend auto` takes the CPU path there and `--backend gpu` is refused.
 fn backend_for(design: &Design, b: Backend, config: GpuConfig) -> Result<Engine> {
@@ -516,11 +528,12 @@ fn simulator<'a>(
 ) -> impl FnMut(&[Params], &Cycle) -> hevsweep::error::Result<Vec<cpu::RunEnd>> + 'a {
     move |ps: &[Params], c: &Cycle| match (engine, ctl.kind) {
         (Engine::Cpu, Controller::Dp) => Ok(dp::run_batch(pt, ps, c, &ctl.dp)),
-        (Engine::Cpu, Controller::Ecms) => Ok(cpu::run_batch(pt, ps, c)),
+        // Both: the ECMS here; the study runs the DP beside it.
+        (Engine::Cpu, Controller::Ecms | Controller::Both) => Ok(cpu::run_batch(pt, ps, c)),
         (Engine::Gpu(..), Controller::Dp) => Err(hevsweep::Error::Usage(
             "the DP controller runs on the CPU path only".into(),
         )),
-        (Engine::Gpu(g, on_failure), Controller::Ecms) => {
+        (Engine::Gpu(g, on_failure), Controller::Ecms | Controller::Both) => {
             Ok(g.run(pt, ps, c, false, *on_failure)?.ends)
         }
     }
@@ -552,6 +565,7 @@ fn run(
     if let Some(n) = limit {
         design.variants.truncate(n);
     }
+    not_both(&design, "run")?;
     let cycles = cycles_for(&design, cycle_paths)?;
     let engine = backend_for(&design, backend, config)?;
     report::ensure_dir(out)?;
@@ -575,8 +589,10 @@ fn run(
     let mut rows: Vec<Outcome> = Vec::new();
     for c in &cycles {
         match (&engine, design.controller.kind) {
-            (Engine::Cpu, Controller::Ecms) => rows.extend(hevsweep::simulate_cpu(&design, c)),
-            (Engine::Gpu(g, on_failure), Controller::Ecms) => {
+            (Engine::Cpu, Controller::Ecms | Controller::Both) => {
+                rows.extend(hevsweep::simulate_cpu(&design, c))
+            }
+            (Engine::Gpu(g, on_failure), Controller::Ecms | Controller::Both) => {
                 rows.extend(hevsweep::simulate_gpu(g, &design, c, *on_failure)?)
             }
             (_, Controller::Dp) => {
@@ -851,6 +867,7 @@ fn bench(a: BenchArgs) -> Result<()> {
     let given: Vec<PathBuf> = a.cycle.iter().cloned().collect();
     let base_cycle = cycles_for(&design, &given)?.remove(0);
     let proc = wltp(&design).then_some(&design.settings.procedure);
+    not_both(&design, "bench")?;
     if dp(&design) {
         if cpu_max == 0 {
             bail!("--no-cpu: the DP controller runs on the CPU path only");
@@ -1039,6 +1056,7 @@ fn trace(
         );
     }
     let mut v = checked_variant(&set, variant, design_path)?;
+    not_both(&design, "trace")?;
     let engine = backend_for(&design, backend, GpuConfig::default())?;
     let mut cycle = cycle;
     if wltp(&design) {

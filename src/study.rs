@@ -343,6 +343,38 @@ pub fn fuel_corrected_for(pt: &Powertrain, p: &Params, o: &Outcome, s_price: f64
     )
 }
 
+/// The DP beside an ECMS run of the same variant (D.5): the ECMS's fuel corrected from its own
+/// final SoC to the DP's, at the declared price, against the DP's fuel.
+pub fn dp_gap(
+    pt: &Powertrain,
+    p: &Params,
+    ecms: &RunEnd,
+    dp: &RunEnd,
+    s_price: f64,
+) -> crate::dp::DpGap {
+    let (a, b) = (ecms.state.soc, dp.state.soc);
+    let ocv = curve_mean(&pt.cell.ocv_v, a.min(b), a.max(b));
+    let ecms_at_dp = fuel_corrected_g(
+        ecms.acc.fuel_g,
+        a - b,
+        p.pack_capacity_ah(),
+        p.n_series,
+        ocv,
+        s_price,
+        p.fuel_lhv_j_per_g,
+    );
+    let f = dp.acc.fuel_g;
+    crate::dp::DpGap {
+        fuel_dp_g: f,
+        soc_final_dp: b,
+        dp_gap_pct: if f > 0.0 {
+            100.0 * (ecms_at_dp - f) / f
+        } else {
+            f64::NAN
+        },
+    }
+}
+
 /// One variant's calibrated run.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Calibrated {
@@ -523,6 +555,10 @@ pub struct Extra {
     /// With the WLTP procedure: its figures, written after `calib_iterations`.
     #[serde(skip)]
     pub wltp: Option<WltpFigures>,
+    /// With `controller.kind = "both"`: the DP beside the row, written after the procedure's
+    /// figures.
+    #[serde(skip)]
+    pub dp: Option<crate::dp::DpGap>,
 }
 
 /// The `Outcome` column of each design key that has one; a swept key without one gets a column
@@ -626,9 +662,11 @@ fn csv_bytes(rows: &[(Outcome, Extra)], header: bool) -> Result<Vec<u8>> {
         let mut w = csv::WriterBuilder::new()
             .has_headers(header && k == 0)
             .from_writer(Vec::new());
-        match &r.1.wltp {
-            Some(f) => w.serialize((&r.0, &r.1, f)).map_err(fmt)?,
-            None => w.serialize((&r.0, &r.1)).map_err(fmt)?,
+        match (&r.1.wltp, &r.1.dp) {
+            (Some(f), Some(g)) => w.serialize((&r.0, &r.1, f, g)).map_err(fmt)?,
+            (Some(f), None) => w.serialize((&r.0, &r.1, f)).map_err(fmt)?,
+            (None, Some(g)) => w.serialize((&r.0, &r.1, g)).map_err(fmt)?,
+            (None, None) => w.serialize((&r.0, &r.1)).map_err(fmt)?,
         }
         let mut bytes = w
             .into_inner()
@@ -661,6 +699,7 @@ fn header_line(design: &Design, axis_cols: &[String]) -> Result<Vec<u8>> {
         calib_iterations: None,
         axes: Vec::new(),
         wltp: wltp.then(WltpFigures::default),
+        dp: (design.controller.kind == crate::dp::Controller::Both).then(crate::dp::DpGap::default),
     };
     let bytes = csv_bytes(&[(o, extra)], true)?;
     let n = bytes
@@ -917,6 +956,14 @@ pub fn run_study(
     }
     let set = VariantSet::from_design(design)?;
     let spec = set.sweep();
+    if design.controller.kind == crate::dp::Controller::Both
+        && (cycles.len() != 1 || design.settings.procedure.kind == Kind::Wltp)
+    {
+        return Err(Error::input(
+            &design.path,
+            "controller.kind = \"both\" compares the ECMS with the DP on one charge-sustaining cycle: give one cycle and procedure single",
+        ));
+    }
     if design.settings.procedure.kind == Kind::Wltp {
         if cycles.len() != 1 {
             return Err(Error::Usage(format!(
@@ -1162,6 +1209,7 @@ fn simulate_batch(
                     calib_iterations: Some(r.iterations),
                     axes: axes_of(&r.params),
                     wltp: Some(f),
+                    dp: None,
                 };
                 (o, extra)
             })
@@ -1192,6 +1240,9 @@ fn simulate_batch(
                     .collect()
             }
         };
+        // `controller.kind = "both"`: the DP of the same variants on the CPU path.
+        let dp_ends = (design.controller.kind == crate::dp::Controller::Both)
+            .then(|| crate::dp::run_batch(pt, &params, c, &design.controller.dp));
         let rows = runs
             .iter()
             .enumerate()
@@ -1203,6 +1254,9 @@ fn simulate_batch(
                     calib_iterations: calib.map(|x| x.1),
                     axes: axes_of(p),
                     wltp: None,
+                    dp: dp_ends
+                        .as_ref()
+                        .map(|e| dp_gap(pt, p, end, &e[k], design.s_price)),
                 };
                 (o, extra)
             })
@@ -1228,6 +1282,7 @@ fn simulate_batch(
                     .map(|_| mine.iter().filter_map(|r| r.1.calib_iterations).sum()),
                 axes: mine[0].1.axes.clone(),
                 wltp: None,
+                dp: None,
             };
             out.push((o, extra));
         }

@@ -1241,3 +1241,78 @@ fn every_swept_parameter_has_a_column() {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
+
+/// `controller.kind = "both"`: every row gains fuel_dp_g, soc_final_dp and dp_gap_pct, the DP's
+/// own run of the row's variant and the ECMS's fuel corrected to the DP's final SoC against it.
+#[test]
+fn controller_both_writes_the_dp_beside_each_row() {
+    let d = design_with(
+        "[sweep.axes]\n\"battery.n_parallel\" = [8.0, 12.0]\n\n[controller]\nkind = \"both\"\nsoc_points = 201\nsoc_grid_min = 0.45\nsoc_grid_max = 0.55\n",
+    );
+    let out = tmp("both");
+    let cycles = vec![StudyCycle {
+        cycle: wltc_cut(150, "cut150"),
+        weight: 1.0,
+    }];
+    let mut sim = |ps: &[Params], c: &Cycle| Ok(cpu::run_batch(&d.powertrain, ps, c));
+    study::run_study(&d, &cycles, &opts(&out, 2), &mut sim).unwrap();
+    let text = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at = |k: &str| {
+        header
+            .iter()
+            .position(|h| *h == k)
+            .unwrap_or_else(|| panic!("no {k}"))
+    };
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2);
+    let set = VariantSet::from_design(&d).unwrap();
+    for (k, row) in rows.iter().enumerate() {
+        let p = set.params(k);
+        let c = &cycles[0].cycle;
+        let ecms = cpu::run_batch(&d.powertrain, &[p], c).remove(0);
+        let dp = hevsweep::dp::run_batch(&d.powertrain, &[p], c, &d.controller.dp).remove(0);
+        let g = study::dp_gap(&d.powertrain, &p, &ecms, &dp, d.s_price);
+        let num = |k: &str| row[at(k)].parse::<f64>().unwrap();
+        assert_eq!(num("fuel_dp_g"), dp.acc.fuel_g);
+        assert_eq!(num("soc_final_dp"), dp.state.soc);
+        assert_eq!(num("dp_gap_pct"), g.dp_gap_pct);
+        // By hand: the ECMS ends at a different SoC; its fuel moved to the DP's SoC at s_price.
+        let q = p.pack_capacity_ah();
+        let ocv = study::curve_mean(
+            &d.powertrain.cell.ocv_v,
+            ecms.state.soc.min(dp.state.soc),
+            ecms.state.soc.max(dp.state.soc),
+        );
+        let e_j = (dp.state.soc - ecms.state.soc) * q * 3600.0 * p.n_series * ocv;
+        let ecms_at_dp = ecms.acc.fuel_g + d.s_price * e_j / p.fuel_lhv_j_per_g;
+        let want = 100.0 * (ecms_at_dp - dp.acc.fuel_g) / dp.acc.fuel_g;
+        assert!(
+            (g.dp_gap_pct - want).abs() < 1e-9,
+            "{} vs {want}",
+            g.dp_gap_pct
+        );
+        assert_eq!(num("fuel_g"), ecms.acc.fuel_g);
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+    // One cycle, charge-sustaining only.
+    let e = study::run_study(
+        &d,
+        &[
+            StudyCycle {
+                cycle: wltc_cut(20, "a"),
+                weight: 1.0,
+            },
+            StudyCycle {
+                cycle: wltc_cut(30, "b"),
+                weight: 1.0,
+            },
+        ],
+        &opts(&tmp("both2"), 2),
+        &mut sim,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("both"), "{e}");
+}
