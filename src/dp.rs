@@ -66,8 +66,10 @@ pub struct DpOptions {
 
 impl Default for DpOptions {
     fn default() -> DpOptions {
+        // The grid-convergence study (docs/VALIDATION.md): on the base design's window, 3201 points
+        // (2.5e-4 SoC apart) are within 0.02 % of the finest grid's fuel on WLTC class 3b.
         DpOptions {
-            soc_points: 201,
+            soc_points: 3201,
             soc_range: None,
         }
     }
