@@ -88,19 +88,140 @@ pub struct Design {
     pub s_price: f64,
 }
 
+/// How many `base` designs deep a design may go.
+const MAX_BASE_DEPTH: usize = 8;
+
+/// A design file's text (at most `input::MAX_DESIGN_BYTES`).
+fn read_design(path: &Path) -> Result<String> {
+    crate::input::read_text(path, crate::input::MAX_DESIGN_BYTES)
+        .map_err(|e| Error::input(path, format!("cannot read design: {e}")))
+}
+
+/// The TOML table of a design's text. The parser's message and position are reported, not the
+/// offending line (the file may not be a design at all).
+fn parse_toml(path: &Path, text: &str) -> Result<Table> {
+    text.parse::<Table>().map_err(|e| {
+        let at = e
+            .span()
+            .map(|sp| {
+                let before = &text[..sp.start.min(text.len())];
+                let line = 1 + before.matches('\n').count();
+                let col = 1 + before.len() - before.rfind('\n').map_or(0, |k| k + 1);
+                format!(" at line {line}, column {col}")
+            })
+            .unwrap_or_default();
+        Error::input(
+            path,
+            format!("not valid TOML{at}: {}", e.message().trim_end()),
+        )
+    })
+}
+
+/// Makes the relative file paths of a design table absolute against `dir` (the folder of the
+/// file that declares them): `cycle`, the map keys and `[[sweep.cycles]] file`.
+fn anchor_paths(table: &mut Table, dir: &Path) {
+    let anchor = |v: &mut Value| {
+        if let Value::String(p) = v {
+            let path = Path::new(p.as_str());
+            if path.is_relative() {
+                let abs = std::path::absolute(dir.join(path)).unwrap_or_else(|_| dir.join(path));
+                *p = abs.display().to_string();
+            }
+        }
+    };
+    if let Some(v) = table.get_mut("cycle") {
+        anchor(v);
+    }
+    for (key, kind) in SHARED_KEYS {
+        if *kind != Kind::Path {
+            continue;
+        }
+        if let Some((section, k)) = key.split_once('.') {
+            if let Some(v) = table
+                .get_mut(section)
+                .and_then(Value::as_table_mut)
+                .and_then(|t| t.get_mut(k))
+            {
+                anchor(v);
+            }
+        }
+    }
+    if let Some(Value::Array(list)) = table
+        .get_mut("sweep")
+        .and_then(Value::as_table_mut)
+        .and_then(|t| t.get_mut("cycles"))
+    {
+        for c in list {
+            if let Some(v) = c.as_table_mut().and_then(|t| t.get_mut("file")) {
+                anchor(v);
+            }
+        }
+    }
+}
+
+/// `over` laid over `under`: tables merge key by key (recursively), any other value of `over`
+/// (arrays included: `[[variants]]`, `[[sweep.cycles]]`) replaces the one under it.
+fn overlay(under: &mut Table, over: Table) {
+    for (k, v) in over {
+        match (under.get_mut(&k), v) {
+            (Some(Value::Table(u)), Value::Table(o)) => overlay(u, o),
+            (_, v) => {
+                under.insert(k, v);
+            }
+        }
+    }
+}
+
+/// The design table of `path` with its `base` chain resolved: `base = "FILE"` (relative to the
+/// declaring file) names a design whose keys this one's override. The base's own relative paths
+/// resolve against the base's folder.
+fn resolve_base(path: &Path, mut table: Table, depth: usize) -> Result<Table> {
+    let Some(base) = table.remove("base") else {
+        return Ok(table);
+    };
+    let Some(rel) = base.as_str() else {
+        return Err(Error::input(
+            path,
+            "base must be a string (a design file path)",
+        ));
+    };
+    if depth >= MAX_BASE_DEPTH {
+        return Err(Error::input(
+            path,
+            format!("base = \"{rel}\": more than {MAX_BASE_DEPTH} base designs deep (a loop?)"),
+        ));
+    }
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let base_path = dir.join(rel);
+    if !base_path.is_file() {
+        return Err(Error::input(
+            path,
+            format!(
+                "base = \"{rel}\" resolves to {}, which is not a readable file (a base path is relative to the file that declares it)",
+                base_path.display()
+            ),
+        ));
+    }
+    let text = read_design(&base_path)?;
+    let mut under = parse_toml(&base_path, &text)?;
+    under = resolve_base(&base_path, under, depth + 1)?;
+    anchor_paths(&mut under, base_path.parent().unwrap_or(Path::new(".")));
+    overlay(&mut under, table);
+    Ok(under)
+}
+
 impl Design {
     pub fn load(path: &Path) -> Result<Design> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::input(path, format!("cannot read design: {e}")))?;
+        let text = read_design(path)?;
         Design::parse(path, &text)
     }
 
-    /// Parses a design whose relative paths resolve against `path`'s folder.
+    /// Parses a design whose relative paths resolve against `path`'s folder (those of a `base`
+    /// design against the base's folder).
     pub fn parse(path: &Path, text: &str) -> Result<Design> {
         let err = |msg: String| Error::input(path, msg);
-        let table: Table = text
-            .parse::<Table>()
-            .map_err(|e| err(format!("not valid TOML: {e}")))?;
+        let table = parse_toml(path, text)?;
+        let table = resolve_base(path, table, 0)?;
         let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
 
         for (key, value) in &table {
@@ -148,6 +269,9 @@ impl Design {
             base.set(key, number(v, key).map_err(err)?);
         }
         base.validate().map_err(err)?;
+        for w in base.warnings() {
+            eprintln!("warning: {}: {w}", path.display());
+        }
         let settings = crate::procedure::Settings::parse(&table, &base).map_err(err)?;
         let s_price = match lookup(&table, "ecms.s_price") {
             None => base.s,
@@ -166,7 +290,15 @@ impl Design {
         let map_path = |key: &str| -> Result<PathBuf> {
             let v = get_shared(key)?;
             check_kind(v, key, Kind::Path).map_err(err)?;
-            Ok(dir.join(v.as_str().unwrap_or_default()))
+            let raw = v.as_str().unwrap_or_default();
+            let resolved = dir.join(raw);
+            if let Err(e) = std::fs::metadata(&resolved) {
+                return Err(err(format!(
+                    "{key} = \"{raw}\" resolves to {} (relative to the file that declares it): cannot read it: {e}",
+                    resolved.display()
+                )));
+            }
+            Ok(resolved)
         };
         let engine = maps::load_engine(
             &map_path("engine.fuel_map")?,
@@ -225,6 +357,23 @@ impl Design {
             settings,
             s_price,
         })
+    }
+}
+
+impl Design {
+    /// Loads a cycle the design names under `key` (`cycle`, `sweep.cycles[i].file`); a file
+    /// that cannot be read is reported with the design, the key and the resolved path.
+    pub fn load_cycle(&self, key: &str, resolved: &Path) -> Result<crate::cycle::Cycle> {
+        if let Err(e) = std::fs::metadata(resolved) {
+            return Err(Error::input(
+                &self.path,
+                format!(
+                    "{key} resolves to {} (relative to the file that declares it): cannot read it: {e}",
+                    resolved.display()
+                ),
+            ));
+        }
+        crate::cycle::Cycle::load(resolved)
     }
 }
 
@@ -298,29 +447,35 @@ fn parse_variants(v: &Value, base: &Params) -> std::result::Result<Vec<Variant>,
             Some(_) => return Err(format!("variants[{i}].name must be a string")),
             None => format!("variant{i}"),
         };
-        let mut params = *base;
+        // One syntax for keys, as in [sweep.axes]: `battery.n_parallel = 10` (dotted, read as a
+        // table `battery`) and `"battery.n_parallel" = 10` (quoted) both name the parameter.
+        let mut entries: Vec<(String, &Value)> = Vec::new();
         for (section, value) in t {
             if section == "name" {
                 continue;
             }
-            let Some(st) = value.as_table() else {
-                return Err(format!(
-                    "variants[{i}] ({name}): unknown key {section} (expected a section such as battery)"
-                ));
-            };
-            for (key, value) in st {
-                let full = format!("{section}.{key}");
-                if !Params::KEYS.contains(&full.as_str()) {
-                    let why = if SHARED_KEYS.iter().any(|(n, _)| *n == full) {
-                        "is shared by all variants and cannot be overridden"
-                    } else {
-                        "is not a parameter"
-                    };
-                    return Err(format!("variants[{i}] ({name}): {full} {why}"));
+            match value.as_table() {
+                Some(st) => entries.extend(st.iter().map(|(k, v)| (format!("{section}.{k}"), v))),
+                None if section.contains('.') => entries.push((section.clone(), value)),
+                None => {
+                    return Err(format!(
+                        "variants[{i}] ({name}): unknown key {section} (expected a parameter such as battery.n_parallel)"
+                    ))
                 }
-                let x = number(value, &full).map_err(|e| format!("variants[{i}] ({name}): {e}"))?;
-                params.set(&full, x);
             }
+        }
+        let mut params = *base;
+        for (full, value) in entries {
+            if !Params::KEYS.contains(&full.as_str()) {
+                let why = if SHARED_KEYS.iter().any(|(n, _)| *n == full) {
+                    "is shared by all variants and cannot be overridden"
+                } else {
+                    "is not a parameter"
+                };
+                return Err(format!("variants[{i}] ({name}): {full} {why}"));
+            }
+            let x = number(value, &full).map_err(|e| format!("variants[{i}] ({name}): {e}"))?;
+            params.set(&full, x);
         }
         params
             .validate()

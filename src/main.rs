@@ -40,6 +40,65 @@ struct ProcArgs {
     dn_km: Option<f64>,
 }
 
+/// The options of a study (`sweep`, and `run` on a design with a `[sweep]`).
+#[derive(clap::Args, Clone, Debug, Default)]
+struct StudyArgs {
+    /// Weight of each --cycle, as a share of distance (one per --cycle, or none: equal).
+    #[arg(long = "weight", allow_negative_numbers = true)]
+    weights: Vec<f64>,
+    /// Run only shard K of N: "K/N" (0-based), "env" or "env/N" (K from SLURM_ARRAY_TASK_ID
+    /// or JOB_COMPLETION_INDEX, N from SLURM_ARRAY_TASK_COUNT or HEVSWEEP_SHARD_COUNT).
+    #[arg(long)]
+    shard: Option<String>,
+    /// Continue an interrupted run in --out from its completed batches (a finished run of the
+    /// same study is left as it is).
+    #[arg(long)]
+    resume: bool,
+    /// Replace the outputs of a finished run in --out, or discard an unfinished one.
+    #[arg(long)]
+    force: bool,
+    /// Variants per batch: the unit of resume (default 512).
+    #[arg(long = "batch-size")]
+    batch_size: Option<usize>,
+    /// Variants per simulator call (default: the batch size on the CPU path; on the GPU path as
+    /// many as the device's limits allow, at most 65536).
+    #[arg(long = "device-batch")]
+    device_batch: Option<usize>,
+    /// Pareto objectives, e.g. "fuel_corr_g:min,cycles_to_eol:max" (overrides the design's).
+    #[arg(long, value_delimiter = ',')]
+    objectives: Vec<String>,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl StudyArgs {
+    /// The study flags given that only a study takes (`run` on a design without a [sweep]
+    /// refuses them).
+    fn study_only(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if !self.weights.is_empty() {
+            v.push("--weight");
+        }
+        if self.shard.is_some() {
+            v.push("--shard");
+        }
+        if self.resume {
+            v.push("--resume");
+        }
+        if self.batch_size.is_some() {
+            v.push("--batch-size");
+        }
+        if self.device_batch.is_some() {
+            v.push("--device-batch");
+        }
+        if !self.objectives.is_empty() {
+            v.push("--objectives");
+        }
+        v
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Runs every variant of a design over its cycle(s) and writes DIR/results.csv.
@@ -60,6 +119,9 @@ enum Command {
         limit: Option<usize>,
         #[arg(long, default_value = "out")]
         out: PathBuf,
+        /// A design with a [sweep] runs as `sweep` does and takes its flags.
+        #[command(flatten)]
+        study: StudyArgs,
     },
     /// Runs the same variants on the CPU and the GPU path and compares every output column and
     /// every step decision; exits non-zero when a difference is over its tolerance.
@@ -103,33 +165,16 @@ enum Command {
         /// Drive cycle CSV (repeatable); without it, the design's [[sweep.cycles]] or its cycle.
         #[arg(long = "cycle")]
         cycles: Vec<PathBuf>,
-        /// Weight of each --cycle, as a share of distance (one per --cycle, or none: equal).
-        #[arg(long = "weight", allow_negative_numbers = true)]
-        weights: Vec<f64>,
         #[arg(long, value_enum, default_value = "auto")]
         backend: Backend,
         /// GPU path: steps per dispatch (default: adaptive, about 50 ms per dispatch).
         #[arg(long = "chunk-steps")]
         chunk_steps: Option<u32>,
-        /// Run only shard K of N: "K/N" (0-based), "env" or "env/N" (K from SLURM_ARRAY_TASK_ID
-        /// or JOB_COMPLETION_INDEX, N from SLURM_ARRAY_TASK_COUNT or HEVSWEEP_SHARD_COUNT).
-        #[arg(long)]
-        shard: Option<String>,
         /// Only the first N variants (a preview).
         #[arg(long)]
         limit: Option<usize>,
-        /// Continue an interrupted run in --out from its completed batches.
-        #[arg(long)]
-        resume: bool,
-        /// Variants per batch (the unit of resume and of progress).
-        #[arg(long = "batch-size")]
-        batch_size: Option<usize>,
-        /// Pareto objectives, e.g. "fuel_corr_g:min,cycles_to_eol:max" (overrides the design's).
-        #[arg(long, value_delimiter = ',')]
-        objectives: Vec<String>,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
+        #[command(flatten)]
+        study: StudyArgs,
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
@@ -140,6 +185,9 @@ enum Command {
         dirs: Vec<PathBuf>,
         #[arg(long)]
         out: PathBuf,
+        /// Write into a folder that is not empty (replacing its outputs).
+        #[arg(long)]
+        force: bool,
     },
     /// Writes the per-step trace of one variant. On the GPU path the kernel's decisions are
     /// recorded and each step's quantities are then computed in f64 from them.
@@ -164,15 +212,19 @@ enum Command {
     },
     /// Aging law for one cell at constant C-rate and temperature.
     Aging {
-        #[arg(long = "c-rate")]
+        #[arg(long = "c-rate", allow_negative_numbers = true)]
         c_rate: f64,
-        #[arg(long = "temp-c")]
+        #[arg(long = "temp-c", allow_negative_numbers = true)]
         temp_c: f64,
         /// Nominal C-rate of the severity factor.
         #[arg(long = "c-nom", default_value_t = 1.0)]
         c_nom: f64,
         /// Nominal temperature of the severity factor (°C).
-        #[arg(long = "t-nom-c", default_value_t = 25.0)]
+        #[arg(
+            long = "t-nom-c",
+            default_value_t = 25.0,
+            allow_negative_numbers = true
+        )]
         t_nom_c: f64,
         /// Cell capacity (Ah), for equivalent full cycles.
         #[arg(long = "capacity-ah", default_value_t = 2.3)]
@@ -197,6 +249,9 @@ enum Command {
     GenMaps {
         #[arg(long, default_value = "designs/maps")]
         out: PathBuf,
+        /// Overwrite map files that are already there.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -227,6 +282,7 @@ fn dispatch(cmd: Command) -> Result<()> {
             chunk_steps,
             limit,
             out,
+            study,
         } => run(
             &design,
             &proc_args,
@@ -235,6 +291,7 @@ fn dispatch(cmd: Command) -> Result<()> {
             gpu_config(chunk_steps),
             limit,
             &out,
+            &study,
         ),
         Command::Validate {
             design,
@@ -265,44 +322,23 @@ fn dispatch(cmd: Command) -> Result<()> {
             design,
             proc_args,
             cycles,
-            weights,
             backend,
             chunk_steps,
-            shard,
             limit,
-            resume,
-            batch_size,
-            objectives,
-            quiet,
+            study,
             out,
-        } => {
-            let mut opts = study::StudyOptions::new(out);
-            if let Some(sh) = shard {
-                opts.shard = study::Shard::parse(&sh)?;
-            }
-            opts.limit = limit;
-            opts.resume = resume;
-            if let Some(b) = batch_size {
-                opts.batch_size = b;
-            }
-            opts.quiet = quiet;
-            if !objectives.is_empty() {
-                let parsed: std::result::Result<Vec<Objective>, String> =
-                    objectives.iter().map(|o| Objective::parse(o)).collect();
-                opts.objectives = Some(parsed.map_err(|e| anyhow::anyhow!("--objectives: {e}"))?);
-            }
-            sweep_cmd(
-                &design,
-                &proc_args,
-                &cycles,
-                &weights,
-                backend,
-                gpu_config(chunk_steps),
-                opts,
-            )
-        }
-        Command::Merge { dirs, out } => {
-            let r = study::merge(&dirs, &out)?;
+        } => sweep_cmd(
+            &design,
+            &proc_args,
+            &cycles,
+            backend,
+            gpu_config(chunk_steps),
+            limit,
+            &study,
+            &out,
+        ),
+        Command::Merge { dirs, out, force } => {
+            let r = study::merge_into(&dirs, &out, force)?;
             print!("{}", r.text);
             Ok(())
         }
@@ -331,12 +367,7 @@ fn dispatch(cmd: Command) -> Result<()> {
             capacity_ah,
             eol_pct,
         } => aging_cmd(c_rate, temp_c, c_nom, t_nom_c, capacity_ah, eol_pct),
-        Command::GenMaps { out } => {
-            report::ensure_dir(&out)?;
-            mapgen::write_all(&out)?;
-            println!("wrote maps to {}", out.display());
-            Ok(())
-        }
+        Command::GenMaps { out, force } => gen_maps(&out, force),
     }
 }
 
@@ -349,7 +380,7 @@ fn cycles_for(design: &Design, given: &[PathBuf]) -> Result<Vec<Cycle>> {
                 design.path.display()
             );
         };
-        return Ok(vec![Cycle::load(own)?]);
+        return Ok(vec![design.load_cycle("cycle", own)?]);
     }
     given.iter().map(|p| Ok(Cycle::load(p)?)).collect()
 }
@@ -447,6 +478,7 @@ fn simulator<'a>(
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run(
     design_path: &Path,
     pa: &ProcArgs,
@@ -455,6 +487,7 @@ fn run(
     config: GpuConfig,
     limit: Option<usize>,
     out: &Path,
+    study_args: &StudyArgs,
 ) -> Result<()> {
     let mut design = load_design(design_path, pa)?;
     if limit == Some(0) {
@@ -466,16 +499,32 @@ fn run(
             "{}: the design has a [sweep]: running it as `hevsweep sweep` would",
             design_path.display()
         );
-        let mut opts = study::StudyOptions::new(out);
-        opts.limit = limit;
-        return sweep_cmd(design_path, pa, cycle_paths, &[], backend, config, opts);
+        return sweep_cmd(
+            design_path,
+            pa,
+            cycle_paths,
+            backend,
+            config,
+            limit,
+            study_args,
+            out,
+        );
+    }
+    let only = study_args.study_only();
+    if !only.is_empty() {
+        bail!(
+            "{}: {} appl{} to a study (a design with a [sweep]); this design has none",
+            design_path.display(),
+            only.join(", "),
+            if only.len() == 1 { "ies" } else { "y" }
+        );
     }
     if let Some(n) = limit {
         design.variants.truncate(n);
     }
     let cycles = cycles_for(&design, cycle_paths)?;
     let engine = choose_backend(backend, config)?;
-    report::ensure_dir(out)?;
+    let _lock = hevsweep::outdir::open(out)?;
     let t0 = std::time::Instant::now();
     if wltp(&design) {
         if cycles.len() != 1 {
@@ -510,33 +559,143 @@ fn run(
     Ok(())
 }
 
+/// The most variants one simulator call of a GPU study takes by default (a kill loses at most
+/// the call under way).
+const DEVICE_BATCH_CAP: usize = 65536;
+
 /// `hevsweep sweep`: the study runner of `hevsweep::study` on the chosen path.
+#[allow(clippy::too_many_arguments)]
 fn sweep_cmd(
     design_path: &Path,
     pa: &ProcArgs,
     cycle_paths: &[PathBuf],
-    weights: &[f64],
     backend: Backend,
     config: GpuConfig,
-    mut opts: study::StudyOptions,
+    limit: Option<usize>,
+    a: &StudyArgs,
+    out: &Path,
 ) -> Result<()> {
+    let mut opts = study::StudyOptions::new(out);
+    if let Some(sh) = &a.shard {
+        opts.shard = study::Shard::parse(sh)?;
+    }
+    opts.limit = limit;
+    opts.resume = a.resume;
+    opts.force = a.force;
+    if let Some(b) = a.batch_size {
+        opts.batch_size = b;
+    }
+    opts.quiet = a.quiet;
+    if !a.objectives.is_empty() {
+        let parsed: std::result::Result<Vec<Objective>, String> =
+            a.objectives.iter().map(|o| Objective::parse(o)).collect();
+        opts.objectives = Some(parsed.map_err(|e| anyhow::anyhow!("--objectives: {e}"))?);
+    }
+    if a.device_batch == Some(0) {
+        bail!("--device-batch must be >= 1");
+    }
     let design = load_design(design_path, pa)?;
-    let cycles = study::study_cycles(&design, cycle_paths, weights)?;
+    let cycles = study::study_cycles(&design, cycle_paths, &a.weights)?;
     let engine = choose_backend(backend, config)?;
     match &engine {
         Engine::Cpu => {
             opts.backend = "cpu".into();
             opts.adapter = cpu_line();
+            opts.device_batch = a.device_batch.unwrap_or(0);
         }
         Engine::Gpu(g, _) => {
             opts.backend = "gpu".into();
             opts.adapter = g.adapter.describe();
+            let steps = cycles.iter().map(|c| c.cycle.steps()).max().unwrap_or(1);
+            opts.device_batch = a
+                .device_batch
+                .unwrap_or_else(|| g.batch_size(usize::MAX, steps, false).min(DEVICE_BATCH_CAP));
         }
     }
+    interrupt::on_signal_say_how_to_resume(out);
     let pt = design.powertrain.clone();
     let mut sim = simulator(&engine, &pt);
     let r = study::run_study(&design, &cycles, &opts, &mut sim)?;
     print!("{}", r.text);
+    Ok(())
+}
+
+/// What SIGINT and SIGTERM (Ctrl-C, a scheduler's preemption) print during a study: the
+/// finished batches are on disk, and the command that continues them.
+mod interrupt {
+    use std::path::Path;
+    use std::sync::OnceLock;
+
+    static MESSAGE: OnceLock<Vec<u8>> = OnceLock::new();
+
+    extern "C" fn on_signal(sig: libc::c_int) {
+        if let Some(m) = MESSAGE.get() {
+            // SAFETY: write(2) and _exit(2) are async-signal-safe; the buffer is never freed.
+            unsafe {
+                libc::write(2, m.as_ptr().cast(), m.len());
+            }
+        }
+        unsafe { libc::_exit(128 + sig) }
+    }
+
+    /// The command line as typed, with --resume (and without --force).
+    fn resume_command() -> String {
+        let mut args: Vec<String> = std::env::args().filter(|a| a != "--force").collect();
+        if !args.iter().any(|a| a == "--resume") {
+            args.push("--resume".into());
+        }
+        args.iter()
+            .map(|a| {
+                if !a.is_empty()
+                    && a.chars()
+                        .all(|c| c.is_alphanumeric() || "_-./=:,+@%".contains(c))
+                {
+                    a.clone()
+                } else {
+                    format!("'{}'", a.replace('\'', "'\\''"))
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+
+    pub fn on_signal_say_how_to_resume(out: &Path) {
+        let text = format!(
+            "\ninterrupted: the finished batches are kept in {}; continue the run with\n  {}\n",
+            out.display(),
+            resume_command()
+        );
+        if MESSAGE.set(text.into_bytes()).is_ok() {
+            #[cfg(unix)]
+            // SAFETY: the handler only calls async-signal-safe functions.
+            unsafe {
+                let h = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+                libc::signal(libc::SIGINT, h);
+                libc::signal(libc::SIGTERM, h);
+            }
+        }
+    }
+}
+
+/// `hevsweep gen-maps`: the shipped maps, refusing to overwrite any without `force`.
+fn gen_maps(out: &Path, force: bool) -> Result<()> {
+    if !force {
+        let there: Vec<String> = mapgen::FILE_NAMES
+            .iter()
+            .filter(|f| out.join(f).exists())
+            .map(|f| f.to_string())
+            .collect();
+        if !there.is_empty() {
+            bail!(
+                "{} already holds {}: add --force to overwrite them, or give another --out",
+                out.display(),
+                there.join(", ")
+            );
+        }
+    }
+    report::ensure_dir(out)?;
+    mapgen::write_all(out)?;
+    println!("wrote maps to {}", out.display());
     Ok(())
 }
 
@@ -932,6 +1091,9 @@ fn trace(
         }
     };
     let rows: Vec<TraceRow> = steps.iter().map(TraceRow::new).collect();
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        report::ensure_dir(parent)?;
+    }
     report::write_csv(out, &rows).with_context(|| format!("trace of variant {variant}"))?;
     let o = hevsweep::results::outcome(
         variant,
@@ -996,6 +1158,18 @@ fn aging_cmd(c: f64, temp_c: f64, c_nom: f64, t_nom_c: f64, q_ah: f64, eol: f64)
     }
     if eol >= 100.0 {
         bail!("--eol-pct must be below 100, got {eol}");
+    }
+    let (lo, hi) = aging::FIT_C_RATE;
+    for (name, v) in [("--c-rate", c), ("--c-nom", c_nom)] {
+        if !(lo..=hi).contains(&v) {
+            eprintln!("warning: {name} {v} is outside {lo} to {hi} C, the C-rates Wang et al. fitted: B(c) is held at its value at {} C", if v < lo { lo } else { hi });
+        }
+    }
+    let (lo, hi) = aging::FIT_TEMP_C;
+    for (name, v) in [("--temp-c", temp_c), ("--t-nom-c", t_nom_c)] {
+        if !(lo..=hi).contains(&v) {
+            eprintln!("warning: {name} {v} is outside {lo} to {hi} °C, the temperatures the law was fitted to: the result is an extrapolation");
+        }
     }
     let t = temp_c + KELVIN_OFFSET;
     let tn = t_nom_c + KELVIN_OFFSET;

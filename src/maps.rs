@@ -302,7 +302,7 @@ struct Row {
 
 /// Reads a CSV file into rows, skipping `#` comment lines and blank lines.
 fn read_rows(path: &Path) -> Result<Vec<Row>> {
-    let bytes = std::fs::read(path)
+    let bytes = crate::input::read_capped(path, crate::input::MAX_TABLE_BYTES)
         .map_err(|e| Error::input(path, format!("cannot read the file: {e}")))?;
     let text = std::str::from_utf8(&bytes)
         .map_err(|e| Error::input(path, format!("not UTF-8 text: {e}")))?;
@@ -351,8 +351,9 @@ fn parse_cell(path: &Path, line: u64, col: usize, what: &str, cell: &str) -> Res
         Error::input(
             path,
             format!(
-                "line {line}, column {}: {what} '{cell}' is not a number",
-                col + 1
+                "line {line}, column {}: {what} '{}' is not a number",
+                col + 1,
+                crate::input::shown(cell)
             ),
         )
     })?;
@@ -437,9 +438,10 @@ fn load_grid(path: &Path, what: &str, check: RangeCheck) -> Result<Grid2> {
         Error::input(
             path,
             format!(
-                "line {}: unknown header/units '{corner}': the first cell must be \
+                "line {}: unknown header/units '{}': the first cell must be \
                  'torque_nm\\speed_rpm' or 'torque_nm\\speed_rad_s'",
-                header.line
+                header.line,
+                crate::input::shown(corner)
             ),
         )
     })?;
@@ -497,7 +499,7 @@ fn load_curve(path: &Path, what: &str, check: RangeCheck) -> Result<Curve1> {
             format!(
                 "line {}: unknown header/units '{}': expected 'speed_rpm,torque_nm' or 'speed_rad_s,torque_nm'",
                 header.line,
-                header.cells.join(",")
+                crate::input::shown(&header.cells.join(","))
             ),
         )
     })?;
@@ -571,7 +573,7 @@ pub fn load_cell_table(path: &Path) -> Result<CellTable> {
             format!(
                 "line {}: unknown header/units '{}': expected '{}'",
                 header.line,
-                header.cells.join(","),
+                crate::input::shown(&header.cells.join(",")),
                 HEADER.join(",")
             ),
         ));

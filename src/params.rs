@@ -113,6 +113,34 @@ impl Params {
 }
 
 impl Params {
+    /// Values the model runs with but that are physically doubtful, each naming its key: a
+    /// glider outside 300 to 10 000 kg, and a cell temperature or nominal C-rate outside the
+    /// range Wang et al. fitted their aging law on (`aging::FIT_TEMP_C`, `aging::FIT_C_RATE`).
+    pub fn warnings(&self) -> Vec<String> {
+        use crate::model::aging::{FIT_C_RATE, FIT_TEMP_C};
+        let mut w = Vec::new();
+        if !(300.0..=10_000.0).contains(&self.glider_mass_kg) {
+            w.push(format!(
+                "vehicle.glider_mass_kg = {} is outside 300 to 10000 kg: not a car",
+                self.glider_mass_kg
+            ));
+        }
+        let t = self.cell_temp_k - KELVIN_OFFSET;
+        if !(FIT_TEMP_C.0..=FIT_TEMP_C.1).contains(&t) {
+            w.push(format!(
+                "battery.cell_temp_c = {t} is outside {} to {} °C, where the aging law was fitted: its cycles to end of life are an extrapolation",
+                FIT_TEMP_C.0, FIT_TEMP_C.1
+            ));
+        }
+        if !(FIT_C_RATE.0..=FIT_C_RATE.1).contains(&self.c_nom) {
+            w.push(format!(
+                "aging.c_nom = {} is outside {} to {} C, where the aging law was fitted",
+                self.c_nom, FIT_C_RATE.0, FIT_C_RATE.1
+            ));
+        }
+        w
+    }
+
     /// Checks every field's range; the error names the design-file key.
     pub fn validate(&self) -> std::result::Result<(), String> {
         let positive = [
@@ -134,6 +162,9 @@ impl Params {
             "battery.cell_v_max",
             "aging.c_nom",
             "aging.eol_loss_pct",
+            // s prices battery energy in fuel: at s <= 0 discharging earns fuel credit and the
+            // ECMS drains the pack for nothing.
+            "ecms.s",
         ];
         let non_negative = [
             "vehicle.pack_overhead_frac",
@@ -201,6 +232,12 @@ impl Params {
             return Err(format!(
                 "battery.soc_min ({}) must be below battery.soc_max ({})",
                 self.soc_min, self.soc_max
+            ));
+        }
+        if !(self.soc_min..=self.soc_max).contains(&self.soc_initial) {
+            return Err(format!(
+                "battery.soc_initial ({}) must be inside the window [battery.soc_min, battery.soc_max] = [{}, {}]",
+                self.soc_initial, self.soc_min, self.soc_max
             ));
         }
         if self.cell_v_min >= self.cell_v_max {

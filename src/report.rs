@@ -17,8 +17,10 @@ pub fn write_atomic(
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let mut tmp =
-        tempfile::NamedTempFile::new_in(dir).map_err(|e| Error::output(path, e.to_string()))?;
+    let mut tmp = tempfile::Builder::new()
+        .prefix(crate::outdir::TMP_PREFIX)
+        .tempfile_in(dir)
+        .map_err(|e| Error::output(path, plain(&e)))?;
     {
         let mut w = std::io::BufWriter::new(tmp.as_file_mut());
         fill(&mut w).map_err(|e| Error::output(path, e.to_string()))?;
@@ -32,8 +34,16 @@ pub fn write_atomic(
             .map_err(|e| Error::output(path, e.to_string()))?;
     }
     tmp.persist(path)
-        .map_err(|e| Error::output(path, e.error.to_string()))?;
+        .map_err(|e| Error::output(path, plain(&e.error)))?;
     Ok(())
+}
+
+/// An I/O error's reason without the path of the temporary file it may carry.
+fn plain(e: &std::io::Error) -> String {
+    match e.raw_os_error() {
+        Some(code) => std::io::Error::from_raw_os_error(code).to_string(),
+        None => e.kind().to_string(),
+    }
 }
 
 /// Writes rows as CSV (header from the struct's field names), atomically.

@@ -68,7 +68,8 @@ pub fn outcome(
 ) -> Outcome {
     let a = &end.acc;
     let km = distance_m / 1000.0;
-    let per_100km = |x: f64| if km > 0.0 { x / km * 100.0 } else { 0.0 };
+    // Per-distance figures of a cycle that covers no distance are undefined: NaN, not 0.
+    let per_100km = |x: f64| if km > 0.0 { x / km * 100.0 } else { f64::NAN };
     let gamma_nom = aging::gamma_ah(p.c_nom, p.t_nom_k, p.eol_loss_pct);
     // N_eol = Gamma_nom / A_eff (repetitions of this cycle); infinite when the cell never moved.
     let cycles_to_eol = if a.ah_eff_cell > 0.0 {
@@ -101,7 +102,11 @@ pub fn outcome(
         ah_cell: a.ah_cell,
         ah_eff_cell: a.ah_eff_cell,
         cycles_to_eol,
-        km_to_eol: cycles_to_eol * km,
+        km_to_eol: if km > 0.0 {
+            cycles_to_eol * km
+        } else {
+            f64::NAN
+        },
         peak_c_rate: a.peak_c_rate,
         unmet_steps: a.unmet_steps,
         engine_starts: a.engine_starts,

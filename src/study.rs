@@ -22,7 +22,7 @@
 
 use std::collections::BTreeMap;
 use std::fs::OpenOptions;
-use std::io::{IsTerminal, Seek, SeekFrom, Write};
+use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -201,9 +201,10 @@ pub fn study_cycles(
     if !specs.is_empty() {
         return specs
             .iter()
-            .map(|c| {
+            .enumerate()
+            .map(|(k, c)| {
                 Ok(StudyCycle {
-                    cycle: Cycle::load(&c.file)?,
+                    cycle: design.load_cycle(&format!("sweep.cycles[{k}].file"), &c.file)?,
                     weight: c.weight,
                 })
             })
@@ -211,7 +212,7 @@ pub fn study_cycles(
     }
     match &design.cycle {
         Some(c) => Ok(vec![StudyCycle {
-            cycle: Cycle::load(c)?,
+            cycle: design.load_cycle("cycle", c)?,
             weight: 1.0,
         }]),
         None => Err(Error::input(
@@ -755,6 +756,14 @@ pub struct Summary {
     pub best: Vec<Best>,
     /// The shard folders a merge read (empty for a run).
     pub merged_from: Vec<String>,
+    /// The study's fingerprint (design, cycles, limit, objectives), the same for its shards and
+    /// their merge; `merge` joins only folders that carry the same one.
+    #[serde(default)]
+    pub fingerprint: String,
+    /// FNV-1a of each output file written with this summary (results.csv, pareto.csv, the
+    /// plots): `merge` checks them, so that a file left by another run is not taken for this one's.
+    #[serde(default)]
+    pub files: BTreeMap<String, String>,
 }
 
 /// What a finished study or merge returns: its summary and the text table for stdout.
@@ -777,8 +786,14 @@ pub struct StudyOptions {
     pub limit: Option<usize>,
     /// Continue an interrupted run in `out`.
     pub resume: bool,
-    /// Variants per batch (one call of the simulator per cycle, and the unit of resume).
+    /// Variants per batch: the unit of resume (each finished batch is recorded on disk).
     pub batch_size: usize,
+    /// Variants per call of the simulator (the device batch): consecutive batches are simulated
+    /// together up to this many variants, then recorded one by one. At most `batch_size` per
+    /// call when smaller.
+    pub device_batch: usize,
+    /// Replace a finished study (or discard an unfinished run) in `out` instead of refusing.
+    pub force: bool,
     /// No progress bar (it is also off when stderr is not a terminal).
     pub quiet: bool,
     /// Recorded in summary.json.
@@ -796,6 +811,8 @@ impl StudyOptions {
             limit: None,
             resume: false,
             batch_size: 512,
+            device_batch: 0,
+            force: false,
             quiet: false,
             backend: "cpu".into(),
             adapter: String::new(),
@@ -811,6 +828,11 @@ struct Progress {
     batches_done: usize,
     partial_bytes: u64,
     rows: usize,
+    /// The backends (and adapters) that simulated the recorded batches, in order of first use.
+    #[serde(default)]
+    backends: Vec<String>,
+    #[serde(default)]
+    adapters: Vec<String>,
 }
 
 /// FNV-1a, 64 bits, as hex.
@@ -823,22 +845,17 @@ fn fnv(text: &str) -> String {
     format!("{h:016x}")
 }
 
-fn fingerprint(
+/// The fingerprint of a study: its design (parameters, sweep, maps, procedure), cycles and
+/// weights, `limit` and objectives; the same for every shard of it.
+fn study_fingerprint(
     design: &Design,
     cycles: &[StudyCycle],
-    opts: &StudyOptions,
+    limit: Option<usize>,
     objectives: &[Objective],
 ) -> String {
     let mut s = format!(
-        "{}|{:?}|{:?}|{:?}|{:?}|{}|{:?}|{}|",
-        design.name,
-        design.base,
-        design.sweep,
-        design.variants,
-        design.powertrain,
-        opts.shard,
-        opts.limit,
-        opts.batch_size
+        "{}|{:?}|{:?}|{:?}|{:?}|{:?}|",
+        design.name, design.base, design.sweep, design.variants, design.powertrain, limit,
     );
     s.push_str(&format!("{:?}|{}|", design.settings, design.s_price));
     for o in objectives {
@@ -853,27 +870,130 @@ fn fingerprint(
     fnv(&s)
 }
 
+/// The fingerprint of one run of a study: the study's, its shard and its batch size (what the
+/// recorded batches of an unfinished run depend on).
+fn run_fingerprint(study: &str, opts: &StudyOptions) -> String {
+    fnv(&format!("{study}|{}|{}", opts.shard, opts.batch_size))
+}
+
+/// FNV-1a of a file's bytes, as hex.
+fn file_hash(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    Ok(format!("{h:016x}"))
+}
+
+/// The finished outputs of a study, each recorded with its hash in summary.json.
+pub const OUTPUTS: [&str; 4] = ["results.csv", "pareto.csv", "pareto.svg", "pareto.png"];
+/// summary.json, written last.
+pub const SUMMARY: &str = "summary.json";
+
+/// The last column of results.partial.csv: FNV-1a of the row's other fields.
+const CHECKSUM_COL: &str = "row_checksum";
+
+fn row_checksum<'a>(fields: impl Iterator<Item = &'a str>) -> String {
+    let mut text = String::new();
+    for f in fields {
+        text.push_str(f);
+        text.push('\u{1f}');
+    }
+    fnv(&text)
+}
+
+/// Rows of results.csv (no header) with their checksum appended as a last field.
+fn with_checksums(bytes: &[u8]) -> Result<Vec<u8>> {
+    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
+    let mut r = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .from_reader(bytes);
+    let mut w = csv::WriterBuilder::new().from_writer(Vec::new());
+    for rec in r.records() {
+        let mut rec = rec.map_err(fmt)?;
+        let sum = row_checksum(rec.iter());
+        rec.push_field(&sum);
+        w.write_record(&rec).map_err(fmt)?;
+    }
+    w.into_inner()
+        .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))
+}
+
+/// results.partial.csv as results.csv's table: every row's checksum checked, then dropped.
+fn read_partial(path: &Path) -> Result<Table> {
+    let mut t = Table::read(path)?;
+    if t.header.iter().next_back() != Some(CHECKSUM_COL) {
+        return Err(Error::input(
+            path,
+            format!("has no {CHECKSUM_COL} column: it was not written by this run; remove it and {PROGRESS} to start over"),
+        ));
+    }
+    let n = t.header.len() - 1;
+    t.header.truncate(n);
+    for (k, row) in t.rows.iter_mut().enumerate() {
+        let ok =
+            row.len() == n + 1 && row.get(n) == Some(row_checksum(row.iter().take(n)).as_str());
+        if !ok {
+            return Err(Error::input(
+                path,
+                format!(
+                    "data row {} (line {}) fails its checksum: the file was changed after this run wrote it; restore it, or remove it and {PROGRESS} to start over",
+                    k + 1,
+                    k + 2
+                ),
+            ));
+        }
+        row.truncate(n);
+    }
+    Ok(t)
+}
+
+/// A finished study in `dir` with this fingerprint, shard and range, if there is one.
+fn finished_same(
+    dir: &Path,
+    fp: &str,
+    shard: Shard,
+    range: &std::ops::Range<usize>,
+) -> Option<Summary> {
+    let text = std::fs::read_to_string(dir.join(SUMMARY)).ok()?;
+    let s: Summary = serde_json::from_str(&text).ok()?;
+    let intact = OUTPUTS.iter().all(|f| {
+        s.files
+            .get(*f)
+            .is_some_and(|h| file_hash(&dir.join(f)).ok().as_deref() == Some(h))
+    });
+    (s.fingerprint == fp
+        && s.shard == shard.to_string()
+        && s.range == [range.start, range.end]
+        && intact)
+        .then_some(s)
+}
+
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |e| Error::output(path, e.to_string())
 }
 
-fn progress_bar(total: usize, done: usize, quiet: bool) -> indicatif::ProgressBar {
-    if quiet || !std::io::stderr().is_terminal() {
-        return indicatif::ProgressBar::hidden();
-    }
-    let style = indicatif::ProgressStyle::with_template(
-        "{spinner} {elapsed_precise} {wide_bar} {pos}/{len} variants, {rate}, ETA {eta}",
+/// The most variants one run (one shard) takes: its report holds every row in memory.
+pub const MAX_RUN_VARIANTS: usize = 20_000_000;
+/// Enumeration shows progress from this many variants on.
+const ENUMERATE_PROGRESS_FROM: usize = 200_000;
+
+/// The refusal of a run too large to finish, with the estimate that says why.
+fn too_many(design: &Design, shard: Shard, n: usize, n_cycles: usize) -> Error {
+    // About 1 kB per results row in memory, and the CPU path's 250 variant-cycles/s on 2 cores
+    // on the WLTC (docs/SCALING.md "Sizes and timings").
+    let rows = n as f64 * (n_cycles + usize::from(n_cycles > 1)) as f64;
+    let gb = rows * 1e3 / 1e9;
+    let days = n as f64 * n_cycles as f64 / 250.0 / 86_400.0;
+    let shards = n.div_ceil(MAX_RUN_VARIANTS);
+    Error::input(
+        &design.path,
+        format!(
+            "this run (shard {shard}) holds {n} variants, more than the {MAX_RUN_VARIANTS} one run takes: its report alone would hold about {gb:.0} GB in memory, and at about 250 variant-cycles/s (the CPU path on 2 cores) it would simulate for about {days:.0} days; split it into {shards} or more shards (--shard K/N), take a preview with --limit, or sample it (sampling = \"random\" or \"lhs\")"
+        ),
     )
-    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-    .with_key(
-        "rate",
-        |s: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
-            let _ = write!(w, "{:.1}/s", s.per_sec());
-        },
-    );
-    indicatif::ProgressBar::new(total as u64)
-        .with_style(style)
-        .with_position(done as u64)
 }
 
 /// Runs a study into `opts.out` and writes its reports (see the module doc). `simulate` runs a
@@ -954,10 +1074,19 @@ pub fn run_study(
     let total = set.len().min(opts.limit.unwrap_or(usize::MAX));
     let range = opts.shard.range(total);
 
+    if range.len() > MAX_RUN_VARIANTS {
+        return Err(too_many(design, opts.shard, range.len(), cycles.len()));
+    }
     // Enumerate this run's variants: validate each, drop those failing a constraint.
     let mut kept: Vec<usize> = Vec::new();
     let mut dropped: BTreeMap<String, usize> = BTreeMap::new();
+    let show = !opts.quiet && range.len() >= ENUMERATE_PROGRESS_FROM;
+    let mut bar =
+        crate::progress::Progress::new("enumerate", "variants", range.len() as u64, 0, !show);
     for i in range.clone() {
+        if (i - range.start) % 4096 == 4095 {
+            bar.inc(4096);
+        }
         let p = set.params(i);
         p.validate().map_err(|e| {
             Error::input(&design.path, format!("variant {i} ({}): {e}", set.name(i)))
@@ -967,18 +1096,63 @@ pub fn run_study(
             None => kept.push(i),
         }
     }
+    bar.finish();
     let t_enum = t0.elapsed().as_secs_f64();
 
-    report::ensure_dir(&opts.out)?;
+    if opts.resume && opts.force {
+        return Err(Error::Usage(
+            "--resume continues a run, --force starts it over: give one of them".into(),
+        ));
+    }
+    let _lock = crate::outdir::open(&opts.out)?;
     let partial = opts.out.join(PARTIAL);
     let progress_path = opts.out.join(PROGRESS);
-    let fp = fingerprint(design, cycles, opts, &objectives);
+    let study_fp = study_fingerprint(design, cycles, opts.limit, &objectives);
+    let fp = run_fingerprint(&study_fp, opts);
     let batches: Vec<&[usize]> = kept.chunks(opts.batch_size).collect();
+
+    let finished: Vec<&str> = OUTPUTS
+        .iter()
+        .chain([&SUMMARY])
+        .copied()
+        .filter(|f| opts.out.join(f).exists())
+        .collect();
+    if !progress_path.exists() && !finished.is_empty() && !opts.force {
+        if opts.resume {
+            if let Some(summary) = finished_same(&opts.out, &study_fp, opts.shard, &range) {
+                let text = format!(
+                    "{}: this run is already finished (same study fingerprint {study_fp}, shard {}): nothing to do, its outputs are kept\n",
+                    opts.out.display(),
+                    opts.shard
+                );
+                return Ok(StudyReport { summary, text });
+            }
+        }
+        return Err(Error::Usage(format!(
+            "{} holds the outputs of a finished run ({}){}: add --force to replace them, or choose another output folder",
+            opts.out.display(),
+            finished.join(", "),
+            if opts.resume {
+                " of another study, shard or fingerprint, or changed since"
+            } else {
+                ""
+            }
+        )));
+    }
+    if opts.force {
+        // Start over: nothing of an earlier run stays beside this one's files.
+        for f in OUTPUTS.iter().chain([&SUMMARY, &PARTIAL, &PROGRESS]) {
+            let path = opts.out.join(f);
+            if path.exists() {
+                std::fs::remove_file(&path).map_err(io_err(&path))?;
+            }
+        }
+    }
 
     let mut state = if progress_path.exists() {
         if !opts.resume {
             return Err(Error::Usage(format!(
-                "{} holds an unfinished run ({PROGRESS}): add --resume to continue it, or remove {PROGRESS} and {PARTIAL} (or choose another output folder) to start over",
+                "{} holds an unfinished run ({PROGRESS}): add --resume to continue it, or --force to start over (or choose another output folder)",
                 opts.out.display()
             )));
         }
@@ -992,7 +1166,7 @@ pub fn run_study(
         {
             return Err(Error::input(
                 &progress_path,
-                "belongs to a different study (design, cycles, shard, limit, objectives or batch size changed): remove it and results.partial.csv, or use another output folder",
+                "belongs to a different study (design, cycles, shard, limit, objectives or batch size changed): continue it with its own command, or start over with --force, or use another output folder",
             ));
         }
         let len = std::fs::metadata(&partial)
@@ -1002,14 +1176,16 @@ pub fn run_study(
             return Err(Error::input(
                 &partial,
                 format!(
-                    "is shorter ({len} bytes) than its progress record ({} bytes): remove both files to start over",
+                    "is shorter ({len} bytes) than its progress record ({} bytes): start over with --force",
                     pr.partial_bytes
                 ),
             ));
         }
         pr
     } else {
-        let header = header_line(design, &axis_columns(&set))?;
+        let mut header = header_line(design, &axis_columns(&set))?;
+        header.pop();
+        header.extend_from_slice(format!(",{CHECKSUM_COL}\n").as_bytes());
         let mut f = std::fs::File::create(&partial).map_err(io_err(&partial))?;
         f.write_all(&header).map_err(io_err(&partial))?;
         f.sync_all().map_err(io_err(&partial))?;
@@ -1019,11 +1195,27 @@ pub fn run_study(
             batches_done: 0,
             partial_bytes: header.len() as u64,
             rows: 0,
+            backends: Vec::new(),
+            adapters: Vec::new(),
         };
         write_progress(&progress_path, &pr)?;
         pr
     };
     let resumed = state.batches_done;
+    if !state.backends.contains(&opts.backend) {
+        if !state.backends.is_empty() {
+            eprintln!(
+                "warning: {}: this run was begun on {} and goes on on {}: summary.json records both",
+                opts.out.display(),
+                state.backends.join(", "),
+                opts.backend
+            );
+        }
+        state.backends.push(opts.backend.clone());
+    }
+    if !opts.adapter.is_empty() && !state.adapters.contains(&opts.adapter) {
+        state.adapters.push(opts.adapter.clone());
+    }
     let mut file = OpenOptions::new()
         .write(true)
         .open(&partial)
@@ -1034,27 +1226,62 @@ pub fn run_study(
     file.seek(SeekFrom::End(0)).map_err(io_err(&partial))?;
 
     let done_variants: usize = batches[..state.batches_done].iter().map(|b| b.len()).sum();
-    let bar = progress_bar(kept.len(), done_variants, opts.quiet);
+    let mut bar = crate::progress::Progress::new(
+        "simulate",
+        "variants",
+        kept.len() as u64,
+        done_variants as u64,
+        opts.quiet,
+    );
     let t_sim = Instant::now();
     let mut runs = 0usize;
-    for (b, chunk) in batches.iter().enumerate().skip(state.batches_done) {
-        let rows = simulate_batch(design, &set, chunk, cycles, cal.as_ref(), simulate)?;
-        runs += chunk.len() * cycles.len();
-        let bytes = csv_bytes(&rows, false)?;
-        file.write_all(&bytes).map_err(io_err(&partial))?;
-        file.sync_data().map_err(io_err(&partial))?;
-        state.batches_done = b + 1;
-        state.partial_bytes += bytes.len() as u64;
-        state.rows += rows.len();
-        write_progress(&progress_path, &state)?;
-        bar.inc(chunk.len() as u64);
+    // Rows per variant: one per cycle and a weighted one with several cycles; the procedure's one.
+    let per_variant = if design.settings.procedure.kind == Kind::Wltp {
+        1
+    } else {
+        cycles.len() + usize::from(cycles.len() > 1)
+    };
+    let group = opts.device_batch.max(opts.batch_size);
+    let mut b = state.batches_done;
+    while b < batches.len() {
+        // Consecutive batches up to `group` variants go to the simulator in one call.
+        let mut e = b + 1;
+        let mut n = batches[b].len();
+        while e < batches.len() && n + batches[e].len() <= group {
+            n += batches[e].len();
+            e += 1;
+        }
+        let idx: Vec<usize> = batches[b..e].concat();
+        let rows = simulate_batch(design, &set, &idx, cycles, cal.as_ref(), simulate)?;
+        if rows.len() != idx.len() * per_variant {
+            return Err(Error::Usage(format!(
+                "the simulation returned {} rows for {} variants",
+                rows.len(),
+                idx.len()
+            )));
+        }
+        runs += idx.len() * cycles.len();
+        let mut at = 0;
+        for (j, chunk) in batches.iter().enumerate().take(e).skip(b) {
+            let mine = &rows[at..at + chunk.len() * per_variant];
+            at += mine.len();
+            let bytes = with_checksums(&csv_bytes(mine, false)?)?;
+            file.write_all(&bytes).map_err(io_err(&partial))?;
+            file.sync_data().map_err(io_err(&partial))?;
+            state.batches_done = j + 1;
+            state.partial_bytes += bytes.len() as u64;
+            state.rows += mine.len();
+            write_progress(&progress_path, &state)?;
+            bar.inc(chunk.len() as u64);
+        }
+        b = e;
     }
-    bar.finish_and_clear();
+    bar.finish();
     drop(file);
     let sim_s = t_sim.elapsed().as_secs_f64();
 
     let t_rep = Instant::now();
-    let table = Table::read(&partial)?;
+    let table = read_partial(&partial)?;
     if table.rows.len() != state.rows {
         return Err(Error::input(
             &partial,
@@ -1096,8 +1323,9 @@ pub fn run_study(
             dropped,
             ..Counts::default()
         },
-        backend: opts.backend.clone(),
-        adapter: opts.adapter.clone(),
+        backend: state.backends.join(", "),
+        adapter: state.adapters.join(", "),
+        fingerprint: study_fp,
         timings: Timings {
             enumerate_s: t_enum,
             simulate_s: sim_s,
@@ -1382,6 +1610,10 @@ fn finish(
         .collect();
     summary.timings.report_s = t_rep.elapsed().as_secs_f64();
     summary.timings.total_s = t0.elapsed().as_secs_f64();
+    summary.files = OUTPUTS
+        .iter()
+        .map(|f| Ok((f.to_string(), file_hash(&out.join(f))?)))
+        .collect::<Result<_>>()?;
     let json = serde_json::to_string_pretty(&*summary)
         .map_err(|e| Error::output(out.join("summary.json"), e.to_string()))?;
     report::write_atomic(&out.join("summary.json"), |w| {
@@ -1530,14 +1762,58 @@ pub fn summary_text(
 /// results.csv, pareto.csv, the plots and summary.json as one unsharded run writes them. The
 /// shards must come from the same study and together cover its variants exactly once.
 pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<StudyReport> {
+    merge_into(dirs, out, false)
+}
+
+/// [`merge`]; `force`: write into a non-empty `out` (never into one of the shard folders).
+pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyReport> {
     let t0 = Instant::now();
     if dirs.is_empty() {
         return Err(Error::Usage("merge needs at least one shard folder".into()));
     }
+    if let Ok(o) = out.canonicalize() {
+        for d in dirs {
+            if d.canonicalize().is_ok_and(|c| c == o) {
+                return Err(Error::Usage(format!(
+                    "--out {} is one of the shard folders to merge: write the merge to a folder of its own",
+                    out.display()
+                )));
+            }
+        }
+        let used = std::fs::read_dir(out)
+            .map_err(|e| Error::output(out, e.to_string()))?
+            .next()
+            .is_some();
+        if used && !force {
+            return Err(Error::Usage(format!(
+                "--out {} is not empty: merge into a new or empty folder, or add --force to replace its outputs",
+                out.display()
+            )));
+        }
+    }
+    // Each shard folder locked while it is read, so that a run still writing there is noticed.
+    let mut locks = Vec::with_capacity(dirs.len());
     let mut parts: Vec<(Summary, Table, PathBuf)> = Vec::with_capacity(dirs.len());
     for d in dirs {
-        let sp = d.join("summary.json");
-        let text = std::fs::read_to_string(&sp).map_err(|e| {
+        if !d.is_dir() {
+            return Err(Error::input(d, "not a folder"));
+        }
+        // A folder given twice is locked once (the coverage check reports the overlap).
+        let canon = d.canonicalize().unwrap_or_else(|_| d.clone());
+        if !locks.iter().any(|(c, _)| *c == canon) {
+            locks.push((canon, crate::outdir::Lock::acquire(d)?));
+        }
+        if d.join(PROGRESS).exists() {
+            return Err(Error::input(
+                d.join(PROGRESS),
+                format!(
+                    "{} holds an unfinished run: finish it (sweep ... --resume) before merging",
+                    d.display()
+                ),
+            ));
+        }
+        let sp = d.join(SUMMARY);
+        let text = crate::input::read_text(&sp, crate::input::MAX_RECORD_BYTES).map_err(|e| {
             Error::input(
                 &sp,
                 format!("cannot read (is {} a finished shard?): {e}", d.display()),
@@ -1545,13 +1821,32 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<StudyReport> {
         })?;
         let s: Summary = serde_json::from_str(&text)
             .map_err(|e| Error::input(&sp, format!("not a study summary: {e}")))?;
+        if s.fingerprint.is_empty() {
+            return Err(Error::input(
+                &sp,
+                "carries no study fingerprint (written by an older hevsweep): rerun the shard",
+            ));
+        }
+        for f in OUTPUTS {
+            let got = file_hash(&d.join(f))?;
+            if s.files.get(f) != Some(&got) {
+                return Err(Error::input(
+                    d.join(f),
+                    format!(
+                        "is not the file that {} recorded (another run wrote it, or it was changed): rerun the shard with --force",
+                        sp.display()
+                    ),
+                ));
+            }
+        }
         let table = Table::read(&d.join("results.csv"))?;
         parts.push((s, table, d.clone()));
     }
     parts.sort_by_key(|p| p.0.range[0]);
     let (first, first_table, first_dir) = &parts[0];
     let same = |s: &Summary| {
-        s.design == first.design
+        s.fingerprint == first.fingerprint
+            && s.design == first.design
             && s.sampling == first.sampling
             && s.variants_total == first.variants_total
             && s.variants_in_design == first.variants_in_design
@@ -1564,7 +1859,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<StudyReport> {
             return Err(Error::input(
                 d.join("summary.json"),
                 format!(
-                    "comes from a different study than {} (design, sampling, variant count, cycles, objectives or calibration differ)",
+                    "comes from a different study than {} (its fingerprint differs: design, sampling, variant count, cycles, objectives or calibration)",
                     first_dir.display()
                 ),
             ));
@@ -1622,6 +1917,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<StudyReport> {
         cycles: first.cycles.clone(),
         objectives: first.objectives.clone(),
         calibrate: first.calibrate,
+        fingerprint: first.fingerprint.clone(),
         merged_from: parts.iter().map(|p| p.2.display().to_string()).collect(),
         ..Summary::default()
     };
@@ -1654,7 +1950,13 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<StudyReport> {
     if summary.timings.simulate_s > 0.0 {
         summary.timings.variant_cycles_per_s = runs / summary.timings.simulate_s;
     }
-    report::ensure_dir(out)?;
+    let _lock = crate::outdir::open(out)?;
+    for f in OUTPUTS.iter().chain([&SUMMARY, &PARTIAL, &PROGRESS]) {
+        let path = out.join(f);
+        if path.exists() {
+            std::fs::remove_file(&path).map_err(io_err(&path))?;
+        }
+    }
     let table = Table { header, rows };
     let text = finish(out, table, &objectives, &mut summary, Instant::now(), t0)?;
     Ok(StudyReport { summary, text })

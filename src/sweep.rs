@@ -550,9 +550,24 @@ fn parse_axes(v: Option<&Value>, base: &Params) -> std::result::Result<Vec<Axis>
     if t.is_empty() {
         return Err("[sweep.axes] is empty: a sweep needs at least one axis".into());
     }
-    let mut axes = Vec::with_capacity(t.len());
-    // Declaration order: the crate enables toml's `preserve_order`, so `Table` iterates as written.
+    // One syntax for keys, as in [[variants]]: `"battery.n_series" = ...` (a quoted key) and
+    // `battery.n_series = ...` (a dotted key, which TOML reads as a table `battery`) both name
+    // the parameter battery.n_series.
+    let mut entries: Vec<(String, &Value)> = Vec::with_capacity(t.len());
     for (key, value) in t {
+        match value {
+            Value::Table(sub) if !Params::KEYS.contains(&key.as_str()) && !key.contains('.') => {
+                for (k, v) in sub {
+                    entries.push((format!("{key}.{k}"), v));
+                }
+            }
+            _ => entries.push((key.clone(), value)),
+        }
+    }
+    let mut axes = Vec::with_capacity(entries.len());
+    // Declaration order: the crate enables toml's `preserve_order`, so `Table` iterates as written.
+    for (key, value) in entries {
+        let key = &key;
         let name = format!("sweep.axes.\"{key}\"");
         if !Params::KEYS.contains(&key.as_str()) {
             return Err(format!(

@@ -375,18 +375,49 @@ fn trace_of_a_missing_variant_fails_with_a_message() {
     assert!(!f.exists());
 }
 
+/// `trace` creates the folders of its output path; where it cannot write, the error names the
+/// output path, not an internal temporary file.
 #[test]
-fn trace_to_an_unwritable_path_fails_naming_it() {
+fn trace_creates_parent_folders_and_names_its_output_on_failure() {
     let dir = tempdir();
-    let f = dir.path().join("no_such_dir").join("trace.csv");
+    let f = dir
+        .path()
+        .join("no_such_dir")
+        .join("deeper")
+        .join("trace.csv");
     let o = hevsweep(&[
         "trace",
         "designs/renegade_4xe.toml",
+        "--cycle",
+        "cycles/hwfet.csv",
+        "--backend",
+        "cpu",
         "--out",
         f.to_str().unwrap(),
     ]);
-    assert_fails_with(&o, &[f.to_str().unwrap()]);
-    assert!(!f.exists());
+    assert_ok(&o);
+    assert!(f.is_file(), "the trace is written below new folders");
+
+    // A parent that is a file cannot hold the trace.
+    let blocker = dir.path().join("a_file");
+    std::fs::write(&blocker, b"x").unwrap();
+    let g = blocker.join("trace.csv");
+    let o = hevsweep(&[
+        "trace",
+        "designs/renegade_4xe.toml",
+        "--cycle",
+        "cycles/hwfet.csv",
+        "--backend",
+        "cpu",
+        "--out",
+        g.to_str().unwrap(),
+    ]);
+    assert_fails_with(&o, &[blocker.to_str().unwrap()]);
+    let err = stderr(&o).replace(dir.path().to_str().unwrap(), "DIR");
+    assert!(
+        !err.contains(".tmp") && !err.contains("hevsweep-tmp"),
+        "a temporary file is named: {err}"
+    );
 }
 
 #[test]
@@ -865,4 +896,312 @@ fn run_with_the_wltp_procedure_writes_its_columns() {
     assert!((get("uf_cd") - 0.7341015014396117).abs() < 1e-9);
     assert!(uf_2200 < get("uf_cd") - 0.2, "{uf_2200}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Output folders held, interrupted and reused; inputs that make no physical sense
+// ---------------------------------------------------------------------------------------------
+
+/// A sweep of the single-cycle study started in the background, its stderr piped.
+fn spawn_sweep(out: &Path, extra: &[&str]) -> std::process::Child {
+    Command::new(BIN)
+        .args([
+            "sweep",
+            "designs/pack_sizing_cs.toml",
+            "--backend",
+            "cpu",
+            "--limit",
+            "3000",
+            "--batch-size",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(extra)
+        .current_dir(root())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn hevsweep")
+}
+
+/// Waits until the run has recorded a batch.
+fn wait_for_progress(out: &Path, child: &mut std::process::Child) {
+    let t0 = std::time::Instant::now();
+    let recorded = || {
+        std::fs::read_to_string(out.join("progress.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v["batches_done"].as_u64())
+            .is_some_and(|n| n >= 1)
+    };
+    while !recorded() {
+        if let Ok(Some(s)) = child.try_wait() {
+            panic!("the sweep ended ({s}) before recording a batch");
+        }
+        assert!(t0.elapsed().as_secs() < 120, "no progress.json after 120 s");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// Two processes on one --out: the second refuses at once, naming the holder, and touches
+/// nothing; SIGINT says how to resume, and that command finishes the run.
+#[test]
+fn a_held_folder_is_refused_and_sigint_says_how_to_resume() {
+    let dir = tempdir();
+    let out = dir.path().join("run");
+    let mut first = spawn_sweep(&out, &["--quiet"]);
+    wait_for_progress(&out, &mut first);
+    let o = hevsweep(&[
+        "sweep",
+        "designs/pack_sizing.toml",
+        "--backend",
+        "cpu",
+        "--limit",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_fails_with(&o, &["in use", &format!("pid {}", first.id())]);
+    assert!(!out.join("results.csv").exists());
+
+    // SAFETY: sends SIGINT to the child this test started.
+    unsafe {
+        libc::kill(first.id() as i32, libc::SIGINT);
+    }
+    let done = first.wait_with_output().unwrap();
+    let err = stderr(&done);
+    assert_eq!(done.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    let line = err
+        .lines()
+        .find(|l| l.contains("--resume"))
+        .unwrap_or_else(|| panic!("no resume command in: {err}"));
+    assert!(line.contains("sweep designs/pack_sizing_cs.toml"), "{line}");
+    assert!(
+        out.join("progress.json").exists(),
+        "the finished batches are kept"
+    );
+
+    // The command it gives (with a smaller limit it would be another study: keep it).
+    let args: Vec<&str> = line.split_whitespace().skip(1).collect();
+    let o = hevsweep(&args);
+    assert_ok(&o);
+    assert!(out.join("results.csv").exists());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["timings"]["resumed_batches"].as_u64().unwrap() >= 1);
+    assert!(!out.join(".hevsweep.lock").exists());
+
+    // Again on the finished folder: refused without --force.
+    let o = hevsweep(&[
+        "sweep",
+        "designs/pack_sizing_cs.toml",
+        "--backend",
+        "cpu",
+        "--limit",
+        "3000",
+        "--batch-size",
+        "4",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_fails_with(&o, &["finished", "--force"]);
+}
+
+/// `run` on a study design takes `sweep`'s flags; on a design without a [sweep] the study-only
+/// ones are refused. Progress lines appear when stderr is not a terminal, unless --quiet.
+#[test]
+fn run_takes_the_sweep_flags_and_prints_progress_lines_off_a_terminal() {
+    let dir = tempdir();
+    let out = dir.path().join("o");
+    let o = Command::new(BIN)
+        .args([
+            "run",
+            "designs/pack_sizing_cs.toml",
+            "--cycle",
+            "cycles/hwfet.csv",
+            "--backend",
+            "cpu",
+            "--limit",
+            "30",
+            "--batch-size",
+            "5",
+            "--objectives",
+            "fuel_g:min,cycles_to_eol:max",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .env("HEVSWEEP_PROGRESS_S", "0")
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_ok(&o);
+    let err = stderr(&o);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("simulate:")).collect();
+    assert!(lines.len() >= 2, "progress lines, start and end: {err}");
+    assert!(lines.last().unwrap().contains("/"), "{err}");
+    assert!(out.join("summary.json").exists());
+
+    let out2 = dir.path().join("q");
+    let o = hevsweep(&[
+        "run",
+        "designs/pack_sizing_cs.toml",
+        "--cycle",
+        "cycles/hwfet.csv",
+        "--backend",
+        "cpu",
+        "--limit",
+        "10",
+        "--quiet",
+        "--out",
+        out2.to_str().unwrap(),
+    ]);
+    assert_ok(&o);
+    assert!(!stderr(&o).contains("simulate:"), "{}", stderr(&o));
+
+    let o = hevsweep(&[
+        "run",
+        "designs/renegade_4xe.toml",
+        "--shard",
+        "0/2",
+        "--out",
+        dir.path().join("r").to_str().unwrap(),
+    ]);
+    assert_fails_with(&o, &["--shard", "[sweep]"]);
+}
+
+#[test]
+fn gen_maps_refuses_to_overwrite_without_force() {
+    let dir = tempdir();
+    let out = dir.path().join("maps");
+    assert_ok(&hevsweep(&["gen-maps", "--out", out.to_str().unwrap()]));
+    let f = out.join("engine_fuel_gps.csv");
+    std::fs::write(&f, b"mine").unwrap();
+    let o = hevsweep(&["gen-maps", "--out", out.to_str().unwrap()]);
+    assert_fails_with(&o, &["--force", "engine_fuel_gps.csv"]);
+    assert_eq!(std::fs::read(&f).unwrap(), b"mine");
+    assert_ok(&hevsweep(&[
+        "gen-maps",
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]));
+    assert_ne!(std::fs::read(&f).unwrap(), b"mine");
+}
+
+#[test]
+fn aging_takes_negative_temperatures_and_warns_outside_the_fit() {
+    let o = hevsweep(&["aging", "--c-rate", "1", "--temp-c", "-20"]);
+    assert_ok(&o);
+    assert!(stdout(&o).contains("-20 °C"), "{}", stdout(&o));
+    assert!(
+        stderr(&o).contains("warning: --temp-c -20"),
+        "{}",
+        stderr(&o)
+    );
+    let o = hevsweep(&["aging", "--c-rate", "20", "--temp-c", "25"]);
+    assert_ok(&o);
+    assert!(
+        stderr(&o).contains("warning: --c-rate 20"),
+        "{}",
+        stderr(&o)
+    );
+    let o = hevsweep(&["aging", "--c-rate", "1", "--temp-c", "25"]);
+    assert_ok(&o);
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+}
+
+/// Cycles the model runs but should flag: steps of 10 s and 1e-9 s, and no distance at all
+/// (then the per-km columns are NaN, not 0). A 1 kg glider is flagged too.
+#[test]
+fn doubtful_cycles_and_masses_are_flagged_and_undefined_figures_are_nan() {
+    let dir = tempdir();
+    let coarse = dir.path().join("coarse.csv");
+    write(&coarse, "time_s,speed_kmh\n0,0\n10,20\n20,30\n30,0\n");
+    let fine = dir.path().join("fine.csv");
+    write(&fine, "time_s,speed_kmh\n0,0\n1,10\n1.000000001,10\n2,0\n");
+    let idle = dir.path().join("idle.csv");
+    let mut text = String::from("time_s,speed_kmh\n");
+    for t in 0..=3600 {
+        text.push_str(&format!("{t},0\n"));
+    }
+    write(&idle, &text);
+    let design = dir.path().join("light.toml");
+    write(
+        &design,
+        &format!(
+            "base = \"{}\"\n[vehicle]\nglider_mass_kg = 1.0\n",
+            base_design_path().display()
+        ),
+    );
+    for (cycle, words) in [
+        (&coarse, &["a time step of 10 s", "aging"][..]),
+        (&fine, &["a time step of 1.00e-9 s"][..]),
+        (&idle, &["no distance", "NaN"][..]),
+    ] {
+        let out = dir.path().join(cycle.file_stem().unwrap());
+        let o = hevsweep(&[
+            "run",
+            design.to_str().unwrap(),
+            "--cycle",
+            cycle.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_ok(&o);
+        let err = stderr(&o);
+        assert!(
+            err.contains(&format!("warning: {}", cycle.display())),
+            "the file is named: {err}"
+        );
+        for w in words {
+            assert!(err.contains(w), "no '{w}' in: {err}");
+        }
+        assert!(
+            err.contains("vehicle.glider_mass_kg = 1"),
+            "the 1 kg glider is flagged: {err}"
+        );
+    }
+    let (h, rows) = read_csv(&dir.path().join("idle").join("results.csv"));
+    for c in ["fuel_l_per_100km", "elec_kwh_per_100km", "km_to_eol"] {
+        assert_eq!(rows[0][col(&h, c)], "NaN", "{c}");
+    }
+    assert!(rows[0][col(&h, "elec_kwh")].parse::<f64>().unwrap() > 0.0);
+}
+
+/// Files that are not what they should be: refused with a message that names them and never
+/// echoes their content; a device is cut at the size cap.
+#[test]
+fn foreign_and_endless_inputs_are_refused_without_their_content() {
+    let o = hevsweep(&["run", "cycles/udds.csv", "--out", "/nonexistent/never"]);
+    assert_fails_with(&o, &["cycles/udds.csv", "not valid TOML"]);
+    assert!(!stderr(&o).contains("speed"), "{}", stderr(&o));
+    let o = hevsweep(&[
+        "run",
+        "designs/renegade_4xe.toml",
+        "--cycle",
+        "designs/renegade_4xe.toml",
+        "--backend",
+        "cpu",
+        "--out",
+        "/nonexistent/never",
+    ]);
+    assert_fails_with(&o, &["designs/renegade_4xe.toml", "unknown column"]);
+    assert!(!stderr(&o).contains("renegade_4xe\""), "{}", stderr(&o));
+    for (args, what) in [
+        (vec!["run", "/dev/zero"], "/dev/zero"),
+        (
+            vec!["run", "designs/renegade_4xe.toml", "--cycle", "/dev/zero"],
+            "/dev/zero",
+        ),
+    ] {
+        let mut a = args.clone();
+        a.extend(["--backend", "cpu", "--out", "/nonexistent/never"]);
+        let o = hevsweep(&a);
+        assert_fails_with(&o, &[what, "limit"]);
+    }
 }

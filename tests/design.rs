@@ -339,6 +339,12 @@ fn rejects_a_missing_map_file() {
     let want = dir.path().join("maps/no_such_curve.csv");
     assert!(msg.contains(&want.display().to_string()), "{msg}");
     assert!(msg.contains("cannot read"), "{msg}");
+    // The design and the key are named with the value as written.
+    assert!(msg.contains("design.toml"), "{msg}");
+    assert!(
+        msg.contains("machine.torque_curve = \"maps/no_such_curve.csv\""),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -401,4 +407,130 @@ fn explicit_variants_load_in_order_with_overrides_applied() {
     assert!((d.variants[2].params.idle_speed_rad_s - 94.24778).abs() < 1e-5);
     assert_eq!(d.variants[0].params.n_parallel, 6.0);
     assert!((d.variants[0].params.vehicle_mass_kg() - 1940.0).abs() < 1e-9);
+}
+
+/// Physically meaningless values are refused, naming the key: an equivalence factor s <= 0
+/// (discharging would earn fuel), an initial SoC outside the SoC window.
+#[test]
+fn rejects_a_non_positive_s_and_an_initial_soc_outside_the_window() {
+    let t = base_text();
+    for s in ["0.0", "-1.0"] {
+        let bad = t.replacen("\ns = 2.77 ", &format!("\ns = {s} "), 1);
+        assert_ne!(bad, t);
+        rejects(&bad, &["ecms.s must be > 0"]);
+    }
+    let bad = edit(&t, "soc_initial = 0.5 ", "soc_initial = 0.05 ");
+    rejects(&bad, &["battery.soc_initial", "window", "0.15", "0.95"]);
+    let bad = edit(&t, "soc_initial = 0.5 ", "soc_initial = 0.97 ");
+    rejects(&bad, &["battery.soc_initial", "window"]);
+}
+
+/// A design that names a `base` holds only its differences; the base's relative paths resolve
+/// against the base's folder, the design's own against its folder.
+#[test]
+fn a_design_with_a_base_holds_only_its_differences() {
+    let dir = tempdir();
+    let lib = dir.path().join("lib");
+    let study = dir.path().join("studies").join("mine");
+    std::fs::create_dir_all(&lib).unwrap();
+    std::fs::create_dir_all(&study).unwrap();
+    // The base design as shipped (relative paths maps/... and ../cycles/...), in lib/.
+    std::os::unix::fs::symlink(root().join("designs/maps"), lib.join("maps")).unwrap();
+    std::os::unix::fs::symlink(root().join("cycles"), dir.path().join("cycles")).unwrap();
+    std::fs::copy(base_design_path(), lib.join("base.toml")).unwrap();
+    std::fs::create_dir_all(study.join("own")).unwrap();
+    std::fs::copy(root().join("cycles/hwfet.csv"), study.join("own/hw.csv")).unwrap();
+    let path = study.join("study.toml");
+    write(
+        &path,
+        "base = \"../../lib/base.toml\"\nname = \"mine\"\ncycle = \"own/hw.csv\"\n\
+         [battery]\nn_parallel = 10\n[sweep]\n[sweep.axes]\nbattery.n_series = [96, 120]\n",
+    );
+    let d = Design::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let base = base_design();
+    assert_eq!(d.name, "mine");
+    assert_eq!(d.base.n_parallel, 10.0);
+    assert_eq!(d.base.n_series, base.base.n_series);
+    assert_eq!(d.base.glider_mass_kg, base.base.glider_mass_kg);
+    assert_eq!(d.powertrain.gear_ratios, base.powertrain.gear_ratios);
+    assert_eq!(d.cycle.as_deref(), Some(study.join("own/hw.csv").as_path()));
+    let spec = hevsweep::sweep::SweepSpec::from_design(&d)
+        .unwrap()
+        .unwrap();
+    assert_eq!(spec.axis_keys(), ["battery.n_series"]);
+    assert_eq!(spec.len(), 2);
+
+    // Without the cycle override, the base's cycle resolves against lib/.
+    write(&path, "base = \"../../lib/base.toml\"\n[ecms]\ns = 2.5\n");
+    let d = Design::load(&path).unwrap();
+    assert_eq!(d.name, "renegade_4xe");
+    assert_eq!(d.base.s, 2.5);
+    let c = d.cycle.unwrap();
+    assert!(
+        c.ends_with("lib/../cycles/wltc_class3b.csv"),
+        "{}",
+        c.display()
+    );
+    assert!(c.is_file());
+
+    // A missing base is named with the path it resolved to.
+    write(&path, "base = \"../nope.toml\"\n");
+    let e = Design::load(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("study.toml") && e.contains("base = \"../nope.toml\""),
+        "{e}"
+    );
+    assert!(
+        e.contains(&study.join("../nope.toml").display().to_string()),
+        "{e}"
+    );
+}
+
+/// `[[variants]]` takes quoted dotted keys as `[sweep.axes]` does, and `[sweep.axes]` takes bare
+/// dotted keys as `[[variants]]` does: both syntaxes give the same design.
+#[test]
+fn variants_and_axes_take_both_key_syntaxes() {
+    let t = base_text();
+    let (_a, _p, bare) = load_text(&format!(
+        "{t}\n[[variants]]\nname = \"x\"\nbattery.n_parallel = 10\n"
+    ));
+    let (_b, _q, quoted) = load_text(&format!(
+        "{t}\n[[variants]]\nname = \"x\"\n\"battery.n_parallel\" = 10\n"
+    ));
+    let (bare, quoted) = (bare.unwrap(), quoted.unwrap());
+    assert_eq!(quoted.variants[0].params.n_parallel, 10.0);
+    assert_eq!(bare.variants[0].params, quoted.variants[0].params);
+
+    let axes = |keys: &str| {
+        let (_d, _p, r) = load_text(&format!("{t}\n[sweep]\n[sweep.axes]\n{keys}"));
+        hevsweep::sweep::SweepSpec::from_design(&r.unwrap())
+            .unwrap()
+            .unwrap()
+    };
+    let a = axes("battery.n_series = [96, 120]\nmachine.rear_final_drive_ratio = { start = 9.0, stop = 11.0, count = 3 }\n");
+    let b = axes("\"battery.n_series\" = [96, 120]\n\"machine.rear_final_drive_ratio\" = { start = 9.0, stop = 11.0, count = 3 }\n");
+    assert_eq!(
+        a.axis_keys(),
+        ["battery.n_series", "machine.rear_final_drive_ratio"]
+    );
+    assert_eq!(a.axis_keys(), b.axis_keys());
+    assert_eq!(a.len(), 6);
+    for i in 0..6 {
+        assert_eq!(a.axis_values(i), b.axis_values(i));
+    }
+}
+
+/// A device or a file that is not a design: a clear message, no memory filled, and nothing of
+/// the file's content in the message.
+#[test]
+fn an_endless_or_foreign_file_is_refused_without_echoing_it() {
+    let e = Design::load(Path::new("/dev/zero"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/dev/zero") && e.contains("limit"), "{e}");
+    let e = Design::load(&root().join("cycles/udds.csv"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not valid TOML at line 1"), "{e}");
+    assert!(!e.contains("speed"), "the file's first line is echoed: {e}");
 }

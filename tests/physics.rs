@@ -431,7 +431,11 @@ fn zero_speed_cycle_draws_only_the_auxiliaries() {
     assert_rel("elec_kwh", o.elec_kwh, p_aux_b * 600.0 / 3.6e6, 1e-12);
     assert!((o.elec_kwh - 0.0526316).abs() < 1e-7);
     assert_eq!(o.fuel_g, 0.0);
-    assert_eq!(o.fuel_l_per_100km, 0.0);
+    // No distance: the per-km figures are undefined (NaN), not 0, although energy was used.
+    assert!(o.fuel_l_per_100km.is_nan(), "{}", o.fuel_l_per_100km);
+    assert!(o.elec_kwh_per_100km.is_nan(), "{}", o.elec_kwh_per_100km);
+    assert!(o.km_to_eol.is_nan(), "{}", o.km_to_eol);
+    assert!(o.cycles_to_eol.is_finite() && o.cycles_to_eol > 0.0);
     assert_eq!(
         (o.wheel_pos_kwh, o.wheel_neg_kwh, o.regen_kwh),
         (0.0, 0.0, 0.0)
@@ -832,13 +836,12 @@ fn free_recovery_ties_break_to_index_zero() {
     // the pack; once at SoC_min the u = 0 candidate (the auxiliaries discharge the pack) is
     // infeasible, so the check covers the braking steps where the auxiliary draw alone keeps
     // the SoC in the window (computed by hand with (4.24), (4.25)). Start full to have many.
-    let d = design_with(&[
-        ("ecms.s", 0.0),
-        ("ecms.alpha_g_per_ah", 0.0),
-        ("battery.soc_initial", 0.95),
-    ]);
+    // A design refuses s <= 0 (a study would drain the pack for nothing); the model itself is
+    // driven at s = 0 here, set past the check.
+    let d = design_with(&[("ecms.alpha_g_per_ah", 0.0), ("battery.soc_initial", 0.95)]);
     let pt = &d.powertrain;
-    let p = d.variants[0].params;
+    let mut p = d.variants[0].params;
+    p.s = 0.0;
     let cycle = wltc3b();
     let (rows, end) = cpu::trace_variant(pt, &p, &cycle);
     let mut braking = 0;

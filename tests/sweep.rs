@@ -1155,9 +1155,10 @@ fn bad_sweep_specs_are_clear_errors() {
 
 #[test]
 fn a_bad_combination_names_its_variant_index() {
-    // Each value is valid against the base design, but variant 3 has soc_min 0.5 >= soc_max 0.45.
+    // Each value is valid against the base design (2.0 to 3.6 V), but variant 3 has
+    // cell_v_min 3.0 >= cell_v_max 2.9.
     let design = design_with(
-        "[sweep]\n[sweep.axes]\n\"battery.soc_min\" = [0.1, 0.5]\n\"battery.soc_max\" = [0.6, 0.45]\n",
+        "[sweep]\n[sweep.axes]\n\"battery.cell_v_min\" = [2.0, 3.0]\n\"battery.cell_v_max\" = [3.6, 2.9]\n",
     );
     let out = tmp("badcombo");
     let mut sim = cpu_sim(&design);
@@ -1168,7 +1169,7 @@ fn a_bad_combination_names_its_variant_index() {
         e.contains("sweep_test.toml") && e.contains("variant 3 (v3)"),
         "{e}"
     );
-    assert!(e.contains("battery.soc_min"), "{e}");
+    assert!(e.contains("battery.cell_v_min"), "{e}");
     assert!(!out.join("results.csv").exists());
     let _ = std::fs::remove_dir_all(&out);
 }
@@ -1238,6 +1239,330 @@ fn every_swept_parameter_has_a_column() {
         read(&merged.join("results.csv"))
     );
     for d in dirs.iter().chain([&out, &merged]) {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The output folder: locks, finished runs, fingerprints, checksums, device batches
+// ---------------------------------------------------------------------------------------------
+
+/// A simulator that counts the variants and the calls it gets.
+fn counting_sim<'a>(
+    design: &'a Design,
+    calls: &'a std::cell::RefCell<Vec<usize>>,
+) -> impl FnMut(&[Params], &Cycle) -> hevsweep::Result<Vec<RunEnd>> + 'a {
+    move |ps: &[Params], c: &Cycle| {
+        calls.borrow_mut().push(ps.len());
+        Ok(cpu::run_batch(&design.powertrain, ps, c))
+    }
+}
+
+#[test]
+fn a_held_output_folder_is_refused_and_left_untouched() {
+    let design = design_with(SMALL);
+    let out = tmp("locked");
+    std::fs::create_dir_all(&out).unwrap();
+    let lock = hevsweep::outdir::Lock::acquire(&out).unwrap();
+    let mut sim = cpu_sim(&design);
+    let e = study::run_study(&design, &small_cycles(), &opts(&out, 4), &mut sim)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("in use"), "{e}");
+    assert!(
+        e.contains(&format!("pid {}", std::process::id())),
+        "the holder is named: {e}"
+    );
+    let names: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [hevsweep::outdir::LOCK],
+        "nothing but the holder's lock"
+    );
+    drop(lock);
+    study::run_study(&design, &small_cycles(), &opts(&out, 4), &mut sim).unwrap();
+    assert!(
+        !out.join(hevsweep::outdir::LOCK).exists(),
+        "the lock goes with the run"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn a_finished_study_is_kept_unless_forced_and_resuming_it_is_a_no_op() {
+    let design = design_with(SMALL);
+    let cycles = small_cycles();
+    let out = tmp("finished");
+    let calls = std::cell::RefCell::new(Vec::new());
+    let mut sim = counting_sim(&design, &calls);
+    study::run_study(&design, &cycles, &opts(&out, 4), &mut sim).unwrap();
+    let before = read(&out.join("results.csv"));
+    // A killed run's temporary file, found by the next run in the folder.
+    let stale = out.join(format!("{}x1", hevsweep::outdir::TMP_PREFIX));
+    std::fs::write(&stale, b"half").unwrap();
+
+    calls.borrow_mut().clear();
+    let e = study::run_study(&design, &cycles, &opts(&out, 4), &mut sim)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("finished") && e.contains("--force"), "{e}");
+    assert_eq!(read(&out.join("results.csv")), before);
+    assert!(calls.borrow().is_empty());
+    assert!(!stale.exists(), "the stale temporary file is removed");
+
+    // --resume on the finished run of the same study and shard: nothing to do.
+    let mut o = opts(&out, 4);
+    o.resume = true;
+    let r = study::run_study(&design, &cycles, &o, &mut sim).unwrap();
+    assert!(r.text.contains("already finished"), "{}", r.text);
+    assert!(calls.borrow().is_empty(), "no variant simulated");
+    assert_eq!(read(&out.join("results.csv")), before);
+
+    // --resume of another study onto it is refused.
+    let mut other = opts(&out, 4);
+    other.resume = true;
+    other.limit = Some(5);
+    let e = study::run_study(&design, &cycles, &other, &mut sim)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("another study"), "{e}");
+
+    // --force runs it again.
+    let mut f = opts(&out, 4);
+    f.force = true;
+    study::run_study(&design, &cycles, &f, &mut sim).unwrap();
+    assert!(!calls.borrow().is_empty());
+    assert_eq!(read(&out.join("results.csv")), before);
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn merge_refuses_its_inputs_as_out_non_empty_unfinished_stale_and_foreign_folders() {
+    let design = design_with(SMALL);
+    let cycles = small_cycles();
+    let mut sim = cpu_sim(&design);
+    let mut dirs = Vec::new();
+    for k in 0..2 {
+        let d = tmp(&format!("m_shard{k}"));
+        let mut o = opts(&d, 3);
+        o.shard = Shard { index: k, count: 2 };
+        study::run_study(&design, &cycles, &o, &mut sim).unwrap();
+        dirs.push(d);
+    }
+    let summary: serde_json::Value =
+        serde_json::from_slice(&read(&dirs[0].join("summary.json"))).unwrap();
+    assert_eq!(summary["fingerprint"].as_str().unwrap().len(), 16);
+    assert_eq!(summary["files"]["results.csv"].as_str().unwrap().len(), 16);
+
+    let e = study::merge(&dirs, &dirs[1]).unwrap_err().to_string();
+    assert!(e.contains("one of the shard folders"), "{e}");
+    let used = tmp("m_used");
+    std::fs::create_dir_all(&used).unwrap();
+    std::fs::write(used.join("notes.txt"), b"mine").unwrap();
+    let e = study::merge(&dirs, &used).unwrap_err().to_string();
+    assert!(e.contains("not empty"), "{e}");
+    study::merge_into(&dirs, &used, true).unwrap();
+    assert!(used.join("results.csv").exists());
+
+    // A shard of another study (another cycle) has another fingerprint.
+    let foreign = tmp("m_foreign");
+    let mut o = opts(&foreign, 3);
+    o.shard = Shard { index: 1, count: 2 };
+    let other_cycle = vec![StudyCycle {
+        cycle: wltc_cut(35, "cut40"),
+        weight: 1.0,
+    }];
+    study::run_study(&design, &other_cycle, &o, &mut sim).unwrap();
+    let out = tmp("m_out");
+    let e = study::merge(&[dirs[0].clone(), foreign.clone()], &out)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("different study"), "{e}");
+
+    // A changed results.csv no longer matches its summary.
+    let mut bytes = read(&dirs[1].join("results.csv"));
+    bytes.extend_from_slice(b"\n");
+    std::fs::write(dirs[1].join("results.csv"), &bytes).unwrap();
+    let e = study::merge(&dirs, &out).unwrap_err().to_string();
+    assert!(e.contains("is not the file"), "{e}");
+
+    // Stale finished files beside a newer unfinished run: refused.
+    let mut o = opts(&dirs[1], 3);
+    o.shard = Shard { index: 1, count: 2 };
+    o.force = true;
+    let mut failing = |_: &[Params], _: &Cycle| Err(Error::Gpu("killed (simulated)".into()));
+    assert!(study::run_study(&design, &cycles, &o, &mut failing).is_err());
+    let e = study::merge(&dirs, &out).unwrap_err().to_string();
+    assert!(e.contains("unfinished"), "{e}");
+    assert!(!out.join("results.csv").exists());
+    for d in dirs.iter().chain([&used, &foreign]) {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_resume_on_another_backend_is_recorded_and_an_altered_row_is_detected() {
+    let design = design_with(SMALL);
+    let cycles = small_cycles();
+    let out = tmp("backends");
+    let mut n = 0;
+    let mut failing = |ps: &[Params], c: &Cycle| {
+        n += 1;
+        if n == 3 {
+            return Err(Error::Gpu("stop".into()));
+        }
+        Ok(cpu::run_batch(&design.powertrain, ps, c))
+    };
+    assert!(study::run_study(&design, &cycles, &opts(&out, 4), &mut failing).is_err());
+    let partial = out.join("results.partial.csv");
+    let text = std::fs::read_to_string(&partial).unwrap();
+    assert!(text.lines().next().unwrap().ends_with(",row_checksum"));
+
+    let mut o = opts(&out, 4);
+    o.resume = true;
+    o.backend = "gpu".into();
+    let r = study::run_study(&design, &cycles, &o, &mut cpu_sim(&design)).unwrap();
+    assert_eq!(r.summary.backend, "cpu, gpu", "both backends recorded");
+    let json: serde_json::Value = serde_json::from_slice(&read(&out.join("summary.json"))).unwrap();
+    assert_eq!(json["backend"], "cpu, gpu");
+    assert!(
+        !read(&out.join("results.csv")).ends_with(b",row_checksum\n"),
+        "the checksums stay in the partial file"
+    );
+    let h = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert!(!h.lines().next().unwrap().contains("row_checksum"));
+
+    // Alter one digit of a recorded row: the resume refuses it.
+    let again = tmp("altered");
+    let mut n = 0;
+    let mut failing = |ps: &[Params], c: &Cycle| {
+        n += 1;
+        if n == 3 {
+            return Err(Error::Gpu("stop".into()));
+        }
+        Ok(cpu::run_batch(&design.powertrain, ps, c))
+    };
+    assert!(study::run_study(&design, &cycles, &opts(&again, 4), &mut failing).is_err());
+    let p = again.join("results.partial.csv");
+    let mut lines: Vec<String> = std::fs::read_to_string(&p)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    let fuel = lines[0].split(',').position(|h| h == "fuel_g").unwrap();
+    let mut f: Vec<String> = lines[2].split(',').map(str::to_string).collect();
+    let first = if f[fuel].starts_with('1') { "2" } else { "1" };
+    f[fuel] = format!("{first}{}", &f[fuel][1..]);
+    lines[2] = f.join(",");
+    std::fs::write(&p, lines.join("\n") + "\n").unwrap();
+    let mut o = opts(&again, 4);
+    o.resume = true;
+    let e = study::run_study(&design, &cycles, &o, &mut cpu_sim(&design))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("checksum") && e.contains("line 3"), "{e}");
+    for d in [&out, &again] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+/// The device batch: consecutive checkpoint batches simulated in one call, recorded one by one;
+/// the results are those of the plain run, and a kill loses at most the call under way.
+#[test]
+fn device_batches_group_checkpoints_without_changing_results() {
+    let design = design_with(SMALL);
+    let cycles = vec![
+        StudyCycle {
+            cycle: wltc_cut(40, "cut40"),
+            weight: 0.6,
+        },
+        StudyCycle {
+            cycle: wltc_cut(25, "cut25"),
+            weight: 0.4,
+        },
+    ];
+    let plain = tmp("dev_plain");
+    study::run_study(&design, &cycles, &opts(&plain, 2), &mut cpu_sim(&design)).unwrap();
+
+    let out = tmp("dev_grouped");
+    let calls = std::cell::RefCell::new(Vec::new());
+    let mut o = opts(&out, 2);
+    o.device_batch = 8;
+    // 18 variants, batches of 2, calls of 8: 8 + 8 + 2 per cycle.
+    study::run_study(&design, &cycles, &o, &mut counting_sim(&design, &calls)).unwrap();
+    assert_eq!(*calls.borrow(), [8, 8, 8, 8, 2, 2]);
+    for f in ["results.csv", "pareto.csv"] {
+        assert_eq!(read(&plain.join(f)), read(&out.join(f)), "{f} differs");
+    }
+
+    // Killed in the second call: the first call's four batches are on disk, and a resume (on a
+    // device of another size) finishes with the same bytes.
+    let killed = tmp("dev_killed");
+    let mut n = 0;
+    let mut failing = |ps: &[Params], c: &Cycle| {
+        n += 1;
+        if n == 3 {
+            return Err(Error::Gpu("device lost (simulated)".into()));
+        }
+        Ok(cpu::run_batch(&design.powertrain, ps, c))
+    };
+    let mut k = opts(&killed, 2);
+    k.device_batch = 8;
+    assert!(study::run_study(&design, &cycles, &k, &mut failing).is_err());
+    let pr: serde_json::Value =
+        serde_json::from_slice(&read(&killed.join("progress.json"))).unwrap();
+    assert_eq!(pr["batches_done"], 4);
+    let mut r = opts(&killed, 2);
+    r.resume = true;
+    r.device_batch = 6;
+    let r = study::run_study(&design, &cycles, &r, &mut cpu_sim(&design)).unwrap();
+    assert_eq!(r.summary.timings.resumed_batches, 4);
+    for f in ["results.csv", "pareto.csv"] {
+        assert_eq!(read(&plain.join(f)), read(&killed.join(f)), "{f} differs");
+    }
+    for d in [&plain, &out, &killed] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+/// The WLTP procedure's study takes the same device batches: one call per procedure round over
+/// the whole group, the results those of one batch per variant.
+#[test]
+fn device_batches_of_the_wltp_procedure_give_the_same_rows() {
+    let design = Design::load(&root().join("designs/pack_sizing.toml")).unwrap();
+    let cycles = vec![StudyCycle {
+        cycle: Cycle::load(&root().join("cycles/hwfet.csv")).unwrap(),
+        weight: 1.0,
+    }];
+    let mut a = opts(&tmp("wltp_b1"), 1);
+    a.limit = Some(4);
+    let mut b = opts(&tmp("wltp_d4"), 1);
+    b.limit = Some(4);
+    b.device_batch = 4;
+    let ca = std::cell::RefCell::new(Vec::new());
+    let cb = std::cell::RefCell::new(Vec::new());
+    let ra = study::run_study(&design, &cycles, &a, &mut counting_sim(&design, &ca)).unwrap();
+    let rb = study::run_study(&design, &cycles, &b, &mut counting_sim(&design, &cb)).unwrap();
+    assert_eq!(ra.summary.counts.run, rb.summary.counts.run);
+    let n = ra.summary.counts.run;
+    assert!(n >= 2, "{n} variants run");
+    assert!(
+        ca.borrow().iter().all(|&k| k <= 2),
+        "one variant per call (x2 bracket ends)"
+    );
+    assert!(
+        cb.borrow().iter().any(|&k| k > 2),
+        "grouped calls: {:?}",
+        cb.borrow()
+    );
+    for f in ["results.csv", "pareto.csv"] {
+        assert_eq!(read(&a.out.join(f)), read(&b.out.join(f)), "{f} differs");
+    }
+    for d in [&a.out, &b.out] {
         std::fs::remove_dir_all(d).unwrap();
     }
 }

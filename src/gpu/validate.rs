@@ -5,8 +5,9 @@
 //! |gpu - cpu| / max(|cpu|, floor): the floor is the scale below which a quantity counts as zero
 //! (a charge-sustaining run's net battery energy can be ~0 kWh, and 1e-6 kWh of 1e-5 kWh is no
 //! error worth a failure). Absolute columns take |gpu - cpu|. Two equal values (both infinite
-//! included: a cell that never moved has infinite cycles to EOL) differ by 0; an infinite or NaN
-//! value against a finite one differs by infinity.
+//! included: a cell that never moved has infinite cycles to EOL; and two NaN, the per-km figures
+//! of a cycle without distance) differ by 0; an infinite or NaN value against a finite one
+//! differs by infinity.
 //!
 //! Tolerances (per column, see `COLUMNS`):
 //! - fuel_g, elec_kwh (and their per-100 km forms): <= 0.5 % for at least 99 % of the variants,
@@ -70,7 +71,7 @@ impl Check {
 
     /// The difference of one variant's values.
     pub fn diff(&self, cpu: f64, gpu: f64) -> f64 {
-        if cpu == gpu {
+        if cpu == gpu || (cpu.is_nan() && gpu.is_nan()) {
             return 0.0;
         }
         let d = (gpu - cpu).abs();

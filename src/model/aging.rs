@@ -9,6 +9,11 @@ pub const R_GAS: f64 = 8.314;
 /// C-rates at which Wang et al. fitted the pre-exponential factor B, and B there.
 pub const B_C_RATES: [f64; 4] = [0.5, 2.0, 6.0, 10.0];
 pub const B_VALUES: [f64; 4] = [31630.0, 21681.0, 12934.0, 15512.0];
+/// The C-rates (C) Wang et al. fitted the law over; outside them B(c) is held at its end value.
+pub const FIT_C_RATE: (f64, f64) = (B_C_RATES[0], B_C_RATES[3]);
+/// The cell temperatures (°C) of the cycle-life tests the law was fitted to; outside them the
+/// Arrhenius term is an extrapolation.
+pub const FIT_TEMP_C: (f64, f64) = (15.0, 60.0);
 /// Throughput exponent z of the law.
 pub const Z: f64 = 0.55;
 

@@ -1,0 +1,216 @@
+//! The output folder of a command: an advisory lock held while the command writes there, and
+//! the temporary files that a killed run left behind.
+//!
+//! The lock is `DIR/.hevsweep.lock`, locked with `flock(2)` for the life of the [`Lock`] and
+//! holding a line that names its holder (process id, host, start time, command line). A second
+//! process finds the lock taken, reads that line and refuses at once, before it writes anything.
+//! The lock goes with the process, so a killed run leaves no stale lock: its file is reused by
+//! the next run. Temporary files ([`report::write_atomic`](crate::report::write_atomic)) are
+//! named with [`TMP_PREFIX`]; the holder of the lock removes those a killed run left.
+
+use std::fs::{File, OpenOptions};
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// The lock file inside an output folder.
+pub const LOCK: &str = ".hevsweep.lock";
+/// The name prefix of the temporary files written beside an output before it is renamed.
+pub const TMP_PREFIX: &str = ".hevsweep-tmp-";
+/// The longest holder line read back from a lock file.
+const HOLDER_MAX: u64 = 4096;
+
+/// The lock on an output folder; dropping it removes the lock file and releases the lock.
+#[derive(Debug)]
+pub struct Lock {
+    file: File,
+    path: PathBuf,
+}
+
+impl Lock {
+    /// Takes the lock of `dir` (which must exist), or fails naming the process that holds it.
+    pub fn acquire(dir: &Path) -> Result<Lock> {
+        let path = dir.join(LOCK);
+        // A holder may remove the file between our open and our lock: then the lock we got is on
+        // a file nobody else can see, and we try again on the path's new file.
+        for _ in 0..8 {
+            let mut file = OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(|e| Error::output(&path, e.to_string()))?;
+            if !try_lock(&file).map_err(|e| Error::output(&path, e.to_string()))? {
+                let mut holder = String::new();
+                let _ = (&file).take(HOLDER_MAX).read_to_string(&mut holder);
+                let holder = holder.trim();
+                return Err(Error::Usage(format!(
+                    "{} is in use by another hevsweep process ({}): wait for it to finish, or choose another output folder",
+                    dir.display(),
+                    if holder.is_empty() { "holder unknown" } else { holder }
+                )));
+            }
+            if !same_file(&file, &path) {
+                continue;
+            }
+            let line = holder_line();
+            let write = |f: &mut File| -> std::io::Result<()> {
+                f.set_len(0)?;
+                f.seek(SeekFrom::Start(0))?;
+                f.write_all(line.as_bytes())?;
+                f.flush()
+            };
+            write(&mut file).map_err(|e| Error::output(&path, e.to_string()))?;
+            return Ok(Lock { file, path });
+        }
+        Err(Error::output(
+            &path,
+            "the lock file keeps being replaced by another process",
+        ))
+    }
+
+    /// The folder's lock file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for Lock {
+    fn drop(&mut self) {
+        // Removed while still held, so that no other process can take a lock on a file that is
+        // about to go (it would find the path's file changed and start again).
+        let _ = std::fs::remove_file(&self.path);
+        let _ = &self.file;
+    }
+}
+
+#[cfg(unix)]
+fn try_lock(f: &File) -> std::io::Result<bool> {
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: flock on a file descriptor this process owns for the call's duration.
+    let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if r == 0 {
+        return Ok(true);
+    }
+    let e = std::io::Error::last_os_error();
+    if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+        Ok(false)
+    } else {
+        Err(e)
+    }
+}
+
+#[cfg(not(unix))]
+fn try_lock(_f: &File) -> std::io::Result<bool> {
+    Ok(true)
+}
+
+#[cfg(unix)]
+fn same_file(f: &File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (f.metadata(), std::fs::metadata(path)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
+#[cfg(not(unix))]
+fn same_file(_f: &File, path: &Path) -> bool {
+    path.exists()
+}
+
+/// "pid N on HOST since UNIX-TIME: COMMAND LINE".
+fn holder_line() -> String {
+    let since = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let args: Vec<String> = std::env::args().collect();
+    format!(
+        "pid {} on {} since unix time {since}: {}\n",
+        std::process::id(),
+        hostname(),
+        args.join(" ")
+    )
+}
+
+#[cfg(unix)]
+fn hostname() -> String {
+    let mut buf = [0u8; 256];
+    // SAFETY: gethostname writes at most buf.len() bytes into buf.
+    let r = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) };
+    if r != 0 {
+        return "an unknown host".into();
+    }
+    let n = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    String::from_utf8_lossy(&buf[..n]).into_owned()
+}
+
+#[cfg(not(unix))]
+fn hostname() -> String {
+    "this host".into()
+}
+
+/// Removes the temporary files a killed run left in `dir` (call it holding the folder's lock);
+/// returns how many it removed.
+pub fn remove_stale_temp_files(dir: &Path) -> Result<usize> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) => return Err(Error::output(dir, e.to_string())),
+    };
+    let mut n = 0;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        if name.to_string_lossy().starts_with(TMP_PREFIX)
+            && entry.file_type().is_ok_and(|t| t.is_file())
+        {
+            std::fs::remove_file(entry.path())
+                .map_err(|e| Error::output(entry.path(), e.to_string()))?;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+/// Creates `dir` (and its parents), takes its lock and removes stale temporary files.
+pub fn open(dir: &Path) -> Result<Lock> {
+    crate::report::ensure_dir(dir)?;
+    let lock = Lock::acquire(dir)?;
+    remove_stale_temp_files(dir)?;
+    Ok(lock)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_second_lock_is_refused_naming_the_holder_and_released_on_drop() {
+        let d = tempfile::tempdir().unwrap();
+        let a = Lock::acquire(d.path()).unwrap();
+        let e = Lock::acquire(d.path()).unwrap_err().to_string();
+        assert!(e.contains("in use"), "{e}");
+        assert!(
+            e.contains(&format!("pid {}", std::process::id())),
+            "the holder is named: {e}"
+        );
+        drop(a);
+        assert!(
+            !d.path().join(LOCK).exists(),
+            "the lock file goes with the lock"
+        );
+        let _b = Lock::acquire(d.path()).unwrap();
+    }
+
+    #[test]
+    fn stale_temporary_files_are_removed_and_nothing_else() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join(format!("{TMP_PREFIX}abc")), b"x").unwrap();
+        std::fs::write(d.path().join("results.csv"), b"y").unwrap();
+        let _l = open(d.path()).unwrap();
+        assert!(!d.path().join(format!("{TMP_PREFIX}abc")).exists());
+        assert!(d.path().join("results.csv").exists());
+    }
+}

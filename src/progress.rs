@@ -1,0 +1,125 @@
+//! Progress on stderr: a bar on a terminal; elsewhere (a Slurm log, CI) a plain line at the
+//! start, every few seconds (`HEVSWEEP_PROGRESS_S`, default 10) and at the end.
+
+use std::io::IsTerminal;
+use std::time::{Duration, Instant};
+
+/// Seconds between two plain progress lines when stderr is not a terminal.
+const DEFAULT_EVERY_S: f64 = 10.0;
+
+pub struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    plain: Option<Plain>,
+}
+
+struct Plain {
+    label: String,
+    unit: String,
+    total: u64,
+    done: u64,
+    start_done: u64,
+    start: Instant,
+    last: Instant,
+    every: Duration,
+}
+
+impl Plain {
+    fn line(&self) {
+        let el = self.start.elapsed().as_secs_f64();
+        let rate = if el > 0.0 {
+            (self.done - self.start_done) as f64 / el
+        } else {
+            0.0
+        };
+        let left = self.total.saturating_sub(self.done);
+        let eta = if rate > 0.0 {
+            format!(", ETA {:.0} s", left as f64 / rate)
+        } else {
+            String::new()
+        };
+        let pct = if self.total > 0 {
+            100.0 * self.done as f64 / self.total as f64
+        } else {
+            100.0
+        };
+        eprintln!(
+            "{}: {}/{} {} ({pct:.1} %), {el:.0} s, {rate:.1}/s{eta}",
+            self.label, self.done, self.total, self.unit
+        );
+    }
+}
+
+impl Progress {
+    /// Progress over `total` items (`done` of them already). Hidden when `quiet`.
+    pub fn new(label: &str, unit: &str, total: u64, done: u64, quiet: bool) -> Progress {
+        if quiet {
+            return Progress {
+                bar: None,
+                plain: None,
+            };
+        }
+        if std::io::stderr().is_terminal() {
+            let style = indicatif::ProgressStyle::with_template(&format!(
+                "{label} {{spinner}} {{elapsed_precise}} {{wide_bar}} {{pos}}/{{len}} {unit}, {{rate}}, ETA {{eta}}"
+            ))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .with_key(
+                "rate",
+                |s: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                    let _ = write!(w, "{:.1}/s", s.per_sec());
+                },
+            );
+            let bar = indicatif::ProgressBar::new(total)
+                .with_style(style)
+                .with_position(done);
+            return Progress {
+                bar: Some(bar),
+                plain: None,
+            };
+        }
+        let every = std::env::var("HEVSWEEP_PROGRESS_S")
+            .ok()
+            .and_then(|v| v.parse::<f64>().ok())
+            .filter(|v| v.is_finite() && *v >= 0.0)
+            .unwrap_or(DEFAULT_EVERY_S);
+        let now = Instant::now();
+        let p = Plain {
+            label: label.to_string(),
+            unit: unit.to_string(),
+            total,
+            done,
+            start_done: done,
+            start: now,
+            last: now,
+            every: Duration::from_secs_f64(every),
+        };
+        p.line();
+        Progress {
+            bar: None,
+            plain: Some(p),
+        }
+    }
+
+    pub fn inc(&mut self, n: u64) {
+        if let Some(b) = &self.bar {
+            b.inc(n);
+        }
+        if let Some(p) = &mut self.plain {
+            p.done += n;
+            if p.last.elapsed() >= p.every && p.done < p.total {
+                p.last = Instant::now();
+                p.line();
+            }
+        }
+    }
+
+    /// Clears the bar, or prints the last plain line.
+    pub fn finish(self) {
+        if let Some(b) = self.bar {
+            b.finish_and_clear();
+        }
+        if let Some(p) = self.plain {
+            p.line();
+        }
+    }
+}
