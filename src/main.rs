@@ -263,6 +263,7 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
+    size_thread_pool();
     match dispatch(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -270,6 +271,26 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// The CPU path's threads: RAYON_NUM_THREADS when set (rayon reads it), else a Slurm task's
+/// SLURM_CPUS_PER_TASK, else the CPUs of the affinity mask (rayon's default); never more than the
+/// affinity mask holds.
+fn size_thread_pool() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return;
+    }
+    let Some(n) = std::env::var("SLURM_CPUS_PER_TASK")
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .filter(|&n| n >= 1)
+    else {
+        return;
+    };
+    let avail = std::thread::available_parallelism().map_or(n, |a| a.get());
+    let _ = rayon::ThreadPoolBuilder::new()
+        .num_threads(n.min(avail))
+        .build_global();
 }
 
 fn dispatch(cmd: Command) -> Result<()> {

@@ -16,8 +16,14 @@
 //! again) and goes on with the next batch, so no row is lost or doubled. The finished outputs are
 //! written atomically from the partial file; then both run files are removed.
 //!
-//! Shards: shard k of n runs the contiguous index range [k total / n, (k + 1) total / n) of the
-//! study's variants (total = all variants, or the first `limit`). [`merge`] joins shard folders
+//! Each row of the partial file ends with a checksum of its fields, checked when the file is
+//! read back. The folder is locked for the run (`crate::outdir`); a finished run is not
+//! replaced without `force`, and summary.json records the study's fingerprint and each
+//! output's hash, which [`merge`] checks.
+//!
+//! Shards: shard k of n runs a contiguous index range of the study's variants (total = all
+//! variants, or the first `limit`), balanced over the variants that pass the constraints
+//! ([`Shard::balanced_range`]; an even index split above [`BALANCE_MAX`] variants). [`merge`] joins shard folders
 //! into outputs byte-identical (results.csv, pareto.csv, the plots) to one unsharded run.
 
 use std::collections::BTreeMap;
@@ -137,6 +143,43 @@ impl Shard {
     pub fn range(&self, total: usize) -> std::ops::Range<usize> {
         let at = |k: usize| ((k as u128 * total as u128) / self.count as u128) as usize;
         at(self.index)..at(self.index + 1)
+    }
+
+    /// This shard's contiguous part of 0..total, cut so that every shard gets the same number
+    /// (within one) of the indices where `runs` holds: with K of them, shard k starts at the
+    /// index of the (k K / n)-th (0-based; shard 0 at 0) and ends where shard k + 1 starts
+    /// (the last at total). Two passes of `runs` over 0..total.
+    pub fn balanced_range(
+        &self,
+        total: usize,
+        runs: &dyn Fn(usize) -> bool,
+    ) -> std::ops::Range<usize> {
+        let kept = (0..total).filter(|&i| runs(i)).count();
+        let cut = |k: usize| ((k as u128 * kept as u128) / self.count as u128) as usize;
+        let (lo, hi) = (cut(self.index), cut(self.index + 1));
+        let mut start = if self.index == 0 { Some(0) } else { None };
+        let mut end = if self.index + 1 == self.count {
+            Some(total)
+        } else {
+            None
+        };
+        let mut seen = 0usize;
+        for i in 0..total {
+            if start.is_some() && end.is_some() {
+                break;
+            }
+            if runs(i) {
+                if start.is_none() && seen == lo {
+                    start = Some(i);
+                }
+                if end.is_none() && seen == hi {
+                    end = Some(i);
+                }
+                seen += 1;
+            }
+        }
+        let start = start.unwrap_or(total);
+        start..end.unwrap_or(total).max(start)
     }
 }
 
@@ -539,6 +582,35 @@ const OUTCOME_PARAM_COLUMNS: &[&str] = &[
     "battery.cell_temp_c",
 ];
 
+/// The results.csv column of each `OUTCOME_PARAM_COLUMNS` key, in the same order.
+const OUTCOME_PARAM_NAMES: &[&str] = &[
+    "n_series",
+    "n_parallel",
+    "front_final_drive",
+    "rear_final_drive",
+    "s",
+    "alpha_g_per_ah",
+    "soc_initial",
+    "cell_temp_c",
+];
+
+/// The results.csv column of every swept key, in axis order (empty for a variant list).
+pub fn swept_columns(set: &VariantSet) -> Vec<String> {
+    set.sweep()
+        .map(|spec| {
+            spec.axis_keys()
+                .into_iter()
+                .map(
+                    |k| match OUTCOME_PARAM_COLUMNS.iter().position(|c| *c == k) {
+                        Some(i) => OUTCOME_PARAM_NAMES[i].to_string(),
+                        None => k.to_string(),
+                    },
+                )
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 /// The swept keys that results.csv gives a column of their own (those outside
 /// `OUTCOME_PARAM_COLUMNS`), in axis order.
 pub fn axis_columns(set: &VariantSet) -> Vec<String> {
@@ -760,6 +832,9 @@ pub struct Summary {
     /// their merge; `merge` joins only folders that carry the same one.
     #[serde(default)]
     pub fingerprint: String,
+    /// The results.csv columns of the swept parameters (shown with the front on stdout).
+    #[serde(default)]
+    pub swept: Vec<String>,
     /// FNV-1a of each output file written with this summary (results.csv, pareto.csv, the
     /// plots): `merge` checks them, so that a file left by another run is not taken for this one's.
     #[serde(default)]
@@ -975,6 +1050,10 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |e| Error::output(path, e.to_string())
 }
 
+/// Shards of studies up to this many variants are balanced over the variants that pass the
+/// constraints ([`Shard::balanced_range`]); larger ones split the index range evenly.
+pub const BALANCE_MAX: usize = 10_000_000;
+
 /// The most variants one run (one shard) takes: its report holds every row in memory.
 pub const MAX_RUN_VARIANTS: usize = 20_000_000;
 /// Enumeration shows progress from this many variants on.
@@ -1072,7 +1151,16 @@ pub fn run_study(
     }
     let cal = spec.and_then(|s| s.calibrate);
     let total = set.len().min(opts.limit.unwrap_or(usize::MAX));
-    let range = opts.shard.range(total);
+    let range = match spec {
+        Some(sp) if opts.shard.count > 1 && total <= BALANCE_MAX => {
+            opts.shard.balanced_range(total, &|i| {
+                sp.constraints
+                    .check(&design.powertrain, &set.params(i))
+                    .is_none()
+            })
+        }
+        _ => opts.shard.range(total),
+    };
 
     if range.len() > MAX_RUN_VARIANTS {
         return Err(too_many(design, opts.shard, range.len(), cycles.len()));
@@ -1326,6 +1414,7 @@ pub fn run_study(
         backend: state.backends.join(", "),
         adapter: state.adapters.join(", "),
         fingerprint: study_fp,
+        swept: swept_columns(&set),
         timings: Timings {
             enumerate_s: t_enum,
             simulate_s: sim_s,
@@ -1687,10 +1776,26 @@ pub fn summary_text(
     ];
     let mut cols: Vec<(String, usize)> =
         vec![("variant".into(), table.col("variant").unwrap_or(0))];
-    for p in params {
+    // A sweep shows its swept parameters (and a calibrated s); a variant list the parameters
+    // that vary along the front.
+    let swept: Vec<&str> = summary.swept.iter().map(String::as_str).collect();
+    let shown: Vec<&str> = if swept.is_empty() {
+        params.to_vec()
+    } else {
+        let mut v = swept.clone();
+        let calibrated = table
+            .col("calibrated")
+            .is_some_and(|k| front.iter().any(|&r| table.rows[r].get(k) == Some("true")));
+        if calibrated && !v.contains(&"s") {
+            v.push("s");
+        }
+        v
+    };
+    for p in shown {
         if let Some(k) = table.col(p) {
             let first = front.first().and_then(|&r| table.rows[r].get(k));
-            if front.iter().any(|&r| table.rows[r].get(k) != first) {
+            let varies = front.iter().any(|&r| table.rows[r].get(k) != first);
+            if varies || !swept.is_empty() {
                 cols.push((p.to_string(), k));
             }
         }
@@ -1742,6 +1847,8 @@ pub fn summary_text(
                     let digits = if x.abs() >= 100.0 { 1 } else { 3 };
                     format!("{x:.digits$}")
                 }
+                // Whole numbers as integers ("96", not "96.0").
+                Ok(x) if x.is_finite() && x.abs() < 1e15 => format!("{}", x as i64),
                 _ => raw.to_string(),
             };
             let _ = write!(t, "{:>w$} ", shown, w = width(n));
@@ -1918,6 +2025,7 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
         objectives: first.objectives.clone(),
         calibrate: first.calibrate,
         fingerprint: first.fingerprint.clone(),
+        swept: first.swept.clone(),
         merged_from: parts.iter().map(|p| p.2.display().to_string()).collect(),
         ..Summary::default()
     };

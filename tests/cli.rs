@@ -1205,3 +1205,34 @@ fn foreign_and_endless_inputs_are_refused_without_their_content() {
         assert_fails_with(&o, &[what, "limit"]);
     }
 }
+
+/// A Slurm task's CPU allocation sizes the CPU path's thread pool.
+#[test]
+fn slurm_cpus_per_task_sizes_the_thread_pool() {
+    let dir = tempdir();
+    let o = Command::new(BIN)
+        .args([
+            "sweep",
+            "designs/pack_sizing_cs.toml",
+            "--cycle",
+            "cycles/hwfet.csv",
+            "--limit",
+            "5",
+            "--quiet",
+            "--backend",
+            "cpu",
+            "--out",
+            dir.path().join("o").to_str().unwrap(),
+        ])
+        .env("SLURM_CPUS_PER_TASK", "1")
+        .env_remove("RAYON_NUM_THREADS")
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_ok(&o);
+    assert!(
+        stdout(&o).contains("f64 reference path, 1 threads"),
+        "{}",
+        stdout(&o)
+    );
+}

@@ -215,7 +215,8 @@ fn variants_are_deterministic_across_calls_and_shards() {
     let mut o = opts(&out, 4);
     o.shard = Shard { index: 1, count: 2 };
     let mut sim = cpu_sim(&design);
-    study::run_study(&design, &cycles, &o, &mut sim).unwrap();
+    let run = study::run_study(&design, &cycles, &o, &mut sim).unwrap();
+    let range = run.summary.range[0]..run.summary.range[1];
     let t = study::Table::read(&out.join("results.csv")).unwrap();
     let (vc, ns, np, sc) = (
         t.col("variant").unwrap(),
@@ -226,7 +227,7 @@ fn variants_are_deterministic_across_calls_and_shards() {
     assert!(!t.rows.is_empty());
     for r in &t.rows {
         let i: usize = r[vc].parse().unwrap();
-        assert!(Shard { index: 1, count: 2 }.range(a.len()).contains(&i));
+        assert!(range.contains(&i), "{i} outside {range:?}");
         let p = a.params(i);
         assert_eq!(r[ns].parse::<f64>().unwrap(), p.n_series);
         assert_eq!(r[np].parse::<f64>().unwrap(), p.n_parallel);
@@ -1563,6 +1564,75 @@ fn device_batches_of_the_wltp_procedure_give_the_same_rows() {
         assert_eq!(read(&a.out.join(f)), read(&b.out.join(f)), "{f} differs");
     }
     for d in [&a.out, &b.out] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+/// The front table on stdout shows every swept parameter, also one that is constant along the
+/// front (here n_series: the first 9 variants all have 96), whole numbers as integers.
+#[test]
+fn the_front_table_shows_the_swept_parameters() {
+    let design = design_with(SMALL);
+    let out = tmp("front_table");
+    let mut o = opts(&out, 4);
+    o.limit = Some(9);
+    let r = study::run_study(&design, &small_cycles(), &o, &mut cpu_sim(&design)).unwrap();
+    let lines: Vec<&str> = r.text.lines().collect();
+    let at = lines.iter().position(|l| l.starts_with("front (")).unwrap();
+    let header: Vec<&str> = lines[at + 1].split_whitespace().collect();
+    assert_eq!(
+        header[..4],
+        ["variant", "n_series", "n_parallel", "s"],
+        "{}",
+        r.text
+    );
+    let row: Vec<&str> = lines[at + 2].split_whitespace().collect();
+    assert_eq!(row[1], "96", "{}", r.text);
+    assert!(["8", "12", "16"].contains(&row[2]), "{}", r.text);
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// Shards are balanced over the variants that pass the constraints, not over indices: in
+/// SMALL, n_series 144 (the last 9 indices) is dropped, so an index split would leave the last
+/// of 3 shards empty.
+#[test]
+fn shards_are_balanced_over_the_variants_that_run() {
+    let design = design_with(SMALL);
+    let cycles = small_cycles();
+    let mut dirs = Vec::new();
+    let mut runs = Vec::new();
+    for k in 0..3 {
+        let d = tmp(&format!("bal{k}"));
+        let mut o = opts(&d, 4);
+        o.shard = Shard { index: k, count: 3 };
+        let r = study::run_study(&design, &cycles, &o, &mut cpu_sim(&design)).unwrap();
+        runs.push(r.summary.counts.run);
+        dirs.push(d);
+    }
+    assert_eq!(runs, [6, 6, 6]);
+    let whole = tmp("bal_whole");
+    study::run_study(&design, &cycles, &opts(&whole, 4), &mut cpu_sim(&design)).unwrap();
+    let merged = tmp("bal_merged");
+    study::merge(&dirs, &merged).unwrap();
+    for f in ["results.csv", "pareto.csv", "pareto.svg", "pareto.png"] {
+        assert_eq!(read(&whole.join(f)), read(&merged.join(f)), "{f} differs");
+    }
+    // The ranges, by hand: kept indices 0..18, 6 each; the last shard takes the dropped tail.
+    let s = Shard { index: 2, count: 3 };
+    assert_eq!(s.balanced_range(27, &|i| i < 18), 12..27);
+    assert_eq!(
+        Shard { index: 1, count: 3 }.balanced_range(27, &|i| i < 18),
+        6..12
+    );
+    assert_eq!(
+        Shard { index: 3, count: 4 }.balanced_range(2, &|_| true),
+        1..2
+    );
+    assert_eq!(
+        Shard { index: 0, count: 4 }.balanced_range(2, &|_| true),
+        0..0
+    );
+    for d in dirs.iter().chain([&whole, &merged]) {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
