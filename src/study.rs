@@ -1763,24 +1763,18 @@ pub fn summary_text(
         summary.timings.variant_cycles_per_s,
         summary.timings.total_s
     );
-    let params = [
-        "n_series",
-        "n_parallel",
-        "front_final_drive",
-        "rear_final_drive",
-        "s",
-        "alpha_g_per_ah",
-        "soc_initial",
-        "cell_temp_c",
-        "mass_kg",
-    ];
+    let params: Vec<&str> = OUTCOME_PARAM_NAMES
+        .iter()
+        .copied()
+        .chain(["mass_kg"])
+        .collect();
     let mut cols: Vec<(String, usize)> =
         vec![("variant".into(), table.col("variant").unwrap_or(0))];
     // A sweep shows its swept parameters (and a calibrated s); a variant list the parameters
     // that vary along the front.
     let swept: Vec<&str> = summary.swept.iter().map(String::as_str).collect();
     let shown: Vec<&str> = if swept.is_empty() {
-        params.to_vec()
+        params
     } else {
         let mut v = swept.clone();
         let calibrated = table

@@ -380,38 +380,30 @@ fn trace_of_a_missing_variant_fails_with_a_message() {
 #[test]
 fn trace_creates_parent_folders_and_names_its_output_on_failure() {
     let dir = tempdir();
+    let trace_to = |f: &Path| {
+        hevsweep(&[
+            "trace",
+            "designs/renegade_4xe.toml",
+            "--cycle",
+            "cycles/hwfet.csv",
+            "--backend",
+            "cpu",
+            "--out",
+            f.to_str().unwrap(),
+        ])
+    };
     let f = dir
         .path()
         .join("no_such_dir")
         .join("deeper")
         .join("trace.csv");
-    let o = hevsweep(&[
-        "trace",
-        "designs/renegade_4xe.toml",
-        "--cycle",
-        "cycles/hwfet.csv",
-        "--backend",
-        "cpu",
-        "--out",
-        f.to_str().unwrap(),
-    ]);
-    assert_ok(&o);
+    assert_ok(&trace_to(&f));
     assert!(f.is_file(), "the trace is written below new folders");
 
     // A parent that is a file cannot hold the trace.
     let blocker = dir.path().join("a_file");
     std::fs::write(&blocker, b"x").unwrap();
-    let g = blocker.join("trace.csv");
-    let o = hevsweep(&[
-        "trace",
-        "designs/renegade_4xe.toml",
-        "--cycle",
-        "cycles/hwfet.csv",
-        "--backend",
-        "cpu",
-        "--out",
-        g.to_str().unwrap(),
-    ]);
+    let o = trace_to(&blocker.join("trace.csv"));
     assert_fails_with(&o, &[blocker.to_str().unwrap()]);
     let err = stderr(&o).replace(dir.path().to_str().unwrap(), "DIR");
     assert!(
@@ -902,21 +894,28 @@ fn run_with_the_wltp_procedure_writes_its_columns() {
 // Output folders held, interrupted and reused; inputs that make no physical sense
 // ---------------------------------------------------------------------------------------------
 
-/// A sweep of the single-cycle study started in the background, its stderr piped.
+/// The arguments of a sweep of 3000 variants of the single-cycle study into `out`.
+fn long_sweep(out: &Path) -> Vec<String> {
+    [
+        "sweep",
+        "designs/pack_sizing_cs.toml",
+        "--backend",
+        "cpu",
+        "--limit",
+        "3000",
+        "--batch-size",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+    ]
+    .map(str::to_string)
+    .to_vec()
+}
+
+/// [`long_sweep`] started in the background, its output piped.
 fn spawn_sweep(out: &Path, extra: &[&str]) -> std::process::Child {
     Command::new(BIN)
-        .args([
-            "sweep",
-            "designs/pack_sizing_cs.toml",
-            "--backend",
-            "cpu",
-            "--limit",
-            "3000",
-            "--batch-size",
-            "4",
-            "--out",
-            out.to_str().unwrap(),
-        ])
+        .args(long_sweep(out))
         .args(extra)
         .current_dir(root())
         .stdout(std::process::Stdio::piped())
@@ -994,19 +993,9 @@ fn a_held_folder_is_refused_and_sigint_says_how_to_resume() {
     assert!(!out.join(".hevsweep.lock").exists());
 
     // Again on the finished folder: refused without --force.
-    let o = hevsweep(&[
-        "sweep",
-        "designs/pack_sizing_cs.toml",
-        "--backend",
-        "cpu",
-        "--limit",
-        "3000",
-        "--batch-size",
-        "4",
-        "--quiet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let mut again = long_sweep(&out);
+    again.push("--quiet".into());
+    let o = hevsweep(&again.iter().map(String::as_str).collect::<Vec<_>>());
     assert_fails_with(&o, &["finished", "--force"]);
 }
 

@@ -1405,19 +1405,27 @@ fn merge_refuses_its_inputs_as_out_non_empty_unfinished_stale_and_foreign_folder
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// The CPU path, failing at call `k` (1-based) as a lost device would.
+fn failing_at_call(
+    design: &Design,
+    k: usize,
+) -> impl FnMut(&[Params], &Cycle) -> hevsweep::Result<Vec<RunEnd>> + '_ {
+    let mut n = 0;
+    move |ps: &[Params], c: &Cycle| {
+        n += 1;
+        if n == k {
+            return Err(Error::Gpu("stop (simulated)".into()));
+        }
+        Ok(cpu::run_batch(&design.powertrain, ps, c))
+    }
+}
+
 #[test]
 fn a_resume_on_another_backend_is_recorded_and_an_altered_row_is_detected() {
     let design = design_with(SMALL);
     let cycles = small_cycles();
     let out = tmp("backends");
-    let mut n = 0;
-    let mut failing = |ps: &[Params], c: &Cycle| {
-        n += 1;
-        if n == 3 {
-            return Err(Error::Gpu("stop".into()));
-        }
-        Ok(cpu::run_batch(&design.powertrain, ps, c))
-    };
+    let mut failing = failing_at_call(&design, 3);
     assert!(study::run_study(&design, &cycles, &opts(&out, 4), &mut failing).is_err());
     let partial = out.join("results.partial.csv");
     let text = std::fs::read_to_string(&partial).unwrap();
@@ -1439,14 +1447,7 @@ fn a_resume_on_another_backend_is_recorded_and_an_altered_row_is_detected() {
 
     // Alter one digit of a recorded row: the resume refuses it.
     let again = tmp("altered");
-    let mut n = 0;
-    let mut failing = |ps: &[Params], c: &Cycle| {
-        n += 1;
-        if n == 3 {
-            return Err(Error::Gpu("stop".into()));
-        }
-        Ok(cpu::run_batch(&design.powertrain, ps, c))
-    };
+    let mut failing = failing_at_call(&design, 3);
     assert!(study::run_study(&design, &cycles, &opts(&again, 4), &mut failing).is_err());
     let p = again.join("results.partial.csv");
     let mut lines: Vec<String> = std::fs::read_to_string(&p)
@@ -1503,14 +1504,7 @@ fn device_batches_group_checkpoints_without_changing_results() {
     // Killed in the second call: the first call's four batches are on disk, and a resume (on a
     // device of another size) finishes with the same bytes.
     let killed = tmp("dev_killed");
-    let mut n = 0;
-    let mut failing = |ps: &[Params], c: &Cycle| {
-        n += 1;
-        if n == 3 {
-            return Err(Error::Gpu("device lost (simulated)".into()));
-        }
-        Ok(cpu::run_batch(&design.powertrain, ps, c))
-    };
+    let mut failing = failing_at_call(&design, 3);
     let mut k = opts(&killed, 2);
     k.device_batch = 8;
     assert!(study::run_study(&design, &cycles, &k, &mut failing).is_err());
