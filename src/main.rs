@@ -516,10 +516,7 @@ fn load_design(path: &Path, pa: &ProcArgs) -> Result<Design> {
         design.controller.dp.soc_range = Some((a, b));
     }
     if dp(&design)
-        && design
-            .sweep
-            .as_ref()
-            .is_some_and(|t| t.contains_key("calibrate"))
+        && hevsweep::sweep::SweepSpec::from_design(&design)?.is_some_and(|s| s.calibrate.is_some())
     {
         bail!(
             "{}: [sweep.calibrate] calibrates the ECMS's s; the DP controller has no s to calibrate",
