@@ -241,57 +241,53 @@ impl NextTables<'_> {
     }
 }
 
-/// The choice at one state (D.2, D.3): among the candidates whose next state has psi <= 0, the one
-/// of least stage cost + J; when there is none, the one of least psi (ties to the lower cost +
-/// J, then to the lower index). None when no candidate is feasible for the step physics.
-/// Returns (index, cost-to-go, psi).
-#[allow(clippy::too_many_arguments)]
-fn choose(
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    inp: &StepInput,
-    st: &State,
-    next: &NextTables,
-) -> Option<(u32, f64, f64)> {
-    let sc = ecms::step_consts(pt, p, vc, inp, st);
-    let mut best_ok: Option<(u32, f64)> = None;
-    let mut best_psi: Option<(u32, f64, f64)> = None;
-    for index in 0..sc.n_candidates {
-        let c = ecms::evaluate(pt, p, vc, &sc, inp, st, index, false, f64::INFINITY);
-        // Outside the grid the DP knows no cost-to-go: such a candidate is not a choice.
-        if !c.feasible || !next.grid.holds(c.soc_next) {
-            continue;
-        }
-        let (j1, psi1) = next.at(c.soc_next, c.gear > 0);
-        let total = stage_cost(&c, p, st, inp.dt_s) + j1;
-        if psi1 <= PSI_FEASIBLE && best_ok.is_none_or(|(_, j)| total < j) {
-            best_ok = Some((index, total));
-        }
-        if best_psi.is_none_or(|(_, j, s)| psi1 < s || (psi1 == s && total < j)) {
-            best_psi = Some((index, total, psi1));
-        }
-    }
-    let (bi, bj, bpsi) = best_psi?;
-    Some(match best_ok {
-        Some((i, j)) => (i, j, bpsi),
-        None => (bi, bj, bpsi),
-    })
+/// What every state of a variant's DP shares: the powertrain, the variant and its constants.
+struct Ctx<'a> {
+    pt: &'a Powertrain,
+    p: &'a Params,
+    vc: VariantConsts,
 }
 
-/// The step decision where no candidate is feasible: the ECMS's fallback (the saturated candidate
-/// delivering the most wheel torque), the step unmet, and its next state's J and psi.
-fn fallback(
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    inp: &StepInput,
-    st: &State,
-    next: &NextTables,
-) -> (Candidate, f64, f64) {
-    let (c, _) = ecms::decide(pt, p, vc, inp, st);
-    let (j1, psi1) = next.at(c.soc_next, c.gear > 0);
-    (c, stage_cost(&c, p, st, inp.dt_s) + j1, psi1)
+impl Ctx<'_> {
+    /// The choice at one state (D.2, D.3): among the candidates whose next state has psi <= 0,
+    /// the one of least stage cost + J; when there is none, the one of least psi (ties to the
+    /// lower cost + J, then to the lower index). None when no candidate is feasible for the step
+    /// physics. Returns (index, cost-to-go, psi).
+    fn choose(&self, inp: &StepInput, st: &State, next: &NextTables) -> Option<(u32, f64, f64)> {
+        let (pt, p, vc) = (self.pt, self.p, &self.vc);
+        let sc = ecms::step_consts(pt, p, vc, inp, st);
+        let mut best_ok: Option<(u32, f64)> = None;
+        let mut best_psi: Option<(u32, f64, f64)> = None;
+        for index in 0..sc.n_candidates {
+            let c = ecms::evaluate(pt, p, vc, &sc, inp, st, index, false, f64::INFINITY);
+            // Outside the grid the DP knows no cost-to-go: such a candidate is not a choice.
+            if !c.feasible || !next.grid.holds(c.soc_next) {
+                continue;
+            }
+            let (j1, psi1) = next.at(c.soc_next, c.gear > 0);
+            let total = stage_cost(&c, p, st, inp.dt_s) + j1;
+            if psi1 <= PSI_FEASIBLE && best_ok.is_none_or(|(_, j)| total < j) {
+                best_ok = Some((index, total));
+            }
+            if best_psi.is_none_or(|(_, j, s)| psi1 < s || (psi1 == s && total < j)) {
+                best_psi = Some((index, total, psi1));
+            }
+        }
+        let (bi, bj, bpsi) = best_psi?;
+        Some(match best_ok {
+            Some((i, j)) => (i, j, bpsi),
+            None => (bi, bj, bpsi),
+        })
+    }
+
+    /// The step decision where no candidate is feasible: the ECMS's fallback (the saturated
+    /// candidate delivering the most wheel torque), the step unmet, and its next state's J and
+    /// psi.
+    fn fallback(&self, inp: &StepInput, st: &State, next: &NextTables) -> (Candidate, f64, f64) {
+        let (c, _) = ecms::decide(self.pt, self.p, &self.vc, inp, st);
+        let (j1, psi1) = next.at(c.soc_next, c.gear > 0);
+        (c, stage_cost(&c, self.p, st, inp.dt_s) + j1, psi1)
+    }
 }
 
 /// One variant under DP over a cycle's steps (the terminal condition SoC_end >= `target`): the
@@ -307,6 +303,7 @@ pub fn solve_variant(
     target: f64,
 ) -> (RunEnd, Vec<u32>) {
     let vc = VariantConsts::new(p, distance_m);
+    let ctx = Ctx { pt, p, vc };
     // The grid spans the SoC window (or the given range), widened to hold the initial SoC and
     // the target.
     let (lo, hi) = opts.soc_range.unwrap_or((p.soc_min, p.soc_max));
@@ -356,10 +353,10 @@ pub fn solve_variant(
                     engine_on: node / n == 1,
                     distance_m: dist[k],
                 };
-                match choose(pt, p, &vc, inp, &st, &next) {
+                match ctx.choose(inp, &st, &next) {
                     Some((_, jv, pv)) => (jv, pv),
                     None => {
-                        let (_, jv, pv) = fallback(pt, p, &vc, inp, &st, &next);
+                        let (_, jv, pv) = ctx.fallback(inp, &st, &next);
                         (jv, pv)
                     }
                 }
@@ -382,7 +379,7 @@ pub fn solve_variant(
             j: &j[(k + 1) * width..(k + 2) * width],
             psi: &psi[(k + 1) * width..(k + 2) * width],
         };
-        let (c, unmet) = match choose(pt, p, &vc, inp, &st, &next) {
+        let (c, unmet) = match ctx.choose(inp, &st, &next) {
             Some((index, _, _)) => {
                 let sc = ecms::step_consts(pt, p, &vc, inp, &st);
                 let mut c = ecms::evaluate(pt, p, &vc, &sc, inp, &st, index, false, f64::INFINITY);
@@ -390,7 +387,7 @@ pub fn solve_variant(
                 ecms::energy_terms(&mut c, p, &sc, inp.dt_s);
                 (c, false)
             }
-            None => (fallback(pt, p, &vc, inp, &st, &next).0, true),
+            None => (ctx.fallback(inp, &st, &next).0, true),
         };
         decisions.push(c.index | if unmet { crate::layout::UNMET_BIT } else { 0 });
         ecms::apply(&c, unmet, p, inp, &mut st, &mut acc);
