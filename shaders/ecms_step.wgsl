@@ -49,8 +49,8 @@ struct StepConsts {
     f_res_n: f32,
     t_wh_ev: f32,
     voc_p: f32,
-    r_dis_p: f32,
-    r_chg_p: f32,
+    dis: Branch,
+    chg: Branch,
     p_aux_batt_w: f32,
     s: f32,
     n_candidates: u32,
@@ -85,17 +85,13 @@ fn step_consts(p: GpuParams, inp: GpuStep, st: State) -> StepConsts {
         n_candidates = 1u + header.n_gears * n_split;
     }
     let soc = fixed_to_f32(st.soc);
-    let voc_p = pack_voc_v(p.n_series, curve1_eval(header.ocv_v, soc));
-    let r_dis_p = pack_resistance_ohm(
-        p.n_series,
-        p.n_parallel,
-        curve1_eval(header.r_discharge_ohm, soc),
-    );
-    let r_chg_p = pack_resistance_ohm(
-        p.n_series,
-        p.n_parallel,
-        curve1_eval(header.r_charge_ohm, soc),
-    );
+    // battery::pack_branches: the OCV and both branches at the SoC, its segment found once.
+    let ss = segment(header.ocv_v.x_off, header.ocv_v.n, soc);
+    let ocv0 = tables[header.ocv_v.y_off + ss.i];
+    let ocv1 = tables[header.ocv_v.y_off + ss.i + 1u];
+    let voc_p = pack_voc_v(p.n_series, ocv0 + ss.t * (ocv1 - ocv0));
+    let dis = pack_branch(voc_p, header.cell_r.r_discharge_off, ss, p.n_series, p.n_parallel, false);
+    let chg = pack_branch(voc_p, header.cell_r.r_charge_off, ss, p.n_series, p.n_parallel, true);
     // Adaptive ECMS: s_i = s0 + kp (SoC_ref - SoC_i), SoC_ref linear in distance.
     var frac = 0.0;
     if p.cycle_distance_m > 0.0 {
@@ -108,8 +104,8 @@ fn step_consts(p: GpuParams, inp: GpuStep, st: State) -> StepConsts {
         f_res_n,
         t_wh_ev,
         voc_p,
-        r_dis_p,
-        r_chg_p,
+        dis,
+        chg,
         terminal_power_w(0.0, p.aux_power_w, p.dcdc_efficiency),
         max(p.s + p.kp * (soc_ref - soc), 0.0),
         n_candidates,
@@ -399,13 +395,19 @@ fn battery_point(
     let eta = efficiency_at_speed(header.mg_efficiency, t_mg, sc.mg.efficiency_speed);
     let p_mg = electric_power_w(t_mg, w_mg, eta);
     let p_batt = p_mg + sc.p_aux_batt_w;
-    let r = select(sc.r_dis_p, sc.r_chg_p, p_batt < 0.0);
-    let cur = current_a(sc.voc_p, r, p_batt);
+    var b = sc.dis;
+    if p_batt < 0.0 {
+        b = sc.chg;
+    }
+    let seg = segment_of_power(b, abs(p_batt));
+    let e = b.e_v[seg];
+    let g = b.g_ohm[seg];
+    let cur = current_a(e, g, p_batt);
     var ok = cur.some;
-    // Beyond the pack's maximum power: the fallback draws the maximum-power current.
+    // Beyond the segment's maximum power: the fallback draws that power's current.
     var i = cur.value;
     if !cur.some {
-        i = sc.voc_p / (2.0 * r);
+        i = e / (2.0 * g);
     }
     ok = ok && i <= p.i_discharge_max_a && -i <= p.i_charge_max_a;
     let soc_next = soc_after(st.soc, i, dt, p.q_pack_ah);
@@ -415,9 +417,10 @@ fn battery_point(
         Fixed(p.soc_min_hi, p.soc_min_lo),
         Fixed(p.soc_max_hi, p.soc_max_lo),
     );
-    let v_cell = (sc.voc_p - r * i) / p.n_series;
+    // The cell voltage window with the resistance of this current (MODEL.md "Battery").
+    let v_cell = branch_voltage_v(b, seg, i) / p.n_series;
     ok = ok && v_cell >= p.cell_v_min && v_cell <= p.cell_v_max;
-    return BatteryPoint(ok, p_mg, p_batt, i, r, soc_next);
+    return BatteryPoint(ok, p_mg, p_batt, i, branch_resistance_ohm(b, sc.voc_p, seg, i), soc_next);
 }
 
 // The (Candidate, bool) ecms::decide returns.

@@ -132,8 +132,9 @@ pub struct StepConsts {
     /// Wheel torque with the engine decoupled (4.14 with the EV apparent mass).
     pub t_wh_ev: f64,
     pub voc_p: f64,
-    pub r_dis_p: f64,
-    pub r_chg_p: f64,
+    /// The pack's discharge and charge branches at the step's SoC (4.24 over current).
+    pub dis: battery::Branch,
+    pub chg: battery::Branch,
     pub p_aux_batt_w: f64,
     /// Equivalence factor of this step (adaptive form s0 + kp (SoC_ref - SoC), never below 0).
     pub s: f64,
@@ -200,14 +201,7 @@ pub fn step_consts(
         Mode::Traction => 1 + pt.gear_ratios.len() as u32 * n_split,
         Mode::Braking => n_split,
     };
-    let voc_p = battery::pack_voc_v(p.n_series, pt.cell.ocv_v.eval(st.soc));
-    let r_dis_p = battery::pack_resistance_ohm(
-        p.n_series,
-        p.n_parallel,
-        pt.cell.r_discharge_ohm.eval(st.soc),
-    );
-    let r_chg_p =
-        battery::pack_resistance_ohm(p.n_series, p.n_parallel, pt.cell.r_charge_ohm.eval(st.soc));
+    let (voc_p, dis, chg) = battery::pack_branches(&pt.cell, st.soc, p.n_series, p.n_parallel);
     // Adaptive ECMS: s_i = max(0, s0 + kp (SoC_ref - SoC_i)), SoC_ref linear in distance
     // (constant when start == end). The floor keeps electricity from being priced below nothing:
     // a negative s would make regeneration a cost and favour the friction brakes (MODEL.md
@@ -249,8 +243,8 @@ pub fn step_consts(
         f_res_n,
         t_wh_ev,
         voc_p,
-        r_dis_p,
-        r_chg_p,
+        dis,
+        chg,
         p_aux_batt_w: battery::terminal_power_w(0.0, p.aux_power_w, p.dcdc_efficiency),
         s: (p.s + p.kp * (soc_ref - st.soc)).max(0.0),
         n_candidates,
@@ -551,23 +545,26 @@ fn battery_point(
     let eta = pt.machine.efficiency_at_speed(t_mg, sc.mg_eff_segment);
     let p_mg = machine::electric_power_w(t_mg, w_mg, eta);
     let p_batt = p_mg + sc.p_aux_batt_w;
-    let r = if p_batt < 0.0 { sc.r_chg_p } else { sc.r_dis_p };
-    let (mut ok, i) = match battery::current_a(sc.voc_p, r, p_batt) {
+    let b = if p_batt < 0.0 { &sc.chg } else { &sc.dis };
+    let (cur, seg) = battery::branch_current_a(b, p_batt);
+    let (e, g) = (b.e_v[seg], b.g_ohm[seg]);
+    let (mut ok, i) = match cur {
         Some(i) => (true, i),
-        // Beyond the pack's maximum power: the fallback draws the maximum-power current.
-        None => (false, sc.voc_p / (2.0 * r)),
+        // Beyond the segment's maximum power: the fallback draws that power's current.
+        None => (false, e / (2.0 * g)),
     };
     ok &= i <= vc.i_discharge_max_a && -i <= vc.i_charge_max_a;
     let soc_next = battery::soc_after(st.soc, i, dt, vc.q_pack_ah);
     ok &= battery::soc_allowed(st.soc, soc_next, p.soc_min, p.soc_max);
-    let v_cell = (sc.voc_p - r * i) / p.n_series;
+    // The cell voltage window with the resistance of this current (MODEL.md "Battery").
+    let v_cell = battery::branch_voltage_v(b, seg, i) / p.n_series;
     ok &= v_cell >= p.cell_v_min && v_cell <= p.cell_v_max;
     BatteryPoint {
         ok,
         p_mg,
         p_batt,
         i,
-        r,
+        r: battery::branch_resistance_ohm(b, sc.voc_p, seg, i),
         soc_next,
     }
 }

@@ -49,6 +49,24 @@ pub struct GpuGrid2 {
 }
 const _: () = assert!(std::mem::size_of::<GpuGrid2>() == 32);
 
+/// The cell table's resistance columns inside the table array: the column currents at
+/// `current_off..current_off + n_current`; column k's resistances over SoC at
+/// `r_charge_off + k n_soc` and `r_discharge_off + k n_soc`, on the SoC axis of
+/// `GpuTables::ocv_v` (n_soc = its `n`). WGSL twin: `GpuCellR` (shaders/shared/layout.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuCellR {
+    pub current_off: u32,
+    pub n_current: u32,
+    pub r_charge_off: u32,
+    pub r_discharge_off: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
+    pub _pad3: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuCellR>() == 32);
+
 /// Where each map of the `Powertrain` sits in the table array, plus the control grid. Bound as a
 /// uniform. WGSL twin: `GpuTables` (shaders/shared/layout.wgsl).
 #[repr(C)]
@@ -60,8 +78,7 @@ pub struct GpuTables {
     pub mg_efficiency: GpuGrid2,
     pub mg_torque_curve: GpuCurve1,
     pub ocv_v: GpuCurve1,
-    pub r_charge_ohm: GpuCurve1,
-    pub r_discharge_ohm: GpuCurve1,
+    pub cell_r: GpuCellR,
     /// Gear ratios at `gears_off..gears_off + n_gears`, first gear first.
     pub gears_off: u32,
     pub n_gears: u32,
@@ -337,8 +354,19 @@ pub fn pack_tables(pt: &Powertrain) -> PackedTables {
     let motoring = curve(&pt.engine.motoring);
     let mg_torque_curve = curve(&pt.machine.torque_curve);
     let ocv_v = curve(&pt.cell.ocv_v);
-    let r_charge_ohm = curve(&pt.cell.r_charge_ohm);
-    let r_discharge_ohm = curve(&pt.cell.r_discharge_ohm);
+    let cell = &pt.cell;
+    let current_off = push(&cell.current_a);
+    let columns =
+        |r: &[crate::maps::Curve1]| -> Vec<f64> { r.iter().flat_map(|c| c.y.clone()).collect() };
+    let r_charge_off = push(&columns(&cell.r_charge_ohm));
+    let r_discharge_off = push(&columns(&cell.r_discharge_ohm));
+    let cell_r = GpuCellR {
+        current_off,
+        n_current: cell.current_a.len() as u32,
+        r_charge_off,
+        r_discharge_off,
+        ..Default::default()
+    };
     let mut grid = |g: &crate::maps::Grid2| GpuGrid2 {
         x_off: push(&g.x),
         nx: g.x.len() as u32,
@@ -358,8 +386,7 @@ pub fn pack_tables(pt: &Powertrain) -> PackedTables {
         mg_efficiency,
         mg_torque_curve,
         ocv_v,
-        r_charge_ohm,
-        r_discharge_ohm,
+        cell_r,
         gears_off,
         n_gears: pt.gear_ratios.len() as u32,
         n_split: pt.n_split as u32,

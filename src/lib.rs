@@ -4,6 +4,7 @@
 //! results -> reports. `cpu` is the f64 reference; `gpu` runs the same step in WGSL.
 
 pub mod bench;
+pub mod cellfit;
 pub mod cpu;
 pub mod cycle;
 pub mod design;

@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 use hevsweep::cycle::{self, Cycle};
 use hevsweep::design::Design;
 use hevsweep::gpu::{self, Gpu, GpuConfig, OnFailure, Want};
-use hevsweep::model::aging;
+use hevsweep::model::{aging, battery};
 use hevsweep::params::Params;
 use hevsweep::params::KELVIN_OFFSET;
 use hevsweep::pareto::Objective;
@@ -181,6 +181,21 @@ enum Command {
         #[arg(long = "eol-pct", default_value_t = 20.0)]
         eol_pct: f64,
     },
+    /// One cell of the design under constant current from rest, in 1 s steps, from SoC 0.95
+    /// down (or 0.05 up with --charge) until a cell voltage limit or the end of the SoC range:
+    /// SoC, terminal voltage and Ah moved (to check a cell table against a datasheet).
+    Cell {
+        design: PathBuf,
+        /// Current as a multiple of the cell capacity (1/h).
+        #[arg(long = "c-rate")]
+        c_rate: f64,
+        /// Charge from SoC 0.05 instead of discharging from 0.95.
+        #[arg(long)]
+        charge: bool,
+        /// One JSON object: c_rate, current_a, arrays soc, voltage_v, ah, and stop_reason.
+        #[arg(long)]
+        json: bool,
+    },
     /// The WLTP utility factor at a distance (Sub-Annex 8 Appendix 5).
     Uf {
         /// Distance driven in charge-depleting operation (km).
@@ -193,10 +208,14 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Regenerates the shipped maps (engine, machine, cell) from their physical models.
+    /// Regenerates the shipped maps: engine and machine from their physical models, the cell
+    /// table fitted to the measured cell data; prints the residuals of the cell fit.
     GenMaps {
         #[arg(long, default_value = "designs/maps")]
         out: PathBuf,
+        /// The folder of the measured cell data (designs/maps/measured/README.md).
+        #[arg(long = "cell-data", default_value = hevsweep::mapgen::CELL_DATA_DIR)]
+        cell_data: PathBuf,
     },
 }
 
@@ -322,6 +341,12 @@ fn dispatch(cmd: Command) -> Result<()> {
             &out,
         ),
         Command::Uf { km, dn_km, json } => uf_cmd(km, dn_km, json),
+        Command::Cell {
+            design,
+            c_rate,
+            charge,
+            json,
+        } => cell_cmd(&design, c_rate, charge, json),
         Command::Cycles { dir } => list_cycles(&dir),
         Command::Aging {
             c_rate,
@@ -331,10 +356,15 @@ fn dispatch(cmd: Command) -> Result<()> {
             capacity_ah,
             eol_pct,
         } => aging_cmd(c_rate, temp_c, c_nom, t_nom_c, capacity_ah, eol_pct),
-        Command::GenMaps { out } => {
+        Command::GenMaps { out, cell_data } => {
             report::ensure_dir(&out)?;
-            mapgen::write_all(&out)?;
+            let residuals = mapgen::write_all(&out, &cell_data)?;
             println!("wrote maps to {}", out.display());
+            println!(
+                "cell table against {}: model minus measured terminal voltage",
+                cell_data.display()
+            );
+            print!("{}", hevsweep::cellfit::residual_table(&residuals));
             Ok(())
         }
     }
@@ -1010,6 +1040,64 @@ fn aging_cmd(c: f64, temp_c: f64, c_nom: f64, t_nom_c: f64, q_ah: f64, eol: f64)
     println!(
         "  equivalent full cycles    {:.0}   (throughput counted in both directions: one cycle moves 2 x {q_ah} Ah)",
         gamma / (2.0 * q_ah)
+    );
+    Ok(())
+}
+
+/// Steps between the rows `cell` prints (the JSON holds every step).
+const CELL_PRINT_EVERY: usize = 60;
+
+fn cell_cmd(path: &Path, c_rate: f64, charge: bool, json: bool) -> Result<()> {
+    if !(c_rate.is_finite() && c_rate > 0.0) {
+        bail!("--c-rate must be a number > 0, got {c_rate}");
+    }
+    let design = Design::load(path)?;
+    let p = design.variants[0].params;
+    let run = battery::constant_current_run(
+        &design.powertrain.cell,
+        p.cell_capacity_ah,
+        p.cell_v_min,
+        p.cell_v_max,
+        c_rate,
+        charge,
+        1.0,
+    );
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "c_rate": c_rate,
+                "current_a": run.current_a,
+                "soc": run.soc,
+                "voltage_v": run.voltage_v,
+                "ah": run.ah,
+                "total_ah": run.total_ah,
+                "stop_reason": run.stop_reason.label(),
+            })
+        );
+        return Ok(());
+    }
+    println!(
+        "{}: one cell ({} Ah), {} at {c_rate} C = {:.4} A from rest, 1 s steps, window {} to {} V (every {CELL_PRINT_EVERY} s and the last step)",
+        design.name,
+        p.cell_capacity_ah,
+        if charge { "charge" } else { "discharge" },
+        run.current_a.abs(),
+        p.cell_v_min,
+        p.cell_v_max
+    );
+    println!("{:>7} {:>8} {:>11} {:>8}", "t_s", "soc", "voltage_v", "ah");
+    let n = run.soc.len();
+    for k in (0..n).filter(|k| k % CELL_PRINT_EVERY == 0 || k + 1 == n) {
+        println!(
+            "{:>7} {:>8.4} {:>11.4} {:>8.4}",
+            k, run.soc[k], run.voltage_v[k], run.ah[k]
+        );
+    }
+    println!(
+        "stopped: {} after {n} steps, {:.4} Ah",
+        run.stop_reason.label(),
+        run.total_ah
     );
     Ok(())
 }

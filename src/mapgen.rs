@@ -9,7 +9,8 @@
 //!   loss torque from a friction-mean-effective-pressure model plus a part-load pumping term.
 //! - Machine (MODEL.md 4.18 to 4.22): constant torque to base speed then constant power; losses
 //!   k_cu T² + k_fe ω^1.5 + k_mech ω² + P_inv; the efficiency map is over signed torque.
-//! - Cell (MODEL.md 4.24): OCV and charge/discharge resistance of the A123 ANR26650M1 over SoC.
+//! - Cell (MODEL.md 4.24): OCV and charge/discharge resistance of the A123 ANR26650M1 over SoC
+//!   and current, fitted to public measurements of the cell (crate::cellfit).
 //!
 //! All arithmetic is +, -, *, / and sqrt (no libm transcendental functions), so the written files
 //! are the same bytes on every platform; the regeneration test holds the committed files to that.
@@ -17,6 +18,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
+use crate::cellfit;
 use crate::error::{Error, Result};
 use crate::maps::{CellTable, Curve1, EngineMaps, Grid2, MachineMaps};
 
@@ -387,64 +389,20 @@ pub fn peak_efficiency(maps: &MachineMaps) -> (f64, f64, f64) {
 }
 
 // =============================================================================================
-// Cell: A123 Systems ANR26650M1 (LiFePO4 / graphite, 26650 cylindrical)
+// Cell: A123 Systems ANR26650M1 (LiFePO4 / graphite, 26650 cylindrical), fitted to measurements
 // =============================================================================================
 
-/// Cell table knots: (SoC, OCV V, R_charge Ω, R_discharge Ω), 25 °C, fresh cell.
-///
-/// Published figures used:
-/// - nominal 3.3 V and 2.3 Ah (A123 ANR26650M1 specification sheet, as reproduced at
-///   first-products.de/specsenglisch.htm, which also gives 70 g and 26 x 66.5 mm). The 3.6 V
-///   charge voltage, 2.0 V discharge cut-off and "about 8 mΩ" 1 kHz AC impedance are the values
-///   commonly quoted from the same datasheet; they were not checked against a stored copy of it
-///   here (designs/renegade_4xe.toml already uses 3.6 / 2.0 V as the cell voltage window);
-/// - the OCV between 2.5 % and 95 % SoC: a public A123 LiFePO4 rest-voltage-vs-SoC table (GitHub
-///   davidmcq137/JetiLuaDFM, file DFM-InsP/A123.lua; the cell type is not stated there): 2.90 V
-///   at 1 %, 3.12 V at 5.4 %, 3.17 V at 9.6 %, 3.20 V at 18 %, 3.24 V at 31 %, 3.269 V at 48 %,
-///   3.28 V at 70 %, 3.306 V at 83 %, 3.32 V at 96 %. Each knot here is that table linearly
-///   interpolated at the knot's SoC and rounded to 5 mV or better.
-///
-/// Estimates (shaped here; the CSV header says so too): the OCV at 0 % (2.75 V, the foot of the
-/// knee towards the 2.0 V cut-off) and above 95 % (3.34 V at 97.5 %, 3.45 V at 100 %: the rise at the
-/// end of charge; the table's 3.59 V at 100 % is a reading at the 3.6 V charge limit, not a
-/// relaxed OCV); all resistances. The resistances are DC values for pulses of a few seconds,
-/// about 10 mΩ on the plateau, above the 1 kHz AC impedance because DC adds charge-transfer and
-/// diffusion polarisation; rising to 22 mΩ (discharge) and 16 mΩ (charge) at 0 % SoC, where the
-/// electrodes run out of exchangeable lithium, and to 14 mΩ (charge) at full charge, where the
-/// charge reaction becomes hard. A published TUM parameter set for this cell was searched for
-/// and not found in the sources available; measured tables can replace these (see the README).
-pub const CELL_KNOTS: [(f64, f64, f64, f64); 17] = [
-    (0.0, 2.75, 0.0160, 0.0220),
-    (0.025, 2.98, 0.0135, 0.0170),
-    (0.05, 3.10, 0.0120, 0.0145),
-    (0.075, 3.145, 0.0113, 0.0130),
-    (0.10, 3.17, 0.0110, 0.0122),
-    (0.15, 3.19, 0.0107, 0.0114),
-    (0.20, 3.205, 0.0105, 0.0110),
-    (0.30, 3.24, 0.0103, 0.0106),
-    (0.40, 3.262, 0.0102, 0.0104),
-    (0.50, 3.27, 0.0102, 0.0103),
-    (0.60, 3.275, 0.0103, 0.0102),
-    (0.70, 3.28, 0.0104, 0.0102),
-    (0.80, 3.305, 0.0106, 0.0102),
-    (0.90, 3.315, 0.0110, 0.0103),
-    (0.95, 3.32, 0.0116, 0.0104),
-    (0.975, 3.34, 0.0124, 0.0105),
-    (1.0, 3.45, 0.0140, 0.0106),
-];
+/// The folder of the measured cell data, relative to the repository root (designs/maps/measured,
+/// its README gives the source and licence).
+pub const CELL_DATA_DIR: &str = "designs/maps/measured";
 
-/// The ANR26650M1 cell table from [`CELL_KNOTS`].
-pub fn cell_table() -> CellTable {
-    let soc: Vec<f64> = CELL_KNOTS.iter().map(|k| k.0).collect();
-    let col = |f: fn(&(f64, f64, f64, f64)) -> f64| {
-        Curve1::new(soc.clone(), CELL_KNOTS.iter().map(f).collect())
-            .expect("cell knots are well formed")
-    };
-    CellTable {
-        ocv_v: col(|k| k.1),
-        r_charge_ohm: col(|k| k.2),
-        r_discharge_ohm: col(|k| k.3),
-    }
+/// The ANR26650M1 cell table fitted to the measurements in `data_dir` (crate::cellfit), with the
+/// residuals of the fit.
+pub fn cell_table(data_dir: &Path) -> Result<(CellTable, Vec<cellfit::Residual>)> {
+    let data = cellfit::read_data(data_dir)?;
+    let table = cellfit::fit(&data);
+    let residuals = cellfit::residuals(&table, &data);
+    Ok((table, residuals))
 }
 
 // =============================================================================================
@@ -521,26 +479,38 @@ pub fn write_curve_csv(
     write_text(path, &s)
 }
 
-/// Writes a cell table as `soc,ocv_v,r_charge_ohm,r_discharge_ohm` rows (SoC and OCV with up to
-/// 4 decimals, resistances up to 6). The three curves must share one SoC axis.
+/// Writes a cell table as `soc,ocv_v,r_charge_ohm_at_<I>_a..,r_discharge_ohm_at_<I>_a..` rows
+/// (SoC and OCV with up to 4 decimals, currents up to 4, resistances up to 6). The curves must
+/// share one SoC axis.
 pub fn write_cell_csv(path: &Path, table: &CellTable, comments: &[String]) -> Result<()> {
-    if table.r_charge_ohm.x != table.ocv_v.x || table.r_discharge_ohm.x != table.ocv_v.x {
+    let x = &table.ocv_v.x;
+    if table
+        .r_charge_ohm
+        .iter()
+        .chain(&table.r_discharge_ohm)
+        .any(|c| &c.x != x)
+        || table.r_charge_ohm.len() != table.current_a.len()
+        || table.r_discharge_ohm.len() != table.current_a.len()
+    {
         return Err(Error::output(
             path,
-            "the OCV and resistance curves must share one SoC axis",
+            "the OCV and resistance curves must share one SoC axis, one curve per current",
         ));
     }
     let mut s = comment_block(comments);
-    s.push_str("soc,ocv_v,r_charge_ohm,r_discharge_ohm\n");
-    for k in 0..table.ocv_v.x.len() {
-        let _ = writeln!(
-            s,
-            "{},{},{},{}",
-            num(table.ocv_v.x[k], 4),
-            num(table.ocv_v.y[k], 4),
-            num(table.r_charge_ohm.y[k], 6),
-            num(table.r_discharge_ohm.y[k], 6)
-        );
+    s.push_str("soc,ocv_v");
+    for branch in ["charge", "discharge"] {
+        for &i in &table.current_a {
+            let _ = write!(s, ",r_{branch}_ohm_at_{}_a", num(i, 4));
+        }
+    }
+    s.push('\n');
+    for (k, (&soc, &ocv)) in x.iter().zip(&table.ocv_v.y).enumerate() {
+        let _ = write!(s, "{},{}", num(soc, 4), num(ocv, 4));
+        for c in table.r_charge_ohm.iter().chain(&table.r_discharge_ohm) {
+            let _ = write!(s, ",{}", num(c.y[k], 6));
+        }
+        s.push('\n');
     }
     write_text(path, &s)
 }
@@ -556,8 +526,9 @@ pub const FILE_NAMES: [&str; 6] = [
 ];
 
 /// Writes the six map files into `dir` (created if missing): the engine fuel grid, full-load
-/// and motoring curves, the machine efficiency grid and torque curve, and the cell table.
-pub fn write_all(dir: &Path) -> Result<()> {
+/// and motoring curves, the machine efficiency grid and torque curve, and the cell table fitted
+/// to the measurements in `cell_data`. Returns the residuals of the cell fit.
+pub fn write_all(dir: &Path, cell_data: &Path) -> Result<Vec<cellfit::Residual>> {
     std::fs::create_dir_all(dir).map_err(|e| Error::output(dir, e.to_string()))?;
     let regen = "Generated by hevsweep (src/mapgen.rs); regenerate with `hevsweep gen-maps --out designs/maps`.".to_string();
     let model_note =
@@ -667,20 +638,24 @@ pub fn write_all(dir: &Path) -> Result<()> {
         ],
         3,
     )?;
+    let (cell, residuals) = cell_table(cell_data)?;
+    let currents: Vec<String> = cell.current_a.iter().map(|i| num(*i, 4)).collect();
     write_cell_csv(
         &dir.join(FILE_NAMES[5]),
-        &cell_table(),
+        &cell,
         &[
-            "A123 Systems ANR26650M1 LiFePO4 cell, 2.3 Ah, 3.3 V nominal, 25 C, fresh: OCV (V) and DC resistance (ohm) over SoC.".to_string(),
-            "Source: 3.3 V nominal, 2.3 Ah (A123 ANR26650M1 specification sheet); 3.6 V charge / 2.0 V cut-off as commonly quoted from it.".to_string(),
-            "Source: OCV from 2.5 % to 95 % SoC interpolated from a public A123 LiFePO4 rest-voltage table".to_string(),
-            "(github.com/davidmcq137/JetiLuaDFM, DFM-InsP/A123.lua).".to_string(),
-            "Estimate: OCV at 0 % and above 95 % SoC; all resistances (DC, about 10 mOhm on the plateau, above the ~8 mOhm 1 kHz".to_string(),
-            "datasheet impedance; higher at low SoC, and for charge near full). Details in src/mapgen.rs (CELL_KNOTS).".to_string(),
+            "A123 Systems ANR26650M1 LiFePO4 cell, 2.3 Ah, 25 C, fresh: OCV (V) and effective resistance (ohm) for 1 s steps over SoC and current.".to_string(),
+            "Fitted to measurements of the 2.5 Ah ANR26650M1-B (A123 26650 M1B LAB dataset, Mendeley Data doi 10.17632/p8kf893yv3.1, CC BY 4.0;".to_string(),
+            "files in designs/maps/measured), currents scaled to 2.3 Ah by C-rate (x 2.3 / 2.591), resistances x 2.591 / 2.3.".to_string(),
+            format!(
+                "Columns at {} A (1, 2, 4 C and the 7.7 C of the 20 A pulses); the drop R I is linear in current between columns, R holds outside.",
+                currents.join(", ")
+            ),
+            "OCV: the IR-corrected C/30 discharge curve; the charge/discharge gap is in the charge resistances. Method: src/cellfit.rs, designs/maps/README.md.".to_string(),
             regen,
         ],
     )?;
-    Ok(())
+    Ok(residuals)
 }
 
 #[cfg(test)]
@@ -911,9 +886,34 @@ mod tests {
         }
     }
 
+    fn measured() -> PathBuf {
+        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/")).join(CELL_DATA_DIR)
+    }
+
     #[test]
-    fn cell_table_shape() {
-        let c = cell_table();
+    fn fit_curve_hand_worked() {
+        // Knots 0 and 1, points (0, 1) and (1, 3): the normal equations are
+        // [1 + l, -l; -l, 1 + l] x = [1, 3] with l = SMOOTHING x 2, so
+        // x0 = (1 + 4 l) / (1 + 2 l), x1 = (3 + 4 l) / (1 + 2 l): pulled together by the penalty.
+        let l = cellfit::SMOOTHING * 2.0;
+        let x = cellfit::fit_curve(&[(0.0, 1.0), (1.0, 3.0)], &[0.0, 1.0]);
+        assert!(
+            (x[0] - (1.0 + 4.0 * l) / (1.0 + 2.0 * l)).abs() < 1e-12,
+            "{x:?}"
+        );
+        assert!(
+            (x[1] - (3.0 + 4.0 * l) / (1.0 + 2.0 * l)).abs() < 1e-12,
+            "{x:?}"
+        );
+        // A knot without data between two with data takes the straight line between them;
+        // one beyond the data holds the last value.
+        let x = cellfit::fit_curve(&[(0.0, 2.0), (1.0, 4.0)], &[0.0, 0.5, 1.0, 1.5]);
+        assert!((x[1] - 0.5 * (x[0] + x[2])).abs() < 1e-12 && (x[3] - x[2]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn fitted_cell_table_shape_and_residuals() {
+        let (c, residuals) = cell_table(&measured()).unwrap();
         // Flat plateau 3.2-3.35 V between 20 % and 90 %, steep fall below 10 %, rise near full.
         let mut s = 0.2;
         while s <= 0.9 {
@@ -923,16 +923,83 @@ mod tests {
         }
         assert!(c.ocv_v.eval(0.1) - c.ocv_v.eval(0.0) > 0.3);
         assert!(c.ocv_v.eval(1.0) - c.ocv_v.eval(0.95) > 0.1);
-        // Resistances about 10 mΩ mid-SoC, higher at low SoC.
-        for r in [&c.r_charge_ohm, &c.r_discharge_ohm] {
-            assert!((0.009..=0.012).contains(&r.eval(0.5)));
-            assert!(r.eval(0.0) > 1.4 * r.eval(0.5));
+        // Columns at 1, 2, 4 C and 7.7 C of the 2.3 Ah cell.
+        for (i, c_rate) in c.current_a.iter().zip([2.5, 5.0, 10.0, 20.0]) {
+            assert!((i / 2.3 - c_rate / 2.591).abs() < 1e-12);
         }
-        // 3.3 V nominal: the mean OCV over 0..1 is near it (trapezoid rule on the knots).
-        let mean: f64 = (0..c.ocv_v.x.len() - 1)
-            .map(|k| 0.5 * (c.ocv_v.y[k] + c.ocv_v.y[k + 1]) * (c.ocv_v.x[k + 1] - c.ocv_v.x[k]))
-            .sum();
-        assert!((3.2..=3.3).contains(&mean), "mean OCV {mean}");
+        for j in 0..c.ocv_v.x.len() {
+            for r in [&c.r_charge_ohm, &c.r_discharge_ohm] {
+                for k in 0..r.len() {
+                    assert!(r[k].y[j] > 0.0);
+                    if k > 0 {
+                        // The drop grows with current; on the plateau, where every column has
+                        // data or follows one that has, the effective resistance falls.
+                        assert!(r[k].y[j] * c.current_a[k] > r[k - 1].y[j] * c.current_a[k - 1]);
+                        let s = c.ocv_v.x[j];
+                        if (0.2..=0.9).contains(&s) {
+                            assert!(r[k].y[j] < r[k - 1].y[j], "column {k}, SoC {s}");
+                        }
+                    }
+                }
+            }
+        }
+        // At mid SoC the steady 1 C resistances are about three times the 10 mOhm of a current
+        // step (the data README: 27-30 mOhm measured, x 2.591 / 2.3 here; charge above
+        // discharge by the hysteresis it carries), the 7.7 C columns about 14.7 x 1.127 mOhm.
+        let (ch, dis) = c.resistances_at(0.5);
+        assert!(
+            (0.026..=0.045).contains(&ch[0]) && (0.026..=0.040).contains(&dis[0]),
+            "{ch:?} {dis:?}"
+        );
+        assert!(
+            (0.012..=0.020).contains(&dis[3]) && (0.012..=0.022).contains(&ch[3]),
+            "{ch:?} {dis:?}"
+        );
+        // The fitted tests are matched within a few mV RMS; the held-out drive-cycle profile is
+        // reported (docs/VALIDATION.md), held here below 60 mV.
+        let row = |name: &str| residuals.iter().find(|r| r.test == name).unwrap();
+        for name in [
+            "CC-CV 1 C: CC phase",
+            "CC-CV 2 C: CC phase",
+            "CC-CV 4 C: CC phase",
+        ] {
+            assert!(row(name).rms_mv < 30.0, "{:?}", row(name));
+        }
+        assert!(row("pulse test: C/1 discharge").rms_mv < 10.0);
+        let held = row("drive-cycle test: current profile");
+        assert!(
+            held.role == cellfit::Role::HeldOut && held.samples > 3000 && held.rms_mv < 60.0,
+            "{held:?}"
+        );
+    }
+
+    #[test]
+    fn bad_cell_data_names_the_file_and_line() {
+        let dir = tempfile::tempdir().unwrap();
+        for f in std::fs::read_dir(measured()).unwrap() {
+            let f = f.unwrap().path();
+            std::fs::copy(&f, dir.path().join(f.file_name().unwrap())).unwrap();
+        }
+        let bad = dir.path().join(cellfit::PULSE_FILE);
+        std::fs::write(&bad, "time_s,step,current_a,voltage_v,chg_ah,dis_ah,temp_c\n1,1,0,3.5,0,0,25\n2,1,0,x,0,0,25\n").unwrap();
+        let msg = cell_table(dir.path()).unwrap_err().to_string();
+        assert!(
+            msg.contains(cellfit::PULSE_FILE) && msg.contains("line 3: voltage_v 'x'"),
+            "{msg}"
+        );
+        std::fs::write(
+            &bad,
+            "time_s,step,current_a,volts,chg_ah,dis_ah\n1,1,0,3.5,0,0\n",
+        )
+        .unwrap();
+        let msg = cell_table(dir.path()).unwrap_err().to_string();
+        assert!(msg.contains("no column 'voltage_v'"), "{msg}");
+        std::fs::remove_file(dir.path().join(cellfit::OCV_FILE)).unwrap();
+        let msg = cell_table(dir.path()).unwrap_err().to_string();
+        assert!(
+            msg.contains(cellfit::OCV_FILE) && msg.contains("cannot read"),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -948,12 +1015,16 @@ mod tests {
     #[test]
     fn writers_round_trip_through_loaders() {
         let dir = tempfile::tempdir().unwrap();
-        write_all(dir.path()).unwrap();
+        write_all(dir.path(), &measured()).unwrap();
         let p = |n: &str| dir.path().join(n);
         let e = load_engine(&p(FILE_NAMES[0]), &p(FILE_NAMES[1]), &p(FILE_NAMES[2])).unwrap();
         let m = load_machine(&p(FILE_NAMES[3]), &p(FILE_NAMES[4])).unwrap();
         let c = load_cell_table(&p(FILE_NAMES[5])).unwrap();
-        let (ge, gm, gc) = (engine_maps(), machine_maps(), cell_table());
+        let (ge, gm, (gc, _)) = (
+            engine_maps(),
+            machine_maps(),
+            cell_table(&measured()).unwrap(),
+        );
         let close = |a: &[f64], b: &[f64], tol: f64| {
             assert_eq!(a.len(), b.len());
             for (x, y) in a.iter().zip(b) {
@@ -968,13 +1039,23 @@ mod tests {
         close(&m.efficiency.z, &gm.efficiency.z, 5e-5);
         close(&m.torque_curve.x, &gm.torque_curve.x, 1e-6);
         close(&m.torque_curve.y, &gm.torque_curve.y, 5e-4);
-        assert_eq!(c, gc);
+        close(&c.ocv_v.x, &gc.ocv_v.x, 1e-12);
+        close(&c.ocv_v.y, &gc.ocv_v.y, 5e-5);
+        close(&c.current_a, &gc.current_a, 5e-5);
+        for (a, b) in c
+            .r_charge_ohm
+            .iter()
+            .chain(&c.r_discharge_ohm)
+            .zip(gc.r_charge_ohm.iter().chain(&gc.r_discharge_ohm))
+        {
+            close(&a.y, &b.y, 5e-7);
+        }
     }
 
     #[test]
     fn committed_files_match_regeneration() {
         let dir = tempfile::tempdir().unwrap();
-        write_all(dir.path()).unwrap();
+        write_all(dir.path(), &measured()).unwrap();
         for name in FILE_NAMES {
             let fresh = std::fs::read(dir.path().join(name)).unwrap();
             let committed = std::fs::read(shipped(name))

@@ -10,7 +10,9 @@
 //! - grid: header `torque_nm\speed_rpm` (or `torque_nm\speed_rad_s`) followed by the speeds, then
 //!   one row per torque: the torque, then one value per speed;
 //! - curve: header `speed_rpm,torque_nm` (or `speed_rad_s,torque_nm`), then `speed,torque` rows;
-//! - cell table: header `soc,ocv_v,r_charge_ohm,r_discharge_ohm`, SoC from 0 to 1 inclusive.
+//! - cell table: header `soc,ocv_v,r_charge_ohm,r_discharge_ohm`, or `soc,ocv_v` then
+//!   `r_charge_ohm_at_<I>_a` columns and as many `r_discharge_ohm_at_<I>_a` columns (resistance over
+//!   SoC and current magnitude I in A), SoC from 0 to 1 inclusive.
 //!
 //! Speeds in rpm are converted to rad/s on load (x 2π/60); in memory every speed is rad/s.
 
@@ -278,16 +280,44 @@ impl MachineMaps {
     }
 }
 
-/// Cell open-circuit voltage and internal resistance (distinct for charge and discharge) over
-/// SoC in [0, 1], the inputs of the pack current (4.24).
+/// Most current columns a cell table may have (the kernel keeps one line per segment in fixed
+/// arrays of this size plus one).
+pub const MAX_CELL_CURRENTS: usize = 8;
+
+/// Cell open-circuit voltage and effective resistance over SoC in [0, 1] and current magnitude,
+/// distinct for charge and discharge: the inputs of the pack current (4.24).
+///
+/// The resistance at a current between two columns is not interpolated itself: the voltage drop
+/// R I is linear in |I| between the columns' currents, and the resistance holds at the first
+/// column's value below it and at the last column's value above it (MODEL.md "Battery"). A table
+/// of one column is the current-independent resistance of (4.24).
 #[derive(Clone, Debug, PartialEq)]
 pub struct CellTable {
     /// Open-circuit voltage (V, > 0) over SoC.
     pub ocv_v: Curve1,
-    /// Resistance while charging (Ω, > 0) over SoC.
-    pub r_charge_ohm: Curve1,
-    /// Resistance while discharging (Ω, > 0) over SoC.
-    pub r_discharge_ohm: Curve1,
+    /// Cell current magnitudes of the resistance columns (A, > 0, strictly increasing).
+    pub current_a: Vec<f64>,
+    /// Resistance while charging (Ω, > 0) over SoC, one curve per entry of `current_a`, all on
+    /// the SoC axis of `ocv_v`.
+    pub r_charge_ohm: Vec<Curve1>,
+    /// Resistance while discharging (Ω, > 0), as `r_charge_ohm`.
+    pub r_discharge_ohm: Vec<Curve1>,
+}
+
+impl CellTable {
+    /// The resistance of every column at `soc`, (charge, discharge); entries past
+    /// `current_a.len()` are 0. The SoC segment is found once for all columns.
+    pub fn resistances_at(&self, soc: f64) -> ([f64; MAX_CELL_CURRENTS], [f64; MAX_CELL_CURRENTS]) {
+        let (i, t) = segment(&self.ocv_v.x, soc);
+        let mut r_ch = [0.0; MAX_CELL_CURRENTS];
+        let mut r_dis = [0.0; MAX_CELL_CURRENTS];
+        for k in 0..self.current_a.len() {
+            let (c, d) = (&self.r_charge_ohm[k].y, &self.r_discharge_ohm[k].y);
+            r_ch[k] = c[i] + t * (c[i + 1] - c[i]);
+            r_dis[k] = d[i] + t * (d[i + 1] - d[i]);
+        }
+        (r_ch, r_dis)
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -559,47 +589,150 @@ pub fn load_machine(efficiency: &Path, torque_curve: &Path) -> Result<MachineMap
     })
 }
 
-/// Loads a cell table: header `soc,ocv_v,r_charge_ohm,r_discharge_ohm`, SoC strictly increasing
-/// from 0 to 1 inclusive, OCV > 0, both resistances > 0.
-pub fn load_cell_table(path: &Path) -> Result<CellTable> {
-    const HEADER: [&str; 4] = ["soc", "ocv_v", "r_charge_ohm", "r_discharge_ohm"];
-    let rows = read_rows(path)?;
-    let header = &rows[0];
-    if header.cells != HEADER {
-        return Err(Error::input(
+/// The current of a resistance column header `r_<branch>_ohm_at_<I>_a` (None when the name has
+/// another shape or I is not a positive finite number).
+fn column_current(name: &str, branch: &str) -> Option<f64> {
+    let i: f64 = name
+        .strip_prefix(&format!("r_{branch}_ohm_at_"))?
+        .strip_suffix("_a")?
+        .parse()
+        .ok()?;
+    (i.is_finite() && i > 0.0).then_some(i)
+}
+
+/// The current columns of a cell table header after `soc,ocv_v`: either the one-column form
+/// `r_charge_ohm,r_discharge_ohm` (current-independent resistance), or n charge columns
+/// `r_charge_ohm_at_<I>_a` then n discharge columns `r_discharge_ohm_at_<I>_a` with the same
+/// currents, strictly increasing, n from 1 to [`MAX_CELL_CURRENTS`].
+fn cell_currents(path: &Path, header: &Row) -> Result<Vec<f64>> {
+    let cells = &header.cells;
+    let bad = |why: String| {
+        Error::input(
             path,
             format!(
-                "line {}: unknown header/units '{}': expected '{}'",
+                "line {}: unknown header/units '{}': expected 'soc,ocv_v,r_charge_ohm,r_discharge_ohm' \
+                 or 'soc,ocv_v' then r_charge_ohm_at_<I>_a columns and as many r_discharge_ohm_at_<I>_a \
+                 columns (I in A){why}",
                 header.line,
-                header.cells.join(","),
-                HEADER.join(",")
+                cells.join(",")
             ),
-        ));
+        )
+    };
+    if cells.len() < 4 || cells[0] != "soc" || cells[1] != "ocv_v" {
+        return Err(bad(String::new()));
     }
+    if cells[2..] == ["r_charge_ohm", "r_discharge_ohm"] {
+        return Ok(vec![1.0]);
+    }
+    let rest = &cells[2..];
+    if !rest.len().is_multiple_of(2) || rest.len() / 2 > MAX_CELL_CURRENTS {
+        return Err(bad(format!(
+            ": {} resistance columns, where charge and discharge need as many, at most {MAX_CELL_CURRENTS} each",
+            rest.len()
+        )));
+    }
+    let n = rest.len() / 2;
+    let mut currents = Vec::with_capacity(n);
+    for k in 0..n {
+        let (ch, dis) = (&rest[k], &rest[n + k]);
+        let (Some(i), Some(j)) = (
+            column_current(ch, "charge"),
+            column_current(dis, "discharge"),
+        ) else {
+            return Err(bad(format!(
+                ": column {} '{ch}' or column {} '{dis}'",
+                k + 3,
+                n + k + 3
+            )));
+        };
+        if i != j {
+            return Err(bad(format!(
+                ": column {} is at {i} A but column {} at {j} A (the discharge columns repeat the charge currents)",
+                k + 3,
+                n + k + 3
+            )));
+        }
+        if k > 0 && i <= currents[k - 1] {
+            return Err(bad(format!(
+                ": the column currents are not strictly increasing ({} then {i} A)",
+                currents[k - 1]
+            )));
+        }
+        currents.push(i);
+    }
+    Ok(currents)
+}
+
+/// Loads a cell table: header `soc,ocv_v` then the resistance columns ([`cell_currents`]), SoC
+/// strictly increasing from 0 to 1 inclusive, OCV > 0, resistances > 0, and on every row a
+/// voltage drop R I that grows with the current, with a discharge power I (OCV - R I) that
+/// grows too (so that the pack current of a power is unique, 4.24).
+pub fn load_cell_table(path: &Path) -> Result<CellTable> {
+    let rows = read_rows(path)?;
+    let header = &rows[0];
+    let currents = cell_currents(path, header)?;
+    let n = currents.len();
+    let width = 2 + 2 * n;
     let mut soc = Vec::with_capacity(rows.len() - 1);
-    let mut cols: [Vec<f64>; 3] = Default::default();
-    let names = ["OCV", "charge resistance", "discharge resistance"];
+    let mut ocv = Vec::with_capacity(rows.len() - 1);
+    let mut r_ch: Vec<Vec<f64>> = vec![Vec::new(); n];
+    let mut r_dis: Vec<Vec<f64>> = vec![Vec::new(); n];
     for row in &rows[1..] {
-        check_width(path, row, 4)?;
+        check_width(path, row, width)?;
         soc.push((
             parse_cell(path, row.line, 0, "SoC", &row.cells[0])?,
             row.line,
             0,
         ));
-        for k in 0..3 {
-            let v = parse_cell(path, row.line, k + 1, names[k], &row.cells[k + 1])?;
+        let mut values = Vec::with_capacity(width - 1);
+        for col in 1..width {
+            let what = match col {
+                1 => "OCV",
+                c if c < 2 + n => "charge resistance",
+                _ => "discharge resistance",
+            };
+            let v = parse_cell(path, row.line, col, what, &row.cells[col])?;
             if let Some(problem) = not_positive(v) {
                 return Err(Error::input(
                     path,
                     format!(
-                        "line {}, column {}: {} {v} {problem}",
+                        "line {}, column {}: {what} {v} {problem}",
                         row.line,
-                        k + 2,
-                        names[k]
+                        col + 1
                     ),
                 ));
             }
-            cols[k].push(v);
+            values.push(v);
+        }
+        let u = values[0];
+        for (branch, r, first_col) in [
+            ("charge", &values[1..1 + n], 3),
+            ("discharge", &values[1 + n..], 3 + n),
+        ] {
+            for k in 1..n {
+                let (d0, d1) = (r[k - 1] * currents[k - 1], r[k] * currents[k]);
+                let p_falls =
+                    branch == "discharge" && currents[k] * (u - d1) <= currents[k - 1] * (u - d0);
+                if d1 <= d0 || p_falls {
+                    return Err(Error::input(
+                        path,
+                        format!(
+                            "line {}, column {}: {branch} resistance {}: the voltage drop R I ({d1} V at {} A) must exceed {d0} V at {} A{}",
+                            row.line,
+                            first_col + k,
+                            r[k],
+                            currents[k],
+                            currents[k - 1],
+                            if p_falls { ", and the power I (OCV - R I) must grow with the current" } else { "" }
+                        ),
+                    ));
+                }
+            }
+        }
+        ocv.push(u);
+        for k in 0..n {
+            r_ch[k].push(values[1 + k]);
+            r_dis[k].push(values[1 + n + k]);
         }
     }
     check_file_axis(path, "SoC", &soc)?;
@@ -613,12 +746,12 @@ pub fn load_cell_table(path: &Path) -> Result<CellTable> {
         ));
     }
     let x: Vec<f64> = soc.iter().map(|(v, _, _)| *v).collect();
-    let [ocv, r_ch, r_dis] = cols;
     let curve = |y: Vec<f64>| Curve1::new(x.clone(), y).map_err(|e| Error::input(path, e));
     Ok(CellTable {
         ocv_v: curve(ocv)?,
-        r_charge_ohm: curve(r_ch)?,
-        r_discharge_ohm: curve(r_dis)?,
+        current_a: currents,
+        r_charge_ohm: r_ch.into_iter().map(curve).collect::<Result<_>>()?,
+        r_discharge_ohm: r_dis.into_iter().map(curve).collect::<Result<_>>()?,
     })
 }
 
@@ -892,7 +1025,8 @@ mod tests {
         let c = load_cell_table(&f.cell).unwrap();
         // Halfway between 0.5 and 1: 3.27 + 0.5 * (3.45 - 3.27) = 3.36.
         assert!((c.ocv_v.eval(0.75) - 3.36).abs() < 1e-12);
-        assert_eq!(c.r_discharge_ohm.y, vec![0.015, 0.010, 0.011]);
+        assert_eq!(c.r_discharge_ohm[0].y, vec![0.015, 0.010, 0.011]);
+        assert_eq!(c.current_a, vec![1.0]);
     }
 
     #[test]
@@ -1183,6 +1317,87 @@ mod tests {
             "cell.csv",
             &format!("{head}0,3,0.01,0.01\n1.2,3,0.01,0.01\n"),
             "must cover [0, 1]",
+        );
+    }
+
+    const CURRENT_HEAD: &str =
+        "soc,ocv_v,r_charge_ohm_at_2_a,r_charge_ohm_at_8_a,r_discharge_ohm_at_2_a,r_discharge_ohm_at_8_a\n";
+
+    #[test]
+    fn current_columns_load_and_interpolate_over_soc() {
+        let f = files(
+            "cell.csv",
+            &format!("# a comment\n{CURRENT_HEAD}0,3.0,0.030,0.020,0.040,0.016\n1,3.4,0.050,0.030,0.020,0.010\n"),
+        );
+        let c = load_cell_table(&f.cell).unwrap();
+        assert_eq!(c.current_a, vec![2.0, 8.0]);
+        assert_eq!(c.r_charge_ohm[1].y, vec![0.020, 0.030]);
+        assert_eq!(c.r_discharge_ohm[0].y, vec![0.040, 0.020]);
+        // At SoC 0.25: charge 0.030 + 0.25 x 0.020 = 0.035 and 0.020 + 0.25 x 0.010 = 0.0225;
+        // discharge 0.040 - 0.25 x 0.020 = 0.035 and 0.016 - 0.25 x 0.006 = 0.0145.
+        let (ch, dis) = c.resistances_at(0.25);
+        for (got, want) in [
+            (ch[0], 0.035),
+            (ch[1], 0.0225),
+            (dis[0], 0.035),
+            (dis[1], 0.0145),
+        ] {
+            assert!((got - want).abs() < 1e-15, "{got} vs {want}");
+        }
+        assert_eq!((ch[2], dis[7]), (0.0, 0.0));
+        // Clamped outside [0, 1].
+        assert_eq!(c.resistances_at(1.5).0[0], 0.050);
+    }
+
+    #[test]
+    fn rejects_bad_current_columns_naming_line_and_column() {
+        // The discharge columns must repeat the charge currents.
+        assert_rejects(
+            "cell.csv",
+            "soc,ocv_v,r_charge_ohm_at_2_a,r_discharge_ohm_at_3_a\n0,3,0.01,0.01\n1,3,0.01,0.01\n",
+            "column 3 is at 2 A but column 4 at 3 A",
+        );
+        assert_rejects(
+            "cell.csv",
+            "soc,ocv_v,r_charge_ohm_at_8_a,r_charge_ohm_at_2_a,r_discharge_ohm_at_8_a,r_discharge_ohm_at_2_a\n0,3,0.01,0.01,0.01,0.01\n1,3,0.01,0.01,0.01,0.01\n",
+            "not strictly increasing (8 then 2 A)",
+        );
+        assert_rejects(
+            "cell.csv",
+            "soc,ocv_v,r_charge_ohm_at_2_a,r_charge_at_8_a,r_discharge_ohm_at_2_a,r_discharge_ohm_at_8_a\n0,3,0.01,0.01,0.01,0.01\n1,3,0.01,0.01,0.01,0.01\n",
+            "column 4 'r_charge_at_8_a'",
+        );
+        assert_rejects(
+            "cell.csv",
+            "soc,ocv_v,r_charge_ohm_at_2_a,r_charge_ohm_at_-8_a,r_discharge_ohm_at_2_a\n0,3,0.01,0.01,0.01\n1,3,0.01,0.01,0.01\n",
+            "3 resistance columns",
+        );
+        // A drop R I that does not grow with the current: 0.02 x 2 = 0.04 V, 0.004 x 8 = 0.032 V.
+        let msg = error_of(
+            "cell.csv",
+            &format!("{CURRENT_HEAD}0,3,0.02,0.01,0.02,0.01\n1,3,0.02,0.01,0.02,0.004\n"),
+        );
+        assert!(
+            msg.contains("line 3, column 6: discharge resistance 0.004")
+                && msg.contains("must exceed 0.04 V at 2 A"),
+            "{msg}"
+        );
+        assert_rejects(
+            "cell.csv",
+            &format!("{CURRENT_HEAD}0,3,0.02,0.01,0.02,0.01\n1,3,0.02,0.01,0.02\n"),
+            "ragged row",
+        );
+        assert_rejects(
+            "cell.csv",
+            &format!("{CURRENT_HEAD}0,3,0.02,0.01,0.02,0.01\n1,3,0.02,-0.01,0.02,0.01\n"),
+            "line 3, column 4: charge resistance -0.01 is not positive",
+        );
+        // Past the maximum power: 2 A x (3 - 0.5 x 2) = 4 W, 8 A x (3 - 0.3 x 8) = 4.8 W fine;
+        // 0.36 x 8 = 2.88 V of drop leaves 8 x 0.12 = 0.96 W, less than 4 W.
+        assert_rejects(
+            "cell.csv",
+            &format!("{CURRENT_HEAD}0,3,0.02,0.01,0.5,0.36\n1,3,0.02,0.01,0.02,0.01\n"),
+            "the power I (OCV - R I) must grow with the current",
         );
     }
 }

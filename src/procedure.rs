@@ -569,8 +569,9 @@ pub fn cs_corrected_fuel_g(
 }
 
 /// The pack's recharge from `soc_from` to `soc_to` at the charger's constant grid power: the
-/// cell C-rate and the AC energy (J). The terminal current solves P = (U_oc + R I) I at the mean
-/// OCV of the range (4.24 with the charge resistance), limited to the pack's charge current.
+/// cell C-rate and the AC energy (J). The terminal current solves P = U I on the charge branch
+/// (4.24 over current) at the mean OCV of the range and the resistances of the middle SoC,
+/// limited to the pack's charge current; the terminal voltage U is that of the current drawn.
 pub fn recharge(
     pt: &Powertrain,
     p: &Params,
@@ -581,13 +582,16 @@ pub fn recharge(
     let dsoc = (soc_to - soc_from).max(0.0);
     let mid = 0.5 * (soc_from + soc_to);
     let voc = battery::pack_voc_v(p.n_series, curve_mean(&pt.cell.ocv_v, soc_from, soc_to));
-    let r = battery::pack_resistance_ohm(p.n_series, p.n_parallel, pt.cell.r_charge_ohm.eval(mid));
+    let (r_ch, _) = pt.cell.resistances_at(mid);
+    let chg = battery::pack_branch(&pt.cell, voc, &r_ch, p.n_series, p.n_parallel, true);
     let p_term = charger.power_kw * 1000.0 * charger.efficiency;
-    // R I^2 + U_oc I - P = 0, the positive root.
-    let i = ((voc * voc + 4.0 * r * p_term).sqrt() - voc) / (2.0 * r);
-    let i = i.min(p.pack_charge_limit_a());
+    // Charging power is negative (4.23 sign); a charging current always exists.
+    let (i, _) = battery::branch_current_a(&chg, -p_term);
+    let i = (-i.unwrap_or(0.0)).min(p.pack_charge_limit_a());
+    let seg = chg.segment_of_current(i);
+    let u = battery::branch_voltage_v(&chg, seg, -i);
     let ah_pack = dsoc * p.pack_capacity_ah();
-    let e_term_j = ah_pack * 3600.0 * (voc + r * i);
+    let e_term_j = ah_pack * 3600.0 * u;
     let c_rate = i / p.n_parallel / p.cell_capacity_ah;
     (c_rate, e_term_j / charger.efficiency)
 }

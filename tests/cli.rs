@@ -866,3 +866,112 @@ fn run_with_the_wltp_procedure_writes_its_columns() {
     assert!(uf_2200 < get("uf_cd") - 0.2, "{uf_2200}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `cell --json` as (soc, voltage_v, ah, stop_reason).
+fn cell_run(args: &[&str]) -> (Vec<f64>, Vec<f64>, Vec<f64>, String) {
+    let mut a = vec!["cell", "designs/renegade_4xe.toml", "--json"];
+    a.extend_from_slice(args);
+    let o = hevsweep(&a);
+    assert_ok(&o);
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let arr = |k: &str| -> Vec<f64> {
+        v[k].as_array()
+            .unwrap_or_else(|| panic!("no array {k}"))
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    (
+        arr("soc"),
+        arr("voltage_v"),
+        arr("ah"),
+        v["stop_reason"].as_str().unwrap().to_string(),
+    )
+}
+
+#[test]
+fn cell_discharge_steps_by_hand_to_the_cut_off() {
+    let d = base_design();
+    let cell = &d.powertrain.cell;
+    let (soc, u, ah, stop) = cell_run(&["--c-rate", "1"]);
+    assert!(soc.len() == u.len() && u.len() == ah.len() && soc.len() > 3000);
+    // 1 C of 2.3 Ah for 1 s moves 2.3 / 3600 Ah, SoC 1 / 3600, from 0.95 down (4.25).
+    for k in 0..soc.len() {
+        assert!(
+            (soc[k] - (0.95 - k as f64 / 3600.0)).abs() < 1e-9,
+            "step {k}"
+        );
+        assert!((ah[k] - 2.3 * k as f64 / 3600.0).abs() < 1e-9, "step {k}");
+        // Terminal voltage: OCV minus the discharge drop at 2.3 A, by hand from the table.
+        let hand =
+            lerp(&cell.ocv_v.x, &cell.ocv_v.y, soc[k]) - hand_cell_drop(cell, soc[k], 2.3, false);
+        assert!((u[k] - hand).abs() < 1e-9, "step {k}: {} vs {hand}", u[k]);
+        assert!(u[k] >= 2.0 && u[k] <= 3.6);
+    }
+    // It ends at the 2.0 V cut-off (the voltage of the next step is below it), near empty.
+    assert_eq!(stop, "voltage_limit");
+    let last = *soc.last().unwrap() - 1.0 / 3600.0;
+    assert!(
+        lerp(&cell.ocv_v.x, &cell.ocv_v.y, last) - hand_cell_drop(cell, last, 2.3, false) < 2.0
+    );
+    assert!(last < 0.02, "{last}");
+    // The text form says the same.
+    let o = hevsweep(&["cell", "designs/renegade_4xe.toml", "--c-rate", "1"]);
+    assert_ok(&o);
+    assert!(
+        stdout(&o).contains(&format!("stopped: voltage_limit after {} steps", soc.len())),
+        "{}",
+        stdout(&o)
+    );
+}
+
+/// The SoC at which a measured CC-CV charge reached 3.6 V: the end of its CC phase (step 2), the
+/// SoC counted back from full at the end of the CV phase over the measured 2.591 Ah.
+fn measured_soc_at_charge_limit(file: &str) -> f64 {
+    let text = std::fs::read_to_string(root().join("designs/maps/measured").join(file)).unwrap();
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let (mut cc_end, mut last) = (0.0, 0.0);
+    for row in r.records() {
+        let row = row.unwrap();
+        let chg: f64 = row[4].parse().unwrap();
+        if &row[1] == "2" {
+            cc_end = chg;
+        }
+        last = chg;
+    }
+    1.0 - (last - cc_end) / 2.591
+}
+
+#[test]
+fn cell_charge_reaches_the_limit_where_the_measured_cells_did() {
+    // The 2.5, 5 and 10 A CC-CV charges of the 2.591 Ah cell, at equal C-rate here.
+    for (file, amps) in [
+        ("a123_m1b_cccv_1c_25c.csv", 2.5),
+        ("a123_m1b_cccv_2c_25c.csv", 5.0),
+        ("a123_m1b_cccv_4c_25c.csv", 10.0),
+    ] {
+        let c_rate = amps / 2.591;
+        let (soc, u, _, stop) = cell_run(&["--c-rate", &c_rate.to_string(), "--charge"]);
+        assert!((soc[0] - 0.05).abs() < 1e-12);
+        assert!(soc.windows(2).all(|w| w[1] > w[0]) && u.iter().all(|&v| v <= 3.6));
+        assert_eq!(stop, "voltage_limit", "{file}");
+        let measured = measured_soc_at_charge_limit(file);
+        let model = *soc.last().unwrap();
+        assert!(
+            (model - measured).abs() < 0.015,
+            "{file}: 3.6 V at SoC {model} in the model, {measured} measured"
+        );
+    }
+}
+
+#[test]
+fn cell_rejects_bad_arguments() {
+    let o = hevsweep(&["cell", "designs/renegade_4xe.toml", "--c-rate", "0"]);
+    assert_fails_with(&o, &["--c-rate"]);
+    let o = hevsweep(&["cell", "designs/no_such.toml", "--c-rate", "1"]);
+    assert_fails_with(&o, &["no_such.toml"]);
+    // A tiny current from 0.05 ends at the top of the SoC range or the charge limit, never past 1.
+    let (soc, _, _, stop) = cell_run(&["--c-rate", "20", "--charge"]);
+    assert_eq!(stop, "voltage_limit");
+    assert!(soc.len() < 600 && soc.iter().all(|&s| s <= 1.0));
+}

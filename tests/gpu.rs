@@ -129,7 +129,8 @@ fn layouts_match_naga() {
     let expect: &[(&str, usize, usize)] = &[
         ("GpuCurve1", std::mem::size_of::<GpuCurve1>(), 4),
         ("GpuGrid2", std::mem::size_of::<GpuGrid2>(), 8),
-        ("GpuTables", std::mem::size_of::<GpuTables>(), 12),
+        ("GpuCellR", std::mem::size_of::<GpuCellR>(), 8),
+        ("GpuTables", std::mem::size_of::<GpuTables>(), 11),
         ("GpuStep", std::mem::size_of::<GpuStep>(), 8),
         ("GpuParams", std::mem::size_of::<GpuParams>(), 56),
         ("GpuState", std::mem::size_of::<GpuState>(), 4),
@@ -635,7 +636,7 @@ fn a_million_variants_in_one_run() {
     let vars = random_variants(&d.base, n, 1234);
     let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
     let out = gpu
-        .run(&d.powertrain, &params, &c, false, OnFailure::Error)
+        .run(&d.powertrain, &params, &c, true, OnFailure::Error)
         .unwrap();
     let l = gpu.limits();
     let bind = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
@@ -650,11 +651,58 @@ fn a_million_variants_in_one_run() {
         gx <= l.max_compute_workgroups_per_dimension
             && gy <= l.max_compute_workgroups_per_dimension
     );
+    // Over three steps one decision moves a variant's whole result. Where the f32 kernel chose
+    // another candidate than the f64 path, the two must be a near tie of H on the f64 path
+    // (within 1e-6 relative: f32 cannot order them); with a million random variants about one
+    // such tie is expected, and those variants are set aside. All others compare within the
+    // tolerances.
+    let steps = c.step_inputs();
+    let gpu_dec = out.decisions.as_ref().unwrap();
+    let mut ties = Vec::new();
+    for (v, p) in params.iter().enumerate() {
+        let vc = hevsweep::ecms::VariantConsts::new(p, c.distance_m());
+        let mut st = hevsweep::ecms::State::initial(p);
+        let mut acc = hevsweep::ecms::Accum::default();
+        for (k, inp) in steps.iter().enumerate() {
+            let (best, unmet) = hevsweep::ecms::decide(&d.powertrain, p, &vc, inp, &st);
+            let gpu_choice = gpu_dec[v * steps.len() + k] & !hevsweep::layout::UNMET_BIT;
+            if gpu_choice != best.index {
+                let sc = hevsweep::ecms::step_consts(&d.powertrain, p, &vc, inp, &st);
+                let h = hevsweep::ecms::evaluate(
+                    &d.powertrain,
+                    p,
+                    &vc,
+                    &sc,
+                    inp,
+                    &st,
+                    gpu_choice,
+                    false,
+                    f64::INFINITY,
+                )
+                .h;
+                assert!(
+                    (h - best.h).abs() <= 1e-6 * best.h.abs().max(1e-3),
+                    "variant {v}, step {k}: the kernel chose {gpu_choice} (H {h}) over {} (H {})",
+                    best.index,
+                    best.h
+                );
+                ties.push(v);
+                break;
+            }
+            hevsweep::ecms::apply(&best, unmet, p, inp, &mut st, &mut acc);
+        }
+    }
+    eprintln!("near ties set aside: {ties:?}");
+    assert!(ties.len() <= 10, "{} near ties", ties.len());
+    let keep: Vec<usize> = (0..n).filter(|v| !ties.contains(v)).collect();
+    let pick =
+        |ends: &[cpu::RunEnd]| -> Vec<cpu::RunEnd> { keep.iter().map(|&v| ends[v]).collect() };
+    let kept: Vec<Variant> = keep.iter().map(|&v| vars[v].clone()).collect();
     let cpu_ends = cpu::run_batch(&d.powertrain, &params, &c);
     let r = compare(
         &c.name,
-        &validate::outcomes(&d.powertrain, &vars, &c, &cpu_ends),
-        &validate::outcomes(&d.powertrain, &vars, &c, &out.ends),
+        &validate::outcomes(&d.powertrain, &kept, &c, &pick(&cpu_ends)),
+        &validate::outcomes(&d.powertrain, &kept, &c, &pick(&out.ends)),
     );
     assert_passed(&r);
 }
@@ -811,4 +859,60 @@ fn cli_trace_on_the_gpu_replays_its_decisions() {
         steps.len()
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The cell voltage window binds on the kernel as on the CPU path: near full charge, a stop from
+/// 70 km/h at 2.5 m/s^2 recovers less where the charge voltage would pass 3.6 V (the SoC window
+/// opened to 0.99 so that only the voltage limits), the same decisions on both paths.
+#[test]
+fn charge_voltage_limits_regeneration_on_both_paths() {
+    let Some((gpu, _turn)) = device(
+        "charge_voltage_limits_regeneration_on_both_paths",
+        GpuConfig::default(),
+    ) else {
+        return;
+    };
+    let d = design();
+    let mut speed: Vec<f64> = (0..10)
+        .map(|k| (70.0 / 3.6 - 2.5 * k as f64).max(0.0))
+        .collect();
+    speed.extend([0.0, 0.0]);
+    let c = Cycle {
+        name: "stop".into(),
+        time_s: (0..speed.len()).map(|k| k as f64).collect(),
+        grade: vec![0.0; speed.len()],
+        speed_mps: speed,
+        phase: Vec::new(),
+    };
+    let variant = |name: &str, soc0: f64, v_max: f64| {
+        let mut p = d.base;
+        for (k, v) in [
+            ("battery.soc_initial", soc0),
+            ("battery.soc_max", 0.99),
+            ("battery.cell_v_max", v_max),
+        ] {
+            assert!(p.set(k, v), "{k}");
+        }
+        p.validate().unwrap();
+        Variant {
+            name: name.into(),
+            params: p,
+        }
+    };
+    let vars = vec![
+        variant("full", 0.94, 3.6),
+        variant("full_open", 0.94, 5.0),
+        variant("mid", 0.5, 3.6),
+        variant("mid_open", 0.5, 5.0),
+    ];
+    let r = run_both(&gpu, &d.powertrain, &vars, &c, true);
+    assert_passed(&r);
+    assert_eq!(r.decisions.as_ref().unwrap().differ, 0);
+    let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
+    let out = gpu
+        .run(&d.powertrain, &params, &c, false, OnFailure::Error)
+        .unwrap();
+    let regen: Vec<f64> = out.ends.iter().map(|e| e.acc.regen_j).collect();
+    assert!(regen[0] < 0.8 * regen[1], "{regen:?}");
+    assert!((regen[2] - regen[3]).abs() <= 1e-6 * regen[3], "{regen:?}");
 }

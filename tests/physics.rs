@@ -44,16 +44,6 @@ fn hand_wheel_torque(pt: &Powertrain, p: &Params, inp: &StepInput, gear: u32) ->
     (f_res + m_app * inp.a_mps2) * r
 }
 
-/// Cell OCV and resistance at a SoC, linear in the cell table (hand interpolation).
-fn cell_at(pt: &Powertrain, soc: f64) -> (f64, f64, f64) {
-    let c = &pt.cell;
-    (
-        lerp(&c.ocv_v.x, &c.ocv_v.y, soc),
-        lerp(&c.r_discharge_ohm.x, &c.r_discharge_ohm.y, soc),
-        lerp(&c.r_charge_ohm.x, &c.r_charge_ohm.y, soc),
-    )
-}
-
 /// Machine + inverter efficiency at (T, omega) by hand bilinear interpolation of the design's
 /// map (signed torque axis: the shipped map starts at -250 N m).
 fn hand_eta_mg(pt: &Powertrain, t: f64, w: f64) -> f64 {
@@ -256,10 +246,8 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
         // Battery: (4.23), (4.24) with the table at the step's start SoC, limits, (4.25), (4.26).
         let p_batt = p_mg + p.aux_power_w / p.dcdc_efficiency;
         assert!(close(c.p_batt_w, p_batt, 1e-9, 1e-9), "{at}: P_batt");
-        let (voc, r_dis, r_chg) = cell_at(pt, soc);
-        let voc_p = p.n_series * voc;
-        let r_p = p.n_series / p.n_parallel * if p_batt < 0.0 { r_chg } else { r_dis };
-        let i_a = current_424(voc_p, r_p, p_batt);
+        let voc_p = p.n_series * lerp(&pt.cell.ocv_v.x, &pt.cell.ocv_v.y, soc);
+        let i_a = hand_pack_current(pt, p.n_series, p.n_parallel, soc, p_batt);
         assert!(
             close(c.i_a, i_a, 1e-9, 1e-9),
             "{at}: I {} vs (4.24) {i_a}",
@@ -270,7 +258,8 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
             "{at}: pack current {} A",
             c.i_a
         );
-        let v_cell = (voc_p - r_p * c.i_a) / p.n_series;
+        // The cell voltage window with the resistance of this current.
+        let v_cell = hand_pack_voltage(pt, p.n_series, p.n_parallel, soc, c.i_a) / p.n_series;
         assert!(
             v_cell >= p.cell_v_min && v_cell <= p.cell_v_max,
             "{at}: cell voltage {v_cell}"
@@ -438,31 +427,32 @@ fn zero_speed_cycle_draws_only_the_auxiliaries() {
     );
     assert_eq!((o.distance_km, o.unmet_steps, o.engine_starts), (0.0, 0, 0));
 
-    // SoC change by hand at the start SoC 0.5: cell Voc 3.27 V, R_dis 0.0103 ohm (table row 0.5).
-    // Voc_p = 120 x 3.27 = 392.4 V; R_p = 120/12 x 0.0103 = 0.103 ohm.
-    // (4.24): disc = 392.4^2 - 4 x 0.103 x 315.789474 = 153977.76 - 130.105263 = 153847.654737;
-    // sqrt = 392.234184; I = (392.4 - 392.234184) / 0.206 = 0.804934 A.
-    // (4.25): dSoC = -I x 600 / (3600 x 12 x 2.3) = -0.804934 x 600 / 99360 = -0.00486071.
-    let i0 = (392.4 - (392.4f64 * 392.4 - 4.0 * 0.103 * p_aux_b).sqrt()) / 0.206;
-    assert!((i0 - 0.804934).abs() < 1e-6, "{i0}");
+    // SoC change by hand at the start SoC 0.5: cell Voc 3.2817 V, R_dis 0.03161 ohm (table row
+    // 0.5, the first current column: the cell current, about 0.07 A, is below its 2.2192 A, where
+    // the resistance holds). Voc_p = 120 x 3.2817 = 393.804 V; R_p = 120/12 x 0.03161 = 0.3161 ohm.
+    // (4.24): disc = 393.804^2 - 4 x 0.3161 x 315.789474 = 155081.590416 - 399.284211
+    // = 154682.306205; sqrt = 393.296715; I = (393.804 - 393.296715) / 0.6322 = 0.802412 A.
+    // (4.25): dSoC = -I x 600 / (3600 x 12 x 2.3) = -0.802412 x 600 / 99360 = -0.00484548.
+    let i0 = (393.804 - (393.804f64 * 393.804 - 4.0 * 0.3161 * p_aux_b).sqrt()) / 0.6322;
+    assert!((i0 - 0.802412).abs() < 1e-6, "{i0}");
     let dsoc_start = -i0 * 600.0 / (3600.0 * 27.6);
-    assert!((dsoc_start + 0.00486071).abs() < 1e-8);
-    // The SoC falls by 0.005 over the run, and Voc drops 0.08 V per unit SoC below 0.5 (3.262 V at
-    // 0.4): the current rises by ~1e-4 relative; the start-SoC value is good to 1e-3.
+    assert!((dsoc_start + 0.00484548).abs() < 1e-8);
+    // The SoC falls by 0.005 over the run, and Voc drops 0.024 V per unit SoC below 0.5 (3.2805 V
+    // at 0.45): the current rises by ~1e-5 relative; the start-SoC value is good to 1e-3.
     assert_rel(
         "delta_soc vs start-SoC hand value",
         o.delta_soc,
         dsoc_start,
         1e-3,
     );
-    // Step by step, interpolating the table rows 0.4 (3.262 V, 0.0104 ohm) and 0.5 (3.27 V,
-    // 0.0103 ohm) by hand: -0.00486100.
+    // Step by step, interpolating the table rows 0.45 (3.2805 V, 0.03161 ohm) and 0.5 (3.2817 V,
+    // 0.03161 ohm) by hand: -0.00484557.
     let mut soc = 0.5;
     let mut ah = 0.0;
     for s in &rows {
-        let x = (soc - 0.4) / 0.1;
-        let voc_p = 120.0 * (3.262 + x * (3.27 - 3.262));
-        let r_p = 10.0 * (0.0104 + x * (0.0103 - 0.0104));
+        let x = (soc - 0.45) / 0.05;
+        let voc_p = 120.0 * (3.2805 + x * (3.2817 - 3.2805));
+        let r_p = 10.0 * 0.03161;
         let i = current_424(voc_p, r_p, p_aux_b);
         assert!(
             close(s.choice.i_a, i, 1e-10, 0.0),
@@ -478,7 +468,7 @@ fn zero_speed_cycle_draws_only_the_auxiliaries() {
         o.delta_soc,
         soc - 0.5
     );
-    assert!((o.delta_soc + 0.00486100).abs() < 1e-8, "{}", o.delta_soc);
+    assert!((o.delta_soc + 0.00484557).abs() < 1e-8, "{}", o.delta_soc);
     assert_rel("ah_cell", o.ah_cell, ah, 1e-10);
 }
 
@@ -526,10 +516,12 @@ fn constant_speed_pure_electric_matches_hand_bev_computation() {
     let p_mg = t_mg * w_mg / eta;
     let p_batt = p_mg + 300.0 / 0.95;
     assert!((p_batt - 6035.699).abs() < 1e-3, "{p_batt}");
-    // Step 0 at SoC 0.5: Voc_p = 392.4 V, R_p = 0.103 ohm; disc = 153977.76 - 4 x 0.103 x 6035.699
-    // = 151491.05; sqrt = 389.21850; I = (392.4 - 389.21850)/0.206 = 15.44411 A; c = I / 27.6 = 0.559569.
-    let i0 = current_424(392.4, 0.103, p_batt);
-    assert!((i0 - 15.44411).abs() < 1e-5, "{i0}");
+    // Step 0 at SoC 0.5: Voc_p = 393.804 V; the cell current (about 1.3 A) is below the first
+    // column (2.2192 A), so R_p = 10 x 0.03161 = 0.3161 ohm; disc = 155081.590 - 4 x 0.3161 x
+    // 6035.699 = 147450.052; sqrt = 383.992255; I = (393.804 - 383.992255) / 0.6322 = 15.520001 A;
+    // c = I / 27.6 = 0.562319.
+    let i0 = current_424(393.804, 0.3161, p_batt);
+    assert!((i0 - 15.520001).abs() < 1e-5, "{i0}");
 
     let mut soc = 0.5;
     for (k, s) in rows.iter().enumerate() {
@@ -546,15 +538,14 @@ fn constant_speed_pure_electric_matches_hand_bev_computation() {
         assert_rel("P_mg", c.p_mg_w, p_mg, 1e-9);
         assert_rel("P_batt", c.p_batt_w, p_batt, 1e-9);
         // Pack at this step's SoC, the hand chain (not the library's SoC).
-        let (voc, r_dis, _) = cell_at(pt, soc);
-        let i = current_424(120.0 * voc, 10.0 * r_dis, p_batt);
+        let i = hand_pack_current(pt, 120.0, 12.0, soc, p_batt);
         assert_rel(&format!("I step {k}"), c.i_a, i, 1e-9);
         assert_rel("C-rate", c.c_rate, i / 27.6, 1e-9);
         soc -= i / (3600.0 * 27.6);
         assert_rel("SoC", c.soc_next, soc, 1e-12);
     }
     assert_rel("step 0 I", rows[0].choice.i_a, i0, 1e-9);
-    assert_rel("step 0 C-rate", rows[0].choice.c_rate, 0.559569, 1e-6);
+    assert_rel("step 0 C-rate", rows[0].choice.c_rate, 0.562319, 1e-6);
     assert_eq!(end.acc.fuel_g, 0.0);
     assert_eq!(end.acc.engine_starts, 0);
     // Energy from the pack over 300 s: 6035.699 W x 300 s.
@@ -600,54 +591,64 @@ fn c_rate_scales_as_one_over_np_at_fixed_demand() {
         assert_eq!((c.index, c.gear), (0, 0), "n_p {n_p}: pure electric");
         // Same demand: P_batt does not depend on n_p (same mass, same SoC0).
         assert_rel("P_batt", c.p_batt_w, 6035.699427527, 1e-9);
-        // R_p = (n_s/n_p) R_dis(0.5) = 120/n_p x 0.0103: seen in the step's I^2 R loss.
-        let r_p = 120.0 / n_p * 0.0103;
+        // The cell current is I / n_p, about 2.6, 1.3 and 0.65 A. For n_p = 12 and 24 it is below
+        // the first column (2.2192 A): R_p = (n_s/n_p) R_dis(0.5) = 120/n_p x 0.03161, and (4.24)
+        // with Voc_p = 393.804 V gives I = 15.520001 A (c = 0.562319) and, with R_p 0.15805,
+        // I = 15.422114 A (c = 0.279386). For n_p = 6 it lies between the columns at 2.2192 A
+        // (drop 0.03161 x 2.2192 = 0.070149 V) and 4.4384 A (0.022088 x 4.4384 = 0.098035 V): the
+        // drop's slope there is G = 0.027886 / 2.2192 = 0.012566 ohm, so the pack line is
+        // U = E - G_p I with G_p = 20 G = 0.25132 ohm and E = 393.804 - 120 (0.070149 - 2.2192 G)
+        // = 388.732507 V; (4.24) with E, G_p: I = 15.685682 A (cell 2.614 A, on the segment),
+        // c = I / 13.8 = 1.136644; the effective R_p = (Voc_p - U) / I = 0.574640 ohm.
+        let r_p = [0.574640, 0.3161, 0.15805][(n_p as usize / 12).min(2)];
         assert_rel(
             "R_p from e_batt_loss / (I^2 dt)",
             c.e_batt_loss_j / (c.i_a * c.i_a),
             r_p,
-            1e-9,
+            1e-6,
         );
-        // (4.24) with Voc_p = 392.4 V: n_p = 6: R_p 0.206, I = 15.50775 A, c = I/13.8 = 1.123750;
-        // 12: R_p 0.103, I = 15.44411 A, c = 0.559569; 24: R_p 0.0515, I = 15.41267 A, c = 0.279215.
-        let i = current_424(392.4, r_p, c.p_batt_w);
-        assert_rel("I_pack", c.i_a, i, 1e-9);
-        assert_rel("c = I_pack / (n_p Q_cell)", c.c_rate, i / (n_p * 2.3), 1e-9);
+        let i = if n_p == 6.0 {
+            current_424(388.732507, 0.25132, c.p_batt_w)
+        } else {
+            current_424(393.804, r_p, c.p_batt_w)
+        };
+        assert_rel("I_pack", c.i_a, i, 1e-8);
+        assert_rel("c = I_pack / (n_p Q_cell)", c.c_rate, i / (n_p * 2.3), 1e-8);
         // Q_p in (4.25): SoC drop of the step = I dt / (3600 n_p Q_cell).
-        assert_rel("dSoC", 0.5 - c.soc_next, i / (3600.0 * n_p * 2.3), 1e-9);
-        first.push((n_p, c.c_rate, c.i_a));
+        assert_rel("dSoC", 0.5 - c.soc_next, i / (3600.0 * n_p * 2.3), 1e-8);
+        first.push((n_p, c.c_rate, c.i_a, r_p));
     }
-    let hand_c = [1.123750, 0.559569, 0.279215];
-    for ((n_p, c, _), h) in first.iter().zip(hand_c) {
+    let hand_c = [1.136644, 0.562319, 0.279386];
+    for ((n_p, c, _, _), h) in first.iter().zip(hand_c) {
         assert!((c - h).abs() < 2e-6, "n_p {n_p}: c {c} vs hand {h}");
     }
     // 1/n_p: c(n_p) n_p / (c(12) x 12) = I_pack(n_p) / I_pack(12). The pack current is not quite the
-    // same: to first order I = P/Voc (1 + R_p P / Voc^2), so the ratio - 1 = (R_p(n_p) - R_p(12))
-    // P / Voc^2 = +0.40 % (n_p = 6) and -0.20 % (n_p = 24) at this 6.0 kW demand; the exact values
-    // from (4.24) are +0.412 % and -0.204 %.
-    let (_, c12, _) = first[1];
-    for (n_p, c, _) in &first {
+    // same: to first order I = P/Voc (1 + R_p P / Voc^2) with the effective R_p of each, so the
+    // ratio - 1 = (R_p(n_p) - R_p(12)) P / Voc^2 = +1.01 % (n_p = 6) and -0.62 % (n_p = 24) at
+    // this 6.0 kW demand; the exact values from (4.24) are +1.07 % and -0.63 %.
+    let (_, c12, _, r12) = first[1];
+    for (n_p, c, _, r_p) in &first {
         let ratio = c * n_p / (c12 * 12.0);
-        let first_order = (120.0 / n_p - 10.0) * 0.0103 * 6035.699 / (392.4 * 392.4);
+        let first_order = (r_p - r12) * 6035.699 / (393.804 * 393.804);
         assert!(
-            (ratio - 1.0 - first_order).abs() < 1e-4,
+            (ratio - 1.0 - first_order).abs() < 5e-3,
             "n_p {n_p}: ratio {ratio} vs 1 + {first_order}"
         );
         assert!(
-            (ratio - 1.0).abs() < 5e-3,
+            (ratio - 1.0).abs() < 1.5e-2,
             "n_p {n_p}: C-rate x n_p not constant: {ratio}"
         );
     }
-    // At the auxiliary-only demand (standstill, 315.8 W) the R_p term is (0.206 - 0.103) x 315.8 /
-    // 392.4^2 = 2.1e-4: there the C-rate falls as 1/n_p within 1e-3.
+    // At the auxiliary-only demand (standstill, 315.8 W) the R_p term is (0.6322 - 0.3161) x 315.8 /
+    // 393.804^2 = 6.4e-4: there the C-rate falls as 1/n_p within 1e-3.
     let idle = constant(0.0, 5);
     let mut cn = Vec::new();
     for n_p in [6.0, 12.0, 24.0] {
         let (rows, _) = cpu::trace_variant(pt, &np_variant(n_p, 2.5), &idle);
         cn.push(rows[0].choice.c_rate * n_p);
     }
-    // c n_p = I / Q_cell = 0.80493 / 2.3 = 0.34997 (n_p = 12).
-    assert!((cn[1] - 0.349971).abs() < 1e-6, "{}", cn[1]);
+    // c n_p = I / Q_cell = 0.802412 / 2.3 = 0.348875 (n_p = 12).
+    assert!((cn[1] - 0.348875).abs() < 1e-6, "{}", cn[1]);
     for x in &cn {
         assert!((x / cn[1] - 1.0).abs() < 1e-3, "c n_p = {x} vs {}", cn[1]);
     }
@@ -844,8 +845,7 @@ fn free_recovery_ties_break_to_index_zero() {
     let mut braking = 0;
     for (s, inp) in rows.iter().zip(cycle.step_inputs()) {
         let c = &s.choice;
-        let (voc, r_dis, _) = cell_at(pt, s.soc_before);
-        let i_aux = current_424(120.0 * voc, 10.0 * r_dis, 300.0 / 0.95);
+        let i_aux = hand_pack_current(pt, 120.0, 12.0, s.soc_before, 300.0 / 0.95);
         let aux_ok = s.soc_before - i_aux * inp.dt_s / (3600.0 * 27.6) >= p.soc_min;
         if inp.v_mps > 0.0 && hand_wheel_torque(pt, &p, &inp, 0) < 0.0 && aux_ok {
             braking += 1;
@@ -1197,4 +1197,83 @@ fn decide_matches_a_full_search() {
     }
     assert!(met > 12 * 1500, "{met}");
     assert!(unmet_seen > 0, "no unmet step was exercised");
+}
+
+// ------------------------------------------------------------------------------------------------
+// 10. The cell voltage window binds near full charge
+// ------------------------------------------------------------------------------------------------
+
+/// A stop from 70 km/h at 2.5 m/s^2 (1 s samples), then at rest.
+fn braking_stop() -> Cycle {
+    let mut speed: Vec<f64> = (0..10)
+        .map(|k| (70.0 / 3.6 - 2.5 * k as f64).max(0.0))
+        .collect();
+    speed.extend([0.0, 0.0]);
+    Cycle {
+        name: "stop".into(),
+        time_s: (0..speed.len()).map(|k| k as f64).collect(),
+        grade: vec![0.0; speed.len()],
+        speed_mps: speed,
+        phase: Vec::new(),
+    }
+}
+
+#[test]
+fn regeneration_near_full_charge_is_limited_by_the_charge_voltage() {
+    let cycle = braking_stop();
+    // The SoC window opened to 0.99 so that only the voltage can limit the recovery.
+    let run = |soc0: f64, v_max: f64| {
+        let d = design_with(&[
+            ("battery.soc_initial", soc0),
+            ("battery.soc_max", 0.99),
+            ("battery.cell_v_max", v_max),
+        ]);
+        let p = d.variants[0].params;
+        let (rows, _) = cpu::trace_variant(&d.powertrain, &p, &cycle);
+        (d, p, rows)
+    };
+    let regen = |rows: &[TraceStep]| -> f64 { rows.iter().map(|s| -s.choice.i_a.min(0.0)).sum() };
+    // Mid-SoC the stop charges at up to about 8 A per cell, well inside 3.6 V: the window does
+    // not bind, and a 5 V window recovers exactly as much.
+    let (_, _, mid) = run(0.5, 3.6);
+    let (_, _, mid_open) = run(0.5, 5.0);
+    assert!(regen(&mid) > 50.0, "{}", regen(&mid));
+    assert_eq!(regen(&mid), regen(&mid_open));
+    // At SoC 0.94 the same currents would drive the cell above 3.6 V: the recovery is cut to
+    // what the voltage allows (by about a quarter here), and every chosen step stays within the
+    // window by hand.
+    let (d, p, full) = run(0.94, 3.6);
+    let (_, _, full_open) = run(0.94, 5.0);
+    assert!(
+        regen(&full) < 0.8 * regen(&full_open),
+        "near full {} A s vs {} A s with the window open",
+        regen(&full),
+        regen(&full_open)
+    );
+    let mut top = 0.0f64;
+    for s in &full {
+        let u = hand_pack_voltage(
+            &d.powertrain,
+            p.n_series,
+            p.n_parallel,
+            s.soc_before,
+            s.choice.i_a,
+        ) / p.n_series;
+        assert!(u <= 3.6 + 1e-9, "t = {}: cell at {u} V", s.t_s);
+        top = top.max(u);
+    }
+    // The window binds: the highest chosen step is close to 3.6 V, and the open run goes past it.
+    assert!(top > 3.55, "{top}");
+    let over = full_open.iter().any(|s| {
+        hand_pack_voltage(
+            &d.powertrain,
+            p.n_series,
+            p.n_parallel,
+            s.soc_before,
+            s.choice.i_a,
+        ) / p.n_series
+            > 3.6
+    });
+    assert!(over, "with the window open no step would exceed 3.6 V");
+    assert_balance_closes("stop near full charge", &full);
 }

@@ -283,19 +283,35 @@ fn daily_use_life_hand_worked() {
     let (a, s) = procedure::drive_at(&run, 30.0, 20_000.0);
     assert!((a - (0.2 + 0.05 / 20.0 * 20.0)).abs() < 1e-12 && s == 0.5);
 
-    // A charger whose current is known: P_term = 2 kW; solve (U + R I) I = P by hand.
+    // A charger whose current is known: P_term = 2 kW; solve (U + drop(I)) I = P by hand, the
+    // charge drop of the resistance columns at the middle SoC, by bisection (no closed form).
     let charger = Charger {
         power_kw: 2.5,
         efficiency: 0.8,
     };
     let (c_rate, e_ac) = procedure::recharge(&d.powertrain, &p, &charger, 0.5, 0.95);
-    let u = p.n_series * hevsweep::study::curve_mean(&d.powertrain.cell.ocv_v, 0.5, 0.95);
-    let r = p.n_series / p.n_parallel * d.powertrain.cell.r_charge_ohm.eval(0.725);
-    let i = (-u + (u * u + 4.0 * r * 2000.0).sqrt()) / (2.0 * r);
-    assert!(((u + r * i) * i - 2000.0).abs() < 1e-6);
+    let cell = &d.powertrain.cell;
+    let term = |u: f64, mid: f64, i: f64| {
+        u + p.n_series * hand_cell_drop(cell, mid, i / p.n_parallel, true)
+    };
+    let solve = |u: f64, mid: f64| {
+        let (mut lo, mut hi) = (0.0, 1000.0);
+        for _ in 0..200 {
+            let m = 0.5 * (lo + hi);
+            if term(u, mid, m) * m < 2000.0 {
+                lo = m;
+            } else {
+                hi = m;
+            }
+        }
+        0.5 * (lo + hi)
+    };
+    let u = p.n_series * hevsweep::study::curve_mean(&cell.ocv_v, 0.5, 0.95);
+    let i = solve(u, 0.725);
+    assert!((term(u, 0.725, i) * i - 2000.0).abs() < 1e-6);
     assert!((c_rate - i / p.n_parallel / p.cell_capacity_ah).abs() < 1e-12);
     let ah = 0.45 * p.n_parallel * p.cell_capacity_ah;
-    assert!((e_ac - ah * 3600.0 * (u + r * i) / 0.8).abs() < 1e-6);
+    assert!((e_ac - ah * 3600.0 * term(u, 0.725, i) / 0.8).abs() < 1e-6);
 
     let usage = Use {
         daily_km: vec![5.0, 30.0],
@@ -305,11 +321,8 @@ fn daily_use_life_hand_worked() {
     let life = procedure::daily_life(&d.powertrain, &run, &charger, &usage, 20_000.0);
     // Each day recharges at the C-rate of its own SoC range (OCV and resistance there).
     let hand_c = |from: f64| {
-        let u = p.n_series * hevsweep::study::curve_mean(&d.powertrain.cell.ocv_v, from, 0.95);
-        let r =
-            p.n_series / p.n_parallel * d.powertrain.cell.r_charge_ohm.eval(0.5 * (from + 0.95));
-        let i = (-u + (u * u + 4.0 * r * 2000.0).sqrt()) / (2.0 * r);
-        i / p.n_parallel / p.cell_capacity_ah
+        let u = p.n_series * hevsweep::study::curve_mean(&cell.ocv_v, from, 0.95);
+        solve(u, 0.5 * (from + 0.95)) / p.n_parallel / p.cell_capacity_ah
     };
     assert!((hand_c(0.5) - c_rate).abs() < 1e-12);
     let sigma = |c: f64| aging::severity(c, p.cell_temp_k, p.c_nom, p.t_nom_k);

@@ -26,6 +26,83 @@ fn current_a(voc_v: f32, r_ohm: f32, p_w: f32) -> MaybeF32 {
     return MaybeF32(true, 2.0 * p_w / (voc_v + sqrt(disc)));
 }
 
+// maps::MAX_CELL_CURRENTS and battery::MAX_BRANCH_SEGMENTS.
+const MAX_CELL_CURRENTS: u32 = 8u;
+const MAX_BRANCH_SEGMENTS: u32 = 9u;
+
+// battery::Branch without i_knot_a (segments are found by power here): one side of the pack at one
+// SoC as lines U = E_s - G_s I, one per segment of the current axis (below the first column,
+// between columns, above the last); p_knot_w[k] = |P| at column k.
+struct Branch {
+    n_knots: u32,
+    p_knot_w: array<f32, MAX_CELL_CURRENTS>,
+    e_v: array<f32, MAX_BRANCH_SEGMENTS>,
+    g_ohm: array<f32, MAX_BRANCH_SEGMENTS>,
+}
+
+// battery::pack_branch with battery::branch inlined: the columns of the cell table (header.cell_r)
+// at the SoC segment `ss`, scaled to the pack (I_p = n_p I, R_p = (n_s / n_p) R), as lines: drops
+// D_k = R_k I_k; between I_(k-1) and I_k, G = (D_k - D_(k-1)) / (I_k - I_(k-1)) and
+// E = Voc -+ (D_(k-1) - G I_(k-1)); below the first and above the last column E = Voc, G = R_0 or
+// R_(n-1); |P_k| = I_k (Voc -+ D_k) (minus discharging, plus charging).
+fn pack_branch(voc_p: f32, r_off: u32, ss: Segment, n_s: f32, n_p: f32, charge: bool) -> Branch {
+    let cr = header.cell_r;
+    let n_soc = header.ocv_v.n;
+    let n = cr.n_current;
+    let side = select(1.0, -1.0, charge);
+    var b: Branch;
+    b.n_knots = n;
+    var i0 = 0.0;
+    var d0 = 0.0;
+    for (var k = 0u; k < n; k++) {
+        let r0 = tables[r_off + k * n_soc + ss.i];
+        let r1 = tables[r_off + k * n_soc + ss.i + 1u];
+        let r = pack_resistance_ohm(n_s, n_p, r0 + ss.t * (r1 - r0));
+        let i = n_p * tables[cr.current_off + k];
+        let d = r * i;
+        b.p_knot_w[k] = i * (voc_p - side * d);
+        if k == 0u {
+            b.e_v[0] = voc_p;
+            b.g_ohm[0] = r;
+        } else {
+            let g = (d - d0) / (i - i0);
+            b.g_ohm[k] = g;
+            b.e_v[k] = voc_p - side * (d0 - g * i0);
+        }
+        b.e_v[k + 1u] = voc_p;
+        b.g_ohm[k + 1u] = r;
+        i0 = i;
+        d0 = d;
+    }
+    return b;
+}
+
+// Branch::segment_of_power: the number of knots with p_knot_w[k] <= p_abs_w.
+fn segment_of_power(b: Branch, p_abs_w: f32) -> u32 {
+    var s = 0u;
+    loop {
+        if s >= b.n_knots || b.p_knot_w[s] > p_abs_w {
+            break;
+        }
+        s += 1u;
+    }
+    return s;
+}
+
+// battery::branch_voltage_v: U = E_s - G_s I on segment s.
+fn branch_voltage_v(b: Branch, s: u32, i_a: f32) -> f32 {
+    return b.e_v[s] - b.g_ohm[s] * i_a;
+}
+
+// battery::branch_resistance_ohm: (Voc - U) / I = G_s + (Voc - E_s) / I, G_s on the first and last
+// segments.
+fn branch_resistance_ohm(b: Branch, voc_p: f32, s: u32, i_a: f32) -> f32 {
+    if s == 0u || s == b.n_knots {
+        return b.g_ohm[s];
+    }
+    return b.g_ohm[s] + (voc_p - b.e_v[s]) / i_a;
+}
+
 // (4.25): SoC - I dt / (3600 Q_p), the SoC in fixed point (the change is f32, its sum exact).
 fn soc_after(soc: Fixed, i_a: f32, dt_s: f32, q_pack_ah: f32) -> Fixed {
     return fixed_add(soc, fixed_from_f32(-(i_a * dt_s / (3600.0 * q_pack_ah))));

@@ -23,6 +23,20 @@ struct GpuGrid2 {
     _pad2: u32,
 }
 
+// Rust twin: layout::GpuCellR. The cell table's resistance columns inside `tables`: currents at
+// current_off, column k over the SoC axis of GpuTables.ocv_v at r_charge_off + k n_soc and
+// r_discharge_off + k n_soc.
+struct GpuCellR {
+    current_off: u32,
+    n_current: u32,
+    r_charge_off: u32,
+    r_discharge_off: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+    _pad3: u32,
+}
+
 // Rust twin: layout::GpuTables. The powertrain's maps and control grid (a uniform).
 struct GpuTables {
     fuel_gps: GpuGrid2,
@@ -31,8 +45,7 @@ struct GpuTables {
     mg_efficiency: GpuGrid2,
     mg_torque_curve: GpuCurve1,
     ocv_v: GpuCurve1,
-    r_charge_ohm: GpuCurve1,
-    r_discharge_ohm: GpuCurve1,
+    cell_r: GpuCellR,
     gears_off: u32,
     n_gears: u32,
     n_split: u32,

@@ -1,5 +1,7 @@
 //! The equivalent-circuit pack (MODEL.md "Battery"; excerpt 4.23 to 4.26).
 
+use crate::maps::{CellTable, MAX_CELL_CURRENTS};
+
 /// Pack open-circuit voltage and resistance from cell values: Voc_p = n_s Voc, R_p = (n_s/n_p) R.
 pub fn pack_voc_v(n_s: f64, cell_voc_v: f64) -> f64 {
     n_s * cell_voc_v
@@ -28,6 +30,137 @@ pub fn current_a(voc_v: f64, r_ohm: f64, p_w: f64) -> Option<f64> {
     }
 }
 
+/// Most segments of a [`Branch`]: below the first current column, between columns, above the
+/// last.
+pub const MAX_BRANCH_SEGMENTS: usize = MAX_CELL_CURRENTS + 1;
+
+/// One side (charge or discharge) of the pack at one SoC, as the straight lines of its voltage
+/// drop over current (MODEL.md "Battery", 4.24 with a current-dependent resistance).
+///
+/// The table gives each current column k a resistance R_k at this SoC; the drop R I is linear in
+/// |I| between the columns' currents I_k, and R holds at R_0 below I_0 and at R_(n-1) above the
+/// last. On segment s the terminal voltage is therefore a line U = E_s - G_s I in the signed
+/// current (I > 0 discharges), and the power P = U I is the quadratic of (4.24) with Voc -> E_s
+/// and R -> G_s: the current of a power is (4.24) on the segment holding |P|. `p_knot_w[k]` is
+/// |P| at the column current I_k; a power of magnitude p lies on segment s = the number of knots
+/// with `p_knot_w[k] <= p`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Branch {
+    pub n_knots: usize,
+    /// The column currents I_k (A); not in the WGSL twin, which finds segments by power only.
+    pub i_knot_a: [f64; MAX_CELL_CURRENTS],
+    pub p_knot_w: [f64; MAX_CELL_CURRENTS],
+    pub e_v: [f64; MAX_BRANCH_SEGMENTS],
+    pub g_ohm: [f64; MAX_BRANCH_SEGMENTS],
+}
+
+/// The [`Branch`] of a pack of open-circuit voltage `voc_p` (V) whose column currents are
+/// `i_knot_a` (pack A, strictly increasing) with resistances `r_knot_ohm` (pack Ω); `charge`
+/// picks the side (the drop adds to Voc while charging). Drops D_k = R_k I_k; on the segment
+/// between I_(k-1) and I_k, G = (D_k - D_(k-1)) / (I_k - I_(k-1)) and
+/// E = Voc -+ (D_(k-1) - G I_(k-1)) (minus discharging); below I_0 and above I_(n-1) E = Voc and
+/// G = R_0 or R_(n-1). Knot powers |P_k| = I_k (Voc -+ D_k).
+pub fn branch(voc_p: f64, i_knot_a: &[f64], r_knot_ohm: &[f64], charge: bool) -> Branch {
+    let n = i_knot_a.len();
+    let side = if charge { -1.0 } else { 1.0 };
+    let mut b = Branch {
+        n_knots: n,
+        ..Branch::default()
+    };
+    b.e_v[0] = voc_p;
+    b.g_ohm[0] = r_knot_ohm[0];
+    for k in 0..n {
+        let d = r_knot_ohm[k] * i_knot_a[k];
+        b.i_knot_a[k] = i_knot_a[k];
+        b.p_knot_w[k] = i_knot_a[k] * (voc_p - side * d);
+        if k > 0 {
+            let d0 = r_knot_ohm[k - 1] * i_knot_a[k - 1];
+            let g = (d - d0) / (i_knot_a[k] - i_knot_a[k - 1]);
+            b.g_ohm[k] = g;
+            b.e_v[k] = voc_p - side * (d0 - g * i_knot_a[k - 1]);
+        }
+    }
+    b.e_v[n] = voc_p;
+    b.g_ohm[n] = r_knot_ohm[n - 1];
+    b
+}
+
+impl Branch {
+    /// The segment of a power of magnitude `p_abs_w` (W).
+    pub fn segment_of_power(&self, p_abs_w: f64) -> usize {
+        let mut s = 0;
+        while s < self.n_knots && self.p_knot_w[s] <= p_abs_w {
+            s += 1;
+        }
+        s
+    }
+
+    /// The segment of a current of magnitude `i_abs_a` (A).
+    pub fn segment_of_current(&self, i_abs_a: f64) -> usize {
+        let mut s = 0;
+        while s < self.n_knots && self.i_knot_a[s] <= i_abs_a {
+            s += 1;
+        }
+        s
+    }
+}
+
+/// The pack current of terminal power `p_w` on branch `b` (4.24 on the segment of |P|): Some(I),
+/// or None beyond the segment's maximum power, with the segment either way.
+pub fn branch_current_a(b: &Branch, p_w: f64) -> (Option<f64>, usize) {
+    let s = b.segment_of_power(p_w.abs());
+    (current_a(b.e_v[s], b.g_ohm[s], p_w), s)
+}
+
+/// Terminal voltage on segment `s` of `b` at current `i_a`: U = E_s - G_s I.
+pub fn branch_voltage_v(b: &Branch, s: usize, i_a: f64) -> f64 {
+    b.e_v[s] - b.g_ohm[s] * i_a
+}
+
+/// The effective resistance (Voc - U) / I at current `i_a` on segment `s` (the loss is R I^2):
+/// G_s + (Voc - E_s) / I, which is G_s on the first and last segments (E = Voc, and I = 0 lies
+/// on the first).
+pub fn branch_resistance_ohm(b: &Branch, voc_p: f64, s: usize, i_a: f64) -> f64 {
+    if s == 0 || s == b.n_knots {
+        b.g_ohm[s]
+    } else {
+        b.g_ohm[s] + (voc_p - b.e_v[s]) / i_a
+    }
+}
+
+/// The pack at `soc`: its open-circuit voltage Voc_p = n_s Voc and its (discharge, charge)
+/// branches ([`pack_branch`]).
+pub fn pack_branches(cell: &CellTable, soc: f64, n_s: f64, n_p: f64) -> (f64, Branch, Branch) {
+    let voc_p = pack_voc_v(n_s, cell.ocv_v.eval(soc));
+    let (r_ch, r_dis) = cell.resistances_at(soc);
+    (
+        voc_p,
+        pack_branch(cell, voc_p, &r_dis, n_s, n_p, false),
+        pack_branch(cell, voc_p, &r_ch, n_s, n_p, true),
+    )
+}
+
+/// One branch of the pack of open-circuit voltage `voc_p` from the cell table's column currents
+/// and the cell resistances `r_cell_ohm` of those columns, scaled to the pack: I_p = n_p I,
+/// R_p = (n_s / n_p) R.
+pub fn pack_branch(
+    cell: &CellTable,
+    voc_p: f64,
+    r_cell_ohm: &[f64; MAX_CELL_CURRENTS],
+    n_s: f64,
+    n_p: f64,
+    charge: bool,
+) -> Branch {
+    let n = cell.current_a.len();
+    let mut i_p = [0.0; MAX_CELL_CURRENTS];
+    let mut r_p = [0.0; MAX_CELL_CURRENTS];
+    for k in 0..n {
+        i_p[k] = n_p * cell.current_a[k];
+        r_p[k] = pack_resistance_ohm(n_s, n_p, r_cell_ohm[k]);
+    }
+    branch(voc_p, &i_p[..n], &r_p[..n], charge)
+}
+
 /// SoC after a step (4.25): SoC - I dt / (3600 Q_p), Q_p in Ah.
 pub fn soc_after(soc: f64, i_a: f64, dt_s: f64, q_pack_ah: f64) -> f64 {
     soc - i_a * dt_s / (3600.0 * q_pack_ah)
@@ -42,6 +175,93 @@ pub fn internal_power_w(voc_v: f64, i_a: f64) -> f64 {
 /// move back towards it (so a pack started below SoC_min can still be charged).
 pub fn soc_allowed(soc: f64, soc_next: f64, soc_min: f64, soc_max: f64) -> bool {
     (soc_next >= soc_min || soc_next >= soc) && (soc_next <= soc_max || soc_next <= soc)
+}
+
+/// Why a constant-current run of one cell ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// The next step's terminal voltage would leave [v_min, v_max].
+    VoltageLimit,
+    /// The next step would take the SoC past 0 (discharge) or 1 (charge).
+    SocEnd,
+}
+
+impl StopReason {
+    pub fn label(self) -> &'static str {
+        match self {
+            StopReason::VoltageLimit => "voltage_limit",
+            StopReason::SocEnd => "soc_end",
+        }
+    }
+}
+
+/// SoC at which a constant-current run starts: discharging from 0.95, charging from 0.05.
+pub const RUN_START_SOC_DISCHARGE: f64 = 0.95;
+pub const RUN_START_SOC_CHARGE: f64 = 0.05;
+
+/// A constant-current run of one cell: per step, the SoC at its start, the terminal voltage there
+/// under the current, and the Ah moved before it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CellRun {
+    pub current_a: f64,
+    pub soc: Vec<f64>,
+    pub voltage_v: Vec<f64>,
+    pub ah: Vec<f64>,
+    /// Ah moved by the steps taken (the last row's included when the voltage stopped the run).
+    pub total_ah: f64,
+    pub stop_reason: StopReason,
+}
+
+/// One cell of capacity `capacity_ah` at constant current `c_rate` x capacity from rest, in steps
+/// of `dt_s`, from SoC 0.95 down (or 0.05 up when `charge`): each step's terminal voltage is the
+/// table's at the step's start SoC (4.24 over current, the branch of the current's sign), the
+/// step is taken while that voltage lies in [v_min, v_max], and the SoC follows (4.25). The run
+/// stops at the first step whose voltage leaves the window or whose end SoC would pass 0 or 1.
+pub fn constant_current_run(
+    cell: &CellTable,
+    capacity_ah: f64,
+    v_min: f64,
+    v_max: f64,
+    c_rate: f64,
+    charge: bool,
+    dt_s: f64,
+) -> CellRun {
+    let i = if charge { -c_rate } else { c_rate } * capacity_ah;
+    let mut soc = if charge {
+        RUN_START_SOC_CHARGE
+    } else {
+        RUN_START_SOC_DISCHARGE
+    };
+    let mut run = CellRun {
+        current_a: i,
+        soc: Vec::new(),
+        voltage_v: Vec::new(),
+        ah: Vec::new(),
+        total_ah: 0.0,
+        stop_reason: StopReason::SocEnd,
+    };
+    let mut ah = 0.0;
+    loop {
+        let (_, dis, chg) = pack_branches(cell, soc, 1.0, 1.0);
+        let b = if charge { &chg } else { &dis };
+        let u = branch_voltage_v(b, b.segment_of_current(i.abs()), i);
+        if !(u >= v_min && u <= v_max) {
+            run.stop_reason = StopReason::VoltageLimit;
+            break;
+        }
+        run.soc.push(soc);
+        run.voltage_v.push(u);
+        run.ah.push(ah);
+        let next = soc_after(soc, i, dt_s, capacity_ah);
+        if !(0.0..=1.0).contains(&next) {
+            run.stop_reason = StopReason::SocEnd;
+            break;
+        }
+        soc = next;
+        ah += i.abs() * dt_s / 3600.0;
+    }
+    run.total_ah = ah;
+    run
 }
 
 #[cfg(test)]
@@ -74,5 +294,59 @@ mod tests {
         assert!(soc_allowed(0.1, 0.11, 0.2, 0.9));
         assert!(!soc_allowed(0.1, 0.09, 0.2, 0.9));
         assert!(!soc_allowed(0.89, 0.91, 0.2, 0.9));
+    }
+
+    #[test]
+    fn branch_lines_by_hand() {
+        // Voc 300 V; columns at 10 and 40 A with 0.2 and 0.1 ohm: drops 2 V and 4 V.
+        let b = branch(300.0, &[10.0, 40.0], &[0.2, 0.1], false);
+        // Below 10 A: U = 300 - 0.2 I; between: G = (4 - 2) / 30 = 0.0666.., E = 300 - (2 - G 10);
+        // above 40 A: U = 300 - 0.1 I.
+        let g = 2.0 / 30.0;
+        assert_eq!(
+            (b.e_v[0], b.g_ohm[0], b.e_v[2], b.g_ohm[2]),
+            (300.0, 0.2, 300.0, 0.1)
+        );
+        assert!((b.g_ohm[1] - g).abs() < 1e-15 && (b.e_v[1] - (298.0 + g * 10.0)).abs() < 1e-12);
+        // Knot powers: 10 x 298 = 2980 W, 40 x 296 = 11840 W.
+        assert_eq!(b.p_knot_w[..2], [2980.0, 11840.0]);
+        // 20 A is on the middle segment: drop 2 + g 10 = 2.6667 V, U = 297.3333 V, P = 5946.67 W;
+        // the current of that power comes back, and the lines meet at the knots.
+        let p = 20.0 * (300.0 - (2.0 + g * 10.0));
+        let (i, s) = branch_current_a(&b, p);
+        assert_eq!(s, 1);
+        assert!((i.unwrap() - 20.0).abs() < 1e-9, "{i:?}");
+        assert!((branch_voltage_v(&b, 1, 20.0) - (300.0 - 2.0 - g * 10.0)).abs() < 1e-12);
+        assert!(
+            (branch_resistance_ohm(&b, 300.0, 1, 20.0) - (2.0 + g * 10.0) / 20.0).abs() < 1e-15
+        );
+        for (k, i_k) in [(0usize, 10.0), (1, 40.0)] {
+            assert!(
+                (branch_voltage_v(&b, k, i_k) - branch_voltage_v(&b, k + 1, i_k)).abs() < 1e-12
+            );
+        }
+        // 60 A: above the last column, U = 300 - 0.1 x 60 = 294 V.
+        let (i, s) = branch_current_a(&b, 60.0 * 294.0);
+        assert_eq!(s, 2);
+        assert!((i.unwrap() - 60.0).abs() < 1e-9);
+
+        // Charging, the same columns: U = Voc + drop. At -20 A the drop is 2.6667 V:
+        // U = 302.6667 V, P = -6053.33 W.
+        let c = branch(300.0, &[10.0, 40.0], &[0.2, 0.1], true);
+        assert_eq!(c.p_knot_w[..2], [3020.0, 12160.0]);
+        let p = -20.0 * (300.0 + 2.0 + g * 10.0);
+        let (i, s) = branch_current_a(&c, p);
+        assert_eq!(s, 1);
+        let i = i.unwrap();
+        assert!((i + 20.0).abs() < 1e-9, "{i}");
+        assert!((branch_voltage_v(&c, s, i) - (302.0 + g * 10.0)).abs() < 1e-9);
+        assert!((branch_resistance_ohm(&c, 300.0, s, i) - (2.0 + g * 10.0) / 20.0).abs() < 1e-12);
+        // One column: the current-independent (4.24).
+        let one = branch(400.0, &[1.0], &[0.1], false);
+        assert_eq!(
+            branch_current_a(&one, 20000.0).0,
+            current_a(400.0, 0.1, 20000.0)
+        );
+        assert_eq!(branch_current_a(&one, 0.0), (Some(0.0), 0));
     }
 }

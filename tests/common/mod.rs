@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use hevsweep::cycle::Cycle;
-use hevsweep::design::{Design, Variant};
+use hevsweep::design::{Design, Powertrain, Variant};
 use hevsweep::params::Params;
 
 /// The crate root (where Cargo.toml, designs/ and cycles/ live).
@@ -115,6 +115,56 @@ pub fn bilinear(xs: &[f64], ys: &[f64], z: &[f64], x: f64, y: f64) -> f64 {
 /// Pack current (4.24) in its textbook form: I = (Voc - sqrt(Voc^2 - 4 R P)) / (2 R).
 pub fn current_424(voc: f64, r: f64, p: f64) -> f64 {
     (voc - (voc * voc - 4.0 * r * p).sqrt()) / (2.0 * r)
+}
+
+/// The cell voltage drop R I (V) at current magnitude `i_abs` (A) by hand from the table: each
+/// column's resistance interpolated over SoC, the drop linear in current between the column
+/// currents, the resistance held below the first and above the last (MODEL.md "Battery").
+pub fn hand_cell_drop(cell: &hevsweep::maps::CellTable, soc: f64, i_abs: f64, charge: bool) -> f64 {
+    let cols = if charge {
+        &cell.r_charge_ohm
+    } else {
+        &cell.r_discharge_ohm
+    };
+    let r: Vec<f64> = cols.iter().map(|c| lerp(&c.x, &c.y, soc)).collect();
+    let is = &cell.current_a;
+    let n = is.len();
+    if i_abs <= is[0] {
+        return r[0] * i_abs;
+    }
+    if i_abs >= is[n - 1] {
+        return r[n - 1] * i_abs;
+    }
+    let drops: Vec<f64> = (0..n).map(|k| r[k] * is[k]).collect();
+    lerp(is, &drops, i_abs)
+}
+
+/// Pack terminal voltage (V) at pack current `i` (A, > 0 discharges): n_s (OCV -+ drop(|I| / n_p)).
+pub fn hand_pack_voltage(pt: &Powertrain, n_s: f64, n_p: f64, soc: f64, i: f64) -> f64 {
+    let ocv = lerp(&pt.cell.ocv_v.x, &pt.cell.ocv_v.y, soc);
+    let drop = hand_cell_drop(&pt.cell, soc, i.abs() / n_p, i < 0.0);
+    n_s * if i < 0.0 { ocv + drop } else { ocv - drop }
+}
+
+/// Pack current (A) of terminal power `p` (W) by bisection on P = U(I) I (no closed form used):
+/// the root between 0 and the first power of two of amperes past it.
+pub fn hand_pack_current(pt: &Powertrain, n_s: f64, n_p: f64, soc: f64, p: f64) -> f64 {
+    let f = |i: f64| hand_pack_voltage(pt, n_s, n_p, soc, i) * i - p;
+    let sign = if p < 0.0 { -1.0 } else { 1.0 };
+    let mut hi = sign;
+    while f(hi) * sign < 0.0 {
+        hi *= 2.0;
+    }
+    let mut lo = 0.0;
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) * sign < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
 }
 
 /// Wang et al. pre-exponential factor B(c), piecewise linear between 0.5, 2, 6, 10 C, clamped.
