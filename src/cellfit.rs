@@ -77,6 +77,8 @@ pub const UDDS_FILE: &str = "a123_m1b_udds_25c.csv";
 pub struct Sample {
     pub step: u32,
     pub t_in_step_s: f64,
+    /// Time since the previous sample (0 for the first).
+    pub dt_s: f64,
     pub soc: f64,
     pub i_a: f64,
     pub u_v: f64,
@@ -167,6 +169,7 @@ pub fn read_series(path: &Path, anchor: Anchor) -> Result<Vec<Sample>> {
     };
     let mut out = Vec::with_capacity(raw.len());
     let mut step_start = (f64::NAN, raw[0][0]);
+    let mut t_prev = raw[0][0];
     for v in &raw {
         if v[1] != step_start.0 {
             step_start = (v[1], v[0]);
@@ -174,10 +177,12 @@ pub fn read_series(path: &Path, anchor: Anchor) -> Result<Vec<Sample>> {
         out.push(Sample {
             step: v[1] as u32,
             t_in_step_s: v[0] - step_start.1,
+            dt_s: v[0] - t_prev,
             soc: soc0 + net_ah(v) / MEASURED_CAPACITY_AH,
             i_a: -v[2] * current_scale(),
             u_v: v[3],
         });
+        t_prev = v[0];
     }
     Ok(out)
 }
@@ -435,7 +440,7 @@ impl Role {
 /// The residual of the model against one test: model minus measured terminal voltage.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Residual {
-    pub test: &'static str,
+    pub test: String,
     pub role: Role,
     pub samples: usize,
     pub rms_mv: f64,
@@ -444,7 +449,7 @@ pub struct Residual {
     pub mean_mv: f64,
 }
 
-fn residual(table: &CellTable, test: &'static str, role: Role, samples: &[&Sample]) -> Residual {
+fn residual(table: &CellTable, test: String, role: Role, samples: &[Sample]) -> Residual {
     let (mut sum, mut sq, mut worst) = (0.0, 0.0, 0.0f64);
     for s in samples {
         let e = cell_voltage_v(table, s.soc, s.i_a) - s.u_v;
@@ -465,6 +470,14 @@ fn residual(table: &CellTable, test: &'static str, role: Role, samples: &[&Sampl
     }
 }
 
+/// What `gen-maps` reports of a fit: the residuals per test and the held-out profile's losses.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Report {
+    pub residuals: Vec<Residual>,
+    /// (measured, model), [`profile_loss_wh`].
+    pub profile_loss_wh: (f64, f64),
+}
+
 /// The residuals of `table` against every test under current (samples at rest are left out: a
 /// one-state model gives the OCV there, and a resting cell is still relaxing).
 pub fn residuals(table: &CellTable, data: &Data) -> Vec<Residual> {
@@ -483,70 +496,74 @@ pub fn residuals(table: &CellTable, data: &Data) -> Vec<Residual> {
             first_pulse.push(*s);
         }
     }
-    let rows: Vec<(&'static str, Role, Vec<Sample>)> = vec![
-        (
-            "CC-CV 1 C: CC phase",
-            Role::Fitted,
-            under(&data.cccv[0], CC_STEP),
-        ),
-        (
-            "CC-CV 2 C: CC phase",
-            Role::Fitted,
-            under(&data.cccv[1], CC_STEP),
-        ),
-        (
-            "CC-CV 4 C: CC phase",
-            Role::Fitted,
-            under(&data.cccv[2], CC_STEP),
-        ),
-        (
-            "CC-CV 1 C: CV phase",
-            Role::NotFitted,
-            under(&data.cccv[0], CV_STEP),
-        ),
-        (
-            "CC-CV 2 C: CV phase",
-            Role::NotFitted,
-            under(&data.cccv[1], CV_STEP),
-        ),
-        (
-            "CC-CV 4 C: CV phase",
-            Role::NotFitted,
-            under(&data.cccv[2], CV_STEP),
-        ),
+    let mut rows: Vec<(String, Role, Vec<Sample>)> = Vec::new();
+    for (phase, step, role) in [
+        ("CC", CC_STEP, Role::Fitted),
+        ("CV", CV_STEP, Role::NotFitted),
+    ] {
+        for (test, c) in data.cccv.iter().zip(["1 C", "2 C", "4 C"]) {
+            rows.push((format!("CC-CV {c}: {phase} phase"), role, under(test, step)));
+        }
+    }
+    let series: [(&str, Role, &[Sample], u32); 5] = [
         (
             "pulse test: C/1 discharge",
             Role::Fitted,
-            under(&data.pulses, C1_STEP),
+            &data.pulses,
+            C1_STEP,
         ),
-        ("pulse test: first 20 A pulse", Role::Fitted, first_pulse),
         (
             "pulse test: 20 A discharge pulses",
             Role::NotFitted,
-            under(&data.pulses, DISCHARGE_PULSE_STEP),
+            &data.pulses,
+            DISCHARGE_PULSE_STEP,
         ),
         (
             "pulse test: 20 A charge pulses",
             Role::NotFitted,
-            under(&data.pulses, CHARGE_PULSE_STEP),
+            &data.pulses,
+            CHARGE_PULSE_STEP,
         ),
         (
             "drive-cycle test: C/1 discharge",
             Role::HeldOut,
-            under(&data.udds, C1_STEP),
+            &data.udds,
+            C1_STEP,
         ),
         (
             "drive-cycle test: current profile",
             Role::HeldOut,
-            under(&data.udds, PROFILE_STEP),
+            &data.udds,
+            PROFILE_STEP,
         ),
     ];
-    rows.iter()
-        .map(|(name, role, v)| {
-            let r: Vec<&Sample> = v.iter().collect();
-            residual(table, name, *role, &r)
-        })
+    for (k, (name, role, v, step)) in series.into_iter().enumerate() {
+        rows.push((name.to_string(), role, under(v, step)));
+        if k == 0 {
+            rows.push((
+                "pulse test: first 20 A pulse".to_string(),
+                Role::Fitted,
+                first_pulse.clone(),
+            ));
+        }
+    }
+    rows.into_iter()
+        .map(|(name, role, v)| residual(table, name, role, &v))
         .collect()
+}
+
+/// The energy lost in the cell over the drive-cycle test's current profile (Wh, of the 2.3 Ah
+/// cell): sum of (OCV - U) I dt with the table's OCV, for the measured terminal voltage and for
+/// the model's, as (measured, model). What the powertrain model spends in the pack is the
+/// second; its difference to the first is the loss the model gets wrong.
+pub fn profile_loss_wh(table: &CellTable, data: &Data) -> (f64, f64) {
+    let (mut measured, mut model) = (0.0, 0.0);
+    for s in data.udds.iter().filter(|s| s.step == PROFILE_STEP) {
+        let ocv = table.ocv_v.eval(s.soc);
+        measured += (ocv - s.u_v) * s.i_a * s.dt_s;
+        model += (ocv - cell_voltage_v(table, s.soc, s.i_a)) * s.i_a * s.dt_s;
+    }
+    (measured / 3600.0, model / 3600.0)
 }
 
 /// The residuals as a Markdown table.

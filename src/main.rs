@@ -358,13 +358,18 @@ fn dispatch(cmd: Command) -> Result<()> {
         } => aging_cmd(c_rate, temp_c, c_nom, t_nom_c, capacity_ah, eol_pct),
         Command::GenMaps { out, cell_data } => {
             report::ensure_dir(&out)?;
-            let residuals = mapgen::write_all(&out, &cell_data)?;
+            let fit = mapgen::write_all(&out, &cell_data)?;
             println!("wrote maps to {}", out.display());
             println!(
                 "cell table against {}: model minus measured terminal voltage",
                 cell_data.display()
             );
-            print!("{}", hevsweep::cellfit::residual_table(&residuals));
+            print!("{}", hevsweep::cellfit::residual_table(&fit.residuals));
+            let (measured, model) = fit.profile_loss_wh;
+            println!(
+                "energy lost in the cell over the held-out current profile: {measured:.4} Wh measured, {model:.4} Wh in the model ({:+.1} %)",
+                100.0 * (model / measured - 1.0)
+            );
             Ok(())
         }
     }
