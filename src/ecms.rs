@@ -546,9 +546,9 @@ fn battery_point(
     let p_mg = machine::electric_power_w(t_mg, w_mg, eta);
     let p_batt = p_mg + sc.p_aux_batt_w;
     let b = if p_batt < 0.0 { &sc.chg } else { &sc.dis };
-    let (cur, seg) = battery::branch_current_a(b, p_batt);
+    let seg = b.segment_of_power(p_batt.abs());
     let (e, g) = (b.e_v[seg], b.g_ohm[seg]);
-    let (mut ok, i) = match cur {
+    let (mut ok, i) = match battery::current_a(e, g, p_batt) {
         Some(i) => (true, i),
         // Beyond the segment's maximum power: the fallback draws that power's current.
         None => (false, e / (2.0 * g)),
