@@ -398,7 +398,7 @@ fn bad_keys_in_the_new_sections_are_rejected_naming_file_and_key() {
             "use.days_per_year",
         ),
         (
-            vec![("s_price = 2.77", "s_price = 0.0")],
+            vec![("s_price = 2.725", "s_price = 0.0")],
             "",
             "ecms.s_price",
         ),
@@ -412,7 +412,7 @@ fn bad_keys_in_the_new_sections_are_rejected_naming_file_and_key() {
     assert_eq!(d.settings.procedure.kind, Kind::Single);
     assert_eq!(d.settings.charger.power_kw, 3.7);
     assert_eq!(d.settings.usage.as_ref().unwrap().daily_km.len(), 4);
-    assert_eq!(d.s_price, 2.77);
+    assert_eq!(d.s_price, 2.725);
     let ps = Design::load(&root().join("designs/pack_sizing.toml")).unwrap();
     assert_eq!(ps.settings.procedure.kind, Kind::Wltp);
 }
