@@ -399,6 +399,7 @@ fn battery_point(
     if p_batt < 0.0 {
         b = sc.chg;
     }
+    // (4.24) on the segment of the current axis that holds |P_batt|: Voc -> E, R -> G.
     let seg = segment_of_power(b, abs(p_batt));
     let e = b.e_v[seg];
     let g = b.g_ohm[seg];

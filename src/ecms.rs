@@ -546,6 +546,7 @@ fn battery_point(
     let p_mg = machine::electric_power_w(t_mg, w_mg, eta);
     let p_batt = p_mg + sc.p_aux_batt_w;
     let b = if p_batt < 0.0 { &sc.chg } else { &sc.dis };
+    // (4.24) on the segment of the current axis that holds |P_batt|: Voc -> E, R -> G.
     let seg = b.segment_of_power(p_batt.abs());
     let (e, g) = (b.e_v[seg], b.g_ohm[seg]);
     let (mut ok, i) = match battery::current_a(e, g, p_batt) {

@@ -40,7 +40,7 @@ struct Branch {
     g_ohm: array<f32, MAX_BRANCH_SEGMENTS>,
 }
 
-// battery::pack_branch with battery::branch inlined: the columns of the cell table (header.cell_r)
+// (4.24) over current. battery::pack_branch with battery::branch inlined: the columns of the cell table (header.cell_r)
 // at the SoC segment `ss`, scaled to the pack (I_p = n_p I, R_p = (n_s / n_p) R), as lines: drops
 // D_k = R_k I_k; between I_(k-1) and I_k, G = (D_k - D_(k-1)) / (I_k - I_(k-1)) and
 // E = Voc -+ (D_(k-1) - G I_(k-1)); below the first and above the last column E = Voc, G = R_0 or
