@@ -28,7 +28,8 @@ const SHARED_KEYS: &[(&str, Kind)] = &[
     ("ecms.u_min", Kind::Number),
 ];
 
-const SECTIONS: &[&str] = &[
+/// The sections of the scalar parameters and shared keys, in the base design's order.
+pub const SECTIONS: &[&str] = &[
     "vehicle",
     "engine",
     "gearbox",
@@ -38,6 +39,13 @@ const SECTIONS: &[&str] = &[
     "aging",
     "ecms",
 ];
+
+/// The design-level keys that are not `Params::KEYS`: the shared keys and `ecms.s_price`.
+pub fn shared_keys() -> Vec<&'static str> {
+    let mut v: Vec<&'static str> = SHARED_KEYS.iter().map(|(k, _)| *k).collect();
+    v.push("ecms.s_price");
+    v
+}
 
 #[derive(Clone, Copy, PartialEq)]
 enum Kind {

@@ -12,6 +12,7 @@ pub mod ecms;
 pub mod error;
 pub mod gpu;
 pub mod input;
+pub mod keys;
 pub mod layout;
 pub mod mapgen;
 pub mod maps;

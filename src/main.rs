@@ -262,6 +262,13 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Lists every key a design file takes: its unit, whether it can be swept (a [sweep.axes]
+    /// axis or a [[variants]] entry) and its meaning.
+    Keys {
+        /// One JSON array of objects: key, unit (null for text and paths), sweepable, meaning.
+        #[arg(long)]
+        json: bool,
+    },
     /// Regenerates the shipped maps (engine, machine, cell) from their physical models.
     GenMaps {
         #[arg(long, default_value = "designs/maps")]
@@ -406,6 +413,15 @@ fn dispatch(cmd: Command) -> Result<()> {
             eol_pct,
         } => aging_cmd(c_rate, temp_c, c_nom, t_nom_c, capacity_ah, eol_pct),
         Command::GenMaps { out, force } => gen_maps(&out, force),
+        Command::Keys { json } => {
+            let keys = hevsweep::keys::all();
+            if json {
+                println!("{}", serde_json::to_string_pretty(&keys)?);
+            } else {
+                print!("{}", hevsweep::keys::table(&keys));
+            }
+            Ok(())
+        }
     }
 }
 

@@ -1333,3 +1333,106 @@ fn slurm_cpus_per_task_sizes_the_thread_pool() {
         stdout(&o)
     );
 }
+
+/// `keys` lists every key of the shipped designs, marks exactly the `Params` keys sweepable, and
+/// each of those is accepted as a `[sweep.axes]` axis; a listed key that is not sweepable is
+/// refused there, naming it. docs/SCALING.md lists the sweepable keys with their units.
+#[test]
+fn keys_lists_every_design_key_and_the_sweepable_ones_sweep() {
+    let o = hevsweep(&["keys", "--json"]);
+    assert_ok(&o);
+    let list: Vec<serde_json::Value> = serde_json::from_str(&stdout(&o)).unwrap();
+    let by_key: HashMap<String, &serde_json::Value> = list
+        .iter()
+        .map(|k| (k["key"].as_str().unwrap().to_string(), k))
+        .collect();
+    assert_eq!(by_key.len(), list.len(), "a key listed twice");
+    for k in &list {
+        assert!(!k["meaning"].as_str().unwrap().is_empty(), "{k}");
+        assert!(k["unit"].is_null() || k["unit"].is_string(), "{k}");
+    }
+
+    for file in [
+        "renegade_4xe.toml",
+        "pack_sizing.toml",
+        "pack_sizing_cs.toml",
+    ] {
+        let text = std::fs::read_to_string(root().join("designs").join(file)).unwrap();
+        let table: toml::Table = text.parse().unwrap();
+        for (k, v) in &table {
+            match v {
+                toml::Value::Table(t) if k != "sweep" => {
+                    for sub in t.keys() {
+                        let full = format!("{k}.{sub}");
+                        assert!(by_key.contains_key(&full), "{file}: {full} not listed");
+                    }
+                }
+                _ => assert!(by_key.contains_key(k), "{file}: {k} not listed"),
+            }
+        }
+    }
+    for k in hevsweep::params::Params::KEYS {
+        assert_eq!(by_key[*k]["sweepable"], true, "{k}");
+        assert!(by_key[*k]["unit"].is_string(), "{k} has no unit");
+    }
+    let sweepable: Vec<&str> = list
+        .iter()
+        .filter(|k| k["sweepable"] == true)
+        .map(|k| k["key"].as_str().unwrap())
+        .collect();
+    assert_eq!(sweepable.len(), hevsweep::params::Params::KEYS.len());
+
+    // Every listed sweepable key as a one-value axis (the base design's value) of one study.
+    let base = base_design();
+    let dir = tempdir();
+    let mut text = format!(
+        "base = \"{}\"\nname = \"every_key\"\n[sweep]\n[sweep.axes]\n",
+        base_design_path().display()
+    );
+    for k in &sweepable {
+        text += &format!("{k} = [{:?}]\n", base.base.get(k).unwrap());
+    }
+    let design = dir.path().join("every_key.toml");
+    write(&design, &text);
+    let out = dir.path().join("o");
+    let o = hevsweep(&[
+        "sweep",
+        design.to_str().unwrap(),
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_ok(&o);
+    let (_, rows) = read_csv(&out.join("results.csv"));
+    assert_eq!(rows.len(), 1);
+
+    let bad = dir.path().join("bad.toml");
+    write(
+        &bad,
+        &format!(
+            "base = \"{}\"\n[sweep]\n[sweep.axes]\n\"ecms.n_split\" = [21, 41]\n",
+            base_design_path().display()
+        ),
+    );
+    assert!(by_key["ecms.n_split"]["sweepable"] == false);
+    let o = hevsweep(&["run", bad.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_fails_with(&o, &["bad.toml", "ecms.n_split"]);
+
+    // The text listing, and the docs' table of sweepable keys (key and unit).
+    let o = hevsweep(&["keys"]);
+    assert_ok(&o);
+    let line = stdout(&o)
+        .lines()
+        .find(|l| l.starts_with("battery.n_series "))
+        .map(str::to_string)
+        .unwrap_or_default();
+    assert!(line.contains("cells") && line.contains("yes"), "{line}");
+    let docs = std::fs::read_to_string(root().join("docs/SCALING.md")).unwrap();
+    for k in &sweepable {
+        let unit = by_key[*k]["unit"].as_str().unwrap();
+        let row = format!("| `{k}` | {unit} |");
+        assert!(docs.contains(&row), "docs/SCALING.md lacks the row {row}");
+    }
+}
