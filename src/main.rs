@@ -167,6 +167,9 @@ enum Command {
         /// Skip recording and comparing each step's decision.
         #[arg(long)]
         no_decisions: bool,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Lists the GPU adapters wgpu finds and what each --backend choice would use.
     Devices,
@@ -348,6 +351,7 @@ fn dispatch(cmd: Command) -> Result<()> {
             repeat,
             chunk_steps,
             no_decisions,
+            quiet,
         } => validate_cmd(
             &design,
             &proc_args,
@@ -359,7 +363,10 @@ fn dispatch(cmd: Command) -> Result<()> {
             },
             repeat,
             gpu_config(chunk_steps),
-            !no_decisions,
+            ValidateFlags {
+                decisions: !no_decisions,
+                quiet,
+            },
         ),
         Command::Devices => devices(),
         Command::Bench(args) => bench(args),
@@ -864,6 +871,13 @@ struct Selection {
     seed: u64,
 }
 
+/// What `validate` compares besides the columns, and whether it shows progress.
+struct ValidateFlags {
+    /// Record and compare each step's decision.
+    decisions: bool,
+    quiet: bool,
+}
+
 fn validate_cmd(
     design_path: &Path,
     pa: &ProcArgs,
@@ -871,8 +885,9 @@ fn validate_cmd(
     sel: Selection,
     repeat: usize,
     config: GpuConfig,
-    decisions: bool,
+    flags: ValidateFlags,
 ) -> Result<()> {
+    let ValidateFlags { decisions, quiet } = flags;
     if repeat == 0 {
         bail!("--repeat must be at least 1");
     }
@@ -916,12 +931,28 @@ fn validate_cmd(
             .map(|k| k.to_string())
             .unwrap_or_else(|| "adaptive".into())
     );
+    // Both paths run every variant on every cycle.
+    let runs = (2 * vars.len() * cycles.len()) as u64;
+    let first = if wltp(&design) {
+        format!("{}: procedure on the cpu path", cycles[0].name)
+    } else {
+        format!("{}: cpu path", cycles[0].name)
+    };
+    let mut progress =
+        hevsweep::progress::Progress::staged("validate", &first, "variant runs", runs, 0, quiet);
     if wltp(&design) {
-        return validate_wltp(&design, &vars, &cycles, g);
+        return validate_wltp(&design, &vars, &cycles, g, progress);
     }
     let mut failed = Vec::new();
     for c in &cycles {
-        let (r, t) = gpu::validate::validate(&g, &design.powertrain, &vars, c, decisions)?;
+        let (r, t) = gpu::validate::validate_with(
+            &g,
+            &design.powertrain,
+            &vars,
+            c,
+            decisions,
+            &mut progress,
+        )?;
         println!();
         print!("{}", r.table());
         println!(
@@ -934,6 +965,7 @@ fn validate_cmd(
             failed.extend(r.failures().into_iter().map(|f| format!("{}: {f}", c.name)));
         }
     }
+    progress.finish();
     if !failed.is_empty() {
         bail!("over tolerance:\n  {}", failed.join("\n  "));
     }
@@ -1034,6 +1066,9 @@ struct BenchArgs {
     workgroup_size: u32,
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
 }
 
 fn bench(a: BenchArgs) -> Result<()> {
@@ -1098,6 +1133,20 @@ fn bench(a: BenchArgs) -> Result<()> {
     } else {
         a.n_split.clone()
     };
+    let n_cases = a.cycle_repeat.len() * splits.len() * a.variants.len();
+    let n_paths = usize::from(cpu_max > 0) + usize::from(gpu.is_some());
+    let mut progress = hevsweep::progress::Progress::staged(
+        "bench",
+        &format!(
+            "case 1/{n_cases} {}",
+            if cpu_max > 0 { "cpu" } else { "gpu" }
+        ),
+        "timed runs",
+        (n_cases * n_paths * a.runs) as u64,
+        0,
+        a.quiet,
+    );
+    let mut case_no = 0;
     let mut rows = Vec::new();
     for &rep in &a.cycle_repeat {
         let cycle = if rep > 1 {
@@ -1122,7 +1171,9 @@ fn bench(a: BenchArgs) -> Result<()> {
                     runs: a.runs,
                 };
                 let mut case_rows = Vec::new();
+                case_no += 1;
                 if cpu_max > 0 {
+                    progress.stage(&format!("case {case_no}/{n_cases} cpu"));
                     case_rows.push(match proc {
                         Some(pr) => {
                             let mut sim = simulator(&Engine::Cpu, &pt, &design.controller);
@@ -1136,8 +1187,10 @@ fn bench(a: BenchArgs) -> Result<()> {
                         }
                         None => case.cpu(n.min(cpu_max), &cpu_adapter),
                     });
+                    progress.inc(a.runs as u64);
                 }
                 if let Some(g) = &gpu {
+                    progress.stage(&format!("case {case_no}/{n_cases} gpu"));
                     let mut r = match proc {
                         Some(pr) => {
                             let mut sim = |ps: &[Params], c: &Cycle| {
@@ -1147,6 +1200,7 @@ fn bench(a: BenchArgs) -> Result<()> {
                         }
                         None => case.gpu(g, setup_s)?,
                     };
+                    progress.inc(a.runs as u64);
                     r.gpu_over_cpu = case_rows
                         .first()
                         .map(|c| r.variant_cycles_per_s / c.variant_cycles_per_s);
@@ -1176,6 +1230,7 @@ fn bench(a: BenchArgs) -> Result<()> {
             }
         }
     }
+    progress.finish();
     if !a.json {
         print!("{}", bench::table(&rows));
         println!(
@@ -1478,6 +1533,7 @@ fn validate_wltp(
     vars: &[hevsweep::design::Variant],
     cycles: &[Cycle],
     g: Gpu,
+    mut progress: hevsweep::progress::Progress,
 ) -> Result<()> {
     let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
     let pt = &design.powertrain;
@@ -1487,16 +1543,26 @@ fn validate_wltp(
     for c in cycles {
         let mut figures = Vec::new();
         let mut times = Vec::new();
-        for engine in [&cpu_engine, &gpu_engine] {
+        for (path, engine) in [("cpu", &cpu_engine), ("gpu", &gpu_engine)] {
+            progress.stage(&format!("{}: procedure on the {path} path", c.name));
+            // The CPU path in chunks, to show how far it is; the GPU path in one call.
+            let chunk = match engine {
+                Engine::Cpu => gpu::validate::progress_chunk(params.len()),
+                _ => params.len(),
+            };
             let t0 = std::time::Instant::now();
             let mut sim = simulator(engine, pt, &design.controller);
-            let runs = procedure::run(&params, c, &design.settings.procedure, &mut sim)?;
             let d = c.distance_m();
-            figures.push(
-                runs.iter()
-                    .map(|r| procedure::figures(pt, r, &design.settings, design.s_price, d))
-                    .collect::<Vec<_>>(),
-            );
+            let mut path_figures = Vec::with_capacity(params.len());
+            for part in params.chunks(chunk) {
+                let runs = procedure::run(part, c, &design.settings.procedure, &mut sim)?;
+                path_figures.extend(
+                    runs.iter()
+                        .map(|r| procedure::figures(pt, r, &design.settings, design.s_price, d)),
+                );
+                progress.inc(part.len() as u64);
+            }
+            figures.push(path_figures);
             times.push(t0.elapsed().as_secs_f64());
         }
         let (table, f) = procedure::compare(&figures[0], &figures[1]);
@@ -1505,6 +1571,7 @@ fn validate_wltp(
         println!("time: cpu {:.2} s, gpu {:.2} s", times[0], times[1]);
         failed.extend(f.into_iter().map(|x| format!("{}: {x}", c.name)));
     }
+    progress.finish();
     if !failed.is_empty() {
         bail!("over tolerance:\n  {}", failed.join("\n  "));
     }

@@ -14,6 +14,8 @@ pub struct Progress {
 
 struct Plain {
     label: String,
+    /// What runs now (`Progress::stage`), shown after the label.
+    stage: String,
     unit: String,
     total: u64,
     done: u64,
@@ -42,8 +44,13 @@ impl Plain {
         } else {
             100.0
         };
+        let stage = if self.stage.is_empty() {
+            String::new()
+        } else {
+            format!(" {}:", self.stage)
+        };
         eprintln!(
-            "{}: {}/{} {} ({pct:.1} %), {el:.0} s, {rate:.1}/s{eta}",
+            "{}:{stage} {}/{} {} ({pct:.1} %), {el:.0} s, {rate:.1}/s{eta}",
             self.label, self.done, self.total, self.unit
         );
     }
@@ -52,6 +59,18 @@ impl Plain {
 impl Progress {
     /// Progress over `total` items (`done` of them already). Hidden when `quiet`.
     pub fn new(label: &str, unit: &str, total: u64, done: u64, quiet: bool) -> Progress {
+        Progress::staged(label, "", unit, total, done, quiet)
+    }
+
+    /// As `new`, naming what runs first (`stage`).
+    pub fn staged(
+        label: &str,
+        stage: &str,
+        unit: &str,
+        total: u64,
+        done: u64,
+        quiet: bool,
+    ) -> Progress {
         if quiet {
             return Progress {
                 bar: None,
@@ -60,7 +79,7 @@ impl Progress {
         }
         if std::io::stderr().is_terminal() {
             let style = indicatif::ProgressStyle::with_template(&format!(
-                "{label} {{spinner}} {{elapsed_precise}} {{wide_bar}} {{pos}}/{{len}} {unit}, {{rate}}, ETA {{eta}}"
+                "{label} {{msg}} {{spinner}} {{elapsed_precise}} {{wide_bar}} {{pos}}/{{len}} {unit}, {{rate}}, ETA {{eta}}"
             ))
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .with_key(
@@ -71,7 +90,8 @@ impl Progress {
             );
             let bar = indicatif::ProgressBar::new(total)
                 .with_style(style)
-                .with_position(done);
+                .with_position(done)
+                .with_message(stage.to_string());
             return Progress {
                 bar: Some(bar),
                 plain: None,
@@ -85,6 +105,7 @@ impl Progress {
         let now = Instant::now();
         let p = Plain {
             label: label.to_string(),
+            stage: stage.to_string(),
             unit: unit.to_string(),
             total,
             done,
@@ -97,6 +118,24 @@ impl Progress {
         Progress {
             bar: None,
             plain: Some(p),
+        }
+    }
+
+    /// Names what runs from now on ("case 2/4 cpu", "cpu path"): beside the bar, or in the plain
+    /// lines, one of which is printed at once unless the last is younger than the interval.
+    pub fn stage(&mut self, what: &str) {
+        if let Some(b) = &self.bar {
+            b.set_message(what.to_string());
+        }
+        if let Some(p) = &mut self.plain {
+            if p.stage == what {
+                return;
+            }
+            p.stage = what.to_string();
+            if p.last.elapsed() >= p.every {
+                p.last = Instant::now();
+                p.line();
+            }
         }
     }
 

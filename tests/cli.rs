@@ -1436,3 +1436,107 @@ fn keys_lists_every_design_key_and_the_sweepable_ones_sweep() {
         assert!(docs.contains(&row), "docs/SCALING.md lacks the row {row}");
     }
 }
+
+/// The lines a command prints on stderr (not a terminal here) that start with `prefix`, with
+/// HEVSWEEP_PROGRESS_S set to `every_s` (and two CPU threads, so that validate's CPU path runs
+/// in chunks of 4 variants).
+fn progress_lines(args: &[&str], every_s: &str, prefix: &str) -> (Output, Vec<String>) {
+    let o = Command::new(BIN)
+        .args(args)
+        .env("HEVSWEEP_PROGRESS_S", every_s)
+        .env("RAYON_NUM_THREADS", "2")
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let lines = stderr(&o)
+        .lines()
+        .filter(|l| l.starts_with(prefix))
+        .map(str::to_string)
+        .collect();
+    (o, lines)
+}
+
+/// `bench` and `validate` say on stderr what runs and how far, at most every
+/// HEVSWEEP_PROGRESS_S seconds (start and end lines always), and nothing with --quiet.
+#[test]
+fn bench_and_validate_print_progress_lines_off_a_terminal() {
+    let bench = [
+        "bench",
+        "--no-gpu",
+        "--cycle",
+        "cycles/hwfet.csv",
+        "--variants",
+        "4,8",
+        "--runs",
+        "2",
+        "--json",
+    ];
+    let (o, lines) = progress_lines(&bench, "0", "bench:");
+    assert_ok(&o);
+    let err = stderr(&o);
+    assert!(
+        lines[0].starts_with("bench: case 1/2 cpu: 0/4 timed runs"),
+        "{err}"
+    );
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("bench: case 2/2 cpu: 2/4")),
+        "{err}"
+    );
+    assert!(
+        lines.last().unwrap().contains("4/4 timed runs (100.0 %)"),
+        "{err}"
+    );
+    assert_eq!(
+        stdout(&o).lines().count(),
+        2,
+        "the JSON rows stay on stdout"
+    );
+    // A long interval: the first and the last line only.
+    let (o, lines) = progress_lines(&bench, "3600", "bench:");
+    assert_ok(&o);
+    assert_eq!(lines.len(), 2, "{}", stderr(&o));
+    let mut quiet = bench.to_vec();
+    quiet.push("--quiet");
+    let (o, lines) = progress_lines(&quiet, "0", "bench:");
+    assert_ok(&o);
+    assert!(lines.is_empty(), "{}", stderr(&o));
+
+    let validate = [
+        "validate",
+        "designs/pack_sizing_cs.toml",
+        "--cycle",
+        "cycles/hwfet.csv",
+        "--limit",
+        "12",
+    ];
+    let (o, lines) = progress_lines(&validate, "0", "validate:");
+    if !o.status.success() && std::env::var("HEVSWEEP_REQUIRE_GPU").as_deref() != Ok("1") {
+        // No adapter: validate refuses before it runs anything.
+        assert!(stderr(&o).contains("validate"), "{}", stderr(&o));
+        return;
+    }
+    assert_ok(&o);
+    let err = stderr(&o);
+    assert!(
+        lines[0].starts_with("validate: hwfet: cpu path: 0/24 variant runs"),
+        "{err}"
+    );
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("validate: hwfet: cpu path: 4/24")),
+        "{err}"
+    );
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("validate: hwfet: gpu path: 12/24")),
+        "{err}"
+    );
+    assert!(
+        lines.last().unwrap().contains("24/24 variant runs"),
+        "{err}"
+    );
+}

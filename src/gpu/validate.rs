@@ -29,6 +29,7 @@ use crate::error::Result;
 use crate::gpu::{Gpu, OnFailure};
 use crate::layout::UNMET_BIT;
 use crate::params::Params;
+use crate::progress::Progress;
 use crate::results::{self, Outcome};
 
 /// How a column is judged.
@@ -523,17 +524,41 @@ pub fn validate(
     cycle: &Cycle,
     record: bool,
 ) -> Result<(Report, Timings)> {
+    let mut quiet = Progress::new("", "", 0, 0, true);
+    validate_with(gpu, pt, vars, cycle, record, &mut quiet)
+}
+
+/// As `validate`, counting the variant runs of both paths on `progress` (the CPU path in
+/// chunks of the batch, so that a long run shows how far it is).
+pub fn validate_with(
+    gpu: &Gpu,
+    pt: &Powertrain,
+    vars: &[Variant],
+    cycle: &Cycle,
+    record: bool,
+    progress: &mut Progress,
+) -> Result<(Report, Timings)> {
     let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
     let t0 = std::time::Instant::now();
-    let (cpu_ends, cpu_dec) = if record {
-        let (e, d) = cpu_decisions(pt, &params, cycle);
-        (e, Some(d))
-    } else {
-        (cpu::run_batch(pt, &params, cycle), None)
-    };
+    progress.stage(&format!("{}: cpu path", cycle.name));
+    let mut cpu_ends = Vec::with_capacity(params.len());
+    let mut cpu_dec = record.then(Vec::new);
+    for chunk in params.chunks(progress_chunk(params.len())) {
+        match &mut cpu_dec {
+            Some(dec) => {
+                let (e, d) = cpu_decisions(pt, chunk, cycle);
+                cpu_ends.extend(e);
+                dec.extend(d);
+            }
+            None => cpu_ends.extend(cpu::run_batch(pt, chunk, cycle)),
+        }
+        progress.inc(chunk.len() as u64);
+    }
     let cpu_s = t0.elapsed().as_secs_f64();
     let t1 = std::time::Instant::now();
+    progress.stage(&format!("{}: gpu path", cycle.name));
     let out = gpu.run(pt, &params, cycle, record, OnFailure::Error)?;
+    progress.inc(params.len() as u64);
     let gpu_s = t1.elapsed().as_secs_f64();
     let cpu_rows = outcomes(pt, vars, cycle, &cpu_ends);
     let gpu_rows = outcomes(pt, vars, cycle, &out.ends);
@@ -542,6 +567,12 @@ pub fn validate(
         report.decisions = Some(compare_decisions(&c, &g, cycle.steps()));
     }
     Ok((report, Timings { cpu_s, gpu_s }))
+}
+
+/// Variants per CPU-path call when progress is counted: about 16 calls per run, each with at
+/// least two variants per thread.
+pub fn progress_chunk(n: usize) -> usize {
+    n.div_ceil(16).max(2 * rayon::current_num_threads()).max(1)
 }
 
 #[cfg(test)]
