@@ -1456,6 +1456,20 @@ fn progress_lines(args: &[&str], every_s: &str, prefix: &str) -> (Output, Vec<St
     (o, lines)
 }
 
+/// Progress lines: the first starts with `first`, one starts with each of `middle`, the last
+/// contains `last`.
+#[track_caller]
+fn assert_progress(lines: &[String], err: &str, first: &str, middle: &[&str], last: &str) {
+    assert!(lines.first().is_some_and(|l| l.starts_with(first)), "{err}");
+    for m in middle {
+        assert!(
+            lines.iter().any(|l| l.starts_with(m)),
+            "no '{m}' line: {err}"
+        );
+    }
+    assert!(lines.last().is_some_and(|l| l.contains(last)), "{err}");
+}
+
 /// `bench` and `validate` say on stderr what runs and how far, at most every
 /// HEVSWEEP_PROGRESS_S seconds (start and end lines always), and nothing with --quiet.
 #[test]
@@ -1473,20 +1487,12 @@ fn bench_and_validate_print_progress_lines_off_a_terminal() {
     ];
     let (o, lines) = progress_lines(&bench, "0", "bench:");
     assert_ok(&o);
-    let err = stderr(&o);
-    assert!(
-        lines[0].starts_with("bench: case 1/2 cpu: 0/4 timed runs"),
-        "{err}"
-    );
-    assert!(
-        lines
-            .iter()
-            .any(|l| l.starts_with("bench: case 2/2 cpu: 2/4")),
-        "{err}"
-    );
-    assert!(
-        lines.last().unwrap().contains("4/4 timed runs (100.0 %)"),
-        "{err}"
+    assert_progress(
+        &lines,
+        &stderr(&o),
+        "bench: case 1/2 cpu: 0/4 timed runs",
+        &["bench: case 2/2 cpu: 2/4"],
+        "4/4 timed runs (100.0 %)",
     );
     assert_eq!(
         stdout(&o).lines().count(),
@@ -1518,25 +1524,14 @@ fn bench_and_validate_print_progress_lines_off_a_terminal() {
         return;
     }
     assert_ok(&o);
-    let err = stderr(&o);
-    assert!(
-        lines[0].starts_with("validate: hwfet: cpu path: 0/24 variant runs"),
-        "{err}"
-    );
-    assert!(
-        lines
-            .iter()
-            .any(|l| l.starts_with("validate: hwfet: cpu path: 4/24")),
-        "{err}"
-    );
-    assert!(
-        lines
-            .iter()
-            .any(|l| l.starts_with("validate: hwfet: gpu path: 12/24")),
-        "{err}"
-    );
-    assert!(
-        lines.last().unwrap().contains("24/24 variant runs"),
-        "{err}"
+    assert_progress(
+        &lines,
+        &stderr(&o),
+        "validate: hwfet: cpu path: 0/24 variant runs",
+        &[
+            "validate: hwfet: cpu path: 4/24",
+            "validate: hwfet: gpu path: 12/24",
+        ],
+        "24/24 variant runs",
     );
 }
