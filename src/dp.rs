@@ -175,14 +175,38 @@ const PSI_FEASIBLE: f64 = 1e-12;
 
 /// The SoC grid: `n` points from `lo` to `hi`.
 #[derive(Clone, Copy, Debug)]
-struct Grid {
-    lo: f64,
-    step: f64,
-    n: usize,
+pub struct Grid {
+    pub lo: f64,
+    pub step: f64,
+    pub n: usize,
+}
+
+/// The grid of a variant's DP: the SoC window (or `opts.soc_range`), widened to hold the initial
+/// SoC and the target, in `opts.soc_points` points (at least 3).
+pub fn grid(p: &Params, opts: &DpOptions, target: f64) -> Grid {
+    let (lo, hi) = opts.soc_range.unwrap_or((p.soc_min, p.soc_max));
+    let lo = lo.min(p.soc_initial).min(target);
+    let hi = hi.max(p.soc_initial).max(target);
+    let n = opts.soc_points.max(3);
+    Grid {
+        lo,
+        step: (hi - lo) / (n - 1) as f64,
+        n,
+    }
+}
+
+/// Engine layers of a variant's tables: the engine state matters only through the start penalty.
+pub fn layers(p: &Params) -> usize {
+    if p.start_penalty_g > 0.0 {
+        2
+    } else {
+        1
+    }
 }
 
 impl Grid {
-    fn x(&self, i: usize) -> f64 {
+    /// Point `i` of the grid.
+    pub fn x(&self, i: usize) -> f64 {
         if i + 1 == self.n {
             self.lo + self.step * (self.n - 1) as f64
         } else {
@@ -190,10 +214,17 @@ impl Grid {
         }
     }
 
-    fn holds(&self, x: f64) -> bool {
+    /// The range a next SoC must fall in to have a cost-to-go: the ends, widened by a rounding
+    /// margin.
+    pub fn bounds(&self) -> (f64, f64) {
         let span = self.step * (self.n - 1) as f64;
         let tol = 1e-12 * span.max(1.0);
-        x >= self.lo - tol && x <= self.lo + span + tol
+        (self.lo - tol, self.lo + span + tol)
+    }
+
+    fn holds(&self, x: f64) -> bool {
+        let (a, b) = self.bounds();
+        x >= a && x <= b
     }
 
     /// Linear interpolation of `v` (one value per point) at x, held at the ends.
@@ -307,19 +338,9 @@ pub fn solve_variant(
     target: f64,
 ) -> (RunEnd, Vec<u32>) {
     let vc = VariantConsts::new(p, distance_m);
-    // The grid spans the SoC window (or the given range), widened to hold the initial SoC and
-    // the target.
-    let (lo, hi) = opts.soc_range.unwrap_or((p.soc_min, p.soc_max));
-    let lo = lo.min(p.soc_initial).min(target);
-    let hi = hi.max(p.soc_initial).max(target);
-    let n = opts.soc_points.max(3);
-    let grid = Grid {
-        lo,
-        step: (hi - lo) / (n - 1) as f64,
-        n,
-    };
-    // The engine state matters only through the start penalty.
-    let layers = if p.start_penalty_g > 0.0 { 2 } else { 1 };
+    let grid = grid(p, opts, target);
+    let n = grid.n;
+    let layers = layers(p);
     let width = layers * n;
     let k_steps = steps.len();
     let mut j = vec![0.0; (k_steps + 1) * width];

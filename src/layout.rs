@@ -288,6 +288,55 @@ pub struct GpuChunk {
 }
 const _: () = assert!(std::mem::size_of::<GpuChunk>() == 32);
 
+/// One variant's DP grid and where its tables sit (`dp::Grid`; MODEL.md "DP on the GPU"). The
+/// SoCs are fixed point (`soc_to_fixed`): `lo` the first point, `min` and `max` the range a next
+/// SoC must fall in to be a choice (the grid's ends widened by `dp.rs`'s rounding margin).
+/// `dp_tables` holds (J, psi) pairs (f32 bits), `stride` per step (engine layers x points, the
+/// same for every variant of a batch), steps 0 to K of this variant from `base`, then its points'
+/// SoCs (fixed point) from `nodes`. WGSL twin: `GpuDpGrid` (shaders/dp_step.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuDpGrid {
+    pub lo_hi: i32,
+    pub lo_lo: u32,
+    pub min_hi: i32,
+    pub min_lo: u32,
+    pub max_hi: i32,
+    pub max_lo: u32,
+    pub step: f32,
+    pub n: u32,
+    pub layers: u32,
+    pub stride: u32,
+    pub base: u32,
+    pub nodes: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuDpGrid>() == 48);
+
+impl GpuDpGrid {
+    /// The grid `g` of a variant with `layers` engine layers, its tables from `base` (entries)
+    /// and its points from `nodes`.
+    pub fn new(g: &crate::dp::Grid, layers: usize, stride: usize, base: u32, nodes: u32) -> Self {
+        let (a, b) = g.bounds();
+        let (lo_hi, lo_lo) = soc_to_fixed(g.lo);
+        let (min_hi, min_lo) = soc_to_fixed(a);
+        let (max_hi, max_lo) = soc_to_fixed(b);
+        GpuDpGrid {
+            lo_hi,
+            lo_lo,
+            min_hi,
+            min_lo,
+            max_hi,
+            max_lo,
+            step: g.step as f32,
+            n: g.n as u32,
+            layers: layers as u32,
+            stride: stride as u32,
+            base,
+            nodes,
+        }
+    }
+}
+
 /// 2^24 and 2^-56, the scales of the fixed-point SoC.
 const FIX_HI: f64 = 16_777_216.0;
 const FIX_LO: f64 = 4_294_967_296.0;

@@ -123,7 +123,8 @@ fn every_shader_validates_with_naga() {
 #[test]
 fn layouts_match_naga() {
     use hevsweep::layout::*;
-    let (module, _) = parse_and_validate(shader::ECMS_STEP);
+    // The DP kernel includes the step kernel whole: every shared struct is in it.
+    let (module, _) = parse_and_validate(shader::DP_STEP);
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).unwrap();
     let expect: &[(&str, usize, usize)] = &[
@@ -135,6 +136,7 @@ fn layouts_match_naga() {
         ("GpuState", std::mem::size_of::<GpuState>(), 4),
         ("GpuAccum", std::mem::size_of::<GpuAccum>(), 16),
         ("GpuChunk", std::mem::size_of::<GpuChunk>(), 8),
+        ("GpuDpGrid", std::mem::size_of::<GpuDpGrid>(), 12),
     ];
     for (name, size, members) in expect {
         let (h, ty) = module
@@ -811,4 +813,134 @@ fn cli_trace_on_the_gpu_replays_its_decisions() {
         steps.len()
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+// ---------------------------------------------------------------------------------------------
+// The DP controller: CPU (src/dp.rs) against GPU (shaders/dp_step.wgsl)
+
+/// The base powertrain with `n_split` splits per gear (a small candidate set keeps lavapipe fast).
+fn dp_design(n_split: usize) -> Design {
+    let mut d = design();
+    d.powertrain.n_split = n_split;
+    d
+}
+
+fn dp_both(
+    gpu: &Gpu,
+    pt: &Powertrain,
+    vars: &[Variant],
+    c: &Cycle,
+    opts: &hevsweep::dp::DpOptions,
+) -> Report {
+    let (r, t) = validate::validate_dp(gpu, pt, vars, c, opts, true).expect("gpu dp run");
+    eprintln!("{}", r.table());
+    eprintln!("cpu {:.2} s, gpu {:.2} s", t.cpu_s, t.gpu_s);
+    r
+}
+
+/// Seeded random variants (pack, final drives, alpha 0..2, SoC_0 0.3..0.9, cell 10..45 °C) on
+/// the first 240 s of WLTC class 3b, 61 SoC points over each window: fuel within 0.5 % and the
+/// final SoC within one grid spacing of the CPU's, variant by variant, and most decisions equal.
+#[test]
+fn dp_matches_cpu_on_a_cut_cycle() {
+    let Some((gpu, _turn)) = device("dp_matches_cpu_on_a_cut_cycle", GpuConfig::default()) else {
+        return;
+    };
+    let d = dp_design(5);
+    let vars = random_variants(&d.base, 6, 3);
+    let c = cut(&cycle("wltc_class3b"), 240);
+    let opts = hevsweep::dp::DpOptions {
+        soc_points: 61,
+        soc_range: None,
+    };
+    let r = dp_both(&gpu, &d.powertrain, &vars, &c, &opts);
+    assert_passed(&r);
+    let dd = r.decisions.expect("decisions compared");
+    assert!(
+        dd.differ * 20 <= dd.steps,
+        "{} of {} decisions differ",
+        dd.differ,
+        dd.steps
+    );
+}
+
+/// A start penalty (the DP's second engine layer) on UDDS's first 300 s, the grid narrowed to
+/// [0.45, 0.6] around SoC_0 = 0.5: two batches of two variants and one batch of four give the
+/// same results, and both match the CPU.
+#[test]
+fn dp_engine_layers_and_batches_match_cpu() {
+    let config = GpuConfig {
+        max_batch: Some(2),
+        ..GpuConfig::default()
+    };
+    let Some((gpu, _turn)) = device("dp_engine_layers_and_batches_match_cpu", config) else {
+        return;
+    };
+    let one = Gpu::open(hevsweep::gpu::Want::Any, GpuConfig::default())
+        .unwrap()
+        .unwrap();
+    let d = dp_design(3);
+    let mut vars = random_variants(&d.base, 4, 11);
+    for (i, v) in vars.iter_mut().enumerate() {
+        v.params.start_penalty_g = 0.3 * (i + 1) as f64;
+        v.params.soc_initial = 0.5;
+    }
+    let c = cut(&cycle("udds"), 300);
+    let opts = hevsweep::dp::DpOptions {
+        soc_points: 121,
+        soc_range: Some((0.45, 0.6)),
+    };
+    let r = dp_both(&gpu, &d.powertrain, &vars, &c, &opts);
+    assert_passed(&r);
+    let ps: Vec<Params> = vars.iter().map(|v| v.params).collect();
+    let split = gpu
+        .run_dp(&d.powertrain, &ps, &c, &opts, false, OnFailure::Error)
+        .unwrap();
+    assert_eq!(split.stats.batches, 2);
+    let whole = one
+        .run_dp(&d.powertrain, &ps, &c, &opts, false, OnFailure::Error)
+        .unwrap();
+    assert_eq!(whole.stats.batches, 1);
+    for (a, b) in split.ends.iter().zip(&whole.ends) {
+        assert_eq!(a.acc, b.acc);
+        assert_eq!(a.state, b.state);
+    }
+    // The penalty is paid: every variant starts its engine, and the CPU's starts are the GPU's.
+    assert!(split.ends.iter().all(|e| e.acc.engine_starts > 0));
+}
+
+/// Tables that cannot fit one storage binding are an error naming the ways out (fewer points, the
+/// CPU path), not a crash or a silent truncation.
+#[test]
+fn dp_tables_too_large_for_the_device() {
+    let Some((gpu, _turn)) = device("dp_tables_too_large_for_the_device", GpuConfig::default())
+    else {
+        return;
+    };
+    let d = dp_design(3);
+    let c = cycle("udds");
+    let opts = hevsweep::dp::DpOptions {
+        soc_points: 100_001,
+        soc_range: None,
+    };
+    let bind = gpu.limits().max_storage_buffer_binding_size;
+    if hevsweep::gpu::dp::table_bytes(c.steps(), &opts, 1) <= bind {
+        eprintln!(
+            "dp_tables_too_large_for_the_device: SKIPPED: this adapter's binding ({bind} bytes) \
+             holds the largest tables"
+        );
+        return;
+    }
+    let e = gpu
+        .run_dp(&d.powertrain, &[d.base], &c, &opts, false, OnFailure::Error)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("exceed the adapter's largest storage binding"),
+        "{e}"
+    );
+    assert!(
+        e.contains("--soc-points") && e.contains("--backend cpu"),
+        "{e}"
+    );
 }

@@ -101,6 +101,8 @@ pub struct Gpu {
     pub(crate) pipeline: wgpu::ComputePipeline,
     pub(crate) bind_layout: wgpu::BindGroupLayout,
     pub(crate) limits: wgpu::Limits,
+    /// The DP kernel's pipelines, built on the first DP run.
+    pub(crate) dp: std::sync::OnceLock<crate::gpu::dp::DpPipelines>,
     lost: Arc<Mutex<Option<String>>>,
     uncaptured: Arc<Mutex<Vec<String>>>,
 }
@@ -198,26 +200,7 @@ impl Gpu {
             label: Some(shader::ECMS_STEP),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         });
-        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
-        let uniform = |binding: u32| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
+        let uniform = |binding: u32| uniform_entry(binding, false);
         // The bindings of shaders/ecms_step.wgsl.
         let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("ecms_step bindings"),
@@ -232,23 +215,13 @@ impl Gpu {
                 storage(7, false), // decisions
             ],
         });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("ecms_step layout"),
-            bind_group_layouts: &[Some(&bind_layout)],
-            immediate_size: 0,
-        });
-        let constants = [("WORKGROUP_SIZE", config.workgroup_size as f64)];
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("ecms_step"),
-            layout: Some(&pipeline_layout),
-            module: &module,
-            entry_point: Some("ecms_step"),
-            compilation_options: wgpu::PipelineCompilationOptions {
-                constants: &constants,
-                ..Default::default()
-            },
-            cache: None,
-        });
+        let pipeline = compute_pipeline(
+            &device,
+            &module,
+            &bind_layout,
+            "ecms_step",
+            config.workgroup_size,
+        );
         scopes.check("building the step pipeline")?;
         let gpu = Gpu {
             adapter: summary,
@@ -258,6 +231,7 @@ impl Gpu {
             pipeline,
             bind_layout,
             limits,
+            dp: std::sync::OnceLock::new(),
             lost,
             uncaptured,
         };
@@ -305,6 +279,61 @@ impl Gpu {
     pub(crate) fn destroy_device(&self) {
         self.device.destroy();
     }
+}
+
+/// A storage buffer binding of a compute kernel.
+pub(crate) fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+/// A uniform buffer binding of a compute kernel (`dynamic`: bound at an offset per dispatch).
+pub(crate) fn uniform_entry(binding: u32, dynamic: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: dynamic,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+/// The pipeline of entry point `entry` of `module` over one bind group, `WORKGROUP_SIZE` set.
+pub(crate) fn compute_pipeline(
+    device: &wgpu::Device,
+    module: &wgpu::ShaderModule,
+    layout: &wgpu::BindGroupLayout,
+    entry: &str,
+    workgroup_size: u32,
+) -> wgpu::ComputePipeline {
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(entry),
+        bind_group_layouts: &[Some(layout)],
+        immediate_size: 0,
+    });
+    let constants = [("WORKGROUP_SIZE", workgroup_size as f64)];
+    device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(entry),
+        layout: Some(&pipeline_layout),
+        module,
+        entry_point: Some(entry),
+        compilation_options: wgpu::PipelineCompilationOptions {
+            constants: &constants,
+            ..Default::default()
+        },
+        cache: None,
+    })
 }
 
 /// Out-of-memory, validation and internal error scopes, pushed together, popped together.

@@ -2,6 +2,7 @@
 //! in f32 with the totals folded into f64 on the host. Held to the CPU path by `validate`.
 //!
 //! - `device`: adapter choice, the device and pipeline, failure detection;
+//! - `dp`: the DP controller's kernel runs (`Gpu::run_dp`, the twin of `dp::run_batch`);
 //! - `run`: batches, chunks, readback and the f64 fold (`Gpu::run`, the twin of
 //!   `cpu::run_batch`);
 //! - `shader`: the embedded WGSL and its include step;
@@ -9,6 +10,7 @@
 //! - `sample`: seeded random variants for tests, `validate` and `bench`.
 
 pub mod device;
+pub mod dp;
 pub mod run;
 pub mod sample;
 pub mod shader;

@@ -64,10 +64,10 @@ pub struct RunOutput {
 }
 
 /// The buffers every batch of a run shares.
-struct Shared {
-    tables: wgpu::Buffer,
-    header: wgpu::Buffer,
-    steps: wgpu::Buffer,
+pub(super) struct Shared {
+    pub(super) tables: wgpu::Buffer,
+    pub(super) header: wgpu::Buffer,
+    pub(super) steps: wgpu::Buffer,
 }
 
 impl Gpu {
@@ -208,7 +208,7 @@ impl Gpu {
         }
     }
 
-    fn upload_shared(&self, pt: &Powertrain, gsteps: &[GpuStep]) -> Result<Shared> {
+    pub(super) fn upload_shared(&self, pt: &Powertrain, gsteps: &[GpuStep]) -> Result<Shared> {
         self.check_alive("before the run")?;
         let bind = self.limits.max_storage_buffer_binding_size;
         let tables = layout::pack_tables(pt);
@@ -267,37 +267,7 @@ impl Gpu {
             .min((self.limits.max_buffer_size / acc_bytes).max(1));
         let d = &self.device;
         let scopes = Scopes::push(d);
-        let gparams: Vec<GpuParams> = vars
-            .iter()
-            .map(|p| GpuParams::new(p, &VariantConsts::new(p, distance)))
-            .collect();
-        let init: Vec<GpuState> = vars
-            .iter()
-            .map(|p| {
-                let (soc_hi, soc_lo) = layout::soc_to_fixed(p.soc_initial);
-                GpuState {
-                    soc_hi,
-                    soc_lo,
-                    ..Default::default()
-                }
-            })
-            .collect();
-        let params_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("params"),
-            contents: bytemuck::cast_slice(&gparams),
-            usage: wgpu::BufferUsages::STORAGE,
-        });
-        let state_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("state"),
-            contents: bytemuck::cast_slice(&init),
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-        });
-        let accum_buf = d.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("accum"),
-            size: acc_bytes,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-            mapped_at_creation: false,
-        });
+        let (params_buf, state_buf, accum_buf) = self.variant_buffers(vars, distance);
         let chunk_buf = d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("chunk"),
             size: std::mem::size_of::<GpuChunk>() as u64,
@@ -440,45 +410,112 @@ impl Gpu {
         }
 
         // Final state (engine on) and, with `record`, the decisions.
-        let state_bytes = (n * std::mem::size_of::<GpuState>()) as u64;
-        let read_bytes = state_bytes + if record { dec_bytes } else { 0 };
+        let (states, decisions) = self.read_state(&state_buf, record.then_some(&dec_buf))?;
+        let ends = fold.finish(&states, end_distance);
+        Ok(BatchOut { ends, decisions })
+    }
+
+    /// A batch's parameter buffer, its state at the start of the cycle (each variant's initial
+    /// SoC, engine off) and its partial-sum buffer.
+    pub(super) fn variant_buffers(
+        &self,
+        vars: &[Params],
+        distance: f64,
+    ) -> (wgpu::Buffer, wgpu::Buffer, wgpu::Buffer) {
+        let d = &self.device;
+        let gparams: Vec<GpuParams> = vars
+            .iter()
+            .map(|p| GpuParams::new(p, &VariantConsts::new(p, distance)))
+            .collect();
+        let init: Vec<GpuState> = vars
+            .iter()
+            .map(|p| {
+                let (soc_hi, soc_lo) = layout::soc_to_fixed(p.soc_initial);
+                GpuState {
+                    soc_hi,
+                    soc_lo,
+                    ..Default::default()
+                }
+            })
+            .collect();
+        let params_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("params"),
+            contents: bytemuck::cast_slice(&gparams),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let state_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("state"),
+            contents: bytemuck::cast_slice(&init),
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        });
+        let accum_buf = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("accum"),
+            size: (vars.len() * std::mem::size_of::<GpuAccum>()) as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        (params_buf, state_buf, accum_buf)
+    }
+
+    /// The final states and, given their buffer, the decisions of a batch.
+    pub(super) fn read_state(
+        &self,
+        state_buf: &wgpu::Buffer,
+        dec_buf: Option<&wgpu::Buffer>,
+    ) -> Result<(Vec<GpuState>, Vec<u32>)> {
+        let mut srcs = vec![state_buf];
+        srcs.extend(dec_buf);
+        let mut bytes = self.read_back(&srcs, "reading back the final state")?;
+        let states = bytemuck::pod_collect_to_vec(&bytes.remove(0));
+        let decisions = bytes
+            .first()
+            .map(|b| bytemuck::pod_collect_to_vec(b))
+            .unwrap_or_default();
+        Ok((states, decisions))
+    }
+
+    /// The contents of `srcs` (each whole), copied to one mappable buffer and read back.
+    pub(super) fn read_back(&self, srcs: &[&wgpu::Buffer], what: &str) -> Result<Vec<Vec<u8>>> {
+        let d = &self.device;
+        let total: u64 = srcs.iter().map(|b| b.size()).sum();
         let scopes = Scopes::push(d);
         let readback = d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
-            size: read_bytes,
+            size: total,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
         let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("readback"),
         });
-        enc.copy_buffer_to_buffer(&state_buf, 0, &readback, 0, state_bytes);
-        if record {
-            enc.copy_buffer_to_buffer(&dec_buf, 0, &readback, state_bytes, dec_bytes);
+        let mut at = 0;
+        for b in srcs {
+            enc.copy_buffer_to_buffer(b, 0, &readback, at, b.size());
+            at += b.size();
         }
         let index = self.queue.submit([enc.finish()]);
         let slot = MapSlot::default();
         let cb = slot.clone();
         readback.map_async(wgpu::MapMode::Read, .., move |r| cb.set(r));
-        scopes.check("reading back the final state")?;
-        self.wait(Some(index), "reading back the final state")?;
-        slot.result("reading back the final state")?;
-        let (states, decisions) = {
+        scopes.check(what)?;
+        self.wait(Some(index), what)?;
+        slot.result(what)?;
+        let out = {
             let view = readback
                 .get_mapped_range(..)
-                .map_err(|e| Error::Gpu(format!("reading back the final state: {e}")))?;
-            let states: Vec<GpuState> = bytemuck::pod_collect_to_vec(&view[..state_bytes as usize]);
-            let decisions: Vec<u32> = if record {
-                bytemuck::pod_collect_to_vec(&view[state_bytes as usize..])
-            } else {
-                Vec::new()
-            };
-            (states, decisions)
+                .map_err(|e| Error::Gpu(format!("{what}: {e}")))?;
+            let mut at = 0usize;
+            srcs.iter()
+                .map(|b| {
+                    let part = view[at..at + b.size() as usize].to_vec();
+                    at += b.size() as usize;
+                    part
+                })
+                .collect()
         };
         readback.unmap();
-        self.check_alive("reading back the final state")?;
-        let ends = fold.finish(&states, end_distance);
-        Ok(BatchOut { ends, decisions })
+        self.check_alive(what)?;
+        Ok(out)
     }
 
     fn fold_staging(
@@ -504,14 +541,14 @@ impl Gpu {
     }
 }
 
-fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+pub(super) fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
     wgpu::BindGroupEntry {
         binding,
         resource: buf.as_entire_binding(),
     }
 }
 
-fn warn_fallback(e: &Error, first: usize, n: usize) {
+pub(super) fn warn_fallback(e: &Error, first: usize, n: usize) {
     eprintln!(
         "warning: {e}; rerunning variants {first}..{} on the CPU path",
         first + n
@@ -519,9 +556,9 @@ fn warn_fallback(e: &Error, first: usize, n: usize) {
 }
 
 /// One batch's results.
-struct BatchOut {
-    ends: Vec<RunEnd>,
-    decisions: Vec<u32>,
+pub(super) struct BatchOut {
+    pub(super) ends: Vec<RunEnd>,
+    pub(super) decisions: Vec<u32>,
 }
 
 /// A batch on the CPU path (the auto-mode fallback), decisions included when asked for.
@@ -538,9 +575,9 @@ fn cpu_batch(pt: &Powertrain, vars: &[Params], cycle: &Cycle, record: bool) -> B
 
 /// The steps one dispatch covered.
 #[derive(Clone, Copy, Debug)]
-struct ChunkInfo {
-    begin: usize,
-    count: usize,
+pub(super) struct ChunkInfo {
+    pub(super) begin: usize,
+    pub(super) count: usize,
 }
 
 /// The outcome of a `map_async`, filled in by its callback.
@@ -566,12 +603,12 @@ impl MapSlot {
 }
 
 /// The f64 totals of a batch, folded chunk by chunk.
-struct Fold {
+pub(super) struct Fold {
     acc: Vec<Accum>,
 }
 
 impl Fold {
-    fn new(vars: &[Params]) -> Fold {
+    pub(super) fn new(vars: &[Params]) -> Fold {
         Fold {
             acc: vec![Accum::default(); vars.len()],
         }
@@ -579,7 +616,7 @@ impl Fold {
 
     /// Adds one chunk's partial sums; non-finite values are an error (a failed dispatch, never a
     /// silently wrong total).
-    fn add(&mut self, part: &[GpuAccum], c: &ChunkInfo) -> Result<()> {
+    pub(super) fn add(&mut self, part: &[GpuAccum], c: &ChunkInfo) -> Result<()> {
         for (v, g) in part.iter().enumerate() {
             let floats = [
                 g.fuel_g,
@@ -622,7 +659,7 @@ impl Fold {
 
     /// The totals, with the final state: the kernel's (exact, fixed-point) SoC and engine flag,
     /// and the distance the host summed.
-    fn finish(self, states: &[GpuState], distance_m: f64) -> Vec<RunEnd> {
+    pub(super) fn finish(self, states: &[GpuState], distance_m: f64) -> Vec<RunEnd> {
         self.acc
             .into_iter()
             .zip(states)

@@ -10,6 +10,7 @@ pub const SOURCES: &[(&str, &str)] = &[
         "ecms_step.wgsl",
         include_str!("../../shaders/ecms_step.wgsl"),
     ),
+    ("dp_step.wgsl", include_str!("../../shaders/dp_step.wgsl")),
     (
         "shared/layout.wgsl",
         include_str!("../../shaders/shared/layout.wgsl"),
@@ -45,10 +46,17 @@ pub const SOURCES: &[(&str, &str)] = &[
 ];
 
 /// The kernels (files with an entry point), and the entry point of each.
-pub const KERNELS: &[(&str, &str)] = &[("ecms_step.wgsl", "ecms_step")];
+pub const KERNELS: &[(&str, &str)] = &[
+    ("ecms_step.wgsl", "ecms_step"),
+    ("dp_step.wgsl", "dp_backward"),
+    ("dp_step.wgsl", "dp_forward"),
+];
 
 /// The step kernel.
 pub const ECMS_STEP: &str = "ecms_step.wgsl";
+
+/// The DP kernel (the step kernel included whole, and the DP's two passes).
+pub const DP_STEP: &str = "dp_step.wgsl";
 
 const INCLUDE: &str = "// #include \"";
 

@@ -452,6 +452,84 @@ pub fn compare(cycle: &str, cpu: &[Outcome], gpu: &[Outcome]) -> Report {
     }
 }
 
+/// The DP's checks (`validate --controller dp`; MODEL.md "DP on the GPU"): fuel within 0.5 % for
+/// every variant, the final SoC within one grid spacing (the column `soc_final/spacing`: the
+/// difference over the variant's spacing, <= 1), unmet steps and the inputs equal. The electric
+/// energy and the aging columns follow the final SoC and the throughput, which a decision at an
+/// f32 tie moves by up to a grid spacing's worth: reported, not judged.
+pub fn dp_check(col: &Column) -> Check {
+    match col.name {
+        "fuel_g" | "fuel_l_per_100km" => Check::Rel {
+            tol: 0.005,
+            floor: col.check.floor(),
+        },
+        "elec_kwh" | "elec_kwh_per_100km" | "delta_soc" | "cycles_to_eol" | "km_to_eol" => {
+            Check::Report {
+                floor: col.check.floor(),
+            }
+        }
+        _ => col.check,
+    }
+}
+
+/// [`compare`] with the DP's checks; `spacing[i]` is variant i's SoC grid spacing.
+pub fn compare_dp(cycle: &str, cpu: &[Outcome], gpu: &[Outcome], spacing: &[f64]) -> Report {
+    let mut r = compare(cycle, cpu, gpu);
+    let n = r.variants.min(spacing.len());
+    r.columns = COLUMNS
+        .iter()
+        .map(|col| {
+            if col.name == "soc_final" {
+                let d = (0..n)
+                    .map(|i| (cpu[i].soc_final - gpu[i].soc_final).abs() / spacing[i])
+                    .collect();
+                return column_diff("soc_final/spacing", Check::Abs { tol: 1.0 }, d);
+            }
+            let check = dp_check(col);
+            let d = (0..n)
+                .map(|i| check.diff((col.get)(&cpu[i]), (col.get)(&gpu[i])))
+                .collect();
+            column_diff(col.name, check, d)
+        })
+        .collect();
+    r
+}
+
+/// [`validate`] for the DP controller: `dp::run_batch` (with `record`, `dp::solve_variant`'s
+/// decisions) against `Gpu::run_dp`, judged by [`compare_dp`].
+pub fn validate_dp(
+    gpu: &Gpu,
+    pt: &Powertrain,
+    vars: &[Variant],
+    cycle: &Cycle,
+    opts: &crate::dp::DpOptions,
+    record: bool,
+) -> Result<(Report, Timings)> {
+    let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
+    let t0 = std::time::Instant::now();
+    let (cpu_ends, cpu_dec) = if record {
+        let (e, d) = crate::gpu::dp::cpu_decisions(pt, &params, cycle, opts);
+        (e, Some(d))
+    } else {
+        (crate::dp::run_batch(pt, &params, cycle, opts), None)
+    };
+    let cpu_s = t0.elapsed().as_secs_f64();
+    let t1 = std::time::Instant::now();
+    let out = gpu.run_dp(pt, &params, cycle, opts, record, OnFailure::Error)?;
+    let gpu_s = t1.elapsed().as_secs_f64();
+    let spacing: Vec<f64> = params
+        .iter()
+        .map(|p| crate::dp::grid(p, opts, p.soc_initial).step)
+        .collect();
+    let cpu_rows = outcomes(pt, vars, cycle, &cpu_ends);
+    let gpu_rows = outcomes(pt, vars, cycle, &out.ends);
+    let mut report = compare_dp(&cycle.name, &cpu_rows, &gpu_rows, &spacing);
+    if let (Some(c), Some(g)) = (cpu_dec, out.decisions) {
+        report.decisions = Some(compare_decisions(&c, &g, cycle.steps()));
+    }
+    Ok((report, Timings { cpu_s, gpu_s }))
+}
+
 /// Compares decision records (variant-major, `n_steps` per variant).
 pub fn compare_decisions(cpu: &[u32], gpu: &[u32], n_steps: usize) -> DecisionDiff {
     let mut d = DecisionDiff::default();

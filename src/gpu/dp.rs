@@ -1,0 +1,505 @@
+//! The DP on the GPU path (shaders/dp_step.wgsl): the twin of `dp::run_batch`, held to it by
+//! `validate --controller dp`. MODEL.md "DP on the GPU" describes the layout and its memory.
+//!
+//! A batch keeps every step's cost-to-go and level-set tables on the device: (J, psi) as two f32
+//! per (variant, step 0..=K, engine layer, SoC point), then the points' SoCs in fixed point,
+//! 8 ((K + 1) layers + 1) points bytes a variant.
+//! The backward pass is one dispatch per step, from K - 1 down to 0, one invocation per
+//! (variant, layer, point), each reading step k + 1's slice and writing step k's; the host writes
+//! step K's (J = 0, psi = target - x). The forward pass then runs on the GPU too, one invocation
+//! per variant over chunks of steps, re-optimising at the exact state with step k + 1's tables
+//! (as `dp::solve_variant` does), and accumulates with the ECMS kernel's `apply`: the decisions
+//! and the totals are the GPU path's own, folded into f64 chunk by chunk as on the ECMS path.
+//! Storing the tables rather than a policy costs twice the memory of a u32 policy but lets the
+//! forward pass choose at the exact SoC, so that its decisions are those of the CPU twin, not a
+//! nearest-point policy's.
+
+use wgpu::util::DeviceExt;
+
+use crate::cpu::RunEnd;
+use crate::cycle::Cycle;
+use crate::design::Powertrain;
+use crate::dp::{self, DpOptions};
+use crate::ecms::{Accum, State};
+use crate::error::{Error, Result};
+use crate::gpu::device::{compute_pipeline, storage, uniform_entry, Gpu, Scopes};
+use crate::gpu::run::{entry, warn_fallback, BatchOut, ChunkInfo, Fold, Shared};
+use crate::gpu::{OnFailure, RunOutput, RunStats};
+use crate::layout::{self, GpuAccum, GpuChunk, GpuDpGrid, GpuStep};
+use crate::params::Params;
+
+/// Backward steps per submission (each waits for the one before it, so a hung device is caught
+/// within `wait_timeout_s` of a submission, not of the whole pass).
+const STEPS_PER_SUBMIT: usize = 32;
+
+/// The two passes' pipelines and bind group layouts.
+pub(crate) struct DpPipelines {
+    backward: wgpu::ComputePipeline,
+    forward: wgpu::ComputePipeline,
+    backward_layout: wgpu::BindGroupLayout,
+    forward_layout: wgpu::BindGroupLayout,
+}
+
+/// Entries (8 bytes each) of one variant's tables: (J, psi) in f32 for `stride` entries a step,
+/// steps 0..=K, then its `points` SoCs.
+fn table_entries(n_steps: usize, stride: usize, points: usize) -> usize {
+    (n_steps + 1) * stride + points
+}
+
+/// The bytes of one variant's tables (MODEL.md "DP on the GPU"): 8 ((K + 1) layers + 1) points.
+pub fn table_bytes(n_steps: usize, opts: &DpOptions, layers: usize) -> u64 {
+    let n = opts.soc_points.max(3);
+    8 * table_entries(n_steps, layers * n, n) as u64
+}
+
+/// The most engine layers of a batch's variants (its tables are that many layers wide).
+fn max_layers(variants: &[Params]) -> usize {
+    variants.iter().map(dp::layers).max().unwrap_or(1)
+}
+
+impl Gpu {
+    fn dp_pipelines(&self) -> Result<&DpPipelines> {
+        if let Some(p) = self.dp.get() {
+            return Ok(p);
+        }
+        let d = &self.device;
+        let scopes = Scopes::push(d);
+        let source =
+            crate::gpu::shader::assemble(crate::gpu::shader::DP_STEP).map_err(Error::Gpu)?;
+        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(crate::gpu::shader::DP_STEP),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
+        });
+        // The bindings of shaders/dp_step.wgsl each pass uses (0 to 7 are the step kernel's).
+        let backward_layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("dp_backward bindings"),
+            entries: &[
+                storage(0, true),        // tables
+                uniform_entry(1, false), // header
+                storage(2, true),        // steps
+                storage(3, true),        // params
+                uniform_entry(6, true),  // chunk, one slot per step
+                storage(8, true),        // dp_grid
+                storage(10, false),      // dp_tables
+            ],
+        });
+        let forward_layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("dp_forward bindings"),
+            entries: &[
+                storage(0, true),        // tables
+                uniform_entry(1, false), // header
+                storage(2, true),        // steps
+                storage(3, true),        // params
+                storage(4, false),       // state
+                storage(5, false),       // accum
+                uniform_entry(6, true),  // chunk, one slot per chunk
+                storage(7, false),       // decisions
+                storage(8, true),        // dp_grid
+                storage(10, false),      // dp_tables
+            ],
+        });
+        let wg = self.config.workgroup_size;
+        let backward = compute_pipeline(d, &module, &backward_layout, "dp_backward", wg);
+        let forward = compute_pipeline(d, &module, &forward_layout, "dp_forward", wg);
+        scopes.check("building the DP pipelines")?;
+        self.check_alive("building the DP pipelines")?;
+        let _ = self.dp.set(DpPipelines {
+            backward,
+            forward,
+            backward_layout,
+            forward_layout,
+        });
+        Ok(self.dp.get().expect("just set"))
+    }
+
+    /// Variants per DP batch: those of `batch_size`, and their tables within one storage binding
+    /// (`max_storage_buffer_binding_size`, `max_buffer_size`) and u32 indices. An error when one
+    /// variant's tables alone do not fit.
+    pub fn dp_batch_size(
+        &self,
+        n_variants: usize,
+        n_steps: usize,
+        opts: &DpOptions,
+        layers: usize,
+        record: bool,
+    ) -> Result<usize> {
+        let l = &self.limits;
+        let bind = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
+        let per = table_bytes(n_steps, opts, layers);
+        if per > bind {
+            return Err(Error::Gpu(format!(
+                "the DP tables of one variant ({n_steps} steps x {layers} engine layer(s) x {} \
+                 SoC points: {} MiB) exceed the adapter's largest storage binding ({} MiB): use \
+                 fewer --soc-points, a shorter cycle or --backend cpu",
+                opts.soc_points,
+                per >> 20,
+                bind >> 20
+            )));
+        }
+        let chunks = n_steps.div_ceil(self.forward_chunk()) as u64;
+        let cap = (bind / per)
+            .min(u32::MAX as u64 / (per / 8))
+            .min(l.max_buffer_size / (chunks.max(1) * std::mem::size_of::<GpuAccum>() as u64));
+        Ok(self
+            .batch_size(n_variants, n_steps, record)
+            .min(cap.max(1) as usize))
+    }
+
+    fn forward_chunk(&self) -> usize {
+        self.config
+            .chunk_steps
+            .filter(|k| *k > 0)
+            .unwrap_or(self.config.max_chunk_steps)
+            .max(1) as usize
+    }
+
+    /// Every variant over one cycle under DP, charge-sustaining (SoC_end >= SoC_initial): the twin
+    /// of `dp::run_batch` (`record`: each step's decision too, as `dp::solve_variant` returns
+    /// them). Failures as for [`Gpu::run`]; `OnFailure::Cpu` reruns a failed batch with
+    /// `dp::solve_variant`.
+    pub fn run_dp(
+        &self,
+        pt: &Powertrain,
+        variants: &[Params],
+        cycle: &Cycle,
+        opts: &DpOptions,
+        record: bool,
+        on_failure: OnFailure,
+    ) -> Result<RunOutput> {
+        let steps = cycle.step_inputs();
+        let n_steps = steps.len();
+        let mut stats = RunStats::default();
+        let mut ends = Vec::with_capacity(variants.len());
+        let mut decisions = record.then(|| Vec::with_capacity(variants.len() * n_steps));
+        if variants.is_empty() || n_steps == 0 {
+            ends.extend(variants.iter().map(|p| RunEnd {
+                acc: Accum::default(),
+                state: State::initial(p),
+            }));
+            return Ok(RunOutput {
+                ends,
+                decisions,
+                stats,
+            });
+        }
+        let layers = max_layers(variants);
+        let stride = layers * opts.soc_points.max(3);
+        let gsteps = layout::pack_steps(&steps);
+        let setup = self
+            .dp_batch_size(variants.len(), n_steps, opts, layers, record)
+            .and_then(|b| Ok((b, self.dp_pipelines()?, self.upload_shared(pt, &gsteps)?)));
+        let (batch, pipes, shared) = match setup {
+            Ok(s) => s,
+            Err(e) if on_failure == OnFailure::Cpu => {
+                warn_fallback(&e, 0, variants.len());
+                stats.failures.push(e.to_string());
+                stats.cpu_fallback_batches += 1;
+                let out = cpu_batch(pt, variants, cycle, opts, record);
+                return Ok(RunOutput {
+                    ends: out.ends,
+                    decisions: record.then_some(out.decisions),
+                    stats,
+                });
+            }
+            Err(e) => return Err(e),
+        };
+        stats.batch_size = batch;
+        for (b, vars) in variants.chunks(batch).enumerate() {
+            stats.batches += 1;
+            let out = match self.run_dp_batch(
+                pipes, &shared, vars, &gsteps, cycle, opts, stride, record, &mut stats,
+            ) {
+                Ok(o) => o,
+                Err(e) if on_failure == OnFailure::Cpu => {
+                    warn_fallback(&e, b * batch, vars.len());
+                    stats.failures.push(e.to_string());
+                    stats.cpu_fallback_batches += 1;
+                    cpu_batch(pt, vars, cycle, opts, record)
+                }
+                Err(e) => return Err(e),
+            };
+            ends.extend(out.ends);
+            if let Some(d) = decisions.as_mut() {
+                d.extend(out.decisions);
+            }
+        }
+        Ok(RunOutput {
+            ends,
+            decisions,
+            stats,
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run_dp_batch(
+        &self,
+        pipes: &DpPipelines,
+        sh: &Shared,
+        vars: &[Params],
+        gsteps: &[GpuStep],
+        cycle: &Cycle,
+        opts: &DpOptions,
+        stride: usize,
+        record: bool,
+        stats: &mut RunStats,
+    ) -> Result<BatchOut> {
+        self.check_alive("before the DP batch")?;
+        let d = &self.device;
+        let n = vars.len();
+        let k_steps = gsteps.len();
+        let points = opts.soc_points.max(3);
+        let per = table_entries(k_steps, stride, points);
+        let scopes = Scopes::push(d);
+
+        // Grids, the terminal slice (J_N = 0, psi_N = target - x, D.3) and the point SoCs.
+        let mut grids = Vec::with_capacity(n);
+        let tables = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("dp tables"),
+            size: (n * per * 8) as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        for (v, p) in vars.iter().enumerate() {
+            let target = p.soc_initial;
+            let g = dp::grid(p, opts, target);
+            let terminal = v * per + k_steps * stride;
+            grids.push(GpuDpGrid::new(
+                &g,
+                dp::layers(p),
+                stride,
+                (v * per) as u32,
+                (terminal + stride) as u32,
+            ));
+            let xs: Vec<f64> = (0..g.n).map(|i| g.x(i)).collect();
+            let mut tail: Vec<[u32; 2]> = (0..stride)
+                .map(|e| [0f32.to_bits(), ((target - xs[e % g.n]) as f32).to_bits()])
+                .collect();
+            tail.extend(xs.iter().map(|&x| {
+                let (hi, lo) = layout::soc_to_fixed(x);
+                [hi as u32, lo]
+            }));
+            self.queue
+                .write_buffer(&tables, (terminal * 8) as u64, bytemuck::cast_slice(&tail));
+        }
+        let grid_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("dp grid"),
+            contents: bytemuck::cast_slice(&grids),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        let (params_buf, state_buf, accum_buf) = self.variant_buffers(vars, cycle.distance_m());
+        let dec_buf = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("decisions"),
+            size: if record { (n * k_steps * 4) as u64 } else { 16 },
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+
+        // One uniform slot per backward step, then one per forward chunk.
+        let chunk_len = self.forward_chunk();
+        let chunks: Vec<ChunkInfo> = (0..k_steps)
+            .step_by(chunk_len)
+            .map(|begin| ChunkInfo {
+                begin,
+                count: chunk_len.min(k_steps - begin),
+            })
+            .collect();
+        let align = (self.limits.min_uniform_buffer_offset_alignment as usize)
+            .max(std::mem::size_of::<GpuChunk>());
+        let mut slots = vec![0u8; (k_steps + chunks.len()) * align];
+        let mut put = |slot: usize, c: GpuChunk| {
+            slots[slot * align..slot * align + std::mem::size_of::<GpuChunk>()]
+                .copy_from_slice(bytemuck::bytes_of(&c));
+        };
+        for k in 0..k_steps {
+            put(
+                k,
+                GpuChunk {
+                    step_begin: k as u32,
+                    step_count: 1,
+                    n_variants: n as u32,
+                    ..Default::default()
+                },
+            );
+        }
+        for (c, ch) in chunks.iter().enumerate() {
+            put(
+                k_steps + c,
+                GpuChunk {
+                    step_begin: ch.begin as u32,
+                    step_count: ch.count as u32,
+                    n_variants: n as u32,
+                    record: record as u32,
+                    record_stride: k_steps as u32,
+                    ..Default::default()
+                },
+            );
+        }
+        let chunk_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("dp chunks"),
+            contents: &slots,
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let chunk_entry = wgpu::BindGroupEntry {
+            binding: 6,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: &chunk_buf,
+                offset: 0,
+                size: wgpu::BufferSize::new(std::mem::size_of::<GpuChunk>() as u64),
+            }),
+        };
+        let bind_backward = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("dp_backward"),
+            layout: &pipes.backward_layout,
+            entries: &[
+                entry(0, &sh.tables),
+                entry(1, &sh.header),
+                entry(2, &sh.steps),
+                entry(3, &params_buf),
+                chunk_entry.clone(),
+                entry(8, &grid_buf),
+                entry(10, &tables),
+            ],
+        });
+        let bind_forward = d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("dp_forward"),
+            layout: &pipes.forward_layout,
+            entries: &[
+                entry(0, &sh.tables),
+                entry(1, &sh.header),
+                entry(2, &sh.steps),
+                entry(3, &params_buf),
+                entry(4, &state_buf),
+                entry(5, &accum_buf),
+                chunk_entry,
+                entry(7, &dec_buf),
+                entry(8, &grid_buf),
+                entry(10, &tables),
+            ],
+        });
+        let acc_bytes = (n * std::mem::size_of::<GpuAccum>()) as u64;
+        let partial = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("dp partial sums"),
+            size: chunks.len() as u64 * acc_bytes,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        scopes.check("creating the DP batch's buffers")?;
+
+        // The backward pass (D.2 to D.4), step K - 1 down to 0.
+        let grid_b = self.grid(n * stride);
+        let grid_f = self.grid(n);
+        stats.grid = (stats.grid.0.max(grid_b.0), stats.grid.1.max(grid_b.1));
+        let order: Vec<usize> = (0..k_steps).rev().collect();
+        let mut in_flight: Option<wgpu::SubmissionIndex> = None;
+        for group in order.chunks(STEPS_PER_SUBMIT) {
+            let what = format!(
+                "DP backward pass, steps {}..={}",
+                group[group.len() - 1],
+                group[0]
+            );
+            let scopes = Scopes::push(d);
+            let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("dp backward"),
+            });
+            for &k in group {
+                // A pass per step: step k reads what step k + 1 wrote.
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("dp_backward"),
+                    timestamp_writes: None,
+                });
+                pass.set_pipeline(&pipes.backward);
+                pass.set_bind_group(0, &bind_backward, &[(k * align) as u32]);
+                pass.dispatch_workgroups(grid_b.0, grid_b.1, 1);
+            }
+            let index = self.queue.submit([enc.finish()]);
+            scopes.check(&what)?;
+            self.check_alive(&what)?;
+            stats.dispatches += group.len();
+            if let Some(prev) = in_flight.replace(index) {
+                self.wait(Some(prev), &what)?;
+            }
+        }
+
+        // The forward pass (D.5), chunk by chunk, each chunk's partial sums kept apart.
+        let scopes = Scopes::push(d);
+        let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("dp forward"),
+        });
+        for (c, ch) in chunks.iter().enumerate() {
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("dp_forward"),
+                    timestamp_writes: None,
+                });
+                pass.set_pipeline(&pipes.forward);
+                pass.set_bind_group(0, &bind_forward, &[((k_steps + c) * align) as u32]);
+                pass.dispatch_workgroups(grid_f.0, grid_f.1, 1);
+            }
+            enc.copy_buffer_to_buffer(&accum_buf, 0, &partial, c as u64 * acc_bytes, acc_bytes);
+            stats.dispatches += 1;
+            stats.chunk_steps_min = if stats.chunk_steps_min == 0 {
+                ch.count as u32
+            } else {
+                stats.chunk_steps_min.min(ch.count as u32)
+            };
+            stats.chunk_steps_max = stats.chunk_steps_max.max(ch.count as u32);
+        }
+        let index = self.queue.submit([enc.finish()]);
+        scopes.check("DP forward pass")?;
+        self.wait(Some(index), "DP forward pass")?;
+
+        let sums = self.read_back(&[&partial], "reading back the DP's partial sums")?;
+        let all: Vec<GpuAccum> = bytemuck::pod_collect_to_vec(&sums[0]);
+        let mut fold = Fold::new(vars);
+        for (c, ch) in chunks.iter().enumerate() {
+            fold.add(&all[c * n..(c + 1) * n], ch)?;
+        }
+        let (states, decisions) = self.read_state(&state_buf, record.then_some(&dec_buf))?;
+        // The final distance as `ecms::apply` sums it (step by step, f64).
+        let end_distance = cycle
+            .step_inputs()
+            .iter()
+            .fold(0.0, |x, s| x + s.v_mps * s.dt_s);
+        Ok(BatchOut {
+            ends: fold.finish(&states, end_distance),
+            decisions,
+        })
+    }
+}
+
+/// A DP batch on the CPU path (the auto-mode fallback), decisions included when asked for.
+fn cpu_batch(
+    pt: &Powertrain,
+    vars: &[Params],
+    cycle: &Cycle,
+    opts: &DpOptions,
+    record: bool,
+) -> BatchOut {
+    if !record {
+        return BatchOut {
+            ends: dp::run_batch(pt, vars, cycle, opts),
+            decisions: Vec::new(),
+        };
+    }
+    let (ends, decisions) = cpu_decisions(pt, vars, cycle, opts);
+    BatchOut { ends, decisions }
+}
+
+/// The CPU DP with every step's decision (variant-major), as `dp::solve_variant` returns them.
+pub fn cpu_decisions(
+    pt: &Powertrain,
+    vars: &[Params],
+    cycle: &Cycle,
+    opts: &DpOptions,
+) -> (Vec<RunEnd>, Vec<u32>) {
+    let steps = cycle.step_inputs();
+    let d = cycle.distance_m();
+    let mut ends = Vec::with_capacity(vars.len());
+    let mut dec = Vec::with_capacity(vars.len() * steps.len());
+    for p in vars {
+        let (e, ds) = dp::solve_variant(pt, p, &steps, d, opts, p.soc_initial);
+        ends.push(e);
+        dec.extend(ds);
+    }
+    (ends, dec)
+}
