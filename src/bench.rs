@@ -210,15 +210,29 @@ impl Case<'_> {
     /// The GPU path on every variant, `runs` times (the device was opened by the caller, whose
     /// time is `setup_s`).
     pub fn gpu(&self, g: &Gpu, setup_s: f64) -> Result<BenchRow> {
+        self.gpu_with(g, setup_s, "gpu", |vars| {
+            g.run(self.pt, vars, self.cycle, false, OnFailure::Error)
+        })
+    }
+
+    /// A GPU-side simulator `run` (the ECMS kernel, or the DP's) on every variant, `runs` times;
+    /// the rows say `backend`.
+    pub fn gpu_with<T>(
+        &self,
+        g: &Gpu,
+        setup_s: f64,
+        backend: &str,
+        run: impl Fn(&[Params]) -> Result<T>,
+    ) -> Result<BenchRow> {
         let mut walls = Vec::with_capacity(self.runs);
         for _ in 0..self.runs {
             let t = Instant::now();
-            let out = g.run(self.pt, self.variants, self.cycle, false, OnFailure::Error)?;
+            let out = run(self.variants)?;
             walls.push(t.elapsed().as_secs_f64());
             std::hint::black_box(out);
         }
         Ok(self.row(
-            "gpu",
+            backend,
             &g.adapter.describe(),
             self.variants.len(),
             walls,

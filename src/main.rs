@@ -559,17 +559,16 @@ fn not_both(design: &Design, cmd: &str) -> Result<()> {
     Ok(())
 }
 
-/// The path of a design's runs: the DP runs on the CPU path only (there is no WGSL DP kernel), so
-/// `--backend auto` takes the CPU path there and `--backend gpu` is refused.
+/// The path of a design's runs. Both controllers run on either path: the DP's GPU path is
+/// shaders/dp_step.wgsl (`Gpu::run_dp`).
 fn backend_for(design: &Design, b: Backend, config: GpuConfig) -> Result<Engine> {
-    if dp(design) {
-        if b == Backend::Gpu {
-            bail!("--backend gpu: the DP controller runs on the CPU path only");
+    let engine = choose_backend(b, config)?;
+    if dp(design) || design.controller.kind == Controller::Both {
+        if let Engine::Gpu(..) = engine {
+            eprintln!("backend: the DP runs on the GPU path (shaders/dp_step.wgsl)");
         }
-        eprintln!("backend: {} (the DP controller)", cpu_line());
-        return Ok(Engine::Cpu);
     }
-    choose_backend(b, config)
+    Ok(engine)
 }
 
 /// The segment simulator of a chosen path and controller (a study's `Simulate`).
@@ -582,9 +581,9 @@ fn simulator<'a>(
         (Engine::Cpu, Controller::Dp) => Ok(dp::run_batch(pt, ps, c, &ctl.dp)),
         // Both: the ECMS here; the study runs the DP beside it.
         (Engine::Cpu, Controller::Ecms | Controller::Both) => Ok(cpu::run_batch(pt, ps, c)),
-        (Engine::Gpu(..), Controller::Dp) => Err(hevsweep::Error::Usage(
-            "the DP controller runs on the CPU path only".into(),
-        )),
+        (Engine::Gpu(g, on_failure), Controller::Dp) => {
+            Ok(g.run_dp(pt, ps, c, &ctl.dp, false, *on_failure)?.ends)
+        }
         (Engine::Gpu(g, on_failure), Controller::Ecms | Controller::Both) => {
             Ok(g.run(pt, ps, c, false, *on_failure)?.ends)
         }
@@ -667,7 +666,7 @@ fn run(
             }
             (_, Controller::Dp) => {
                 let params: Vec<Params> = design.variants.iter().map(|v| v.params).collect();
-                let ends = dp::run_batch(&design.powertrain, &params, c, &design.controller.dp);
+                let ends = simulator(&engine, &design.powertrain, &design.controller)(&params, c)?;
                 rows.extend(gpu::validate::outcomes(
                     &design.powertrain,
                     &design.variants,
@@ -733,15 +732,31 @@ fn sweep_cmd(
             opts.backend = "gpu".into();
             opts.adapter = g.adapter.describe();
             let steps = cycles.iter().map(|c| c.cycle.steps()).max().unwrap_or(1);
+            // The DP's batches are its tables' (sized for two engine layers, the most a variant
+            // of the sweep may need); too large a table is the first call's error.
+            let batch = if dp(&design) {
+                g.dp_batch_size(usize::MAX, steps, &design.controller.dp, 2, false)
+                    .unwrap_or(1)
+            } else {
+                g.batch_size(usize::MAX, steps, false)
+            };
             opts.device_batch = a
                 .device_batch
-                .unwrap_or_else(|| g.batch_size(usize::MAX, steps, false).min(DEVICE_BATCH_CAP));
+                .unwrap_or_else(|| batch.min(DEVICE_BATCH_CAP));
         }
     }
     interrupt::on_signal_say_how_to_resume(out);
     let pt = design.powertrain.clone();
     let mut sim = simulator(&engine, &pt, &design.controller);
-    let r = study::run_study(&design, &cycles, &opts, &mut sim)?;
+    // `--controller both`: the DP half on the same path as the ECMS rows.
+    let dp_ctl = ControllerSettings {
+        kind: Controller::Dp,
+        ..design.controller
+    };
+    let mut dp_sim = simulator(&engine, &pt, &dp_ctl);
+    let dp_half: Option<&mut study::Simulate> =
+        (design.controller.kind == Controller::Both).then_some(&mut dp_sim);
+    let r = study::run_study_with_dp(&design, &cycles, &opts, &mut sim, dp_half)?;
     print!("{}", r.text);
     Ok(())
 }
@@ -861,12 +876,7 @@ fn validate_cmd(
         bail!("--repeat must be at least 1");
     }
     let design = load_design(design_path, pa)?;
-    if dp(&design) {
-        bail!(
-            "validate compares the CPU and GPU paths; the DP controller has no GPU path yet \
-             (--controller ecms)"
-        );
-    }
+    not_both(&design, "validate")?;
     let cycles: Vec<Cycle> = cycles_for(&design, cycle_paths)?
         .into_iter()
         .map(|c| if repeat > 1 { c.repeat(repeat) } else { c })
@@ -903,9 +913,25 @@ fn validate_cmd(
     if wltp(&design) {
         return validate_wltp(&design, &vars, &cycles, g);
     }
+    if dp(&design) {
+        let o = design.controller.dp;
+        println!(
+            "controller: dp, {} SoC points{}; checks: fuel within 0.5 % and the final SoC within \
+             one grid spacing, every variant",
+            o.soc_points,
+            o.soc_range
+                .map(|(a, b)| format!(" over [{a}, {b}]"))
+                .unwrap_or_default()
+        );
+    }
     let mut failed = Vec::new();
     for c in &cycles {
-        let (r, t) = gpu::validate::validate(&g, &design.powertrain, &vars, c, decisions)?;
+        let (r, t) = if dp(&design) {
+            let o = &design.controller.dp;
+            gpu::validate::validate_dp(&g, &design.powertrain, &vars, c, o, decisions)?
+        } else {
+            gpu::validate::validate(&g, &design.powertrain, &vars, c, decisions)?
+        };
         println!();
         print!("{}", r.table());
         println!(
@@ -1027,7 +1053,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         ..gpu_config(a.chunk_steps)
     };
     let cpu_max = if a.no_cpu { 0 } else { a.cpu_max };
-    let mut use_gpu = !a.no_gpu;
+    let use_gpu = !a.no_gpu;
     if a.runs == 0 {
         bail!("--runs must be at least 1");
     }
@@ -1048,15 +1074,6 @@ fn bench(a: BenchArgs) -> Result<()> {
     let base_cycle = cycles_for(&design, &given)?.remove(0);
     let proc = wltp(&design).then_some(&design.settings.procedure);
     not_both(&design, "bench")?;
-    if dp(&design) {
-        if cpu_max == 0 {
-            bail!("--no-cpu: the DP controller runs on the CPU path only");
-        }
-        if use_gpu {
-            eprintln!("bench: the DP controller runs on the CPU path only; no GPU rows");
-        }
-        use_gpu = false;
-    }
     let (gpu, setup_s) = if use_gpu {
         let t = std::time::Instant::now();
         match Gpu::open_any(config) {
@@ -1128,6 +1145,12 @@ fn bench(a: BenchArgs) -> Result<()> {
                                 Ok(g.run(&pt, ps, c, false, OnFailure::Error)?.ends)
                             };
                             case.procedure("gpu", &g.adapter.describe(), n, pr, &mut sim, setup_s)?
+                        }
+                        None if dp(&design) => {
+                            let opts = design.controller.dp;
+                            case.gpu_with(g, setup_s, "gpu-dp", |vs| {
+                                g.run_dp(&pt, vs, &cycle, &opts, false, OnFailure::Error)
+                            })?
                         }
                         None => case.gpu(g, setup_s)?,
                     };
@@ -1260,7 +1283,12 @@ fn trace(
         }
         Engine::Cpu => cpu::trace_variant(&design.powertrain, &v.params, &cycle),
         Engine::Gpu(g, on_failure) => {
-            let run = g.run(&design.powertrain, &[v.params], &cycle, true, on_failure)?;
+            let run = if dp(&design) {
+                let o = &design.controller.dp;
+                g.run_dp(&design.powertrain, &[v.params], &cycle, o, true, on_failure)?
+            } else {
+                g.run(&design.powertrain, &[v.params], &cycle, true, on_failure)?
+            };
             let decisions = run.decisions.unwrap_or_default();
             cpu::replay_variant(&design.powertrain, &v.params, &cycle, &decisions)
                 .map_err(|e| anyhow::anyhow!("replaying the GPU's decisions: {e}"))?

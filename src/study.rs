@@ -1122,6 +1122,18 @@ pub fn run_study(
     opts: &StudyOptions,
     simulate: &mut Simulate,
 ) -> Result<StudyReport> {
+    run_study_with_dp(design, cycles, opts, simulate, None)
+}
+
+/// [`run_study`] with the simulator of the DP beside the ECMS rows (`controller.kind = "both"`):
+/// `dp_simulate` runs the DP of a batch (the GPU path's `Gpu::run_dp`); None: `dp::run_batch`.
+pub fn run_study_with_dp(
+    design: &Design,
+    cycles: &[StudyCycle],
+    opts: &StudyOptions,
+    simulate: &mut Simulate,
+    mut dp_simulate: Option<&mut Simulate>,
+) -> Result<StudyReport> {
     let t0 = Instant::now();
     if opts.batch_size == 0 {
         return Err(Error::Usage("the batch size must be >= 1".into()));
@@ -1387,7 +1399,15 @@ pub fn run_study(
             e += 1;
         }
         let idx: Vec<usize> = batches[b..e].concat();
-        let rows = simulate_batch(design, &set, &idx, cycles, cal.as_ref(), simulate)?;
+        let rows = simulate_batch(
+            design,
+            &set,
+            &idx,
+            cycles,
+            cal.as_ref(),
+            simulate,
+            dp_simulate.as_deref_mut(),
+        )?;
         if rows.len() != idx.len() * per_variant {
             return Err(Error::Usage(format!(
                 "the simulation returned {} rows for {} variants",
@@ -1499,6 +1519,7 @@ fn simulate_batch(
     cycles: &[StudyCycle],
     cal: Option<&Calibrate>,
     simulate: &mut Simulate,
+    mut dp_simulate: Option<&mut Simulate>,
 ) -> Result<Vec<(Outcome, Extra)>> {
     let pt = &design.powertrain;
     let params: Vec<Params> = idx.iter().map(|&i| set.params(i)).collect();
@@ -1557,9 +1578,18 @@ fn simulate_batch(
                     .collect()
             }
         };
-        // `controller.kind = "both"`: the DP of the same variants on the CPU path.
-        let dp_ends = (design.controller.kind == crate::dp::Controller::Both)
-            .then(|| crate::dp::run_batch(pt, &params, c, &design.controller.dp));
+        // `controller.kind = "both"`: the DP of the same variants (`dp_simulate`, else the CPU
+        // path).
+        let dp_ends = if design.controller.kind == crate::dp::Controller::Both {
+            let ends = match dp_simulate.as_deref_mut() {
+                Some(f) => f(&params, c)?,
+                None => crate::dp::run_batch(pt, &params, c, &design.controller.dp),
+            };
+            check_len(&ends, params.len())?;
+            Some(ends)
+        } else {
+            None
+        };
         let rows = runs
             .iter()
             .enumerate()
@@ -2136,7 +2166,7 @@ pub fn design_rows(
         cycle: cycle.clone(),
         weight: 1.0,
     }];
-    simulate_batch(design, &set, &idx, &cycles, None, simulate)
+    simulate_batch(design, &set, &idx, &cycles, None, simulate, None)
 }
 
 /// Writes rows as results.csv (header from the row type, atomically).

@@ -922,7 +922,8 @@ fn run_with_the_wltp_procedure_writes_its_columns() {
 }
 
 /// `--controller dp` on run and trace (CPU path): charge-sustaining rows whose fuel matches the
-/// library's DP, a trace of one row per step; the combinations it cannot serve are refused.
+/// library's DP, a trace of one row per step; the combinations it cannot serve are refused
+/// (tests/gpu.rs `cli_dp_on_the_gpu` runs it on the GPU path).
 #[test]
 fn controller_dp_on_run_and_trace() {
     let dir = tempdir();
@@ -980,7 +981,6 @@ fn controller_dp_on_run_and_trace() {
     assert_eq!(trows.len(), c.steps());
 
     for (extra, word) in [
-        (vec!["--backend", "gpu"], "CPU path only"),
         (vec!["--procedure", "wltp"], "charge-sustaining only"),
         (vec!["--soc-points", "2"], "--soc-points"),
         (vec!["--soc-grid", "0.6,0.4"], "--soc-grid"),
@@ -993,9 +993,9 @@ fn controller_dp_on_run_and_trace() {
         "validate",
         "designs/renegade_4xe.toml",
         "--controller",
-        "dp",
+        "both",
     ]);
-    assert_fails_with(&o, &["no GPU path"]);
+    assert_fails_with(&o, &["--controller both compares the two in a study"]);
 }
 
 // ---------------------------------------------------------------------------------------------

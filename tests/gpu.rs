@@ -944,3 +944,126 @@ fn dp_tables_too_large_for_the_device() {
         "{e}"
     );
 }
+
+/// The DP on the GPU path from the command line: `run --backend gpu --controller dp` writes the
+/// fuel of `Gpu::run_dp`, `trace --backend gpu` replays its decisions, `validate --controller dp`
+/// judges it against the CPU DP (exit 0, the DP's checks in its table), and `bench --controller
+/// dp` has a gpu-dp row beside the cpu-dp one.
+#[test]
+fn cli_dp_on_the_gpu() {
+    let Some((gpu, _turn)) = device("cli_dp_on_the_gpu", GpuConfig::default()) else {
+        return;
+    };
+    let exe = env!("CARGO_BIN_EXE_hevsweep");
+    let dir = std::env::temp_dir().join(format!("hevsweep-dp-gpu-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cyc = dir.join("cut.csv");
+    let text = std::fs::read_to_string("cycles/wltc_class3b.csv").unwrap();
+    let cut_text: String = text.lines().take(152).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&cyc, cut_text).unwrap();
+    let cyc_s = cyc.to_str().unwrap();
+    let dp_args = [
+        "--controller",
+        "dp",
+        "--soc-points",
+        "101",
+        "--soc-grid",
+        "0.45,0.55",
+        "--cycle",
+        cyc_s,
+    ];
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(exe).args(args).output().unwrap();
+        let out = String::from_utf8_lossy(&o.stdout).to_string();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(o.status.success(), "{args:?}:\n{out}\n{err}");
+        out
+    };
+    let out_dir = dir.join("run");
+    let mut a = vec!["run", "designs/renegade_4xe.toml", "--backend", "gpu"];
+    a.extend(dp_args);
+    a.extend(["--out", out_dir.to_str().unwrap()]);
+    run(&a);
+    let csv = std::fs::read_to_string(out_dir.join("results.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let fuel: f64 = row[head.iter().position(|h| *h == "fuel_g").unwrap()]
+        .parse()
+        .unwrap();
+    let d = dp_design(design().powertrain.n_split);
+    let c = Cycle::load(&cyc).unwrap();
+    let opts = hevsweep::dp::DpOptions {
+        soc_points: 101,
+        soc_range: Some((0.45, 0.55)),
+    };
+    let g = gpu
+        .run_dp(&d.powertrain, &[d.base], &c, &opts, false, OnFailure::Error)
+        .unwrap();
+    assert!(
+        (fuel - g.ends[0].acc.fuel_g).abs() <= 1e-6 * fuel.max(1.0),
+        "{fuel} vs {}",
+        g.ends[0].acc.fuel_g
+    );
+    let cpu = hevsweep::dp::run_batch(&d.powertrain, &[d.base], &c, &opts);
+    assert!((fuel - cpu[0].acc.fuel_g).abs() <= 0.005 * fuel, "{fuel}");
+
+    let tr = dir.join("trace.csv");
+    let mut a = vec!["trace", "designs/renegade_4xe.toml", "--backend", "gpu"];
+    a.extend(dp_args);
+    a.extend(["--out", tr.to_str().unwrap()]);
+    run(&a);
+    assert_eq!(
+        std::fs::read_to_string(&tr).unwrap().lines().count(),
+        c.steps() + 1
+    );
+
+    // The random variants' SoC_0 (0.3 to 0.9) inside the grid: the default, the window.
+    let mut a = vec!["validate", "designs/renegade_4xe.toml", "--random", "3"];
+    a.extend([
+        "--controller",
+        "dp",
+        "--soc-points",
+        "101",
+        "--cycle",
+        cyc_s,
+    ]);
+    let out = run(&a);
+    for want in [
+        "controller: dp",
+        "soc_final/spacing",
+        "fuel_g",
+        "decisions:",
+    ] {
+        assert!(out.contains(want), "no {want} in:\n{out}");
+    }
+
+    let mut a = vec![
+        "bench",
+        "designs/renegade_4xe.toml",
+        "--variants",
+        "2",
+        "--n-split",
+        "3",
+        "--runs",
+        "1",
+        "--json",
+    ];
+    a.extend([
+        "--controller",
+        "dp",
+        "--soc-points",
+        "101",
+        "--cycle",
+        cyc_s,
+    ]);
+    let out = run(&a);
+    let rows: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 2, "{out}");
+    assert_eq!(rows[0]["backend"], "cpu-dp");
+    assert_eq!(rows[1]["backend"], "gpu-dp");
+    let _ = std::fs::remove_dir_all(&dir);
+}
