@@ -463,11 +463,11 @@ pub fn dp_check(col: &Column) -> Check {
             tol: 0.005,
             floor: col.check.floor(),
         },
-        "elec_kwh" | "elec_kwh_per_100km" | "delta_soc" | "cycles_to_eol" | "km_to_eol" => {
-            Check::Report {
-                floor: col.check.floor(),
-            }
-        }
+        "elec_kwh" | "elec_kwh_per_100km" | "cycles_to_eol" | "km_to_eol" => Check::Report {
+            floor: col.check.floor(),
+        },
+        // A charge-sustaining change of SoC is near 0: relative to 0.01 at least.
+        "delta_soc" => Check::Report { floor: 0.01 },
         _ => col.check,
     }
 }
