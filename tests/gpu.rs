@@ -1019,15 +1019,16 @@ fn cli_dp_on_the_gpu() {
     );
 
     // The random variants' SoC_0 (0.3 to 0.9) inside the grid: the default, the window.
-    let mut a = vec!["validate", "designs/renegade_4xe.toml", "--random", "3"];
-    a.extend([
+    let window_args = [
         "--controller",
         "dp",
         "--soc-points",
         "101",
         "--cycle",
         cyc_s,
-    ]);
+    ];
+    let mut a = vec!["validate", "designs/renegade_4xe.toml", "--random", "3"];
+    a.extend(window_args);
     let out = run(&a);
     for want in [
         "controller: dp",
@@ -1049,14 +1050,7 @@ fn cli_dp_on_the_gpu() {
         "1",
         "--json",
     ];
-    a.extend([
-        "--controller",
-        "dp",
-        "--soc-points",
-        "101",
-        "--cycle",
-        cyc_s,
-    ]);
+    a.extend(window_args);
     let out = run(&a);
     let rows: Vec<serde_json::Value> = out
         .lines()
