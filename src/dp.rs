@@ -25,7 +25,7 @@ use rayon::prelude::*;
 use crate::cpu::RunEnd;
 use crate::cycle::{Cycle, StepInput};
 use crate::design::Powertrain;
-use crate::ecms::{self, Accum, Candidate, State, VariantConsts};
+use crate::ecms::{self, Accum, Candidate, Drive, State, StepConsts, VariantConsts};
 use crate::params::Params;
 
 /// Which energy manager runs a variant.
@@ -280,17 +280,36 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
+    /// The step's candidates with their SoC-free part evaluated once (`ecms::drive`), and the
+    /// step's constants without the state's fields (`StepConsts::set_state` sets them per state).
+    fn drives(&self, inp: &StepInput, st: &State) -> (StepConsts, Vec<Drive>) {
+        let (pt, p) = (self.pt, self.p);
+        let sc = ecms::step_consts(pt, p, &self.vc, inp, st);
+        let drives = (0..sc.n_candidates)
+            .filter_map(|index| ecms::drive(pt, p, &sc, inp, index))
+            .collect();
+        (sc, drives)
+    }
+
     /// The choice at one state (D.2, D.3): among the candidates whose next state has psi <= 0,
     /// the one of least stage cost + J; when there is none, the one of least psi (ties to the
     /// lower cost + J, then to the lower index). None when no candidate is feasible for the step
-    /// physics. Returns (index, cost-to-go, psi).
-    fn choose(&self, inp: &StepInput, st: &State, next: &NextTables) -> Option<(u32, f64, f64)> {
-        let (pt, p, vc) = (self.pt, self.p, &self.vc);
-        let sc = ecms::step_consts(pt, p, vc, inp, st);
+    /// physics. `sc` holds the step's constants at this state, `drives` the step's candidates
+    /// that pass the SoC-free checks, in index order; only their battery part is evaluated here.
+    /// Returns (index, cost-to-go, psi).
+    fn choose(
+        &self,
+        sc: &StepConsts,
+        drives: &[Drive],
+        inp: &StepInput,
+        st: &State,
+        next: &NextTables,
+    ) -> Option<(u32, f64, f64)> {
+        let (p, vc) = (self.p, &self.vc);
         let mut best_ok: Option<(u32, f64)> = None;
         let mut best_psi: Option<(u32, f64, f64)> = None;
-        for index in 0..sc.n_candidates {
-            let c = ecms::evaluate(pt, p, vc, &sc, inp, st, index, false, f64::INFINITY);
+        for d in drives {
+            let c = ecms::complete(d, p, vc, sc, st, inp.dt_s, f64::INFINITY);
             // Outside the grid the DP knows no cost-to-go: such a candidate is not a choice.
             if !c.feasible || !next.grid.holds(c.soc_next) {
                 continue;
@@ -298,10 +317,10 @@ impl Ctx<'_> {
             let (j1, psi1) = next.at(c.soc_next, c.gear > 0);
             let total = stage_cost(&c, p, st, inp.dt_s) + j1;
             if psi1 <= PSI_FEASIBLE && best_ok.is_none_or(|(_, j)| total < j) {
-                best_ok = Some((index, total));
+                best_ok = Some((d.index(), total));
             }
             if best_psi.is_none_or(|(_, j, s)| psi1 < s || (psi1 == s && total < j)) {
-                best_psi = Some((index, total, psi1));
+                best_psi = Some((d.index(), total, psi1));
             }
         }
         let (bi, bj, bpsi) = best_psi?;
@@ -366,15 +385,20 @@ pub fn solve_variant(
             psi: &ptail[..width],
         };
         let inp = &steps[k];
+        // The candidates' SoC-free part once for the step; each grid point solves the battery.
+        let at = |node: usize| State {
+            soc: grid.x(node % n),
+            engine_on: node / n == 1,
+            distance_m: dist[k],
+        };
+        let (sc_step, drives) = ctx.drives(inp, &at(0));
         let cells: Vec<(f64, f64)> = (0..width)
             .into_par_iter()
             .map(|node| {
-                let st = State {
-                    soc: grid.x(node % n),
-                    engine_on: node / n == 1,
-                    distance_m: dist[k],
-                };
-                match ctx.choose(inp, &st, &next) {
+                let st = at(node);
+                let mut sc = sc_step;
+                sc.set_state(pt, p, &ctx.vc, &st);
+                match ctx.choose(&sc, &drives, inp, &st, &next) {
                     Some((_, jv, pv)) => (jv, pv),
                     None => {
                         let (_, jv, pv) = ctx.fallback(inp, &st, &next);
@@ -400,9 +424,9 @@ pub fn solve_variant(
             j: &j[(k + 1) * width..(k + 2) * width],
             psi: &psi[(k + 1) * width..(k + 2) * width],
         };
-        let (c, unmet) = match ctx.choose(inp, &st, &next) {
+        let (sc, drives) = ctx.drives(inp, &st);
+        let (c, unmet) = match ctx.choose(&sc, &drives, inp, &st, &next) {
             Some((index, _, _)) => {
-                let sc = ecms::step_consts(pt, p, &vc, inp, &st);
                 let mut c = ecms::evaluate(pt, p, &vc, &sc, inp, &st, index, false, f64::INFINITY);
                 c.sigma = ecms::severity(p, &vc, c.c_rate);
                 ecms::energy_terms(&mut c, p, &sc, inp.dt_s);

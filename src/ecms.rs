@@ -201,17 +201,6 @@ pub fn step_consts(
         Mode::Traction => 1 + pt.gear_ratios.len() as u32 * n_split,
         Mode::Braking => n_split,
     };
-    let (voc_p, dis, chg) = battery::pack_branches(&pt.cell, st.soc, p.n_series, p.n_parallel);
-    // Adaptive ECMS: s_i = max(0, s0 + kp (SoC_ref - SoC_i)), SoC_ref linear in distance
-    // (constant when start == end). The floor keeps electricity from being priced below nothing:
-    // a negative s would make regeneration a cost and favour the friction brakes (MODEL.md
-    // "Energy management": the charge-depleting mode relies on it).
-    let frac = if vc.cycle_distance_m > 0.0 {
-        (st.distance_m / vc.cycle_distance_m).min(1.0)
-    } else {
-        0.0
-    };
-    let soc_ref = p.soc_ref_start + (p.soc_ref_end - p.soc_ref_start) * frac;
     let w_mg = w_wh * p.rear_final_drive;
     let mg_speed_ok = w_mg <= p.mg_max_speed_rad_s;
     let mut gears = [GearConsts::default(); MAX_GEARS];
@@ -237,16 +226,16 @@ pub fn step_consts(
             }
         }
     }
-    StepConsts {
+    let mut sc = StepConsts {
         mode,
         w_wh,
         f_res_n,
         t_wh_ev,
-        voc_p,
-        dis,
-        chg,
+        voc_p: 0.0,
+        dis: battery::Branch::default(),
+        chg: battery::Branch::default(),
         p_aux_batt_w: battery::terminal_power_w(0.0, p.aux_power_w, p.dcdc_efficiency),
-        s: (p.s + p.kp * (soc_ref - st.soc)).max(0.0),
+        s: 0.0,
         n_candidates,
         w_mg,
         mg_speed_ok,
@@ -257,6 +246,32 @@ pub fn step_consts(
         },
         mg_eff_segment: segment(&pt.machine.efficiency.y, w_mg),
         gears,
+    };
+    sc.set_state(pt, p, vc, st);
+    sc
+}
+
+impl StepConsts {
+    /// The fields that depend on the state: the pack's OCV and branches at its SoC (4.24), and
+    /// the equivalence factor. Everything else in a step's constants is the same at any state, so
+    /// the DP builds them once per step and sets these at each grid point.
+    #[inline(always)]
+    pub fn set_state(&mut self, pt: &Powertrain, p: &Params, vc: &VariantConsts, st: &State) {
+        let (voc_p, dis, chg) = battery::pack_branches(&pt.cell, st.soc, p.n_series, p.n_parallel);
+        // Adaptive ECMS: s_i = max(0, s0 + kp (SoC_ref - SoC_i)), SoC_ref linear in distance
+        // (constant when start == end). The floor keeps electricity from being priced below
+        // nothing: a negative s would make regeneration a cost and favour the friction brakes
+        // (MODEL.md "Energy management": the charge-depleting mode relies on it).
+        let frac = if vc.cycle_distance_m > 0.0 {
+            (st.distance_m / vc.cycle_distance_m).min(1.0)
+        } else {
+            0.0
+        };
+        let soc_ref = p.soc_ref_start + (p.soc_ref_end - p.soc_ref_start) * frac;
+        self.voc_p = voc_p;
+        self.dis = dis;
+        self.chg = chg;
+        self.s = (p.s + p.kp * (soc_ref - st.soc)).max(0.0);
     }
 }
 
@@ -342,136 +357,236 @@ pub fn evaluate(
     saturate: bool,
     bound: f64,
 ) -> Candidate {
-    let dt = inp.dt_s;
+    if saturate {
+        return saturated(pt, p, vc, sc, inp, st, index, bound);
+    }
+    match drive(pt, p, sc, inp, index) {
+        Some(d) => complete(&d, p, vc, sc, st, inp.dt_s, bound),
+        None => rejected(blank(pt, sc, index)),
+    }
+}
+
+/// A candidate with only its control filled in.
+fn blank(pt: &Powertrain, sc: &StepConsts, index: u32) -> Candidate {
     let (gear, u) = control(pt, sc.mode, index);
-    let mut c = Candidate {
+    Candidate {
         index,
         gear,
         u,
         feasible: true,
         ..Default::default()
-    };
+    }
+}
 
-    // Wheel torque and its split (4.13 to 4.16).
-    let mut t_wh = sc.t_wh_ev;
-    let mut t_front = 0.0; // wheel-side torque the engine must deliver
-    let mut t_rear = 0.0; // wheel-side torque of the machine (< 0: generating)
-    let mut t_brk = 0.0; // friction brakes (<= 0)
-    let mut w_kin = 0.0; // kinematic crank speed
-    match sc.mode {
-        Mode::Standstill => t_wh = 0.0,
-        Mode::Braking => t_rear = u * t_wh,
-        Mode::Traction if gear == 0 => t_rear = t_wh,
+/// The wheel torque of a candidate and its split (4.13 to 4.16): (T_wh, front wheel-side torque
+/// the engine must deliver, rear wheel-side torque of the machine, kinematic crank speed). None
+/// for an engaged gear whose own wheel torque is not positive: the engine's inertia would have
+/// to be braked, so it is no traction candidate, and never the fallback's choice either.
+#[inline(always)]
+fn split(sc: &StepConsts, gear: u32, u: f64) -> Option<(f64, f64, f64, f64)> {
+    Some(match sc.mode {
+        Mode::Standstill => (0.0, 0.0, 0.0, 0.0),
+        Mode::Braking => (sc.t_wh_ev, 0.0, u * sc.t_wh_ev, 0.0),
+        Mode::Traction if gear == 0 => (sc.t_wh_ev, 0.0, sc.t_wh_ev, 0.0),
         Mode::Traction => {
             let g = &sc.gears[(gear - 1) as usize];
-            t_wh = g.t_wh;
-            if t_wh <= 0.0 {
-                // The engine's own inertia would have to be braked: not a traction candidate,
-                // and never the fallback's choice.
-                return rejected(c);
+            if g.t_wh <= 0.0 {
+                return None;
             }
-            t_front = (1.0 - u) * t_wh;
-            t_rear = u * t_wh;
-            w_kin = g.w_kin;
-            // Cheap engine checks first: a gear whose speed is out of range, or a torque above
-            // the full-load curve, rejects the candidate before the battery is solved.
-            if !saturate
-                && (!g.speed_ok
-                    || vehicle::shaft_torque_nm(t_front, g.ratio, p.front_efficiency) > g.t_max)
-            {
-                return rejected(c);
-            }
+            (g.t_wh, (1.0 - u) * g.t_wh, u * g.t_wh, g.w_kin)
         }
+    })
+}
+
+/// The engine of an engaged candidate (4.8, 4.15, 4.17), with clutch slip at idle in first gear
+/// (launch): it delivers the front wheel-side torque `t_front`, clipped to its full-load torque
+/// when `saturate`. Fills the engine's fields of `c` (a missing fuel rate makes it infeasible) and
+/// returns the wheel-side torque delivered; None when the torque is over the full-load curve
+/// (not saturated).
+#[inline(always)]
+fn engine_point(
+    pt: &Powertrain,
+    p: &Params,
+    sc: &StepConsts,
+    c: &mut Candidate,
+    t_front: f64,
+    saturate: bool,
+) -> Option<f64> {
+    if c.gear == 0 {
+        return Some(0.0);
+    }
+    let g = &sc.gears[(c.gear - 1) as usize];
+    if !g.speed_ok {
+        c.feasible = false;
+        return Some(0.0);
+    }
+    let mut t_ice = vehicle::shaft_torque_nm(t_front, g.ratio, p.front_efficiency);
+    if t_ice > g.t_max {
+        if !saturate {
+            return None;
+        }
+        t_ice = g.t_max;
+    }
+    let mdot = engine::fuel_rate_at(&pt.engine, t_ice, g.t_max, g.t_motoring, g.fuel_segment);
+    c.mdot_gps = mdot.unwrap_or(0.0);
+    if mdot.is_none() {
+        c.feasible = false;
+    }
+    c.t_ice = t_ice;
+    c.w_ice = g.w_ice;
+    Some(vehicle::wheel_side_torque_nm(
+        t_ice,
+        g.ratio,
+        p.front_efficiency,
+    ))
+}
+
+/// The wheel-side fields of a candidate once both axles' delivered torques are known: the
+/// delivered wheel torque (braking: the friction brakes take whatever the machine does not, so
+/// the demand is always met), the wheel and friction-brake energies.
+#[inline(always)]
+fn wheel_terms(c: &mut Candidate, sc: &StepConsts, t_wh: f64, t_front_del: f64, dt: f64) {
+    let mut t_brk = 0.0; // friction brakes (<= 0)
+    c.t_wh = match sc.mode {
+        Mode::Standstill => 0.0,
+        Mode::Braking => {
+            t_brk = t_wh - c.t_rear_del;
+            t_wh
+        }
+        Mode::Traction => t_front_del + c.t_rear_del,
+    };
+    c.t_front_del = t_front_del;
+    c.e_wheel_j = c.t_wh * sc.w_wh * dt;
+    c.e_brake_j = -t_brk * sc.w_wh * dt;
+}
+
+/// The part of a candidate's evaluation (not saturated) that does not depend on the SoC: the
+/// split, the machine's torque and electric power, the engine's torque and fuel, the wheel terms.
+/// None when the candidate is rejected whatever the battery. The battery's part, which depends on
+/// the SoC through the pack's OCV and resistance, is `complete`'s: the DP evaluates this once per
+/// step and `complete` at each grid point.
+#[derive(Clone, Copy, Debug)]
+pub struct Drive {
+    c: Candidate,
+}
+
+impl Drive {
+    pub fn index(&self) -> u32 {
+        self.c.index
     }
 
+    pub fn gear(&self) -> u32 {
+        self.c.gear
+    }
+
+    /// Fuel mass flow (g/s).
+    pub fn mdot_gps(&self) -> f64 {
+        self.c.mdot_gps
+    }
+}
+
+/// See [`Drive`].
+#[inline(always)]
+pub fn drive(
+    pt: &Powertrain,
+    p: &Params,
+    sc: &StepConsts,
+    inp: &StepInput,
+    index: u32,
+) -> Option<Drive> {
+    let dt = inp.dt_s;
+    let mut c = blank(pt, sc, index);
+    let (t_wh, t_front, t_rear, w_kin) = split(sc, c.gear, c.u)?;
+    if c.gear > 0 {
+        // Cheap engine checks first: a gear whose speed is out of range, or a torque above the
+        // full-load curve, rejects the candidate before the machine and the battery.
+        let g = &sc.gears[(c.gear - 1) as usize];
+        if !g.speed_ok || vehicle::shaft_torque_nm(t_front, g.ratio, p.front_efficiency) > g.t_max {
+            return None;
+        }
+    }
     // Machine (4.9, 4.16, 4.21, 4.22).
-    let w_mg = sc.w_mg;
-    let mut t_mg = vehicle::shaft_torque_nm(t_rear, p.rear_final_drive, p.rear_efficiency);
+    let t_mg = vehicle::shaft_torque_nm(t_rear, p.rear_final_drive, p.rear_efficiency);
     if !(sc.mg_speed_ok && t_mg.abs() <= sc.mg_t_max) {
-        if !saturate {
-            return rejected(c);
-        }
-        t_mg = t_mg.clamp(-sc.mg_t_max, sc.mg_t_max);
+        return None;
     }
-
-    // Battery (4.23 to 4.26) with its limits; in the fallback the machine is switched off when
-    // the pack cannot take its power, and the pack then gives what the auxiliaries need.
-    let mut cur = battery_point(p, vc, sc, st, dt, t_mg, w_mg, pt);
-    if !cur.ok {
-        if !saturate {
-            return rejected(c);
-        }
-        t_mg = 0.0;
-        cur = battery_point(p, vc, sc, st, dt, t_mg, w_mg, pt);
-    }
-    let t_rear_del = vehicle::wheel_side_torque_nm(t_mg, p.rear_final_drive, p.rear_efficiency);
+    let (p_mg, p_batt) = machine_power(pt, sc, t_mg);
     c.t_mg = t_mg;
-    c.w_mg = w_mg;
+    c.w_mg = sc.w_mg;
+    c.p_mg_w = p_mg;
+    c.p_batt_w = p_batt;
+    c.t_rear_del = vehicle::wheel_side_torque_nm(t_mg, p.rear_final_drive, p.rear_efficiency);
+    let t_front_del = engine_point(pt, p, sc, &mut c, t_front, false)?;
+    c.w_kin = w_kin;
+    wheel_terms(&mut c, sc, t_wh, t_front_del, dt);
+    Some(Drive { c })
+}
+
+/// A candidate's evaluation from its SoC-free part at the state `st` (the pack's branches in
+/// `sc` belong to `st.soc`): the battery (4.23 to 4.26) with its limits, rejected when they do
+/// not hold, then the aging rate and the equivalent consumption H.
+#[inline(always)]
+pub fn complete(
+    d: &Drive,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    st: &State,
+    dt: f64,
+    bound: f64,
+) -> Candidate {
+    let mut c = d.c;
+    let cur = battery_solution(p, vc, sc, st, dt, c.p_mg_w, c.p_batt_w);
+    if !cur.ok {
+        let mut r = blank_of(&c);
+        r.feasible = false;
+        return rejected(r);
+    }
+    battery_terms(&mut c, sc, &cur, dt);
+    priced(c, p, vc, sc, st, dt, bound)
+}
+
+/// The control of `c` alone, as `blank` gives it.
+fn blank_of(c: &Candidate) -> Candidate {
+    Candidate {
+        index: c.index,
+        gear: c.gear,
+        u: c.u,
+        feasible: true,
+        ..Default::default()
+    }
+}
+
+/// The battery's fields of a candidate from its solution.
+#[inline(always)]
+fn battery_terms(c: &mut Candidate, sc: &StepConsts, cur: &BatteryPoint, dt: f64) {
     c.p_mg_w = cur.p_mg;
     c.p_batt_w = cur.p_batt;
     c.i_a = cur.i;
     c.p_i_w = battery::internal_power_w(sc.voc_p, cur.i);
     c.soc_next = cur.soc_next;
-
-    // Engine (4.8, 4.15, 4.17), with clutch slip at idle in first gear (launch).
-    let mut t_front_del = 0.0;
-    if saturate {
-        // The fallback gives the engine what the (clipped or switched-off) machine leaves of the
-        // demand, so that no candidate delivers more than the trace asks for.
-        t_front = t_wh - t_rear_del;
-    }
-    if gear > 0 {
-        let g = &sc.gears[(gear - 1) as usize];
-        if g.speed_ok {
-            let w_ice = g.w_ice;
-            let mut t_ice = vehicle::shaft_torque_nm(t_front, g.ratio, p.front_efficiency);
-            if t_ice > g.t_max {
-                if !saturate {
-                    return rejected(c);
-                }
-                t_ice = g.t_max;
-            }
-            let mdot =
-                engine::fuel_rate_at(&pt.engine, t_ice, g.t_max, g.t_motoring, g.fuel_segment);
-            c.mdot_gps = mdot.unwrap_or(0.0);
-            if mdot.is_none() {
-                c.feasible = false;
-            }
-            c.t_ice = t_ice;
-            c.w_ice = w_ice;
-            t_front_del = vehicle::wheel_side_torque_nm(t_ice, g.ratio, p.front_efficiency);
-        } else {
-            c.feasible = false;
-        }
-    }
-
-    // Aging: cell C-rate (MODEL.md "Aging"). The severity factor is computed below only when H
-    // needs it (alpha > 0 and the candidate can still win); `decide` computes the chosen one's.
-    let i_cell = cur.i.abs() / p.n_parallel;
-    c.c_rate = i_cell / p.cell_capacity_ah;
-
-    // Delivered wheel torque and the energy terms of the step. Braking: the friction brakes
-    // take whatever the machine does not, so the demand is always met.
-    c.t_wh = match sc.mode {
-        Mode::Standstill => 0.0,
-        Mode::Braking => {
-            t_brk = t_wh - t_rear_del;
-            t_wh
-        }
-        Mode::Traction => t_front_del + t_rear_del,
-    };
-    let w_wh = sc.w_wh;
-    c.w_kin = w_kin;
-    c.t_front_del = t_front_del;
-    c.t_rear_del = t_rear_del;
     c.r_ohm = cur.r;
     c.e_chem_j = c.p_i_w * dt;
-    c.e_wheel_j = c.t_wh * w_wh * dt;
-    c.e_brake_j = -t_brk * w_wh * dt;
+}
 
-    // Equivalent consumption (MODEL.md "Energy management"): fuel, priced electricity, the start
-    // penalty, then the priced aging (only when it can still matter, see `bound`).
-    let start = gear > 0 && !st.engine_on;
+/// The C-rate and the equivalent consumption H of an evaluated candidate (MODEL.md "Energy
+/// management"): fuel, priced electricity, the start penalty, then the priced aging (only when
+/// it can still matter, see `bound`); +inf when infeasible.
+#[inline(always)]
+fn priced(
+    mut c: Candidate,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    st: &State,
+    dt: f64,
+    bound: f64,
+) -> Candidate {
+    // Aging: cell C-rate (MODEL.md "Aging"). The severity factor is computed below only when H
+    // needs it (alpha > 0 and the candidate can still win); `decide` computes the chosen one's.
+    let i_cell = c.i_a.abs() / p.n_parallel;
+    c.c_rate = i_cell / p.cell_capacity_ah;
+    let start = c.gear > 0 && !st.engine_on;
     if !c.feasible {
         c.h = f64::INFINITY;
         return c;
@@ -488,6 +603,47 @@ pub fn evaluate(
         lower
     };
     c
+}
+
+/// The fallback's evaluation (see `evaluate`): the engine and machine torques clipped to their
+/// limits, the machine switched off when the battery cannot take its power, the engine given
+/// what the machine leaves of the demand.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn saturated(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+    index: u32,
+    bound: f64,
+) -> Candidate {
+    let dt = inp.dt_s;
+    let mut c = blank(pt, sc, index);
+    let Some((t_wh, _, t_rear, w_kin)) = split(sc, c.gear, c.u) else {
+        return rejected(c);
+    };
+    let mut t_mg = vehicle::shaft_torque_nm(t_rear, p.rear_final_drive, p.rear_efficiency);
+    if !(sc.mg_speed_ok && t_mg.abs() <= sc.mg_t_max) {
+        t_mg = t_mg.clamp(-sc.mg_t_max, sc.mg_t_max);
+    }
+    let mut cur = battery_point(p, vc, sc, st, dt, t_mg, pt);
+    if !cur.ok {
+        t_mg = 0.0;
+        cur = battery_point(p, vc, sc, st, dt, t_mg, pt);
+    }
+    c.t_mg = t_mg;
+    c.w_mg = sc.w_mg;
+    c.t_rear_del = vehicle::wheel_side_torque_nm(t_mg, p.rear_final_drive, p.rear_efficiency);
+    battery_terms(&mut c, sc, &cur, dt);
+    // No candidate delivers more than the trace asks for.
+    let t_front = t_wh - c.t_rear_del;
+    let t_front_del = engine_point(pt, p, sc, &mut c, t_front, true).unwrap_or(0.0);
+    c.w_kin = w_kin;
+    wheel_terms(&mut c, sc, t_wh, t_front_del, dt);
+    priced(c, p, vc, sc, st, dt, bound)
 }
 
 /// The energy terms of a candidate's step that only the trace and the balance check read
@@ -530,6 +686,15 @@ struct BatteryPoint {
     soc_next: f64,
 }
 
+/// The machine's electric power at torque `t_mg` (4.21, 4.22) and the battery's terminal power
+/// with the auxiliaries (4.23).
+#[inline(always)]
+fn machine_power(pt: &Powertrain, sc: &StepConsts, t_mg: f64) -> (f64, f64) {
+    let eta = pt.machine.efficiency_at_speed(t_mg, sc.mg_eff_segment);
+    let p_mg = machine::electric_power_w(t_mg, sc.w_mg, eta);
+    (p_mg, p_mg + sc.p_aux_batt_w)
+}
+
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn battery_point(
@@ -539,12 +704,24 @@ fn battery_point(
     st: &State,
     dt: f64,
     t_mg: f64,
-    w_mg: f64,
     pt: &Powertrain,
 ) -> BatteryPoint {
-    let eta = pt.machine.efficiency_at_speed(t_mg, sc.mg_eff_segment);
-    let p_mg = machine::electric_power_w(t_mg, w_mg, eta);
-    let p_batt = p_mg + sc.p_aux_batt_w;
+    let (p_mg, p_batt) = machine_power(pt, sc, t_mg);
+    battery_solution(p, vc, sc, st, dt, p_mg, p_batt)
+}
+
+/// The pack's current for terminal power `p_batt` at the state's branches (4.24) and its limits:
+/// the current limits, the SoC window after the step (4.25), the cell voltage window.
+#[inline(always)]
+fn battery_solution(
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    st: &State,
+    dt: f64,
+    p_mg: f64,
+    p_batt: f64,
+) -> BatteryPoint {
     let b = if p_batt < 0.0 { &sc.chg } else { &sc.dis };
     // (4.24) on the segment of the current axis that holds |P_batt|: Voc -> E, R -> G.
     let seg = b.segment_of_power(p_batt.abs());

@@ -299,3 +299,56 @@ fn controller_keys_are_read_and_bad_ones_refused() {
         assert!(e.contains(word), "no {word} in: {e}");
     }
 }
+
+#[test]
+fn the_shared_evaluation_is_the_ecms_evaluation() {
+    // The DP evaluates a candidate's SoC-free part once per step (`ecms::drive`) and its battery
+    // at each grid point (`ecms::complete`, with the state's fields set on the step's constants):
+    // the same numbers, bit for bit, as `ecms::evaluate` at that state, for every candidate of
+    // every step, at SoCs across the window and both engine states, with an aging price.
+    let d = base_design();
+    let pt = &d.powertrain;
+    let p = params_with(&d.base, &[("ecms.alpha_g_per_ah", 100.0)]);
+    let cycle = shipped_cycle("hwfet.csv");
+    let vc = VariantConsts::new(&p, cycle.distance_m());
+    let mut checked = 0;
+    for (k, inp) in cycle.step_inputs().iter().enumerate() {
+        let st0 = State {
+            soc: 0.5,
+            engine_on: false,
+            distance_m: 10.0 * k as f64,
+        };
+        let sc0 = ecms::step_consts(pt, &p, &vc, inp, &st0);
+        for soc in [0.151, 0.5, 0.949] {
+            for engine_on in [false, true] {
+                let st = State {
+                    soc,
+                    engine_on,
+                    ..st0
+                };
+                let sc = ecms::step_consts(pt, &p, &vc, inp, &st);
+                let mut shared = sc0;
+                shared.set_state(pt, &p, &vc, &st);
+                for index in 0..sc.n_candidates {
+                    let want =
+                        ecms::evaluate(pt, &p, &vc, &sc, inp, &st, index, false, f64::INFINITY);
+                    match ecms::drive(pt, &p, &sc0, inp, index) {
+                        Some(dr) => {
+                            let got =
+                                ecms::complete(&dr, &p, &vc, &shared, &st, inp.dt_s, f64::INFINITY);
+                            assert_eq!(got, want, "step {k}, SoC {soc}, candidate {index}");
+                            checked += 1;
+                        }
+                        None => {
+                            assert!(
+                                !want.feasible && want.t_wh == f64::NEG_INFINITY,
+                                "step {k}: {index}"
+                            )
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(checked > 100_000, "{checked}");
+}
