@@ -62,6 +62,17 @@ pub struct DpOptions {
     /// charge-sustaining optimum rarely strays far from its start). Either way the grid is
     /// widened to hold the initial SoC and the target.
     pub soc_range: Option<(f64, f64)>,
+    /// The terminal condition SoC_end >= target; None: the variant's initial SoC
+    /// (charge-sustaining). A target below the start lets the DP deplete down to it, one above
+    /// makes it charge.
+    pub soc_target: Option<f64>,
+}
+
+impl DpOptions {
+    /// The terminal SoC of a variant's DP (D.3).
+    pub fn target(&self, p: &Params) -> f64 {
+        self.soc_target.unwrap_or(p.soc_initial)
+    }
 }
 
 impl Default for DpOptions {
@@ -71,6 +82,7 @@ impl Default for DpOptions {
         DpOptions {
             soc_points: 3201,
             soc_range: None,
+            soc_target: None,
         }
     }
 }
@@ -97,6 +109,7 @@ pub const KEYS: &[&str] = &[
     "controller.soc_points",
     "controller.soc_grid_min",
     "controller.soc_grid_max",
+    "controller.soc_target",
 ];
 
 impl ControllerSettings {
@@ -133,7 +146,7 @@ impl ControllerSettings {
                         }
                     }
                 }
-                "soc_grid_min" | "soc_grid_max" => {}
+                "soc_grid_min" | "soc_grid_max" | "soc_target" => {}
                 _ => {
                     return Err(format!(
                         "unknown key controller.{k} (known: {})",
@@ -151,6 +164,7 @@ impl ControllerSettings {
                 },
             }
         };
+        s.dp.soc_target = bound("soc_target")?;
         s.dp.soc_range = match (bound("soc_grid_min")?, bound("soc_grid_max")?) {
             (None, None) => None,
             (Some(a), Some(b)) if a < b => Some((a, b)),
@@ -448,7 +462,7 @@ pub fn run_variant(
     distance_m: f64,
     opts: &DpOptions,
 ) -> RunEnd {
-    solve_variant(pt, p, steps, distance_m, opts, p.soc_initial).0
+    solve_variant(pt, p, steps, distance_m, opts, opts.target(p)).0
 }
 
 /// One variant's DP trace over a cycle (charge-sustaining): the forward pass's decisions replayed
@@ -460,7 +474,7 @@ pub fn trace_variant(
     opts: &DpOptions,
 ) -> (Vec<crate::cpu::TraceStep>, RunEnd) {
     let steps = cycle.step_inputs();
-    let (_, decisions) = solve_variant(pt, p, &steps, cycle.distance_m(), opts, p.soc_initial);
+    let (_, decisions) = solve_variant(pt, p, &steps, cycle.distance_m(), opts, opts.target(p));
     crate::cpu::replay_variant(pt, p, cycle, &decisions)
         .expect("the DP's decisions are candidates of this path's own steps")
 }

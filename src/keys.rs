@@ -85,6 +85,7 @@ const UNITS: &[(&str, &str)] = &[
     ("controller.soc_points", "points"),
     ("controller.soc_grid_min", "1 (SoC)"),
     ("controller.soc_grid_max", "1 (SoC)"),
+    ("controller.soc_target", "1 (SoC)"),
 ];
 
 /// Keys whose value is text, a path or a table: no unit.
@@ -341,6 +342,10 @@ const MEANINGS: &[(&str, &str)] = &[
     (
         "controller.soc_grid_max",
         "DP: SoC grid's high end (default battery.soc_max)",
+    ),
+    (
+        "controller.soc_target",
+        "DP: terminal condition SoC_end >= this (default battery.soc_initial)",
     ),
 ];
 

@@ -55,6 +55,10 @@ struct ProcArgs {
         allow_negative_numbers = true
     )]
     soc_grid: Vec<f64>,
+    /// DP: the terminal condition SoC_end >= T (default: the design's controller.soc_target, or
+    /// the initial SoC: charge-sustaining).
+    #[arg(long = "soc-target", allow_negative_numbers = true)]
+    soc_target: Option<f64>,
 }
 
 /// The options of a study (`sweep`, and `run` on a design with a `[sweep]`).
@@ -566,6 +570,12 @@ fn load_design(path: &Path, pa: &ProcArgs) -> Result<Design> {
             bail!("--soc-grid must be MIN,MAX with 0 <= MIN < MAX <= 1, got {a},{b}");
         }
         design.controller.dp.soc_range = Some((a, b));
+    }
+    if let Some(t) = pa.soc_target {
+        if !(0.0..=1.0).contains(&t) {
+            bail!("--soc-target must be a SoC in [0, 1], got {t}");
+        }
+        design.controller.dp.soc_target = Some(t);
     }
     if dp(&design)
         && hevsweep::sweep::SweepSpec::from_design(&design)?.is_some_and(|s| s.calibrate.is_some())

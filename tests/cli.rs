@@ -954,6 +954,7 @@ fn controller_dp_on_run_and_trace() {
     let opts = hevsweep::dp::DpOptions {
         soc_points: 201,
         soc_range: Some((0.45, 0.55)),
+        soc_target: None,
     };
     let end = hevsweep::dp::run_variant(
         &d.powertrain,

@@ -107,6 +107,7 @@ fn dp_equals_brute_force_on_a_tiny_problem() {
         let opts = DpOptions {
             soc_points: 4001,
             soc_range: Some((p.soc_initial - 0.004, p.soc_initial + 0.004)),
+            soc_target: None,
         };
         let (end, decisions) =
             dp::solve_variant(&pt, &p, &steps, cycle.distance_m(), &opts, target);
@@ -147,6 +148,7 @@ fn dp_never_burns_more_than_the_ecms_at_the_same_final_soc() {
         let opts = DpOptions {
             soc_points: 1601,
             soc_range: Some((p.soc_initial - 0.02, p.soc_initial + 0.02)),
+            soc_target: None,
         };
         let (dp_end, _) = dp::solve_variant(
             pt,
@@ -213,6 +215,7 @@ fn the_level_set_keeps_a_barely_reachable_target_feasible() {
     let opts = DpOptions {
         soc_points: 4001,
         soc_range: Some((p.soc_initial - 0.004, p.soc_initial + 0.004)),
+        soc_target: None,
     };
     let spacing = 0.008 / 4000.0;
     let near = top - 3.0 * spacing;
@@ -249,10 +252,12 @@ fn the_dp_grid_is_consistent_across_ranges() {
     let whole = DpOptions {
         soc_points: 801,
         soc_range: None,
+        soc_target: None,
     };
     let narrow = DpOptions {
         soc_points: 101,
         soc_range: Some((0.45, 0.55)),
+        soc_target: None,
     };
     assert_eq!((p.soc_min, p.soc_max), (0.15, 0.95));
     let a = dp::run_variant(&d.powertrain, &p, &steps, cycle.distance_m(), &whole);
@@ -351,4 +356,56 @@ fn the_shared_evaluation_is_the_ecms_evaluation() {
         }
     }
     assert!(checked > 100_000, "{checked}");
+}
+
+#[test]
+fn a_target_soc_below_the_start_lets_the_dp_deplete_to_it() {
+    // With SoC_end >= 0.48 instead of >= 0.5 the DP may spend 0.02 of the pack: it ends within
+    // the grid spacing above 0.48, and burns less than charge-sustaining by about that charge's
+    // worth of fuel (positive, and below what the ECMS's price s would give it: the DP spends the
+    // charge where it saves most).
+    let d = base_design();
+    let pt = &d.powertrain;
+    let cycle = head(&wltc3b(), 601);
+    let steps = cycle.step_inputs();
+    let p = d.base;
+    let mut opts = DpOptions {
+        soc_points: 801,
+        soc_range: Some((0.45, 0.55)),
+        soc_target: None,
+    };
+    let cs = dp::run_variant(pt, &p, &steps, cycle.distance_m(), &opts);
+    opts.soc_target = Some(0.48);
+    assert_eq!(opts.target(&p), 0.48);
+    let cd = dp::run_variant(pt, &p, &steps, cycle.distance_m(), &opts);
+    let spacing = 0.1 / 800.0;
+    assert!(cs.state.soc >= 0.5 - spacing, "{}", cs.state.soc);
+    assert!(
+        cd.state.soc >= 0.48 - spacing && cd.state.soc < 0.48 + 0.002,
+        "{}",
+        cd.state.soc
+    );
+    assert!(
+        cd.acc.fuel_g < cs.acc.fuel_g,
+        "{} vs {}",
+        cd.acc.fuel_g,
+        cs.acc.fuel_g
+    );
+    // The charge spent, priced at the design's s, bounds the saving from below: the optimum
+    // uses it at least as well as a constant price would.
+    let e_j = 0.02 * p.pack_capacity_ah() * 3600.0 * p.n_series * 3.28;
+    let at_s = d.base.s * e_j / p.fuel_lhv_j_per_g;
+    let saved = cs.acc.fuel_g - cd.acc.fuel_g;
+    assert!(saved > 0.5 * at_s, "saved {saved} g, priced {at_s} g");
+    // The key and its checks.
+    let text = std::fs::read_to_string(base_design_path()).unwrap();
+    let path = root().join("designs/dp_test.toml");
+    let ok = format!("{text}\n[controller]\nkind = \"dp\"\nsoc_target = 0.4\n");
+    let dd = hevsweep::design::Design::parse(&path, &ok).unwrap();
+    assert_eq!(dd.controller.dp.soc_target, Some(0.4));
+    let bad = format!("{text}\n[controller]\nsoc_target = 1.4\n");
+    let e = hevsweep::design::Design::parse(&path, &bad)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("controller.soc_target"), "{e}");
 }

@@ -956,6 +956,7 @@ fn dp_matches_cpu_on_a_cut_cycle() {
     let opts = hevsweep::dp::DpOptions {
         soc_points: 61,
         soc_range: None,
+        soc_target: None,
     };
     let r = dp_both(&gpu, &d.powertrain, &vars, &c, &opts);
     assert_passed(&r);
@@ -993,6 +994,7 @@ fn dp_engine_layers_and_batches_match_cpu() {
     let opts = hevsweep::dp::DpOptions {
         soc_points: 121,
         soc_range: Some((0.45, 0.6)),
+        soc_target: None,
     };
     let r = dp_both(&gpu, &d.powertrain, &vars, &c, &opts);
     assert_passed(&r);
@@ -1026,6 +1028,7 @@ fn dp_tables_too_large_for_the_device() {
     let opts = hevsweep::dp::DpOptions {
         soc_points: 100_001,
         soc_range: None,
+        soc_target: None,
     };
     let bind = gpu.limits().max_storage_buffer_binding_size;
     if hevsweep::gpu::dp::table_bytes(c.steps(), &opts, 1) <= bind {
@@ -1100,6 +1103,7 @@ fn cli_dp_on_the_gpu() {
     let opts = hevsweep::dp::DpOptions {
         soc_points: 101,
         soc_range: Some((0.45, 0.55)),
+        soc_target: None,
     };
     let g = gpu
         .run_dp(&d.powertrain, &[d.base], &c, &opts, false, OnFailure::Error)
@@ -1163,5 +1167,55 @@ fn cli_dp_on_the_gpu() {
     assert_eq!(rows.len(), 2, "{out}");
     assert_eq!(rows[0]["backend"], "cpu-dp");
     assert_eq!(rows[1]["backend"], "gpu-dp");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The DP with a terminal SoC below the start (controller.soc_target) on the GPU path against
+/// the CPU path: `validate --controller dp` within its tolerances on a cut cycle.
+#[test]
+fn dp_with_a_target_soc_matches_on_both_paths() {
+    if gpu_or_skip(
+        "dp_with_a_target_soc_matches_on_both_paths",
+        GpuConfig::default(),
+    )
+    .is_none()
+    {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("hevsweep_dp_target_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("cycles/wltc_class3b.csv"),
+    )
+    .unwrap();
+    let cut: String = text.lines().take(302).map(|l| format!("{l}\n")).collect();
+    let cyc = dir.join("cut300.csv");
+    std::fs::write(&cyc, cut).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_hevsweep"))
+        .args([
+            "validate",
+            "designs/renegade_4xe.toml",
+            "--controller",
+            "dp",
+            "--soc-points",
+            "201",
+            "--soc-grid",
+            "0.4,0.6",
+            "--soc-target",
+            "0.47",
+            "--cycle",
+            cyc.to_str().unwrap(),
+            "--quiet",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("all columns within tolerance"), "{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -260,7 +260,7 @@ impl Gpu {
             mapped_at_creation: false,
         });
         for (v, p) in vars.iter().enumerate() {
-            let target = p.soc_initial;
+            let target = opts.target(p);
             let g = dp::grid(p, opts, target);
             let terminal = v * per + k_steps * stride;
             grids.push(GpuDpGrid::new(
@@ -497,7 +497,7 @@ pub fn cpu_decisions(
     let mut ends = Vec::with_capacity(vars.len());
     let mut dec = Vec::with_capacity(vars.len() * steps.len());
     for p in vars {
-        let (e, ds) = dp::solve_variant(pt, p, &steps, d, opts, p.soc_initial);
+        let (e, ds) = dp::solve_variant(pt, p, &steps, d, opts, opts.target(p));
         ends.push(e);
         dec.extend(ds);
     }
