@@ -1219,3 +1219,80 @@ fn dp_with_a_target_soc_matches_on_both_paths() {
     assert!(out.contains("all columns within tolerance"), "{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `controller.kind = "both"` on the GPU path: a study whose ECMS rows run on the kernel and whose
+/// DP runs on the DP kernel (`study::run_study_with_dp`), against the same study on the CPU path:
+/// the DP's columns within validate's DP tolerances (fuel 0.5 %, final SoC within the spacing).
+#[test]
+fn controller_both_on_the_gpu_matches_the_cpu_study() {
+    use hevsweep::study::{self, StudyCycle, StudyOptions};
+    let _turn = DEVICE_TURN.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(g) = gpu_or_skip(
+        "controller_both_on_the_gpu_matches_the_cpu_study",
+        GpuConfig::default(),
+    ) else {
+        return;
+    };
+    let base = std::fs::read_to_string("designs/renegade_4xe.toml").unwrap();
+    let text = format!(
+        "{base}\n[controller]\nkind = \"both\"\nsoc_points = 201\nsoc_grid_min = 0.45\nsoc_grid_max = 0.55\n\n[sweep]\nsampling = \"grid\"\n\n[sweep.axes]\n\"battery.n_parallel\" = [8.0, 16.0]\n"
+    );
+    let d = Design::parse(Path::new("designs/both_gpu_test.toml"), &text).unwrap();
+    let cycles = vec![StudyCycle {
+        cycle: cut(&cycle("wltc_class3b"), 241),
+        weight: 1.0,
+    }];
+    let pt = d.powertrain.clone();
+    let opts_dp = d.controller.dp;
+    let mut rows = Vec::new();
+    for gpu_path in [false, true] {
+        let out =
+            std::env::temp_dir().join(format!("hevsweep_both_{}_{}", std::process::id(), gpu_path));
+        let _ = std::fs::remove_dir_all(&out);
+        let mut o = StudyOptions::new(&out);
+        o.quiet = true;
+        if gpu_path {
+            let mut sim =
+                |ps: &[Params], c: &Cycle| Ok(g.run(&pt, ps, c, false, OnFailure::Error)?.ends);
+            let mut dp_sim = |ps: &[Params], c: &Cycle| {
+                Ok(g.run_dp(&pt, ps, c, &opts_dp, false, OnFailure::Error)?
+                    .ends)
+            };
+            study::run_study_with_dp(&d, &cycles, &o, &mut sim, Some(&mut dp_sim)).unwrap();
+        } else {
+            let mut sim = |ps: &[Params], c: &Cycle| Ok(cpu::run_batch(&pt, ps, c));
+            study::run_study(&d, &cycles, &o, &mut sim).unwrap();
+        }
+        let text = std::fs::read_to_string(out.join("results.csv")).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+        let body: Vec<Vec<String>> = lines
+            .map(|l| l.split(',').map(String::from).collect())
+            .collect();
+        rows.push((header, body));
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    let (h, cpu_rows) = &rows[0];
+    let (h2, gpu_rows) = &rows[1];
+    assert_eq!(h, h2);
+    let at = |k: &str| h.iter().position(|x| x == k).unwrap();
+    assert_eq!(cpu_rows.len(), 2);
+    for (a, b) in cpu_rows.iter().zip(gpu_rows) {
+        let num = |r: &Vec<String>, k: &str| r[at(k)].parse::<f64>().unwrap();
+        let (fa, fb) = (num(a, "fuel_dp_g"), num(b, "fuel_dp_g"));
+        assert!(
+            (fa - fb).abs() <= 0.005 * fa.max(1.0),
+            "fuel_dp_g {fa} vs {fb}"
+        );
+        let spacing = 0.1 / 200.0;
+        let (sa, sb) = (num(a, "soc_final_dp"), num(b, "soc_final_dp"));
+        assert!((sa - sb).abs() <= spacing, "soc_final_dp {sa} vs {sb}");
+        let (ga, gb) = (num(a, "dp_gap_pct"), num(b, "dp_gap_pct"));
+        assert!(ga.is_finite() && gb.is_finite(), "{ga} {gb}");
+        let (ea, eb) = (num(a, "fuel_g"), num(b, "fuel_g"));
+        assert!(
+            (ea - eb).abs() <= 0.005 * ea.max(1.0),
+            "fuel_g {ea} vs {eb}"
+        );
+    }
+}
