@@ -14,12 +14,6 @@ fn operating_speed_rad_s(w_kin: f32, idle: f32, max: f32, slip_allowed: bool) ->
     return MaybeF32(false, 0.0);
 }
 
-// Fuel rate (g/s) of an engaged engine (4.17); none above the full-load curve or below the
-// motoring curve; T < 0 is motoring: fuel cut.
-fn fuel_rate_gps(t_nm: f32, w_rad_s: f32) -> MaybeF32 {
-    return fuel_rate_at(t_nm, engine_at_speed(w_rad_s));
-}
-
 // What the engine maps give at one speed: every candidate of a gear runs the engine at the same
 // speed, so the kernel looks these up once per gear.
 struct EngineAtSpeed {
@@ -36,7 +30,8 @@ fn engine_at_speed(w_rad_s: f32) -> EngineAtSpeed {
     );
 }
 
-// fuel_rate_gps at a speed looked up by engine_at_speed.
+// Fuel rate (g/s) of an engaged engine (4.17) at a speed looked up by engine_at_speed; none above
+// the full-load curve or below the motoring curve; T < 0 is motoring: fuel cut.
 fn fuel_rate_at(t_nm: f32, e: EngineAtSpeed) -> MaybeF32 {
     if t_nm > e.full_load_nm {
         return MaybeF32(false, 0.0);

@@ -10,11 +10,6 @@ fn electric_power_w(t_nm: f32, w_rad_s: f32, efficiency: f32) -> f32 {
     return p_mech * efficiency;
 }
 
-// Inside the envelope (4.18): |T| <= T_max(omega), omega <= omega_max.
-fn within_limits(torque_curve: GpuCurve1, t_nm: f32, w_rad_s: f32, w_max: f32) -> bool {
-    return w_rad_s <= w_max && abs(t_nm) <= curve1_eval(torque_curve, w_rad_s);
-}
-
 // What the machine maps give at one speed: every candidate of a step runs the machine at the
 // same speed, so the kernel looks these up once per step.
 struct MachineAtSpeed {
@@ -31,7 +26,8 @@ fn machine_at_speed(w_rad_s: f32) -> MachineAtSpeed {
     );
 }
 
-// within_limits at a speed looked up by machine_at_speed.
+// Inside the envelope (4.18) at a speed looked up by machine_at_speed: |T| <= T_max(omega),
+// omega <= omega_max.
 fn within_limits_at(m: MachineAtSpeed, t_nm: f32, w_max: f32) -> bool {
     return m.w_rad_s <= w_max && abs(t_nm) <= m.torque_max_nm;
 }

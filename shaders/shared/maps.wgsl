@@ -1,5 +1,5 @@
-// Map lookups, the twins of src/maps.rs: segment, Curve1::eval (curve1_eval), Grid2::eval
-// (grid2_eval), MachineMaps::efficiency_at (efficiency_at). Lookups clamp at the axis ends and
+// Map lookups, the twins of src/maps.rs: segment, Curve1::eval (curve1_eval), Grid2::eval_at_speed
+// (grid2_at, with the torque segment from grid2_torque_segment). Lookups clamp at the axis ends and
 // never extrapolate. Every table is a stretch of the global f32 array `tables`, which the kernel
 // declares; a map is named by its offsets (naga rejects pointers to storage buffers as function
 // arguments, so the functions index the global array).
@@ -71,13 +71,9 @@ fn curve1_eval(c: GpuCurve1, x: f32) -> f32 {
     return y0 + s.t * (y1 - y0);
 }
 
-// Twin of Grid2::eval: bilinear at (torque x, speed y), each coordinate clamped to its axis.
-fn grid2_eval(g: GpuGrid2, x: f32, y: f32) -> f32 {
-    return grid2_at(g, grid2_torque_segment(g, x), segment(g.y_off, g.ny, y));
-}
-
-// The interpolation of grid2_eval from the two segments (so that a caller that looks up many
-// torques at one speed finds the speed segment once; the value is the same).
+// Bilinear at (torque, speed) from the two axes' segments, each coordinate clamped to its axis:
+// the twin of Grid2::eval_at_speed (a caller that looks up many torques at one speed finds the
+// speed segment once).
 fn grid2_at(g: GpuGrid2, sx: Segment, sy: Segment) -> f32 {
     let ny = g.ny;
     let z00 = tables[g.z_off + sx.i * ny + sy.i];

@@ -1,6 +1,6 @@
 //! The engine (MODEL.md "Engine", "Kinematics"; excerpt 4.8, 4.17).
 
-use crate::maps::{segment, EngineMaps};
+use crate::maps::EngineMaps;
 
 /// Where an engaged engine runs for a kinematic crank speed: at that speed, or at idle through a
 /// slipping clutch when below idle and slipping is allowed (launch). None when the speed is out
@@ -17,22 +17,11 @@ pub fn operating_speed_rad_s(w_kin: f64, idle: f64, max: f64, slip_allowed: bool
     }
 }
 
-/// Fuel rate (g/s) of an engaged engine at brake torque T and speed omega (4.17), or None when
-/// the point is infeasible: above the full-load curve, or below the motoring (drag) curve.
-/// T < 0 is motoring: fuel cut, zero fuel.
-pub fn fuel_rate_gps(maps: &EngineMaps, t_nm: f64, w_rad_s: f64) -> Option<f64> {
-    fuel_rate_at(
-        maps,
-        t_nm,
-        maps.full_load.eval(w_rad_s),
-        maps.motoring.eval(w_rad_s),
-        segment(&maps.fuel_gps.y, w_rad_s),
-    )
-}
-
-/// `fuel_rate_gps` with the speed-only work done by the caller: the full-load and motoring
-/// torques at omega and the fuel map's speed segment (one engine speed per gear and step, shared
-/// by all splits).
+/// Fuel rate (g/s) of an engaged engine at brake torque T (4.17), or None when the point is
+/// infeasible: above the full-load curve, or below the motoring (drag) curve. T < 0 is motoring:
+/// fuel cut, zero fuel. The speed-only work is the caller's: the full-load and motoring torques
+/// at omega and the fuel map's speed segment (one engine speed per gear and step, shared by all
+/// splits; `ecms::step_consts`).
 pub fn fuel_rate_at(
     maps: &EngineMaps,
     t_nm: f64,

@@ -1,7 +1,5 @@
 //! The electric machine (MODEL.md "Electric machine"; excerpt 4.18 to 4.22).
 
-use crate::maps::MachineMaps;
-
 /// Electric power at the machine terminals (W, > 0 draws from the battery):
 /// motoring P = T omega / eta (4.21), generating P = T omega eta (4.22); zero torque draws nothing.
 pub fn electric_power_w(t_nm: f64, w_rad_s: f64, efficiency: f64) -> f64 {
@@ -11,11 +9,6 @@ pub fn electric_power_w(t_nm: f64, w_rad_s: f64, efficiency: f64) -> f64 {
     } else {
         p_mech * efficiency
     }
-}
-
-/// Whether (T, omega) is inside the machine's envelope: |T| <= T_max(omega), omega <= omega_max.
-pub fn within_limits(maps: &MachineMaps, t_nm: f64, w_rad_s: f64, w_max: f64) -> bool {
-    w_rad_s <= w_max && t_nm.abs() <= maps.torque_curve.eval(w_rad_s)
 }
 
 #[cfg(test)]
