@@ -162,6 +162,57 @@ fn layouts_match_naga() {
             other => panic!("{name} is not a struct: {other:?}"),
         }
     }
+    // Member names and order, WGSL against the Rust struct as src/layout.rs writes it: equal
+    // sizes and offsets alone would not catch two f32 members swapped on one side.
+    let rust = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("src/layout.rs"))
+        .unwrap();
+    for (name, _, _) in expect {
+        let rust_fields = rust_struct_fields(&rust, name);
+        let (_, ty) = module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some(*name))
+            .unwrap();
+        let naga::TypeInner::Struct { members, .. } = &ty.inner else {
+            unreachable!()
+        };
+        let wgsl_fields: Vec<String> = members
+            .iter()
+            .map(|m| m.name.clone().unwrap_or_default())
+            .collect();
+        assert_eq!(
+            wgsl_fields, rust_fields,
+            "{name}: member names and order, WGSL vs Rust"
+        );
+    }
+}
+
+/// The field names, in order, of `pub struct NAME { ... }` in Rust source `src`.
+fn rust_struct_fields(src: &str, name: &str) -> Vec<String> {
+    let head = format!("pub struct {name} {{");
+    let start = src
+        .find(&head)
+        .unwrap_or_else(|| panic!("src/layout.rs has no {head}"));
+    let body = &src[start + head.len()..];
+    let body = &body[..body.find("\n}").expect("struct body ends")];
+    body.lines()
+        .map(str::trim)
+        .filter(|l| !l.starts_with("//") && !l.starts_with('#') && !l.is_empty())
+        .filter_map(|l| l.strip_prefix("pub ").unwrap_or(l).split(':').next())
+        .map(|f| f.trim().to_string())
+        .collect()
+}
+
+#[test]
+fn the_field_check_catches_a_swap() {
+    // The check above on a struct whose two members are swapped on the Rust side.
+    let src = "pub struct GpuX {\n    pub a: f32,\n    /// doc\n    pub b: f32,\n}\n";
+    assert_eq!(rust_struct_fields(src, "GpuX"), vec!["a", "b"]);
+    let swapped = src
+        .replace("pub a", "pub c")
+        .replace("pub b", "pub a")
+        .replace("pub c", "pub b");
+    assert_ne!(rust_struct_fields(&swapped, "GpuX"), vec!["a", "b"]);
 }
 
 // ---------------------------------------------------------------------------------------------
