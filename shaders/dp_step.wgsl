@@ -197,7 +197,7 @@ fn dp_forward(
         var unmet = false;
         if ch.found {
             c = candidate_at(p, step_consts(p, inp, st), inp, st, ch.index, false);
-            c.sigma = sigma_of(p, c.c_rate);
+            c.sigma = severity(p, c.c_rate);
         } else {
             c = decide(p, inp, st).c;
             unmet = true;

@@ -1,8 +1,11 @@
 // The per-step decision of src/ecms.rs, one invocation per variant, `chunk.step_count` steps per
 // dispatch. Functions carry the names of their Rust twins (step_consts, control, evaluate,
-// battery_point, decide, apply) and follow them line by line; the differences are f32, sentinels
-// for the infinities, quantities shared by many candidates looked up once (StepConsts.mg,
-// GearConsts), and the SoC in exact fixed point (shared/fixed.wgsl).
+// battery_point, severity, decide, apply) and compute what they compute; the differences are f32,
+// sentinels for the infinities, quantities shared by many candidates looked up once
+// (StepConsts.mg, GearConsts), and the SoC in exact fixed point (shared/fixed.wgsl). The Rust
+// evaluate is written as stages (drive: the SoC-free part; complete: the battery; saturated: the
+// fallback) so that the CPU DP can share the first between grid points; this evaluate is one
+// function with the same arithmetic in the same order.
 //
 // Candidates (MODEL.md "Energy management", ecms.rs module doc):
 // - traction: index 0 pure electric (engine decoupled and off, u = 1); index 1 + k n_split + j is
@@ -362,7 +365,7 @@ fn evaluate(
     let lower = energy + penalty;
     c.h = lower;
     if p.alpha_g_per_ah > 0.0 && lower < bound {
-        c.sigma = sigma_of(p, c.c_rate);
+        c.sigma = severity(p, c.c_rate);
         c.h = energy + p.alpha_g_per_ah * c.sigma * i_cell / 3600.0 + penalty;
     }
     return c;
@@ -370,7 +373,7 @@ fn evaluate(
 
 // The severity factor of a C-rate at the variant's cell temperature (MODEL.md "Aging"):
 // (rate_term(c, T) / rate_term(c_nom, T_nom))^(1/z).
-fn sigma_of(p: GpuParams, c_rate: f32) -> f32 {
+fn severity(p: GpuParams, c_rate: f32) -> f32 {
     return pow(rate_term(c_rate, p.cell_temp_k) / p.rate_nom, 1.0 / Z);
 }
 
@@ -484,7 +487,7 @@ fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
     }
     if found {
         var best = candidate_at(p, sc, inp, st, best_index, false);
-        best.sigma = sigma_of(p, best.c_rate);
+        best.sigma = severity(p, best.c_rate);
         return Decision(best, false);
     }
     var best_t = -F32_MAX;
@@ -498,7 +501,7 @@ fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
         }
     }
     var best = candidate_at(p, sc, inp, st, best_index, true);
-    best.sigma = sigma_of(p, best.c_rate);
+    best.sigma = severity(p, best.c_rate);
     return Decision(best, true);
 }
 

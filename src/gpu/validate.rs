@@ -383,21 +383,8 @@ impl Report {
     }
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// One column's verdict from its per-variant differences (`Check::diff` of each variant).
-pub fn column_diff(name: &'static str, check: Check, mut d: Vec<f64>) -> ColumnDiff {
+pub fn column_diff(name: &'static str, check: Check, d: Vec<f64>) -> ColumnDiff {
     let n = d.len();
     let (worst, max) = d.iter().enumerate().fold((0, 0.0f64), |(wi, wm), (i, x)| {
         if *x > wm || x.is_nan() {
@@ -407,7 +394,12 @@ pub fn column_diff(name: &'static str, check: Check, mut d: Vec<f64>) -> ColumnD
         }
     });
     let over = d.iter().filter(|x| check.over(**x)).count();
-    let med = median(&mut d);
+    // No variants: nothing differs.
+    let med = if d.is_empty() {
+        0.0
+    } else {
+        crate::bench::median(&d)
+    };
     let pass = match check {
         Check::Share { share, median, .. } => {
             (over as f64) <= (1.0 - share) * n as f64 + 1e-9 && med <= median
