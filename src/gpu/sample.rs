@@ -9,12 +9,13 @@ use crate::params::{Params, KELVIN_OFFSET};
 pub struct SplitMix64(pub u64);
 
 impl SplitMix64 {
+    /// The next number of the splitmix64 sequence: the state advances by the golden gamma and
+    /// the project's one finaliser (`sweep::splitmix64`, which adds that gamma itself) mixes the
+    /// old state.
     pub fn next_u64(&mut self) -> u64 {
+        let z = crate::sweep::splitmix64(self.0);
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        z
     }
 
     /// Uniform in [0, 1) (53 random bits).
