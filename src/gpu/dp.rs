@@ -23,7 +23,7 @@ use crate::dp::{self, DpOptions};
 use crate::ecms::{Accum, State};
 use crate::error::{Error, Result};
 use crate::gpu::device::{compute_pipeline, storage, uniform_entry, Gpu, Scopes};
-use crate::gpu::run::{entry, warn_fallback, BatchOut, ChunkInfo, Fold, Shared};
+use crate::gpu::run::{batched, entry, warn_fallback, BatchOut, ChunkInfo, Fold, Shared};
 use crate::gpu::{OnFailure, RunOutput, RunStats};
 use crate::layout::{self, GpuAccum, GpuChunk, GpuDpGrid, GpuStep};
 use crate::params::Params;
@@ -169,16 +169,17 @@ impl Gpu {
         let steps = cycle.step_inputs();
         let n_steps = steps.len();
         let mut stats = RunStats::default();
-        let mut ends = Vec::with_capacity(variants.len());
-        let mut decisions = record.then(|| Vec::with_capacity(variants.len() * n_steps));
         if variants.is_empty() || n_steps == 0 {
-            ends.extend(variants.iter().map(|p| RunEnd {
-                acc: Accum::default(),
-                state: State::initial(p),
-            }));
+            let ends = variants
+                .iter()
+                .map(|p| RunEnd {
+                    acc: Accum::default(),
+                    state: State::initial(p),
+                })
+                .collect();
             return Ok(RunOutput {
                 ends,
-                decisions,
+                decisions: record.then(Vec::new),
                 stats,
             });
         }
@@ -204,25 +205,20 @@ impl Gpu {
             Err(e) => return Err(e),
         };
         stats.batch_size = batch;
-        for (b, vars) in variants.chunks(batch).enumerate() {
-            stats.batches += 1;
-            let out = match self.run_dp_batch(
-                pipes, &shared, vars, &gsteps, cycle, opts, stride, record, &mut stats,
-            ) {
-                Ok(o) => o,
-                Err(e) if on_failure == OnFailure::Cpu => {
-                    warn_fallback(&e, b * batch, vars.len());
-                    stats.failures.push(e.to_string());
-                    stats.cpu_fallback_batches += 1;
-                    cpu_batch(pt, vars, cycle, opts, record)
-                }
-                Err(e) => return Err(e),
-            };
-            ends.extend(out.ends);
-            if let Some(d) = decisions.as_mut() {
-                d.extend(out.decisions);
-            }
-        }
+        let (ends, decisions) = batched(
+            variants,
+            batch,
+            record,
+            on_failure,
+            &mut stats,
+            |_, vars, stats| {
+                self.run_dp_batch(
+                    pipes, &shared, vars, &gsteps, cycle, opts, stride, record, stats,
+                )
+            },
+            |vars| cpu_batch(pt, vars, cycle, opts, record),
+            true,
+        )?;
         Ok(RunOutput {
             ends,
             decisions,

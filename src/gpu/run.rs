@@ -89,12 +89,10 @@ impl Gpu {
         // The final distance as `ecms::apply` sums it (step by step, f64).
         let end_distance = steps.iter().fold(0.0, |x, s| x + s.v_mps * s.dt_s);
         let mut stats = RunStats::default();
-        let mut ends = Vec::with_capacity(variants.len());
-        let mut decisions = record.then(|| Vec::with_capacity(variants.len() * n_steps));
         if variants.is_empty() {
             return Ok(RunOutput {
-                ends,
-                decisions,
+                ends: Vec::new(),
+                decisions: record.then(Vec::new),
                 stats,
             });
         }
@@ -115,9 +113,13 @@ impl Gpu {
             }
         };
         let weights = step_weights(pt, &gsteps);
-        for (b, vars) in variants.chunks(batch).enumerate() {
-            stats.batches += 1;
-            let gpu_result = match &shared {
+        let (ends, decisions) = batched(
+            variants,
+            batch,
+            record,
+            on_failure,
+            &mut stats,
+            |b, vars, stats| match &shared {
                 _ if n_steps == 0 => Ok(BatchOut {
                     ends: vars
                         .iter()
@@ -139,30 +141,15 @@ impl Gpu {
                         end_distance,
                         record,
                         fault,
-                        &mut stats,
+                        stats,
                     )
                 }
-                None => Err(Error::Gpu(
-                    "the run's shared buffers could not be created".into(),
-                )),
-            };
-            let out = match gpu_result {
-                Ok(o) => o,
-                Err(e) if on_failure == OnFailure::Cpu => {
-                    if shared.is_some() {
-                        warn_fallback(&e, b * batch, vars.len());
-                        stats.failures.push(e.to_string());
-                    }
-                    stats.cpu_fallback_batches += 1;
-                    cpu_batch(pt, vars, cycle, record)
-                }
-                Err(e) => return Err(e),
-            };
-            ends.extend(out.ends);
-            if let Some(d) = decisions.as_mut() {
-                d.extend(out.decisions);
-            }
-        }
+                // The failed upload was reported once above.
+                None => Err(Error::Gpu(String::new())),
+            },
+            |vars| cpu_batch(pt, vars, cycle, record),
+            shared.is_some(),
+        )?;
         Ok(RunOutput {
             ends,
             decisions,
@@ -553,6 +540,45 @@ pub(super) fn warn_fallback(e: &Error, first: usize, n: usize) {
         "warning: {e}; rerunning variants {first}..{} on the CPU path",
         first + n
     );
+}
+
+/// Runs `variants` in batches of `batch`: `gpu` runs one (its index, its variants, the run's
+/// stats); on its failure with `OnFailure::Cpu`, `cpu` reruns that batch on the CPU path, which
+/// is warned about and recorded when `report` (not when the failure was reported before the
+/// batches). Returns the ends, and the decisions when `record`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn batched(
+    variants: &[Params],
+    batch: usize,
+    record: bool,
+    on_failure: OnFailure,
+    stats: &mut RunStats,
+    mut gpu: impl FnMut(usize, &[Params], &mut RunStats) -> Result<BatchOut>,
+    cpu: impl Fn(&[Params]) -> BatchOut,
+    report: bool,
+) -> Result<(Vec<RunEnd>, Option<Vec<u32>>)> {
+    let mut ends = Vec::with_capacity(variants.len());
+    let mut decisions = record.then(Vec::new);
+    for (b, vars) in variants.chunks(batch.max(1)).enumerate() {
+        stats.batches += 1;
+        let out = match gpu(b, vars, stats) {
+            Ok(o) => o,
+            Err(e) if on_failure == OnFailure::Cpu => {
+                if report {
+                    warn_fallback(&e, b * batch, vars.len());
+                    stats.failures.push(e.to_string());
+                }
+                stats.cpu_fallback_batches += 1;
+                cpu(vars)
+            }
+            Err(e) => return Err(e),
+        };
+        ends.extend(out.ends);
+        if let Some(d) = decisions.as_mut() {
+            d.extend(out.decisions);
+        }
+    }
+    Ok((ends, decisions))
 }
 
 /// One batch's results.
