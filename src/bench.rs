@@ -41,6 +41,8 @@ pub struct BenchRow {
     /// One-off setup (s): adapter, device and pipeline for the GPU; 0 for the CPU.
     pub setup_s: f64,
     pub variant_cycles_per_s: f64,
+    /// Candidate evaluations per second; DP rows count the backward pass's, every candidate at
+    /// every grid point and engine layer of every step.
     pub candidate_evals_per_s: f64,
     /// This row's variant-cycles per second over the CPU row's of the same case (GPU rows only).
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -607,6 +607,12 @@ fn dp(design: &Design) -> bool {
     design.controller.kind == Controller::Dp
 }
 
+/// The DP's states per step of the base variant (grid points x engine layers): its backward pass
+/// evaluates every candidate at each, so a DP bench row counts its candidate evaluations so.
+fn dp_points(design: &Design) -> f64 {
+    (design.controller.dp.soc_points.max(3) * dp::layers(&design.base)) as f64
+}
+
 /// `--controller both` is a study's comparison (its rows gain the DP's columns).
 fn not_both(design: &Design, cmd: &str) -> Result<()> {
     if design.controller.kind == Controller::Both {
@@ -1244,9 +1250,12 @@ fn bench(a: BenchArgs) -> Result<()> {
                         }
                         None if dp(&design) => {
                             let opts = design.controller.dp;
-                            case.cpu_with(n.min(cpu_max), &cpu_adapter, "cpu-dp", |vs| {
-                                dp::run_batch(&pt, vs, &cycle, &opts)
-                            })
+                            let mut r =
+                                case.cpu_with(n.min(cpu_max), &cpu_adapter, "cpu-dp", |vs| {
+                                    dp::run_batch(&pt, vs, &cycle, &opts)
+                                });
+                            r.candidate_evals_per_s *= dp_points(&design);
+                            r
                         }
                         None => case.cpu(n.min(cpu_max), &cpu_adapter),
                     });
@@ -1263,9 +1272,11 @@ fn bench(a: BenchArgs) -> Result<()> {
                         }
                         None if dp(&design) => {
                             let opts = design.controller.dp;
-                            case.gpu_with(g, setup_s, "gpu-dp", |vs| {
+                            let mut r = case.gpu_with(g, setup_s, "gpu-dp", |vs| {
                                 g.run_dp(&pt, vs, &cycle, &opts, false, OnFailure::Error)
-                            })?
+                            })?;
+                            r.candidate_evals_per_s *= dp_points(&design);
+                            r
                         }
                         None => case.gpu(g, setup_s)?,
                     };

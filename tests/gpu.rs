@@ -1218,6 +1218,14 @@ fn cli_dp_on_the_gpu() {
     assert_eq!(rows.len(), 2, "{out}");
     assert_eq!(rows[0]["backend"], "cpu-dp");
     assert_eq!(rows[1]["backend"], "gpu-dp");
+    // A DP row counts the backward pass's evaluations: every candidate at each of the 101 grid
+    // points (one engine layer: no start penalty) of every step.
+    for r in &rows {
+        let f = |k: &str| r[k].as_f64().unwrap();
+        let want = f("variant_cycles_per_s") * f("candidates_per_step") * f("steps") * 101.0;
+        let got = f("candidate_evals_per_s");
+        assert!((got - want).abs() <= 1e-9 * want, "{got} vs {want}: {r}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
