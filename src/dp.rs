@@ -195,12 +195,22 @@ pub struct Grid {
     pub n: usize,
 }
 
+/// SoC kept on the grid above the target when the grid is widened to hold it: room for about ten
+/// steps of the largest SoC moves (1e-3 per second), so that the target is reachable from inside.
+pub const TARGET_HEADROOM: f64 = 0.01;
+
 /// The grid of a variant's DP: the SoC window (or `opts.soc_range`), widened to hold the initial
-/// SoC and the target, in `opts.soc_points` points (at least 3).
+/// SoC and the target with `TARGET_HEADROOM` above it (a target on the grid's top point could be
+/// met only by a next SoC exactly there), in `opts.soc_points` points (at least 3).
 pub fn grid(p: &Params, opts: &DpOptions, target: f64) -> Grid {
     let (lo, hi) = opts.soc_range.unwrap_or((p.soc_min, p.soc_max));
     let lo = lo.min(p.soc_initial).min(target);
-    let hi = hi.max(p.soc_initial).max(target);
+    let hi = hi.max(p.soc_initial);
+    let hi = if target + TARGET_HEADROOM > hi {
+        (target + TARGET_HEADROOM).min(1.0).max(hi)
+    } else {
+        hi
+    };
     let n = opts.soc_points.max(3);
     Grid {
         lo,

@@ -1276,6 +1276,31 @@ fn dp_with_a_target_soc_matches_on_both_paths() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(out.contains("all columns within tolerance"), "{out}");
+    // Random variants whose SoC_0 (0.3 to 0.9) lies outside the grid's range: the grid is widened
+    // to hold it with headroom above the target (dp::TARGET_HEADROOM), so the charge-sustaining
+    // end is reachable and both paths meet it alike.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_hevsweep"))
+        .args([
+            "validate",
+            "designs/renegade_4xe.toml",
+            "--controller",
+            "dp",
+            "--soc-points",
+            "101",
+            "--soc-grid",
+            "0.45,0.55",
+            "--random",
+            "3",
+            "--cycle",
+            cyc.to_str().unwrap(),
+            "--quiet",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}");
+    assert!(out.contains("all columns within tolerance"), "{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
