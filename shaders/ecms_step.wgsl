@@ -195,6 +195,16 @@ fn gear_consts(p: GpuParams, sc: StepConsts, inp: GpuStep, gear: u32) -> GearCon
     return GearConsts(gear, ratio, t_wh, w_kin, w_op, engine);
 }
 
+// An infeasible candidate: +inf in the search, never the fallback's choice either (the twin of
+// ecms::rejected).
+fn rejected(c: Candidate) -> Candidate {
+    var r = c;
+    r.feasible = false;
+    r.h = F32_MAX;
+    r.t_wh = -F32_MAX;
+    return r;
+}
+
 // ecms::evaluate. `saturate`: the fallback when no candidate is feasible (torques clipped to
 // their limits, machine off when the pack cannot take its power, delivered torque reported).
 // Without `saturate` an infeasible candidate is never chosen, so evaluate returns as soon as one
@@ -236,10 +246,7 @@ fn evaluate(
         if t_wh <= 0.0 {
             // The engine's own inertia would have to be braked: not a traction candidate, and
             // never the fallback's choice.
-            c.feasible = false;
-            c.h = F32_MAX;
-            c.t_wh = -F32_MAX;
-            return c;
+            return rejected(c);
         }
         t_front = (1.0 - u) * t_wh;
         t_rear = u * t_wh;
@@ -249,9 +256,7 @@ fn evaluate(
             && (!gc.w_op.some
                 || shaft_torque_nm(t_front, gc.ratio, p.front_efficiency) > gc.engine.full_load_nm)
         {
-            c.feasible = false;
-            c.h = F32_MAX;
-            return c;
+            return rejected(c);
         }
     }
 
@@ -266,9 +271,7 @@ fn evaluate(
             }
             t_mg = clamp(t_mg, -t_lim, t_lim);
         } else {
-            c.feasible = false;
-            c.h = F32_MAX;
-            return c;
+            return rejected(c);
         }
     }
 
@@ -280,9 +283,7 @@ fn evaluate(
             t_mg = 0.0;
             cur = battery_point(p, sc, st, dt, t_mg);
         } else {
-            c.feasible = false;
-            c.h = F32_MAX;
-            return c;
+            return rejected(c);
         }
     }
     let t_rear_del = wheel_side_torque_nm(t_mg, p.rear_final_drive, p.rear_efficiency);
@@ -313,9 +314,7 @@ fn evaluate(
                 if saturate {
                     t_ice = t_max;
                 } else {
-                    c.feasible = false;
-                    c.h = F32_MAX;
-                    return c;
+                    return rejected(c);
                 }
             }
             let mdot = fuel_rate_at(t_ice, gc.engine);
