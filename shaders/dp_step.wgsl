@@ -1,4 +1,4 @@
-// The DP of src/dp.rs (MODEL.md "Dynamic programming", (D.1) to (D.5); "DP on the GPU"): the
+// The DP of src/dp.rs (MODEL.md "Dynamic programming", (D.1) to (D.4); "DP on the GPU"): the
 // backward pass one invocation per (variant, engine layer, SoC point) and one dispatch per step,
 // the forward pass one invocation per variant, `chunk.step_count` steps per dispatch. Functions
 // carry the names of their Rust twins in dp.rs with a dp_ prefix. The candidates, their physics
@@ -134,7 +134,7 @@ fn dp_choose(p: GpuParams, g: GpuDpGrid, inp: GpuStep, st: State, k1: u32) -> Dp
     return best;
 }
 
-// The backward pass at step chunk.step_begin (D.2 to D.4): every (variant, layer, point) writes
+// The backward pass at step chunk.step_begin (D.2, D.3): every (variant, layer, point) writes
 // its J and psi from step k + 1's. Where no candidate is a choice, fallback: the ECMS's unmet
 // fallback (decide) and the tables at its next state.
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -170,7 +170,7 @@ fn dp_backward(
     dp_tables[g.base + k * g.stride + node] = bitcast<vec2<u32>>(out);
 }
 
-// The forward pass (D.5) over this chunk's steps: at the exact state, choose again with step
+// The forward pass (D.4) over this chunk's steps: at the exact state, choose again with step
 // k + 1's J and psi interpolated; the chosen candidate whole (candidate_at), or the unmet
 // fallback, applied by the ECMS kernel's apply.
 @compute @workgroup_size(WORKGROUP_SIZE)

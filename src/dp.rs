@@ -251,11 +251,15 @@ impl Grid {
         x >= a && x <= b
     }
 
-    /// Linear interpolation of `v` (one value per point) at x, held at the ends.
-    fn interp(&self, v: &[f64], x: f64) -> f64 {
+    /// Where x falls: the segment's first point and the weight of the next, held at the ends.
+    fn locate(&self, x: f64) -> (usize, f64) {
         let f = ((x - self.lo) / self.step).clamp(0.0, (self.n - 1) as f64);
         let i = (f.floor() as usize).min(self.n - 2);
-        let t = f - i as f64;
+        (i, f - i as f64)
+    }
+
+    /// Linear interpolation of `v` (one value per point) at a located x.
+    fn interp_at(v: &[f64], (i, t): (usize, f64)) -> f64 {
         if t == 0.0 {
             v[i]
         } else {
@@ -289,9 +293,11 @@ impl NextTables<'_> {
     fn at(&self, x: f64, engine_on: bool) -> (f64, f64) {
         let l = if self.layers == 2 && engine_on { 1 } else { 0 };
         let n = self.grid.n;
+        // One location serves both tables.
+        let at = self.grid.locate(x);
         (
-            self.grid.interp(&self.j[l * n..(l + 1) * n], x),
-            self.grid.interp(&self.psi[l * n..(l + 1) * n], x),
+            Grid::interp_at(&self.j[l * n..(l + 1) * n], at),
+            Grid::interp_at(&self.psi[l * n..(l + 1) * n], at),
         )
     }
 }

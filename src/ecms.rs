@@ -369,6 +369,11 @@ pub fn evaluate(
 /// A candidate with only its control filled in.
 fn blank(pt: &Powertrain, sc: &StepConsts, index: u32) -> Candidate {
     let (gear, u) = control(pt, sc.mode, index);
+    controlled(index, gear, u)
+}
+
+/// A feasible candidate of control (index, gear, u) and nothing else.
+fn controlled(index: u32, gear: u32, u: f64) -> Candidate {
     Candidate {
         index,
         gear,
@@ -538,23 +543,10 @@ pub fn complete(
     let mut c = d.c;
     let cur = battery_solution(p, vc, sc, st, dt, c.p_mg_w, c.p_batt_w);
     if !cur.ok {
-        let mut r = blank_of(&c);
-        r.feasible = false;
-        return rejected(r);
+        return rejected(controlled(c.index, c.gear, c.u));
     }
     battery_terms(&mut c, sc, &cur, dt);
     priced(c, p, vc, sc, st, dt, bound)
-}
-
-/// The control of `c` alone, as `blank` gives it.
-fn blank_of(c: &Candidate) -> Candidate {
-    Candidate {
-        index: c.index,
-        gear: c.gear,
-        u: c.u,
-        feasible: true,
-        ..Default::default()
-    }
 }
 
 /// The battery's fields of a candidate from its solution.

@@ -791,24 +791,22 @@ pub fn daily_life(
         ah_day += share * (a_drive + sigma * ah_chg);
         km_day += share * d;
     }
-    let years = match u.calendar {
-        // (A.2) to (A.4): calendar aging at the rest SoC with the cycle aging.
-        Some(combine) => aging::years_to_eol(
+    // (A.2) to (A.4): calendar aging at the rest SoC with the cycle aging; without it, the
+    // cycle life alone (no calendar rate, whose maximum is then the cycle life).
+    let (cal_rate, combine) = match u.calendar {
+        Some(combine) => (
             aging::calendar_rate(u.rest_soc.unwrap_or(p.soc_max), p.cell_temp_k),
-            ah_day * u.days_per_year,
-            aging::rate_term(p.c_nom, p.t_nom_k),
-            p.eol_loss_pct,
             combine,
         ),
-        None => {
-            let gamma = aging::gamma_ah(p.c_nom, p.t_nom_k, p.eol_loss_pct);
-            if ah_day > 0.0 {
-                gamma / (ah_day * u.days_per_year)
-            } else {
-                f64::INFINITY
-            }
-        }
+        None => (0.0, aging::Combine::Max),
     };
+    let years = aging::years_to_eol(
+        cal_rate,
+        ah_day * u.days_per_year,
+        aging::rate_term(p.c_nom, p.t_nom_k),
+        p.eol_loss_pct,
+        combine,
+    );
     Life {
         ah_eff_per_day: ah_day,
         years_to_eol: years,

@@ -381,7 +381,7 @@ impl Gpu {
         });
         scopes.check("creating the DP batch's buffers")?;
 
-        // The backward pass (D.2 to D.4), step K - 1 down to 0.
+        // The backward pass (D.2, D.3), step K - 1 down to 0.
         let grid_b = self.grid(n * stride);
         let grid_f = self.grid(n);
         stats.grid = (stats.grid.0.max(grid_b.0), stats.grid.1.max(grid_b.1));
@@ -416,7 +416,7 @@ impl Gpu {
             }
         }
 
-        // The forward pass (D.5), chunk by chunk, each chunk's partial sums kept apart.
+        // The forward pass (D.4), chunk by chunk, each chunk's partial sums kept apart.
         let scopes = Scopes::push(d);
         let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("dp forward"),
