@@ -866,17 +866,8 @@ fn run_with_the_wltp_procedure_writes_its_columns() {
         dir.to_str().unwrap(),
     ]);
     assert_ok(&o);
-    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
-    let mut r = csv::Reader::from_reader(text.as_bytes());
-    let h = r.headers().unwrap().clone();
-    let row = r.records().next().unwrap().unwrap();
-    let get = |k: &str| -> f64 {
-        let i = h
-            .iter()
-            .position(|x| x == k)
-            .unwrap_or_else(|| panic!("no {k}"));
-        row[i].parse().unwrap()
-    };
+    let (h, rows) = read_csv(&dir.join("results.csv"));
+    let get = |k: &str| -> f64 { rows[0][col(&h, k)].parse().unwrap() };
     for k in [
         "aer_km",
         "eaer_km",
@@ -910,11 +901,8 @@ fn run_with_the_wltp_procedure_writes_its_columns() {
         dir.to_str().unwrap(),
     ]);
     assert_ok(&o);
-    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
-    let mut r2 = csv::Reader::from_reader(text.as_bytes());
-    let row2 = r2.records().next().unwrap().unwrap();
-    let i = h.iter().position(|x| x == "uf_cd").unwrap();
-    let uf_2200: f64 = row2[i].parse().unwrap();
+    let (h2, rows2) = read_csv(&dir.join("results.csv"));
+    let uf_2200: f64 = rows2[0][col(&h2, "uf_cd")].parse().unwrap();
     // UF(46.53 km) with d_n 800 and 2200 (hand-computed as in tests/procedure.rs).
     assert!((get("uf_cd") - 0.7341015014396117).abs() < 1e-9);
     assert!(uf_2200 < get("uf_cd") - 0.2, "{uf_2200}");

@@ -1103,6 +1103,19 @@ fn dp_tables_too_large_for_the_device() {
     );
 }
 
+/// Runs the hevsweep binary from the crate root with `args`; asserts success and returns stdout.
+fn hevsweep_ok(args: &[&str]) -> String {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_hevsweep"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(o.status.success(), "{args:?}:\n{out}\n{err}");
+    out
+}
+
 /// The DP on the GPU path from the command line: `run --backend gpu --controller dp` writes the
 /// fuel of `Gpu::run_dp`, `trace --backend gpu` replays its decisions, `validate --controller dp`
 /// judges it against the CPU DP (exit 0, the DP's checks in its table), and `bench --controller
@@ -1112,7 +1125,6 @@ fn cli_dp_on_the_gpu() {
     let Some((gpu, _turn)) = device("cli_dp_on_the_gpu", GpuConfig::default()) else {
         return;
     };
-    let exe = env!("CARGO_BIN_EXE_hevsweep");
     let dir = std::env::temp_dir().join(format!("hevsweep-dp-gpu-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let cyc = dir.join("cut.csv");
@@ -1130,13 +1142,7 @@ fn cli_dp_on_the_gpu() {
         "--cycle",
         cyc_s,
     ];
-    let run = |args: &[&str]| {
-        let o = std::process::Command::new(exe).args(args).output().unwrap();
-        let out = String::from_utf8_lossy(&o.stdout).to_string();
-        let err = String::from_utf8_lossy(&o.stderr).to_string();
-        assert!(o.status.success(), "{args:?}:\n{out}\n{err}");
-        out
-    };
+    let run = hevsweep_ok;
     let out_dir = dir.join("run");
     let mut a = vec!["run", "designs/renegade_4xe.toml", "--backend", "gpu"];
     a.extend(dp_args);
@@ -1250,56 +1256,40 @@ fn dp_with_a_target_soc_matches_on_both_paths() {
     let cut: String = text.lines().take(302).map(|l| format!("{l}\n")).collect();
     let cyc = dir.join("cut300.csv");
     std::fs::write(&cyc, cut).unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_hevsweep"))
-        .args([
-            "validate",
-            "designs/renegade_4xe.toml",
-            "--controller",
-            "dp",
-            "--soc-points",
-            "201",
-            "--soc-grid",
-            "0.4,0.6",
-            "--soc-target",
-            "0.47",
-            "--cycle",
-            cyc.to_str().unwrap(),
-            "--quiet",
-        ])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    let out = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{out}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let out = hevsweep_ok(&[
+        "validate",
+        "designs/renegade_4xe.toml",
+        "--controller",
+        "dp",
+        "--soc-points",
+        "201",
+        "--soc-grid",
+        "0.4,0.6",
+        "--soc-target",
+        "0.47",
+        "--cycle",
+        cyc.to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(out.contains("all columns within tolerance"), "{out}");
     // Random variants whose SoC_0 (0.3 to 0.9) lies outside the grid's range: the grid is widened
     // to hold it with headroom above the target (dp::TARGET_HEADROOM), so the charge-sustaining
     // end is reachable and both paths meet it alike.
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_hevsweep"))
-        .args([
-            "validate",
-            "designs/renegade_4xe.toml",
-            "--controller",
-            "dp",
-            "--soc-points",
-            "101",
-            "--soc-grid",
-            "0.45,0.55",
-            "--random",
-            "3",
-            "--cycle",
-            cyc.to_str().unwrap(),
-            "--quiet",
-        ])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    let out = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{out}");
+    let out = hevsweep_ok(&[
+        "validate",
+        "designs/renegade_4xe.toml",
+        "--controller",
+        "dp",
+        "--soc-points",
+        "101",
+        "--soc-grid",
+        "0.45,0.55",
+        "--random",
+        "3",
+        "--cycle",
+        cyc.to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(out.contains("all columns within tolerance"), "{out}");
     let _ = std::fs::remove_dir_all(&dir);
 }
