@@ -720,26 +720,18 @@ fn run(
         println!("wrote {}", path.display());
         return Ok(());
     }
+    // Every variant over each cycle on the chosen path and controller (the study's simulator).
+    let params: Vec<Params> = design.variants.iter().map(|v| v.params).collect();
+    let mut sim = simulator(&engine, &design.powertrain, &design.controller);
     let mut rows: Vec<Outcome> = Vec::new();
     for c in &cycles {
-        match (&engine, design.controller.kind) {
-            (Engine::Cpu, Controller::Ecms | Controller::Both) => {
-                rows.extend(hevsweep::simulate_cpu(&design, c))
-            }
-            (Engine::Gpu(g, on_failure), Controller::Ecms | Controller::Both) => {
-                rows.extend(hevsweep::simulate_gpu(g, &design, c, *on_failure)?)
-            }
-            (_, Controller::Dp) => {
-                let params: Vec<Params> = design.variants.iter().map(|v| v.params).collect();
-                let ends = simulator(&engine, &design.powertrain, &design.controller)(&params, c)?;
-                rows.extend(gpu::validate::outcomes(
-                    &design.powertrain,
-                    &design.variants,
-                    c,
-                    &ends,
-                ));
-            }
-        }
+        let ends = sim(&params, c)?;
+        rows.extend(gpu::validate::outcomes(
+            &design.powertrain,
+            &design.variants,
+            c,
+            &ends,
+        ));
     }
     let wall = t0.elapsed().as_secs_f64();
     let path = out.join("results.csv");
