@@ -465,10 +465,12 @@ fn candidate_at(
 }
 
 // ecms::decide: the feasible candidate of least H, strict < over increasing index (ties to the
-// lower index); when none is feasible, the fallback candidate delivering the most wheel torque
-// (strict >, ties to the lower index), and the step is unmet. Its two loops are the twins of
-// ecms::search and ecms::fallback: they keep only the best index and its H or torque, and the
-// chosen candidate is evaluated again, whole (candidate_at).
+// lower index); when none is feasible but some would be without the SoC floor, the one of those
+// ending at the highest SoC (strict >, ties to the lower index); else the fallback candidate
+// delivering the most wheel torque (strict >, ties to the lower index), and the step is unmet.
+// Its three loops are the twins of ecms::search, ecms::highest_end_soc and ecms::fallback: they
+// keep only the best index and its H, end SoC or torque, and the chosen candidate is evaluated
+// again, whole (candidate_at).
 fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
     let sc = step_consts(p, inp, st);
     var best_h = F32_MAX;
@@ -487,6 +489,26 @@ fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
     if found {
         var best = candidate_at(p, sc, inp, st, best_index, false);
         best.sigma = severity(p, best.c_rate);
+        return Decision(best, false);
+    }
+    // ecms::without_floor: the lowest Fixed as SoC_min.
+    var q = p;
+    q.soc_min_hi = -2147483647i - 1i;
+    q.soc_min_lo = 0u;
+    var best_soc = Fixed(-2147483647i - 1i, 0u);
+    gc = GearConsts();
+    for (var index = 0u; index < sc.n_candidates; index++) {
+        gc = next_gear_consts(q, sc, inp, gc, index);
+        let c = evaluate(q, sc, gc, inp, st, index, false, F32_MAX);
+        if c.feasible && (!found || !fixed_ge(best_soc, c.soc_next)) {
+            best_soc = c.soc_next;
+            best_index = index;
+            found = true;
+        }
+    }
+    if found {
+        var best = candidate_at(q, sc, inp, st, best_index, false);
+        best.sigma = severity(q, best.c_rate);
         return Decision(best, false);
     }
     var best_t = -F32_MAX;

@@ -739,9 +739,10 @@ fn battery_solution(
     }
 }
 
-/// The decision of one step: the feasible candidate of least H (ties to the lower index), or,
-/// when none is feasible, the fallback candidate delivering the most wheel torque (the step is
-/// then unmet).
+/// The decision of one step: the feasible candidate of least H (ties to the lower index); when
+/// none is feasible but some would be without the SoC floor, the one of those that ends at the
+/// highest SoC (the trace is followed, the floor gives way: docs/MODEL.md "SoC window"); else
+/// the fallback candidate delivering the most wheel torque (the step is then unmet).
 pub fn decide(
     pt: &Powertrain,
     p: &Params,
@@ -750,13 +751,17 @@ pub fn decide(
     st: &State,
 ) -> (Candidate, bool) {
     let sc = step_consts(pt, p, vc, inp, st);
-    let (index, unmet) = match search(pt, p, vc, &sc, inp, st) {
-        Some(index) => (index, false),
-        None => (fallback(pt, p, vc, &sc, inp, st), true),
+    let floorless = without_floor(p);
+    let (index, unmet, pe) = match search(pt, p, vc, &sc, inp, st) {
+        Some(index) => (index, false, p),
+        None => match highest_end_soc(pt, &floorless, vc, &sc, inp, st) {
+            Some(index) => (index, false, &floorless),
+            None => (fallback(pt, p, vc, &sc, inp, st), true, p),
+        },
     };
     // The chosen candidate again, whole: the same inputs give the same numbers (its bound was
     // above its H when it won, so the aging term was computed then too).
-    let mut best = evaluate(pt, p, vc, &sc, inp, st, index, unmet, f64::INFINITY);
+    let mut best = evaluate(pt, pe, vc, &sc, inp, st, index, unmet, f64::INFINITY);
     best.sigma = severity(p, vc, best.c_rate);
     energy_terms(&mut best, p, &sc, inp.dt_s);
     (best, unmet)
@@ -785,8 +790,38 @@ fn search(
     best
 }
 
-/// The fallback of `decide` when no candidate is feasible: the saturated candidate delivering the
-/// most wheel torque, ties to the lower index.
+/// The variant with no SoC floor: every candidate's end SoC passes the window's lower bound.
+fn without_floor(p: &Params) -> Params {
+    Params {
+        soc_min: f64::NEG_INFINITY,
+        ..*p
+    }
+}
+
+/// The second stage of `decide` (run with the floor removed from `p`): the feasible candidate
+/// ending at the highest SoC, ties to the lower index; None when none is feasible.
+fn highest_end_soc(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+) -> Option<u32> {
+    let mut best_soc = f64::NEG_INFINITY;
+    let mut best = None;
+    for index in 0..sc.n_candidates {
+        let c = evaluate(pt, p, vc, sc, inp, st, index, false, f64::INFINITY);
+        if c.feasible && c.soc_next > best_soc {
+            best_soc = c.soc_next;
+            best = Some(index);
+        }
+    }
+    best
+}
+
+/// The fallback of `decide` when no candidate is feasible, even without the SoC floor: the
+/// saturated candidate delivering the most wheel torque, ties to the lower index.
 fn fallback(
     pt: &Powertrain,
     p: &Params,

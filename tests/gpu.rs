@@ -379,10 +379,9 @@ fn gpu_failures_are_errors_or_cpu_reruns() {
 
 /// Ten repetitions of WLTC class 3b (18,009 steps): the per-chunk partial sums folded into f64
 /// keep the totals as close to the f64 path as over one repetition (no drift with cycle length).
-/// Every continuous column is within its tolerance. unmet_steps may differ only for variants that
-/// end riding the SoC_min boundary: there, a decision that flips between f32 and f64 thousands of
-/// steps earlier (a near-tie of H) shifts the SoC by ~1e-7, which decides on which of the
-/// boundary's steps the auxiliaries cannot be served (docs/VALIDATION.md).
+/// Every column is within its tolerance, unmet_steps equal included: variants that end riding
+/// the SoC_min boundary take the same candidate on both paths there under the floor rule
+/// (docs/MODEL.md "SoC window"), whichever side of the floor the last 1e-7 of their SoC is on.
 #[test]
 fn long_cycles_do_not_drift() {
     let Some((gpu, _turn)) = device("long_cycles_do_not_drift", GpuConfig::default()) else {
@@ -404,25 +403,15 @@ fn long_cycles_do_not_drift() {
     let gpu_rows = validate::outcomes(&d.powertrain, &vars, &ten_cycle, &gpu_ends);
     let ten = compare(&ten_cycle.name, &cpu_rows, &gpu_rows);
     eprintln!("{}", ten.table());
-    for f in ten.failures() {
-        assert!(
-            f.starts_with("unmet_steps"),
-            "over tolerance on 10 x WLTC: {f}"
-        );
-    }
-    for (i, (c, g)) in cpu_ends.iter().zip(&gpu_ends).enumerate() {
-        if c.acc.unmet_steps != g.acc.unmet_steps {
-            let p = &params[i];
-            eprintln!(
-                "variant {i}: unmet cpu {} gpu {}, final SoC {:.5} (SoC_min {})",
-                c.acc.unmet_steps, g.acc.unmet_steps, c.state.soc, p.soc_min
-            );
-            assert!(
-                c.state.soc < p.soc_min + 0.02,
-                "variant {i}: unmet steps differ away from the SoC_min boundary"
-            );
-        }
-    }
+    assert_passed(&ten);
+    // The set must hold variants that ride the floor, or the unmet check above proves nothing.
+    let riding = cpu_ends
+        .iter()
+        .zip(&params)
+        .filter(|(c, p)| c.state.soc < p.soc_min + 0.02)
+        .count();
+    eprintln!("{riding} of {} variants end within 0.02 of SoC_min", params.len());
+    assert!(riding >= 3, "{riding}");
     for name in ["fuel_g", "elec_kwh", "ah_cell", "wheel_pos_kwh"] {
         let m = |r: &Report| r.columns.iter().find(|c| c.name == name).unwrap().median;
         eprintln!(
@@ -460,6 +449,54 @@ fn standstill_draws_only_the_auxiliaries() {
         );
         assert_eq!(e.acc.fuel_g, 0.0);
         assert_eq!(e.acc.unmet_steps, 0);
+    }
+}
+
+/// The floor rule (docs/MODEL.md "SoC window") on both paths: from SoC_min at standstill and at
+/// 5 km/h (where the machine cannot return what the auxiliaries draw), no candidate keeps the
+/// floor; both paths take, step for step, the candidate ending highest, no step is unmet, and
+/// the SoC sinks below SoC_min alike.
+#[test]
+fn the_floor_rule_matches_on_both_paths() {
+    let Some((gpu, _turn)) = device("the_floor_rule_matches_on_both_paths", GpuConfig::default())
+    else {
+        return;
+    };
+    let d = design();
+    let mut vars = random_variants(&d.base, 8, 5);
+    for v in &mut vars {
+        v.params.soc_initial = v.params.soc_min;
+    }
+    let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
+    for c in [
+        Cycle::constant("stand", 1.0, 61, 0.0),
+        Cycle::constant("walk", 1.0, 61, 5.0 / 3.6),
+    ] {
+        let out = gpu
+            .run(&d.powertrain, &params, &c, true, OnFailure::Error)
+            .unwrap();
+        let decisions = out.decisions.unwrap();
+        for (k, (p, g)) in params.iter().zip(&out.ends).enumerate() {
+            let (rows, e) = cpu::trace_variant(&d.powertrain, p, &c);
+            assert_eq!(e.acc.unmet_steps, 0, "{} variant {k}", c.name);
+            assert_eq!(g.acc.unmet_steps, 0, "{} variant {k}", c.name);
+            assert!(e.state.soc < p.soc_min, "{} variant {k}", c.name);
+            assert!(
+                (g.state.soc - e.state.soc).abs() < 1e-6,
+                "{} variant {k}: soc {} vs {}",
+                c.name,
+                g.state.soc,
+                e.state.soc
+            );
+            for (i, r) in rows.iter().enumerate() {
+                assert_eq!(
+                    decisions[k * c.steps() + i],
+                    r.choice.index,
+                    "{} variant {k} step {i}",
+                    c.name
+                );
+            }
+        }
     }
 }
 

@@ -982,15 +982,16 @@ fn impossible_grade_is_counted_unmet() {
 }
 
 #[test]
-fn light_load_at_soc_min_is_unmet_and_never_over_delivered() {
+fn light_load_at_soc_min_follows_the_trace_under_the_floor_rule() {
     // 5 km/h (1.3889 m/s) with the pack exactly at SoC_min = 0.15. The auxiliaries need
     // 300/0.95 = 315.8 W from the pack, so every candidate that does not return at least that much
     // would take the SoC below the window. The most the machine can generate is at u = u_min = -1:
     // rear wheel torque -T_wh, T_wh = (171.3 + 0.562 x 1.3889^2) x 0.336 = 172.38 x 0.336
     // = 57.92 N m; T_mg = -57.92 x 0.96 / 11 = -5.055 N m at 1.3889/0.336 x 11 = 45.47 rad/s:
-    // 229.9 W mechanical, less than 315.8 W even at efficiency 1. So no candidate is feasible on
-    // any step: every step is unmet. The fallback must still not deliver more than the demand
-    // (the engine alone can meet it exactly at u = 0, with the machine off).
+    // 229.9 W mechanical, less than 315.8 W even at efficiency 1. So no candidate keeps the
+    // floor on any step. Under the floor rule (docs/MODEL.md "SoC window") every step follows
+    // the trace with the candidate ending highest: an engine gear at u = u_min (the most the
+    // machine returns), no step is unmet, and the SoC sinks below SoC_min by the net draw.
     let t_wh = (171.3 + 0.562 * (5.0f64 / 3.6).powi(2)) * 0.336;
     assert!((t_wh - 57.92).abs() < 0.01, "{t_wh}");
     let p_gen_max = t_wh * 0.96 / 11.0 * (5.0 / 3.6 / 0.336 * 11.0);
@@ -1002,25 +1003,29 @@ fn light_load_at_soc_min_is_unmet_and_never_over_delivered() {
     let cycle = constant(5.0 / 3.6, 10);
     let d = design_with(&[("battery.soc_initial", 0.15)]);
     let o = one(&d, &cycle);
-    assert_eq!(o.unmet_steps, 10, "every step should be unmet");
-    assert!(o.soc_final.is_finite() && (0.0..=1.0).contains(&o.soc_final));
-    let (rows, _) = cpu::trace_variant(&d.powertrain, &d.variants[0].params, &cycle);
+    assert_eq!(o.unmet_steps, 0, "the floor gives way before the trace");
+    let p = &d.variants[0].params;
+    let (rows, end) = cpu::trace_variant(&d.powertrain, p, &cycle);
     assert_balance_closes("5 km/h at SoC_min", &rows);
+    let mut soc = p.soc_min;
     for (s, inp) in rows.iter().zip(cycle.step_inputs()) {
         let c = &s.choice;
-        let demand = hand_wheel_torque(&d.powertrain, &d.variants[0].params, &inp, c.gear);
+        assert!(!s.unmet);
+        assert!(c.gear > 0 && c.u == d.powertrain.u_min, "t = {}: gear {}, u {}", s.t_s, c.gear, c.u);
+        let demand = hand_wheel_torque(&d.powertrain, p, &inp, c.gear);
         assert!(
-            c.t_wh <= demand * (1.0 + 1e-9),
-            "t = {}: the unmet fallback delivers T_wh = {} N m for a demand of {demand} N m \
-             (gear {}, u {}, T_ice {}, T_mg {})",
+            (c.t_wh - demand).abs() <= 1e-9 * demand,
+            "t = {}: T_wh = {} N m for a demand of {demand} N m",
             s.t_s,
-            c.t_wh,
-            c.gear,
-            c.u,
-            c.t_ice,
-            c.t_mg
+            c.t_wh
         );
+        // A net draw smaller than the auxiliaries' (the machine returns 230 W at most).
+        assert!(c.p_batt_w > 0.0 && c.p_batt_w < 300.0 / 0.95, "{}", c.p_batt_w);
+        assert!(c.soc_next < soc && c.soc_next < p.soc_min);
+        soc = c.soc_next;
     }
+    assert_eq!(end.state.soc, soc);
+    assert!(o.soc_final < p.soc_min && o.soc_final > p.soc_min - 1e-4, "{}", o.soc_final);
 }
 
 // ------------------------------------------------------------------------------------------------
@@ -1152,13 +1157,19 @@ fn decide_matches_a_full_search() {
     let c = wltc3b();
     let steps = c.step_inputs();
     let vars = hevsweep::gpu::sample::random_variants(&d.base, 12, 21);
-    let (mut met, mut unmet_seen) = (0, 0);
+    let (mut met, mut floor_seen, mut unmet_seen) = (0, 0, 0);
     for (n, v) in vars.iter().enumerate() {
         let mut p = v.params;
         p.alpha_g_per_ah = p.alpha_g_per_ah.max(0.5);
         if n % 3 == 0 {
-            // Start at the bottom of the window, so that the fallback is exercised too.
+            // Start at the bottom of the window, so that the floor rule is exercised too.
             p.soc_initial = p.soc_min;
+        }
+        if n % 4 == 1 {
+            // A pack current limit of 20 A and three times the glider mass: the engine alone
+            // cannot follow the accelerations, so that the fallback is exercised too.
+            p.pack_max_current_a = 20.0;
+            p.glider_mass_kg *= 3.0;
         }
         let vc = VariantConsts::new(&p, c.distance_m());
         let mut st = State::initial(&p);
@@ -1173,6 +1184,23 @@ fn decide_matches_a_full_search() {
             for e in &all {
                 if e.feasible && best.is_none_or(|b| e.h < b.h) {
                     best = Some(*e);
+                }
+            }
+            // None feasible: with the floor lifted, the one ending highest (docs/MODEL.md "SoC
+            // window"), first of equals.
+            let floorless = Params {
+                soc_min: f64::NEG_INFINITY,
+                ..p
+            };
+            let mut by_floor = false;
+            if best.is_none() {
+                for i in 0..sc.n_candidates {
+                    let e =
+                        ecms::evaluate(pt, &floorless, &vc, &sc, inp, &st, i, false, f64::INFINITY);
+                    if e.feasible && best.is_none_or(|b| e.soc_next > b.soc_next) {
+                        best = Some(e);
+                        by_floor = true;
+                    }
                 }
             }
             let want_unmet = best.is_none();
@@ -1192,13 +1220,17 @@ fn decide_matches_a_full_search() {
             assert_eq!(got, want, "variant {n} step {k}");
             if unmet {
                 unmet_seen += 1;
+            } else if by_floor {
+                floor_seen += 1;
             } else {
                 met += 1;
             }
             ecms::apply(&got, unmet, &p, inp, &mut st, &mut acc);
         }
     }
-    assert!(met > 12 * 1500, "{met}");
+    eprintln!("steps: {met} met, {floor_seen} by the floor rule, {unmet_seen} unmet");
+    assert!(met > 12 * 1400, "{met}");
+    assert!(floor_seen > 0, "no step was taken under the floor rule");
     assert!(unmet_seen > 0, "no unmet step was exercised");
 }
 
