@@ -410,7 +410,10 @@ fn long_cycles_do_not_drift() {
         .zip(&params)
         .filter(|(c, p)| c.state.soc < p.soc_min + 0.02)
         .count();
-    eprintln!("{riding} of {} variants end within 0.02 of SoC_min", params.len());
+    eprintln!(
+        "{riding} of {} variants end within 0.02 of SoC_min",
+        params.len()
+    );
     assert!(riding >= 3, "{riding}");
     for name in ["fuel_g", "elec_kwh", "ah_cell", "wheel_pos_kwh"] {
         let m = |r: &Report| r.columns.iter().find(|c| c.name == name).unwrap().median;

@@ -1011,7 +1011,13 @@ fn light_load_at_soc_min_follows_the_trace_under_the_floor_rule() {
     for (s, inp) in rows.iter().zip(cycle.step_inputs()) {
         let c = &s.choice;
         assert!(!s.unmet);
-        assert!(c.gear > 0 && c.u == d.powertrain.u_min, "t = {}: gear {}, u {}", s.t_s, c.gear, c.u);
+        assert!(
+            c.gear > 0 && c.u == d.powertrain.u_min,
+            "t = {}: gear {}, u {}",
+            s.t_s,
+            c.gear,
+            c.u
+        );
         let demand = hand_wheel_torque(&d.powertrain, p, &inp, c.gear);
         assert!(
             (c.t_wh - demand).abs() <= 1e-9 * demand,
@@ -1020,12 +1026,20 @@ fn light_load_at_soc_min_follows_the_trace_under_the_floor_rule() {
             c.t_wh
         );
         // A net draw smaller than the auxiliaries' (the machine returns 230 W at most).
-        assert!(c.p_batt_w > 0.0 && c.p_batt_w < 300.0 / 0.95, "{}", c.p_batt_w);
+        assert!(
+            c.p_batt_w > 0.0 && c.p_batt_w < 300.0 / 0.95,
+            "{}",
+            c.p_batt_w
+        );
         assert!(c.soc_next < soc && c.soc_next < p.soc_min);
         soc = c.soc_next;
     }
     assert_eq!(end.state.soc, soc);
-    assert!(o.soc_final < p.soc_min && o.soc_final > p.soc_min - 1e-4, "{}", o.soc_final);
+    assert!(
+        o.soc_final < p.soc_min && o.soc_final > p.soc_min - 1e-4,
+        "{}",
+        o.soc_final
+    );
 }
 
 // ------------------------------------------------------------------------------------------------
