@@ -13,10 +13,10 @@ use serde::Serialize;
 
 use crate::cpu;
 use crate::cycle::Cycle;
-use crate::design::Powertrain;
 use crate::ecms::{self, Mode, State, VariantConsts};
 use crate::error::Result;
 use crate::gpu::{Gpu, OnFailure};
+use crate::model::Powertrain;
 use crate::params::Params;
 use crate::procedure::{self, Procedure};
 

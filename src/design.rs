@@ -12,7 +12,8 @@ use std::path::{Path, PathBuf};
 use toml::{Table, Value};
 
 use crate::error::{Error, Result};
-use crate::maps::{self, CellTable, EngineMaps, MachineMaps};
+use crate::maps;
+pub use crate::model::Powertrain;
 use crate::params::Params;
 
 /// Design-level keys (shared by all variants of a batch), with the kind of value each takes.
@@ -53,21 +54,6 @@ enum Kind {
     Ratios,
     Count,
     Number,
-}
-
-/// What every variant of a design shares: maps, gear ratios and the control grid.
-#[derive(Clone, Debug)]
-pub struct Powertrain {
-    pub engine: EngineMaps,
-    pub machine: MachineMaps,
-    pub cell: CellTable,
-    /// Gearbox ratios, first gear first (dimensionless).
-    pub gear_ratios: Vec<f64>,
-    /// Number of split values per gear in traction (u from u_min to 1) and of recovery
-    /// fractions in braking (0 to 1).
-    pub n_split: usize,
-    /// Lowest traction split (u < 0: the machine generates while the engine drives more).
-    pub u_min: f64,
 }
 
 #[derive(Clone, Debug)]

@@ -13,8 +13,8 @@
 //! - standstill (v = 0): one candidate, engine off, only the auxiliaries draw.
 
 use crate::cycle::StepInput;
-use crate::design::Powertrain;
 use crate::maps::segment;
+use crate::model::Powertrain;
 use crate::model::{aging, battery, engine, machine, vehicle};
 use crate::params::Params;
 

@@ -21,13 +21,13 @@
 use serde::Serialize;
 use toml::{Table, Value};
 
-use crate::cpu::RunEnd;
+use crate::compare::{column_diff, Check};
 use crate::cycle::Cycle;
-use crate::design::Powertrain;
 use crate::error::Result;
-use crate::gpu::validate::{column_diff, Check};
+use crate::model::Powertrain;
 use crate::model::{aging, battery};
 use crate::params::Params;
+use crate::run::RunEnd;
 use crate::study::{calibrate, curve_mean};
 use crate::sweep::Calibrate;
 

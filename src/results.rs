@@ -2,10 +2,11 @@
 
 use serde::Serialize;
 
-use crate::cpu::RunEnd;
-use crate::design::Powertrain;
-use crate::model::aging;
+use crate::cycle::Cycle;
+use crate::design::Variant;
+use crate::model::{aging, battery, Powertrain};
 use crate::params::Params;
+use crate::run::RunEnd;
 
 const J_PER_KWH: f64 = 3.6e6;
 
@@ -43,18 +44,6 @@ pub struct Outcome {
     pub pack_kwh: f64,
     pub mass_kg: f64,
     pub distance_km: f64,
-}
-
-/// Pack energy (kWh): n_s n_p Q_cell times the OCV averaged over SoC 0..1 (the energy a full
-/// discharge at vanishing current delivers).
-pub fn pack_kwh(pt: &Powertrain, p: &Params) -> f64 {
-    let ocv = &pt.cell.ocv_v;
-    let mut mean = 0.0;
-    for k in 0..ocv.x.len() - 1 {
-        mean += 0.5 * (ocv.y[k] + ocv.y[k + 1]) * (ocv.x[k + 1] - ocv.x[k]);
-    }
-    mean /= ocv.x[ocv.x.len() - 1] - ocv.x[0];
-    p.n_series * p.n_parallel * p.cell_capacity_ah * mean / 1000.0
 }
 
 pub fn outcome(
@@ -110,10 +99,21 @@ pub fn outcome(
         peak_c_rate: a.peak_c_rate,
         unmet_steps: a.unmet_steps,
         engine_starts: a.engine_starts,
-        pack_kwh: pack_kwh(pt, p),
+        pack_kwh: battery::pack_kwh(&pt.cell, p.n_series, p.n_parallel, p.cell_capacity_ah),
         mass_kg: p.vehicle_mass_kg(),
         distance_km: km,
     }
+}
+
+/// The rows of `vars` from their run ends over `cycle` (variant i: index i, `vars[i]`'s name and
+/// parameters): the one function every path and controller builds results rows with.
+pub fn outcomes(pt: &Powertrain, vars: &[Variant], cycle: &Cycle, ends: &[RunEnd]) -> Vec<Outcome> {
+    let d = cycle.distance_m();
+    vars.iter()
+        .zip(ends)
+        .enumerate()
+        .map(|(i, (v, e))| outcome(i, &v.name, &cycle.name, d, pt, &v.params, e))
+        .collect()
 }
 
 /// One row of a single-variant trace (MODEL.md "What a run reports": t, v, T_wh, gear, u, T_ice,

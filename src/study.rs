@@ -34,18 +34,20 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::cpu::RunEnd;
 use crate::cycle::Cycle;
-use crate::design::{Design, Powertrain};
+use crate::design::Design;
 use crate::ecms::{Accum, State};
 use crate::error::{Error, Result};
 use crate::maps::Curve1;
+use crate::model::Powertrain;
 use crate::params::Params;
 use crate::pareto::{self, Objective, Sense};
 use crate::plot;
 use crate::procedure::{self, Kind, WltpFigures};
 use crate::report;
 use crate::results::{self, Outcome};
+use crate::run::RunEnd;
+use crate::simulator::Simulator;
 use crate::sweep::{self, Calibrate, VariantSet};
 
 /// The cycle name of the weighted combination rows.
@@ -1123,6 +1125,28 @@ pub fn run_study(
     simulate: &mut Simulate,
 ) -> Result<StudyReport> {
     run_study_with_dp(design, cycles, opts, simulate, None)
+}
+
+/// [`run_study`] on a [`Simulator`]: its path and controller (`Both`: the DP of each batch
+/// on the same path beside the ECMS rows). summary.json records the simulator's backend and
+/// adapter; `opts.device_batch` 0 takes the simulator's ([`Simulator::device_batch`]).
+pub fn run_on(
+    design: &Design,
+    cycles: &[StudyCycle],
+    opts: &StudyOptions,
+    sim: &Simulator,
+) -> Result<StudyReport> {
+    let mut opts = opts.clone();
+    opts.backend = sim.backend_name().into();
+    opts.adapter = sim.describe();
+    if opts.device_batch == 0 {
+        let steps = cycles.iter().map(|c| c.cycle.steps()).max().unwrap_or(1);
+        opts.device_batch = sim.device_batch(steps);
+    }
+    let mut segment = sim.segment(&design.powertrain);
+    let mut beside = sim.beside(&design.powertrain);
+    let dp_half = beside.as_mut().map(|f| f as &mut Simulate);
+    run_study_with_dp(design, cycles, &opts, &mut segment, dp_half)
 }
 
 /// [`run_study`] with the simulator of the DP beside the ECMS rows (`controller.kind = "both"`):

@@ -106,7 +106,7 @@ pub struct Constraints {
     /// Lower limit on the nominal pack voltage (V), see [`Constraints::pack_voltage_v`].
     pub pack_voltage_min_v: Option<f64>,
     pub pack_voltage_max_v: Option<f64>,
-    /// Limits on the pack energy (kWh), `results::pack_kwh`.
+    /// Limits on the pack energy (kWh), `model::battery::pack_kwh`.
     pub pack_kwh_min: Option<f64>,
     pub pack_kwh_max: Option<f64>,
     /// Limits on the vehicle test mass including the pack (kg), `Params::vehicle_mass_kg`.
@@ -125,15 +125,17 @@ impl Constraints {
         "mass_kg_max",
     ];
 
-    /// Nominal pack voltage (V): n_s times the cell table's open-circuit voltage at SoC 0.5.
+    /// Nominal pack voltage (V): n_s times the cell table's open-circuit voltage at SoC 0.5
+    /// (`model::battery::pack_nominal_voltage_v`).
     pub fn pack_voltage_v(pt: &Powertrain, p: &Params) -> f64 {
-        p.n_series * pt.cell.ocv_v.eval(0.5)
+        crate::model::battery::pack_nominal_voltage_v(&pt.cell, p.n_series)
     }
 
     /// None when the variant meets every constraint, else the key of the first one it fails.
     pub fn check(&self, pt: &Powertrain, p: &Params) -> Option<&'static str> {
         let v = Self::pack_voltage_v(pt, p);
-        let kwh = crate::results::pack_kwh(pt, p);
+        let kwh =
+            crate::model::battery::pack_kwh(&pt.cell, p.n_series, p.n_parallel, p.cell_capacity_ah);
         let m = p.vehicle_mass_kg();
         let checks = [
             (self.pack_voltage_min_v, v, true),

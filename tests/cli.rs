@@ -74,7 +74,10 @@ fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 fn library_rows(design: &Design, cycles: &[Cycle]) -> (Vec<String>, Vec<Vec<String>>) {
     let mut w = csv::Writer::from_writer(Vec::new());
     for c in cycles {
-        for o in hevsweep::simulate_cpu(design, c) {
+        for o in hevsweep::simulator::Simulator::cpu()
+            .outcomes(design, c)
+            .unwrap()
+        {
             w.serialize(o).unwrap();
         }
     }
@@ -176,7 +179,9 @@ fn run_base_design_writes_results_equal_to_the_library() {
         text.contains("renegade_4xe: 1 variant(s) x 1 cycle run(s)"),
         "{text}"
     );
-    let lib = &hevsweep::simulate_cpu(&d, &wltc3b())[0];
+    let lib = &hevsweep::simulator::Simulator::cpu()
+        .outcomes(&d, &wltc3b())
+        .unwrap()[0];
     let line = text
         .lines()
         .find(|l| l.starts_with("base "))
@@ -322,7 +327,9 @@ fn trace_writes_one_row_per_step_with_the_model_columns() {
         assert_eq!(num(r, "t_s"), i as f64);
     }
     // The trace is the run: its last SoC and its fuel total are those of the library's outcome.
-    let lib = &hevsweep::simulate_cpu(&base_design(), &wltc3b())[0];
+    let lib = &hevsweep::simulator::Simulator::cpu()
+        .outcomes(&base_design(), &wltc3b())
+        .unwrap()[0];
     assert_eq!(num(rows.last().unwrap(), "soc"), lib.soc_final);
     let fuel: f64 = rows
         .iter()

@@ -409,3 +409,57 @@ fn a_target_soc_below_the_start_lets_the_dp_deplete_to_it() {
         .to_string();
     assert!(e.contains("controller.soc_target"), "{e}");
 }
+
+#[test]
+fn the_simulator_runs_the_controller_it_is_given() {
+    use hevsweep::dp::ControllerSettings;
+    use hevsweep::simulator::{RunOptions, Simulator};
+    let d = base_design();
+    let c = head(&wltc3b(), 120);
+    let mut q = d.base;
+    q.n_parallel = 8.0;
+    let ps = [d.base, q];
+    let pt = &d.powertrain;
+    let opts = DpOptions {
+        soc_points: 101,
+        ..DpOptions::default()
+    };
+    let ctl = |kind| ControllerSettings { kind, dp: opts };
+    let ecms = cpu::run_batch(pt, &ps, &c);
+    let dp_ends = dp::run_batch(pt, &ps, &c, &opts);
+    // The two controllers end differently here, so each comparison below can fail.
+    assert_ne!(ecms[0].acc.fuel_g, dp_ends[0].acc.fuel_g);
+
+    let s = Simulator::cpu().with_controller(ctl(Controller::Ecms));
+    let run = s.run(pt, &ps, &c, RunOptions::default()).unwrap();
+    assert_eq!(run.ends, ecms);
+    assert!(run.decisions.is_none());
+    assert!(s.beside(pt).is_none());
+    // Recorded: one decision per step and variant, and the same ends.
+    let rec = s.run(pt, &ps, &c, RunOptions { record: true }).unwrap();
+    assert_eq!(rec.ends, ecms);
+    assert_eq!(rec.decisions.unwrap().len(), ps.len() * c.steps());
+    // The trace ends where the run does.
+    let (steps, end) = s.trace(pt, &ps[1], &c).unwrap();
+    assert_eq!(steps.len(), c.steps());
+    assert_eq!(end, ecms[1]);
+
+    let s = Simulator::cpu().with_controller(ctl(Controller::Dp));
+    assert_eq!(
+        s.run(pt, &ps, &c, RunOptions::default()).unwrap().ends,
+        dp_ends
+    );
+    let mut seg = s.segment(pt);
+    assert_eq!(seg(&ps, &c).unwrap(), dp_ends);
+    // The DP's trace replays its decisions in f64 (`cpu::replay_variant`).
+    let traced = s.trace(pt, &ps[0], &c).unwrap().1.acc.fuel_g;
+    assert!(close(traced, dp_ends[0].acc.fuel_g, 1e-9, 1.0), "{traced}");
+
+    // Both: the ECMS as the segment, the DP beside it on the same path.
+    let s = Simulator::cpu().with_controller(ctl(Controller::Both));
+    assert_eq!(s.segment(pt)(&ps, &c).unwrap(), ecms);
+    let mut beside = s.beside(pt).expect("both runs the DP beside the ECMS");
+    assert_eq!(beside(&ps, &c).unwrap(), dp_ends);
+    assert_eq!(s.backend_name(), "cpu");
+    assert_eq!(s.device_batch(c.steps()), 0);
+}

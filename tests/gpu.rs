@@ -6,12 +6,12 @@
 use std::path::Path;
 use std::sync::Mutex;
 
+use hevsweep::compare::{self as validate, compare, Report};
 use hevsweep::cpu;
 use hevsweep::cycle::Cycle;
 use hevsweep::design::{Design, Powertrain, Variant};
 use hevsweep::gpu::sample::random_variants;
 use hevsweep::gpu::shader;
-use hevsweep::gpu::validate::{self, compare, Report};
 use hevsweep::gpu::{Fault, Gpu, GpuConfig, OnFailure};
 use hevsweep::params::Params;
 

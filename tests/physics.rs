@@ -13,7 +13,14 @@ use hevsweep::design::Powertrain;
 use hevsweep::model::aging;
 use hevsweep::params::Params;
 use hevsweep::results::Outcome;
-use hevsweep::simulate_cpu;
+use hevsweep::simulator::Simulator;
+
+/// Every variant of a design over one cycle on the CPU path with the ECMS.
+fn simulate_cpu(d: &hevsweep::design::Design, cycle: &Cycle) -> Vec<Outcome> {
+    Simulator::cpu()
+        .outcomes(d, cycle)
+        .expect("the CPU path does not fail")
+}
 
 // ------------------------------------------------------------------------------------------------
 // Independent hand formulas

@@ -1705,3 +1705,33 @@ fn shards_are_balanced_over_the_variants_that_run() {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
+
+#[test]
+fn a_study_on_the_cpu_simulator_is_the_study_of_its_segment_closure() {
+    // `study::run_on` with `Simulator::cpu()` against `run_study` with `cpu::run_batch`: the
+    // same outputs to the byte, and summary.json names the simulator's backend and adapter.
+    let design = design_with(SMALL);
+    let cycles = small_cycles();
+    let by_closure = tmp("sim_closure");
+    let mut sim = cpu_sim(&design);
+    study::run_study(&design, &cycles, &opts(&by_closure, 4), &mut sim).unwrap();
+    let by_simulator = tmp("sim_simulator");
+    let s = hevsweep::simulator::Simulator::cpu().with_controller(design.controller);
+    let r = study::run_on(&design, &cycles, &opts(&by_simulator, 4), &s).unwrap();
+    for f in ["results.csv", "pareto.csv", "pareto.svg", "pareto.png"] {
+        assert_eq!(
+            read(&by_closure.join(f)),
+            read(&by_simulator.join(f)),
+            "{f} differs"
+        );
+    }
+    assert_eq!(r.summary.backend, "cpu");
+    assert!(
+        r.summary.adapter.starts_with("cpu (f64 reference path, "),
+        "{}",
+        r.summary.adapter
+    );
+    for d in [&by_closure, &by_simulator] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

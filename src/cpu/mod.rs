@@ -5,16 +5,12 @@
 use rayon::prelude::*;
 
 use crate::cycle::{Cycle, StepInput};
-use crate::design::Powertrain;
 use crate::ecms::{self, Accum, Candidate, State, VariantConsts};
+use crate::model::Powertrain;
 use crate::params::Params;
+use crate::run::Decision;
 
-/// The end of one variant's run over one cycle.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RunEnd {
-    pub acc: Accum,
-    pub state: State,
-}
+pub use crate::run::RunEnd;
 
 /// One variant over a cycle's steps.
 pub fn run_variant(pt: &Powertrain, p: &Params, steps: &[StepInput], distance_m: f64) -> RunEnd {
@@ -82,8 +78,8 @@ fn trace_with<E>(
     Ok((rows, RunEnd { acc, state: st }))
 }
 
-/// The trace of a run whose decisions were made elsewhere (the GPU path's recorded decisions:
-/// candidate index, with `layout::UNMET_BIT` on unmet steps): each step evaluates the given
+/// The trace of a run whose decisions were made elsewhere (the GPU path's recorded decisions,
+/// [`Decision::encode`]d): each step evaluates the given
 /// candidate in f64 (the fallback form on unmet steps), as `decide` would have returned it, and
 /// applies it. Err names the first step whose recorded candidate does not exist on this path
 /// (the step kind differs, e.g. a wheel torque within rounding of zero).
@@ -102,9 +98,7 @@ pub fn replay_variant(
         ));
     }
     trace_with(p, cycle, |i, vc, inp, st| {
-        let d = decisions[i];
-        let unmet = d & crate::layout::UNMET_BIT != 0;
-        let index = d & !crate::layout::UNMET_BIT;
+        let Decision { index, unmet } = Decision::decode(decisions[i]);
         let sc = ecms::step_consts(pt, p, vc, inp, st);
         if index >= sc.n_candidates {
             return Err(format!(
@@ -117,4 +111,36 @@ pub fn replay_variant(
         ecms::energy_terms(&mut c, p, &sc, inp.dt_s);
         Ok((c, unmet))
     })
+}
+
+/// [`run_batch`] with every step's decision recorded ([`Decision::encode`]d), variant-major.
+pub fn run_batch_recorded(
+    pt: &Powertrain,
+    vars: &[Params],
+    cycle: &Cycle,
+) -> (Vec<RunEnd>, Vec<u32>) {
+    let per: Vec<(RunEnd, Vec<u32>)> = vars
+        .par_iter()
+        .map(|p| {
+            let (rows, end) = trace_variant(pt, p, cycle);
+            let d = rows
+                .iter()
+                .map(|r| {
+                    Decision {
+                        index: r.choice.index,
+                        unmet: r.unmet,
+                    }
+                    .encode()
+                })
+                .collect();
+            (end, d)
+        })
+        .collect();
+    let mut ends = Vec::with_capacity(per.len());
+    let mut dec = Vec::with_capacity(per.len() * cycle.steps());
+    for (e, d) in per {
+        ends.push(e);
+        dec.extend(d);
+    }
+    (ends, dec)
 }

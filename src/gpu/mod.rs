@@ -1,12 +1,11 @@
 //! The GPU path: the step of `crate::ecms` in WGSL (shaders/), run by wgpu in chunked dispatches,
-//! in f32 with the totals folded into f64 on the host. Held to the CPU path by `validate`.
+//! in f32 with the totals folded into f64 on the host. Held to the CPU path by `crate::compare`.
 //!
 //! - `device`: adapter choice, the device and pipeline, failure detection;
 //! - `dp`: the DP controller's kernel runs (`Gpu::run_dp`, the twin of `dp::run_batch`);
 //! - `run`: batches, chunks, readback and the f64 fold (`Gpu::run`, the twin of
 //!   `cpu::run_batch`);
 //! - `shader`: the embedded WGSL and its include step;
-//! - `validate`: the CPU-vs-GPU comparison shared by tests and `hevsweep validate`;
 //! - `sample`: seeded random variants for tests, `validate` and `bench`.
 
 pub mod device;
@@ -14,7 +13,6 @@ pub mod dp;
 pub mod run;
 pub mod sample;
 pub mod shader;
-pub mod validate;
 
 pub use device::{list_adapters, AdapterSummary, Gpu, Want};
 pub use run::{RunOutput, RunStats};

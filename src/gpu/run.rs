@@ -19,12 +19,12 @@ use wgpu::util::DeviceExt;
 
 use crate::cpu::{self, RunEnd};
 use crate::cycle::Cycle;
-use crate::design::Powertrain;
 use crate::ecms::{Accum, State, VariantConsts};
 use crate::error::{Error, Result};
 use crate::gpu::device::{Gpu, Scopes};
 use crate::gpu::{Fault, OnFailure};
 use crate::layout::{self, GpuAccum, GpuChunk, GpuParams, GpuState, GpuStep};
+use crate::model::Powertrain;
 use crate::params::Params;
 
 /// Bytes of staging memory one of the two staging buffers may take (it holds several chunks'
@@ -57,10 +57,25 @@ pub struct RunStats {
 #[derive(Clone, Debug)]
 pub struct RunOutput {
     pub ends: Vec<RunEnd>,
-    /// With `record`: variant-major, one entry per step: the chosen candidate's index, with
-    /// `layout::UNMET_BIT` set on unmet steps.
+    /// With `record`: variant-major, one entry per step: the step's `run::Decision`, encoded.
     pub decisions: Option<Vec<u32>>,
     pub stats: RunStats,
+}
+
+/// The buffers of one batch ([`Gpu::batch_buffers`]).
+struct BatchBuffers {
+    /// Variants of the batch.
+    n: usize,
+    state: wgpu::Buffer,
+    accum: wgpu::Buffer,
+    chunk: wgpu::Buffer,
+    decisions: wgpu::Buffer,
+    /// Two staging buffers of `slots` chunks' partial sums each, mapped in turn.
+    staging: [wgpu::Buffer; 2],
+    /// Bytes of one chunk's partial sums (the batch's `GpuAccum`s).
+    acc_bytes: u64,
+    slots: u64,
+    bind_group: wgpu::BindGroup,
 }
 
 /// The buffers every batch of a run shares.
@@ -232,6 +247,8 @@ impl Gpu {
         })
     }
 
+    /// One batch on the GPU: its buffers, the chunk loop with the f64 fold, and the read-back of
+    /// the final state (and, with `record`, the decisions).
     #[allow(clippy::too_many_arguments)]
     fn run_batch(
         &self,
@@ -246,8 +263,34 @@ impl Gpu {
         stats: &mut RunStats,
     ) -> Result<BatchOut> {
         self.check_alive("before the batch")?;
+        let bufs = self.batch_buffers(sh, vars, gsteps.len(), distance, record)?;
+        let mut fold = Fold::new(vars);
+        self.dispatch_chunks(
+            &bufs,
+            gsteps.len(),
+            weights,
+            record,
+            fault,
+            stats,
+            &mut fold,
+        )?;
+        let (states, decisions) =
+            self.read_state(&bufs.state, record.then_some(&bufs.decisions))?;
+        let ends = fold.finish(&states, end_distance);
+        Ok(BatchOut { ends, decisions })
+    }
+
+    /// A batch's buffers: its variants' parameters, state and partial sums, the chunk uniform,
+    /// the decision record, the two staging buffers and the bind group over them all.
+    fn batch_buffers(
+        &self,
+        sh: &Shared,
+        vars: &[Params],
+        n_steps: usize,
+        distance: f64,
+        record: bool,
+    ) -> Result<BatchBuffers> {
         let n = vars.len();
-        let n_steps = gsteps.len();
         let acc_bytes = (n * std::mem::size_of::<GpuAccum>()) as u64;
         let slots = (STAGING_BYTES / acc_bytes)
             .clamp(1, MAX_SLOTS)
@@ -268,16 +311,14 @@ impl Gpu {
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
-        let staging: Vec<wgpu::Buffer> = (0..2)
-            .map(|i| {
-                d.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(if i == 0 { "staging a" } else { "staging b" }),
-                    size: slots * acc_bytes,
-                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                    mapped_at_creation: false,
-                })
+        let staging: [wgpu::Buffer; 2] = [0, 1].map(|i| {
+            d.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(if i == 0 { "staging a" } else { "staging b" }),
+                size: slots * acc_bytes,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
             })
-            .collect();
+        });
         let bind_group = d.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("ecms_step"),
             layout: &self.bind_layout,
@@ -293,10 +334,38 @@ impl Gpu {
             ],
         });
         scopes.check("creating the batch's buffers")?;
+        Ok(BatchBuffers {
+            n,
+            state: state_buf,
+            accum: accum_buf,
+            chunk: chunk_buf,
+            decisions: dec_buf,
+            staging,
+            acc_bytes,
+            slots,
+            bind_group,
+        })
+    }
 
+    /// The chunk loop of a batch: each dispatch advances every variant by the planner's step
+    /// count and copies its partial sums into a slot of the current staging buffer; a full
+    /// buffer is mapped while the other is folded (after its map completes) into `fold`.
+    #[allow(clippy::too_many_arguments)]
+    fn dispatch_chunks(
+        &self,
+        b: &BatchBuffers,
+        n_steps: usize,
+        weights: &Weights,
+        record: bool,
+        fault: Option<Fault>,
+        stats: &mut RunStats,
+        fold: &mut Fold,
+    ) -> Result<()> {
+        let (n, acc_bytes, slots) = (b.n, b.acc_bytes, b.slots);
+        let d = &self.device;
+        let staging = &b.staging;
         let grid = self.grid(n);
         stats.grid = (stats.grid.0.max(grid.0), stats.grid.1.max(grid.1));
-        let mut fold = Fold::new(vars);
         let mut planner = Planner::new(&self.config, weights);
         // Per staging buffer: chunks copied in and not yet folded, and whether a map is pending.
         let mut filled: [Vec<ChunkInfo>; 2] = [Vec::new(), Vec::new()];
@@ -309,7 +378,7 @@ impl Gpu {
         while begin < n_steps {
             if dispatches == 1 {
                 match fault {
-                    Some(Fault::DestroyStateBuffer) => state_buf.destroy(),
+                    Some(Fault::DestroyStateBuffer) => b.state.destroy(),
                     Some(Fault::LoseDevice) => self.destroy_device(),
                     None => {}
                 }
@@ -327,7 +396,7 @@ impl Gpu {
             let what = format!("dispatch of steps {begin}..{}", begin + count);
             let scopes = Scopes::push(d);
             self.queue
-                .write_buffer(&chunk_buf, 0, bytemuck::bytes_of(&chunk));
+                .write_buffer(&b.chunk, 0, bytemuck::bytes_of(&chunk));
             let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("chunk"),
             });
@@ -337,10 +406,10 @@ impl Gpu {
                     timestamp_writes: None,
                 });
                 pass.set_pipeline(&self.pipeline);
-                pass.set_bind_group(0, &bind_group, &[]);
+                pass.set_bind_group(0, &b.bind_group, &[]);
                 pass.dispatch_workgroups(grid.0, grid.1, 1);
             }
-            enc.copy_buffer_to_buffer(&accum_buf, 0, &staging[cur], slot * acc_bytes, acc_bytes);
+            enc.copy_buffer_to_buffer(&b.accum, 0, &staging[cur], slot * acc_bytes, acc_bytes);
             let t_submit = Instant::now();
             let index = self.queue.submit([enc.finish()]);
             scopes.check(&what)?;
@@ -383,23 +452,19 @@ impl Gpu {
                             }
                         }
                     }
-                    self.fold_staging(&staging[cur], &map_result[cur], &filled[cur], n, &mut fold)?;
+                    self.fold_staging(&staging[cur], &map_result[cur], &filled[cur], n, fold)?;
                     filled[cur].clear();
                 }
             }
         }
-        for b in [cur, 1 - cur] {
-            if let Some(idx) = pending[b].take() {
+        for k in [cur, 1 - cur] {
+            if let Some(idx) = pending[k].take() {
                 self.wait(Some(idx), "reading back partial sums")?;
-                self.fold_staging(&staging[b], &map_result[b], &filled[b], n, &mut fold)?;
-                filled[b].clear();
+                self.fold_staging(&staging[k], &map_result[k], &filled[k], n, fold)?;
+                filled[k].clear();
             }
         }
-
-        // Final state (engine on) and, with `record`, the decisions.
-        let (states, decisions) = self.read_state(&state_buf, record.then_some(&dec_buf))?;
-        let ends = fold.finish(&states, end_distance);
-        Ok(BatchOut { ends, decisions })
+        Ok(())
     }
 
     /// A batch's parameter buffer, its state at the start of the cycle (each variant's initial
@@ -595,7 +660,7 @@ fn cpu_batch(pt: &Powertrain, vars: &[Params], cycle: &Cycle, record: bool) -> B
             decisions: Vec::new(),
         };
     }
-    let (ends, decisions) = crate::gpu::validate::cpu_decisions(pt, vars, cycle);
+    let (ends, decisions) = cpu::run_batch_recorded(pt, vars, cycle);
     BatchOut { ends, decisions }
 }
 

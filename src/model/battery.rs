@@ -264,6 +264,29 @@ pub fn constant_current_run(
     run
 }
 
+/// The cell's open-circuit voltage averaged over its SoC axis (V): the trapezoid rule over the
+/// table's points (MODEL.md "What a run reports": pack energy).
+pub fn mean_ocv_v(cell: &CellTable) -> f64 {
+    let ocv = &cell.ocv_v;
+    let mut mean = 0.0;
+    for k in 0..ocv.x.len() - 1 {
+        mean += 0.5 * (ocv.y[k] + ocv.y[k + 1]) * (ocv.x[k + 1] - ocv.x[k]);
+    }
+    mean / (ocv.x[ocv.x.len() - 1] - ocv.x[0])
+}
+
+/// Pack energy (kWh): n_s n_p Q_cell times the OCV averaged over SoC 0..1 (the energy a full
+/// discharge at vanishing current delivers; MODEL.md "What a run reports").
+pub fn pack_kwh(cell: &CellTable, n_s: f64, n_p: f64, cell_capacity_ah: f64) -> f64 {
+    n_s * n_p * cell_capacity_ah * mean_ocv_v(cell) / 1000.0
+}
+
+/// Nominal pack voltage (V): n_s times the cell's open-circuit voltage at SoC 0.5 (the
+/// `[sweep.constraints]` pack voltage).
+pub fn pack_nominal_voltage_v(cell: &CellTable, n_s: f64) -> f64 {
+    pack_voc_v(n_s, cell.ocv_v.eval(0.5))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

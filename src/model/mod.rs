@@ -5,4 +5,7 @@ pub mod aging;
 pub mod battery;
 pub mod engine;
 pub mod machine;
+pub mod powertrain;
 pub mod vehicle;
+
+pub use powertrain::Powertrain;

@@ -1,5 +1,6 @@
 //! CPU (f64) against GPU (f32): the same variants on both paths, compared column by column and
-//! decision by decision. Shared by `hevsweep validate` and tests/gpu.rs.
+//! decision by decision. Shared by `hevsweep validate`, the procedure's comparison and
+//! tests/gpu.rs; no production run goes through it.
 //!
 //! Differences. For a column checked relatively, the difference of variant i is
 //! |gpu - cpu| / max(|cpu|, floor): the floor is the scale below which a quantity counts as zero
@@ -20,17 +21,17 @@
 //!   starts) are reported without a tolerance: one different decision can move a peak or a start
 //!   count by a whole step's worth.
 
-use rayon::prelude::*;
-
-use crate::cpu::{self, RunEnd};
+use crate::cpu;
 use crate::cycle::Cycle;
-use crate::design::{Powertrain, Variant};
+use crate::design::Variant;
 use crate::error::Result;
 use crate::gpu::{Gpu, OnFailure};
-use crate::layout::UNMET_BIT;
+use crate::model::Powertrain;
 use crate::params::Params;
 use crate::progress::Progress;
-use crate::results::{self, Outcome};
+pub use crate::results::outcomes;
+use crate::results::Outcome;
+use crate::run::Decision;
 
 /// How a column is judged.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -523,7 +524,7 @@ pub fn validate_dp(
     Ok((report, Timings { cpu_s, gpu_s }))
 }
 
-/// Compares decision records (variant-major, `n_steps` per variant).
+/// Compares decision records ([`Decision::encode`]d, variant-major, `n_steps` per variant).
 pub fn compare_decisions(cpu: &[u32], gpu: &[u32], n_steps: usize) -> DecisionDiff {
     let mut d = DecisionDiff::default();
     if n_steps == 0 {
@@ -532,51 +533,19 @@ pub fn compare_decisions(cpu: &[u32], gpu: &[u32], n_steps: usize) -> DecisionDi
     for (c, g) in cpu.chunks(n_steps).zip(gpu.chunks(n_steps)) {
         let mut any = false;
         for (a, b) in c.iter().zip(g) {
+            let (a, b) = (Decision::decode(*a), Decision::decode(*b));
             d.steps += 1;
-            if a & !UNMET_BIT != b & !UNMET_BIT {
+            if a.index != b.index {
                 d.differ += 1;
                 any = true;
             }
-            if a & UNMET_BIT != b & UNMET_BIT {
+            if a.unmet != b.unmet {
                 d.unmet_differ += 1;
             }
         }
         d.variants_differ += any as usize;
     }
     d
-}
-
-/// The CPU path with every step's decision recorded (candidate index, `UNMET_BIT` when unmet),
-/// variant-major.
-pub fn cpu_decisions(pt: &Powertrain, vars: &[Params], cycle: &Cycle) -> (Vec<RunEnd>, Vec<u32>) {
-    let per: Vec<(RunEnd, Vec<u32>)> = vars
-        .par_iter()
-        .map(|p| {
-            let (rows, end) = cpu::trace_variant(pt, p, cycle);
-            let d = rows
-                .iter()
-                .map(|r| r.choice.index | if r.unmet { UNMET_BIT } else { 0 })
-                .collect();
-            (end, d)
-        })
-        .collect();
-    let mut ends = Vec::with_capacity(per.len());
-    let mut dec = Vec::with_capacity(per.len() * cycle.steps());
-    for (e, d) in per {
-        ends.push(e);
-        dec.extend(d);
-    }
-    (ends, dec)
-}
-
-/// Outcomes of run ends, as `simulate_cpu` builds them.
-pub fn outcomes(pt: &Powertrain, vars: &[Variant], cycle: &Cycle, ends: &[RunEnd]) -> Vec<Outcome> {
-    let d = cycle.distance_m();
-    vars.iter()
-        .zip(ends)
-        .enumerate()
-        .map(|(i, (v, e))| results::outcome(i, &v.name, &cycle.name, d, pt, &v.params, e))
-        .collect()
 }
 
 /// Timings of a validation run (s).
@@ -616,7 +585,7 @@ pub fn validate_with(
     for chunk in params.chunks(progress_chunk(params.len())) {
         match &mut cpu_dec {
             Some(dec) => {
-                let (e, d) = cpu_decisions(pt, chunk, cycle);
+                let (e, d) = cpu::run_batch_recorded(pt, chunk, cycle);
                 cpu_ends.extend(e);
                 dec.extend(d);
             }

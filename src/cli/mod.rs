@@ -1,0 +1,302 @@
+//! The subcommands of the hevsweep binary: each has its clap `Args` struct and a function that
+//! runs it through the library.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Result};
+use clap::{Parser, Subcommand};
+
+use hevsweep::cycle::Cycle;
+use hevsweep::design::Design;
+use hevsweep::dp::Controller;
+use hevsweep::gpu::GpuConfig;
+use hevsweep::procedure::Kind;
+
+mod bench;
+mod run;
+mod tools;
+mod validate;
+
+pub use bench::BenchArgs;
+pub use run::{RunArgs, SweepArgs, TraceArgs};
+pub use tools::{AgingArgs, CellArgs, CyclesArgs, GenMapsArgs, KeysArgs, MergeArgs, UfArgs};
+pub use validate::ValidateArgs;
+
+#[derive(Parser)]
+#[command(
+    name = "hevsweep",
+    version,
+    about = "Design-space sweeps of a P4 plug-in hybrid with an aging-aware ECMS"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The procedure a command follows (overrides the design's `[procedure]`).
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct ProcArgs {
+    /// single: one cycle from battery.soc_initial; wltp: the WLTP charge-depleting and
+    /// charge-sustaining tests with utility-factor weighting (docs/MODEL.md).
+    #[arg(long, value_enum)]
+    pub procedure: Option<Kind>,
+    /// The utility factor's normalisation distance d_n (km): 800 (EU 2017/1151), 2200 (Euro 6e-bis).
+    #[arg(long = "dn-km")]
+    pub dn_km: Option<f64>,
+    /// The energy manager: ecms (default, or the design's [controller] kind), dp (dynamic
+    /// programming over the SoC, charge-sustaining, CPU path; docs/MODEL.md), or both (sweep: the
+    /// ECMS rows with the DP's fuel_dp_g and dp_gap_pct beside them).
+    #[arg(long, value_enum)]
+    pub controller: Option<Controller>,
+    /// DP: SoC grid points over [soc_min, soc_max] (default: the design's controller.soc_points).
+    #[arg(long = "soc-points")]
+    pub soc_points: Option<usize>,
+    /// DP: the SoC grid's range "MIN,MAX" (default: the design's controller.soc_grid_min and
+    /// soc_grid_max, or the variant's SoC window).
+    #[arg(
+        long = "soc-grid",
+        value_delimiter = ',',
+        allow_negative_numbers = true
+    )]
+    pub soc_grid: Vec<f64>,
+    /// DP: the terminal condition SoC_end >= T (default: the design's controller.soc_target, or
+    /// the initial SoC: charge-sustaining).
+    #[arg(long = "soc-target", allow_negative_numbers = true)]
+    pub soc_target: Option<f64>,
+}
+
+/// The options of a study (`sweep`, and `run` on a design with a `[sweep]`).
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct StudyArgs {
+    /// Weight of each --cycle, as a share of distance (one per --cycle, or none: equal).
+    #[arg(long = "weight", allow_negative_numbers = true)]
+    pub weights: Vec<f64>,
+    /// Run only shard K of N: "K/N" (0-based), "env" or "env/N" (K from SLURM_ARRAY_TASK_ID
+    /// or JOB_COMPLETION_INDEX, N from SLURM_ARRAY_TASK_COUNT or HEVSWEEP_SHARD_COUNT).
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Continue an interrupted run in --out from its completed batches (a finished run of the
+    /// same study is left as it is).
+    #[arg(long)]
+    pub resume: bool,
+    /// Replace the outputs of a finished run in --out, or discard an unfinished one.
+    #[arg(long)]
+    pub force: bool,
+    /// Variants per batch: the unit of resume (default 512).
+    #[arg(long = "batch-size")]
+    pub batch_size: Option<usize>,
+    /// Variants per simulator call (default: the batch size on the CPU path; on the GPU path as
+    /// many as the device's limits allow, at most 65536).
+    #[arg(long = "device-batch")]
+    pub device_batch: Option<usize>,
+    /// Pareto objectives, e.g. "fuel_corr_g:min,cycles_to_eol:max" (overrides the design's).
+    #[arg(long, value_delimiter = ',')]
+    pub objectives: Vec<String>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl StudyArgs {
+    /// The study flags given that only a study takes (`run` on a design without a [sweep]
+    /// refuses them).
+    pub fn study_only(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if !self.weights.is_empty() {
+            v.push("--weight");
+        }
+        if self.shard.is_some() {
+            v.push("--shard");
+        }
+        if self.resume {
+            v.push("--resume");
+        }
+        if self.batch_size.is_some() {
+            v.push("--batch-size");
+        }
+        if self.device_batch.is_some() {
+            v.push("--device-batch");
+        }
+        if !self.objectives.is_empty() {
+            v.push("--objectives");
+        }
+        v
+    }
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Runs every variant of a design over its cycle(s) and writes DIR/results.csv.
+    Run(RunArgs),
+    /// Runs the same variants on the CPU and the GPU path and compares every output column and
+    /// every step decision; exits non-zero when a difference is over its tolerance.
+    Validate(ValidateArgs),
+    /// Lists the GPU adapters wgpu finds and what each --backend choice would use.
+    Devices,
+    /// Throughput of both paths on the same variants: wall time (median of --runs), variant-cycles
+    /// and candidate evaluations per second, and the GPU/CPU ratio.
+    Bench(BenchArgs),
+    /// Runs a design's sweep (or its variant list) over weighted cycles in batches, then writes
+    /// results.csv, pareto.csv, pareto.svg, pareto.png and summary.json into --out.
+    Sweep(SweepArgs),
+    /// Joins the output folders of `sweep --shard` runs into one, as an unsharded run writes it.
+    Merge(MergeArgs),
+    /// Writes the per-step trace of one variant. On the GPU path the kernel's decisions are
+    /// recorded and each step's quantities are then computed in f64 from them.
+    Trace(TraceArgs),
+    /// Lists the cycles of a folder with duration, distance and max speed.
+    Cycles(CyclesArgs),
+    /// Aging law for one cell at constant C-rate and temperature.
+    Aging(AgingArgs),
+    /// One cell of the design under constant current from rest, in 1 s steps, from SoC 0.95
+    /// down (or 0.05 up with --charge) until a cell voltage limit or the end of the SoC range:
+    /// SoC, terminal voltage and Ah moved (to check a cell table against a datasheet).
+    Cell(CellArgs),
+    /// The WLTP utility factor at a distance (Sub-Annex 8 Appendix 5).
+    Uf(UfArgs),
+    /// Lists every key a design file takes: its unit, whether it can be swept (a [sweep.axes]
+    /// axis or a [[variants]] entry) and its meaning.
+    Keys(KeysArgs),
+    /// Regenerates the shipped maps: engine and machine from their physical models, the cell
+    /// table fitted to the measured cell data; prints the residuals of the cell fit.
+    GenMaps(GenMapsArgs),
+}
+
+/// Runs one subcommand.
+pub fn dispatch(cmd: Command) -> Result<()> {
+    match cmd {
+        Command::Run(a) => run::run(&a),
+        Command::Validate(a) => validate::validate(&a),
+        Command::Devices => validate::devices(),
+        Command::Bench(a) => bench::bench(a),
+        Command::Sweep(a) => run::sweep(&a),
+        Command::Merge(a) => tools::merge(&a),
+        Command::Trace(a) => run::trace(&a),
+        Command::Cycles(a) => tools::list_cycles(&a),
+        Command::Aging(a) => tools::aging(&a),
+        Command::Cell(a) => tools::cell(&a),
+        Command::Uf(a) => tools::uf(&a),
+        Command::Keys(a) => tools::keys(&a),
+        Command::GenMaps(a) => tools::gen_maps(&a),
+    }
+}
+
+/// The cycles a command runs: those given, else the design's own.
+pub fn cycles_for(design: &Design, given: &[PathBuf]) -> Result<Vec<Cycle>> {
+    if given.is_empty() {
+        let Some(own) = &design.cycle else {
+            bail!(
+                "{}: the design names no cycle: give one with --cycle FILE",
+                design.path.display()
+            );
+        };
+        return Ok(vec![design.load_cycle("cycle", own)?]);
+    }
+    given.iter().map(|p| Ok(Cycle::load(p)?)).collect()
+}
+
+pub fn gpu_config(chunk_steps: Option<u32>) -> GpuConfig {
+    GpuConfig {
+        chunk_steps,
+        ..GpuConfig::default()
+    }
+}
+
+/// Loads a design and applies the command's procedure flags.
+pub fn load_design(path: &Path, pa: &ProcArgs) -> Result<Design> {
+    let mut design = Design::load(path)?;
+    if let Some(k) = pa.procedure {
+        design.settings.procedure.kind = k;
+    }
+    if let Some(d) = pa.dn_km {
+        design.settings.procedure.dn_km = d;
+    }
+    if let Some(c) = pa.controller {
+        design.controller.kind = c;
+    }
+    if let Some(n) = pa.soc_points {
+        if !(3..=100_001).contains(&n) {
+            bail!("--soc-points must be from 3 to 100001, got {n}");
+        }
+        design.controller.dp.soc_points = n;
+    }
+    if !pa.soc_grid.is_empty() && pa.soc_grid.len() != 2 {
+        bail!(
+            "--soc-grid takes MIN,MAX, got {} value(s)",
+            pa.soc_grid.len()
+        );
+    }
+    if let [a, b] = pa.soc_grid[..] {
+        if !(0.0 <= a && a < b && b <= 1.0) {
+            bail!("--soc-grid must be MIN,MAX with 0 <= MIN < MAX <= 1, got {a},{b}");
+        }
+        design.controller.dp.soc_range = Some((a, b));
+    }
+    if let Some(t) = pa.soc_target {
+        if !(0.0..=1.0).contains(&t) {
+            bail!("--soc-target must be a SoC in [0, 1], got {t}");
+        }
+        design.controller.dp.soc_target = Some(t);
+    }
+    if dp(&design)
+        && hevsweep::sweep::SweepSpec::from_design(&design)?.is_some_and(|s| s.calibrate.is_some())
+    {
+        bail!(
+            "{}: [sweep.calibrate] calibrates the ECMS's s; the DP controller has no s to calibrate",
+            path.display()
+        );
+    }
+    if dp(&design) && wltp(&design) {
+        bail!(
+            "{}: the DP controller is charge-sustaining only; the WLTP procedure's charge-depleting \
+             test needs the ECMS (--controller ecms)",
+            path.display()
+        );
+    }
+    design
+        .settings
+        .check(&design.base)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(design)
+}
+
+pub fn wltp(design: &Design) -> bool {
+    design.settings.procedure.kind == Kind::Wltp
+}
+
+pub fn dp(design: &Design) -> bool {
+    design.controller.kind == Controller::Dp
+}
+
+/// The DP's states per step of the base variant (grid points x engine layers): its backward pass
+/// evaluates every candidate at each, so a DP bench row counts its candidate evaluations so.
+pub fn dp_points(design: &Design) -> f64 {
+    (design.controller.dp.soc_points.max(3) * hevsweep::dp::layers(&design.base)) as f64
+}
+
+/// `--controller both` is a study's comparison (its rows gain the DP's columns).
+pub fn not_both(design: &Design, cmd: &str) -> Result<()> {
+    if design.controller.kind == Controller::Both {
+        bail!(
+            "{cmd}: --controller both compares the two in a study's results.csv (hevsweep sweep); \
+             use --controller ecms or dp here"
+        );
+    }
+    Ok(())
+}
+
+/// Variant `i` of a design (its list or its sweep), its parameters checked.
+pub fn checked_variant(
+    set: &hevsweep::sweep::VariantSet,
+    i: usize,
+    design_path: &Path,
+) -> Result<hevsweep::design::Variant> {
+    let params = set.params(i);
+    params
+        .validate()
+        .map_err(|e| anyhow::anyhow!("{}: variant {i}: {e}", design_path.display()))?;
+    Ok(hevsweep::design::Variant {
+        name: set.name(i),
+        params,
+    })
+}

@@ -1,0 +1,313 @@
+//! The tool subcommands: `merge`, `cycles`, `aging`, `cell`, `uf`, `keys`, `gen-maps`.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+
+use hevsweep::cycle;
+use hevsweep::design::Design;
+use hevsweep::mapgen;
+use hevsweep::model::{aging, battery};
+use hevsweep::params::KELVIN_OFFSET;
+use hevsweep::procedure;
+use hevsweep::report;
+
+#[derive(clap::Args)]
+pub struct MergeArgs {
+    /// The shard output folders.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write into a folder that is not empty (replacing its outputs).
+    #[arg(long)]
+    pub force: bool,
+}
+
+#[derive(clap::Args)]
+pub struct CyclesArgs {
+    #[arg(default_value = "cycles")]
+    pub dir: PathBuf,
+}
+
+#[derive(clap::Args)]
+pub struct AgingArgs {
+    #[arg(long = "c-rate", allow_negative_numbers = true)]
+    pub c_rate: f64,
+    #[arg(long = "temp-c", allow_negative_numbers = true)]
+    pub temp_c: f64,
+    /// Nominal C-rate of the severity factor.
+    #[arg(long = "c-nom", default_value_t = 1.0)]
+    pub c_nom: f64,
+    /// Nominal temperature of the severity factor (°C).
+    #[arg(
+        long = "t-nom-c",
+        default_value_t = 25.0,
+        allow_negative_numbers = true
+    )]
+    pub t_nom_c: f64,
+    /// Cell capacity (Ah), for equivalent full cycles.
+    #[arg(long = "capacity-ah", default_value_t = 2.3)]
+    pub capacity_ah: f64,
+    /// Capacity loss at end of life (%).
+    #[arg(long = "eol-pct", default_value_t = 20.0)]
+    pub eol_pct: f64,
+}
+
+#[derive(clap::Args)]
+pub struct CellArgs {
+    pub design: PathBuf,
+    /// Current as a multiple of the cell capacity (1/h).
+    #[arg(long = "c-rate")]
+    pub c_rate: f64,
+    /// Charge from SoC 0.05 instead of discharging from 0.95.
+    #[arg(long)]
+    pub charge: bool,
+    /// One JSON object: c_rate, current_a, arrays soc, voltage_v, ah, and stop_reason.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct UfArgs {
+    /// Distance driven in charge-depleting operation (km).
+    #[arg(long)]
+    pub km: f64,
+    /// Normalisation distance d_n (km).
+    #[arg(long = "dn-km", default_value_t = 800.0)]
+    pub dn_km: f64,
+    /// One JSON object: km, dn_km, uf.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct KeysArgs {
+    /// One JSON array of objects: key, unit (null for text and paths), sweepable, meaning.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct GenMapsArgs {
+    #[arg(long, default_value = "designs/maps")]
+    pub out: PathBuf,
+    /// Overwrite map files that are already there.
+    #[arg(long)]
+    pub force: bool,
+    /// The folder of the measured cell data (designs/maps/measured/README.md).
+    #[arg(long = "cell-data", default_value = hevsweep::mapgen::CELL_DATA_DIR)]
+    pub cell_data: PathBuf,
+}
+
+/// `hevsweep gen-maps`: the shipped maps, refusing to overwrite any without `force`.
+pub fn gen_maps(a: &GenMapsArgs) -> Result<()> {
+    let (out, force, cell_data) = (&a.out, a.force, &a.cell_data);
+    if !force {
+        let there: Vec<String> = mapgen::FILE_NAMES
+            .iter()
+            .filter(|f| out.join(f).exists())
+            .map(|f| f.to_string())
+            .collect();
+        if !there.is_empty() {
+            bail!(
+                "{} already holds {}: add --force to overwrite them, or give another --out",
+                out.display(),
+                there.join(", ")
+            );
+        }
+    }
+    report::ensure_dir(out)?;
+    let fit = mapgen::write_all(out, cell_data)?;
+    println!("wrote maps to {}", out.display());
+    println!(
+        "cell table against {}: model minus measured terminal voltage",
+        cell_data.display()
+    );
+    print!("{}", hevsweep::cellfit::residual_table(&fit.residuals));
+    let (measured, model) = fit.profile_loss_wh;
+    println!(
+        "energy lost in the cell over the held-out current profile: {measured:.4} Wh measured, {model:.4} Wh in the model ({:+.1} %)",
+        100.0 * (model / measured - 1.0)
+    );
+    Ok(())
+}
+
+/// `hevsweep cycles`.
+pub fn list_cycles(a: &CyclesArgs) -> Result<()> {
+    let dir = &a.dir;
+    let list = cycle::load_dir(dir)?;
+    if list.is_empty() {
+        bail!("{}: no .csv cycles found", dir.display());
+    }
+    println!(
+        "{:<16} {:>10} {:>13} {:>15}",
+        "cycle", "duration_s", "distance_km", "max_speed_kmh"
+    );
+    for c in &list {
+        println!(
+            "{:<16} {:>10.0} {:>13.3} {:>15.1}",
+            c.name,
+            c.duration_s(),
+            c.distance_m() / 1000.0,
+            c.max_speed_mps() * 3.6
+        );
+    }
+    Ok(())
+}
+
+/// `hevsweep aging`.
+pub fn aging(a: &AgingArgs) -> Result<()> {
+    let (c, temp_c, c_nom, t_nom_c, q_ah, eol) = (
+        a.c_rate,
+        a.temp_c,
+        a.c_nom,
+        a.t_nom_c,
+        a.capacity_ah,
+        a.eol_pct,
+    );
+    for (name, v) in [
+        ("--c-rate", c),
+        ("--c-nom", c_nom),
+        ("--capacity-ah", q_ah),
+        ("--eol-pct", eol),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("{name} must be a number > 0, got {v}");
+        }
+    }
+    for (name, v) in [("--temp-c", temp_c), ("--t-nom-c", t_nom_c)] {
+        if !(v.is_finite() && v > -73.0 && v < 126.0) {
+            bail!("{name} must be between -73 and 126 °C, got {v}");
+        }
+    }
+    if eol >= 100.0 {
+        bail!("--eol-pct must be below 100, got {eol}");
+    }
+    let (lo, hi) = aging::FIT_C_RATE;
+    for (name, v) in [("--c-rate", c), ("--c-nom", c_nom)] {
+        if !(lo..=hi).contains(&v) {
+            eprintln!("warning: {name} {v} is outside {lo} to {hi} C, the C-rates Wang et al. fitted: B(c) is held at its value at {} C", if v < lo { lo } else { hi });
+        }
+    }
+    let (lo, hi) = aging::FIT_TEMP_C;
+    for (name, v) in [("--temp-c", temp_c), ("--t-nom-c", t_nom_c)] {
+        if !(lo..=hi).contains(&v) {
+            eprintln!("warning: {name} {v} is outside {lo} to {hi} °C, the temperatures the law was fitted to: the result is an extrapolation");
+        }
+    }
+    let t = temp_c + KELVIN_OFFSET;
+    let tn = t_nom_c + KELVIN_OFFSET;
+    let gamma = aging::gamma_ah(c, t, eol);
+    let sigma = aging::severity(c, t, c_nom, tn);
+    println!(
+        "cell at {c} C, {temp_c} °C (Wang et al. 2011 Ah-throughput law, EOL at {eol} % loss)"
+    );
+    println!("  B(c)                      {:.1}", aging::b_factor(c));
+    println!("  Gamma (Ah to EOL)         {gamma:.1} Ah");
+    println!("  severity sigma            {sigma:.4}   (nominal {c_nom} C, {t_nom_c} °C)");
+    println!(
+        "  equivalent full cycles    {:.0}   (throughput counted in both directions: one cycle moves 2 x {q_ah} Ah)",
+        gamma / (2.0 * q_ah)
+    );
+    Ok(())
+}
+
+/// Steps between the rows `cell` prints (the JSON holds every step).
+const CELL_PRINT_EVERY: usize = 60;
+
+/// `hevsweep cell`.
+pub fn cell(a: &CellArgs) -> Result<()> {
+    let (path, c_rate, charge, json) = (&a.design, a.c_rate, a.charge, a.json);
+    if !(c_rate.is_finite() && c_rate > 0.0) {
+        bail!("--c-rate must be a number > 0, got {c_rate}");
+    }
+    let design = Design::load(path)?;
+    let p = design.variants[0].params;
+    let run = battery::constant_current_run(
+        &design.powertrain.cell,
+        p.cell_capacity_ah,
+        p.cell_v_min,
+        p.cell_v_max,
+        c_rate,
+        charge,
+        1.0,
+    );
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "c_rate": c_rate,
+                "current_a": run.current_a,
+                "soc": run.soc,
+                "voltage_v": run.voltage_v,
+                "ah": run.ah,
+                "total_ah": run.total_ah,
+                "stop_reason": run.stop_reason.label(),
+            })
+        );
+        return Ok(());
+    }
+    println!(
+        "{}: one cell ({} Ah), {} at {c_rate} C = {:.4} A from rest, 1 s steps, window {} to {} V (every {CELL_PRINT_EVERY} s and the last step)",
+        design.name,
+        p.cell_capacity_ah,
+        if charge { "charge" } else { "discharge" },
+        run.current_a.abs(),
+        p.cell_v_min,
+        p.cell_v_max
+    );
+    println!("{:>7} {:>8} {:>11} {:>8}", "t_s", "soc", "voltage_v", "ah");
+    let n = run.soc.len();
+    for k in (0..n).filter(|k| k % CELL_PRINT_EVERY == 0 || k + 1 == n) {
+        println!(
+            "{:>7} {:>8.4} {:>11.4} {:>8.4}",
+            k, run.soc[k], run.voltage_v[k], run.ah[k]
+        );
+    }
+    println!(
+        "stopped: {} after {n} steps, {:.4} Ah",
+        run.stop_reason.label(),
+        run.total_ah
+    );
+    Ok(())
+}
+
+/// `hevsweep uf`.
+pub fn uf(a: &UfArgs) -> Result<()> {
+    let (km, dn_km, json) = (a.km, a.dn_km, a.json);
+    if !(km.is_finite() && km >= 0.0) {
+        bail!("--km must be a distance >= 0, got {km}");
+    }
+    if !(dn_km.is_finite() && dn_km > 0.0) {
+        bail!("--dn-km must be > 0, got {dn_km}");
+    }
+    let uf = procedure::utility_factor(km, dn_km);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "km": km, "dn_km": dn_km, "uf": uf })
+        );
+    } else {
+        println!("UF({km} km, d_n = {dn_km} km) = {uf:.6}");
+    }
+    Ok(())
+}
+
+/// `hevsweep merge`.
+pub fn merge(a: &MergeArgs) -> Result<()> {
+    let r = hevsweep::study::merge_into(&a.dirs, &a.out, a.force)?;
+    print!("{}", r.text);
+    Ok(())
+}
+
+/// `hevsweep keys`.
+pub fn keys(a: &KeysArgs) -> Result<()> {
+    let keys = hevsweep::keys::all();
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&keys)?);
+    } else {
+        print!("{}", hevsweep::keys::table(&keys));
+    }
+    Ok(())
+}

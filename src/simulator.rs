@@ -1,0 +1,310 @@
+//! The simulator a library user (and every command) runs variants on: a path (the f64 CPU
+//! reference or the WGSL kernels) and a controller (the ECMS, the DP, or both side by side), with
+//! the backend policy of `--backend`.
+//!
+//! ```no_run
+//! # fn main() -> hevsweep::Result<()> {
+//! use hevsweep::simulator::{RunOptions, Simulator};
+//! let design = hevsweep::design::Design::load("designs/renegade_4xe.toml".as_ref())?;
+//! let cycle = hevsweep::cycle::Cycle::load("cycles/wltc_class3b.csv".as_ref())?;
+//! let sim = Simulator::for_design(&design, hevsweep::Backend::Auto, Default::default())?;
+//! let params: Vec<_> = design.variants.iter().map(|v| v.params).collect();
+//! let run = sim.run(&design.powertrain, &params, &cycle, RunOptions::default())?;
+//! println!("fuel {:.1} g", run.ends[0].acc.fuel_g);
+//! # Ok(())
+//! # }
+//! ```
+
+use crate::cpu::{self, TraceStep};
+use crate::cycle::Cycle;
+use crate::design::{Design, Variant};
+use crate::dp::{self, Controller, ControllerSettings};
+use crate::error::{Error, Result};
+use crate::gpu::{self, Gpu, GpuConfig, OnFailure, Want};
+use crate::model::Powertrain;
+use crate::params::Params;
+use crate::results::{self, Outcome};
+use crate::run::RunEnd;
+use crate::Backend;
+
+/// The path a simulator runs on.
+#[allow(clippy::large_enum_variant)]
+pub enum Engine {
+    /// The f64 reference path (rayon).
+    Cpu,
+    /// The WGSL kernels, and what a failed batch does.
+    Gpu(Gpu, OnFailure),
+}
+
+/// What a run returns besides the ends.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Also return every step's decision ([`crate::run::Decision`], encoded, variant-major).
+    pub record: bool,
+}
+
+/// The results of a run, in variant order.
+#[derive(Clone, Debug)]
+pub struct Run {
+    pub ends: Vec<RunEnd>,
+    /// With `RunOptions::record`: each variant's encoded decisions, one per step, variant-major.
+    pub decisions: Option<Vec<u32>>,
+}
+
+/// A path and a controller.
+pub struct Simulator {
+    engine: Engine,
+    controller: ControllerSettings,
+}
+
+/// The most variants one simulator call of a GPU study takes by default (a kill loses at most
+/// the call under way).
+pub const DEVICE_BATCH_CAP: usize = 65536;
+
+/// The CPU path's line of `backend:` (and of summary.json's adapter).
+pub fn cpu_line() -> String {
+    format!(
+        "cpu (f64 reference path, {} threads)",
+        rayon::current_num_threads()
+    )
+}
+
+impl Simulator {
+    /// A simulator on the given path with the ECMS.
+    pub fn new(engine: Engine) -> Simulator {
+        Simulator {
+            engine,
+            controller: ControllerSettings::default(),
+        }
+    }
+
+    /// The f64 CPU reference path with the ECMS.
+    pub fn cpu() -> Simulator {
+        Simulator::new(Engine::Cpu)
+    }
+
+    /// The same path with another controller.
+    pub fn with_controller(mut self, controller: ControllerSettings) -> Simulator {
+        self.controller = controller;
+        self
+    }
+
+    /// Picks the path and says on stderr which (auto: a hardware GPU when there is one, else the
+    /// CPU path, a failed GPU batch rerunning on the CPU path; gpu: any adapter, software ones
+    /// included, or an error; cpu: the CPU path). The controller is the ECMS.
+    pub fn choose(backend: Backend, config: GpuConfig) -> Result<Simulator> {
+        let engine = match backend {
+            Backend::Cpu => Engine::Cpu,
+            Backend::Gpu => {
+                let g = Gpu::open_any(config)
+                    .map_err(|e| Error::Usage(format!("--backend gpu: {e}")))?;
+                eprintln!("backend: gpu on {}", g.adapter.describe());
+                Engine::Gpu(g, OnFailure::Error)
+            }
+            Backend::Auto => match Gpu::open(Want::Hardware, config) {
+                Ok(Some(g)) => {
+                    eprintln!(
+                        "backend: gpu on {} (auto: a failed batch reruns on the CPU path)",
+                        g.adapter.describe()
+                    );
+                    Engine::Gpu(g, OnFailure::Cpu)
+                }
+                Ok(None) => {
+                    let soft: Vec<String> =
+                        gpu::list_adapters().iter().map(|a| a.describe()).collect();
+                    let why = if soft.is_empty() {
+                        "no GPU adapter found".to_string()
+                    } else {
+                        format!(
+                            "no hardware GPU; software adapters ({}) only with --backend gpu",
+                            soft.join(", ")
+                        )
+                    };
+                    eprintln!("backend: {} (auto: {why})", cpu_line());
+                    Engine::Cpu
+                }
+                Err(e) => {
+                    eprintln!("warning: {e}");
+                    eprintln!("backend: {} (auto: the GPU failed to open)", cpu_line());
+                    Engine::Cpu
+                }
+            },
+        };
+        Ok(Simulator::new(engine))
+    }
+
+    /// [`Simulator::choose`] with the design's controller. Both controllers run on either path:
+    /// the DP's GPU path is shaders/dp_step.wgsl (`Gpu::run_dp`).
+    pub fn for_design(design: &Design, backend: Backend, config: GpuConfig) -> Result<Simulator> {
+        let sim = Simulator::choose(backend, config)?.with_controller(design.controller);
+        if sim.controller.kind != Controller::Ecms && sim.gpu().is_some() {
+            eprintln!("backend: the DP runs on the GPU path (shaders/dp_step.wgsl)");
+        }
+        Ok(sim)
+    }
+
+    pub fn engine(&self) -> &Engine {
+        &self.engine
+    }
+
+    pub fn controller(&self) -> &ControllerSettings {
+        &self.controller
+    }
+
+    /// The GPU of the GPU path.
+    pub fn gpu(&self) -> Option<&Gpu> {
+        match &self.engine {
+            Engine::Gpu(g, _) => Some(g),
+            Engine::Cpu => None,
+        }
+    }
+
+    /// "cpu" or "gpu" (summary.json's backend).
+    pub fn backend_name(&self) -> &'static str {
+        match self.engine {
+            Engine::Cpu => "cpu",
+            Engine::Gpu(..) => "gpu",
+        }
+    }
+
+    /// The CPU path's threads or the GPU's adapter (summary.json's adapter).
+    pub fn describe(&self) -> String {
+        match &self.engine {
+            Engine::Cpu => cpu_line(),
+            Engine::Gpu(g, _) => g.adapter.describe(),
+        }
+    }
+
+    /// Variants per simulator call of a study whose longest cycle has `max_steps` steps: 0 (the
+    /// study's batch) on the CPU path; on the GPU path as many as the device's limits allow, at
+    /// most [`DEVICE_BATCH_CAP`]. The DP's batches are its tables' (sized for two engine
+    /// layers, the most a variant of the sweep may need); too large a table is the first call's
+    /// error.
+    pub fn device_batch(&self, max_steps: usize) -> usize {
+        match &self.engine {
+            Engine::Cpu => 0,
+            Engine::Gpu(g, _) => {
+                let batch = if self.controller.kind == Controller::Dp {
+                    g.dp_batch_size(usize::MAX, max_steps, &self.controller.dp, 2, false)
+                        .unwrap_or(1)
+                } else {
+                    g.batch_size(usize::MAX, max_steps, false)
+                };
+                batch.min(DEVICE_BATCH_CAP)
+            }
+        }
+    }
+
+    /// Every variant of `params` over `cycle` with the simulator's controller (`Both`: the
+    /// ECMS; [`Simulator::beside`] runs the DP next to it).
+    pub fn run(
+        &self,
+        pt: &Powertrain,
+        params: &[Params],
+        cycle: &Cycle,
+        opts: RunOptions,
+    ) -> Result<Run> {
+        self.run_as(self.controller.kind, pt, params, cycle, opts)
+    }
+
+    fn run_as(
+        &self,
+        kind: Controller,
+        pt: &Powertrain,
+        ps: &[Params],
+        c: &Cycle,
+        opts: RunOptions,
+    ) -> Result<Run> {
+        let dp_opts = &self.controller.dp;
+        let record = opts.record;
+        let (ends, decisions) = match (&self.engine, kind) {
+            (Engine::Cpu, Controller::Dp) if record => {
+                let (e, d) = gpu::dp::cpu_decisions(pt, ps, c, dp_opts);
+                (e, Some(d))
+            }
+            (Engine::Cpu, Controller::Dp) => (dp::run_batch(pt, ps, c, dp_opts), None),
+            (Engine::Cpu, Controller::Ecms | Controller::Both) if record => {
+                let (e, d) = cpu::run_batch_recorded(pt, ps, c);
+                (e, Some(d))
+            }
+            (Engine::Cpu, Controller::Ecms | Controller::Both) => (cpu::run_batch(pt, ps, c), None),
+            (Engine::Gpu(g, on_failure), Controller::Dp) => {
+                let out = g.run_dp(pt, ps, c, dp_opts, record, *on_failure)?;
+                (out.ends, out.decisions)
+            }
+            (Engine::Gpu(g, on_failure), Controller::Ecms | Controller::Both) => {
+                let out = g.run(pt, ps, c, record, *on_failure)?;
+                (out.ends, out.decisions)
+            }
+        };
+        Ok(Run { ends, decisions })
+    }
+
+    /// The segment simulator of a study and of the WLTP procedure (`study::Simulate`,
+    /// `procedure::Segment`): the run ends of a slice of variants over one cycle.
+    pub fn segment<'a>(
+        &'a self,
+        pt: &'a Powertrain,
+    ) -> impl FnMut(&[Params], &Cycle) -> Result<Vec<RunEnd>> + 'a {
+        move |ps: &[Params], c: &Cycle| Ok(self.run(pt, ps, c, RunOptions::default())?.ends)
+    }
+
+    /// With `Controller::Both`: the DP's segment simulator on the same path, which a study runs
+    /// beside the ECMS rows; None for the other controllers.
+    pub fn beside<'a>(
+        &'a self,
+        pt: &'a Powertrain,
+    ) -> Option<impl FnMut(&[Params], &Cycle) -> Result<Vec<RunEnd>> + 'a> {
+        (self.controller.kind == Controller::Both).then_some(move |ps: &[Params], c: &Cycle| {
+            Ok(self
+                .run_as(Controller::Dp, pt, ps, c, RunOptions::default())?
+                .ends)
+        })
+    }
+
+    /// One variant over a cycle, step by step. On the GPU path the kernel's decisions are
+    /// recorded and each step's quantities computed in f64 from them (`cpu::replay_variant`).
+    /// `Both` traces the ECMS.
+    pub fn trace(
+        &self,
+        pt: &Powertrain,
+        p: &Params,
+        cycle: &Cycle,
+    ) -> Result<(Vec<TraceStep>, RunEnd)> {
+        let dp = self.controller.kind == Controller::Dp;
+        match &self.engine {
+            Engine::Cpu if dp => Ok(dp::trace_variant(pt, p, cycle, &self.controller.dp)),
+            Engine::Cpu => Ok(cpu::trace_variant(pt, p, cycle)),
+            Engine::Gpu(..) => {
+                let run = self.run(pt, &[*p], cycle, RunOptions { record: true })?;
+                let decisions = run.decisions.unwrap_or_default();
+                cpu::replay_variant(pt, p, cycle, &decisions)
+                    .map_err(|e| Error::Usage(format!("replaying the GPU's decisions: {e}")))
+            }
+        }
+    }
+
+    /// Every variant of a design over one cycle, as results rows.
+    pub fn outcomes(&self, design: &Design, cycle: &Cycle) -> Result<Vec<Outcome>> {
+        let params: Vec<Params> = design.variants.iter().map(|v| v.params).collect();
+        let run = self.run(&design.powertrain, &params, cycle, RunOptions::default())?;
+        Ok(results::outcomes(
+            &design.powertrain,
+            &design.variants,
+            cycle,
+            &run.ends,
+        ))
+    }
+
+    /// The rows of `vars` over `cycle`.
+    pub fn variant_outcomes(
+        &self,
+        pt: &Powertrain,
+        vars: &[Variant],
+        cycle: &Cycle,
+    ) -> Result<Vec<Outcome>> {
+        let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
+        let run = self.run(pt, &params, cycle, RunOptions::default())?;
+        Ok(results::outcomes(pt, vars, cycle, &run.ends))
+    }
+}
