@@ -10,8 +10,8 @@ use crate::run::RunEnd;
 
 const J_PER_KWH: f64 = 3.6e6;
 
-/// One row of results.csv.
-#[derive(Clone, Debug, Serialize, PartialEq)]
+/// One row of results.csv (`Default`: the row of no run, whose field names give the header).
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct Outcome {
     pub variant: usize,
     pub name: String,

@@ -1,0 +1,208 @@
+//! Merge: shard folders joined into outputs byte-identical to one unsharded run.
+
+use super::*;
+
+/// Joins the outputs of shard runs (each folder with results.csv and summary.json) into `out`:
+/// results.csv, pareto.csv, the plots and summary.json as one unsharded run writes them. The
+/// shards must come from the same study and together cover its variants exactly once.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<StudyReport> {
+    merge_into(dirs, out, false)
+}
+
+/// [`merge`]; `force`: write into a non-empty `out` (never into one of the shard folders).
+pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyReport> {
+    let t0 = Instant::now();
+    if dirs.is_empty() {
+        return Err(Error::Usage("merge needs at least one shard folder".into()));
+    }
+    if let Ok(o) = out.canonicalize() {
+        for d in dirs {
+            if d.canonicalize().is_ok_and(|c| c == o) {
+                return Err(Error::Usage(format!(
+                    "--out {} is one of the shard folders to merge: write the merge to a folder of its own",
+                    out.display()
+                )));
+            }
+        }
+        let used = std::fs::read_dir(out)
+            .map_err(|e| Error::output(out, e.to_string()))?
+            .next()
+            .is_some();
+        if used && !force {
+            return Err(Error::Usage(format!(
+                "--out {} is not empty: merge into a new or empty folder, or add --force to replace its outputs",
+                out.display()
+            )));
+        }
+    }
+    // Each shard folder locked while it is read, so that a run still writing there is noticed.
+    let mut locks = Vec::with_capacity(dirs.len());
+    let mut parts: Vec<(Summary, Table, PathBuf)> = Vec::with_capacity(dirs.len());
+    for d in dirs {
+        if !d.is_dir() {
+            return Err(Error::input(d, "not a folder"));
+        }
+        // A folder given twice is locked once (the coverage check reports the overlap).
+        let canon = d.canonicalize().unwrap_or_else(|_| d.clone());
+        if !locks.iter().any(|(c, _)| *c == canon) {
+            locks.push((canon, crate::outdir::Lock::acquire(d)?));
+        }
+        if d.join(PROGRESS).exists() {
+            return Err(Error::input(
+                d.join(PROGRESS),
+                format!(
+                    "{} holds an unfinished run: finish it (sweep ... --resume) before merging",
+                    d.display()
+                ),
+            ));
+        }
+        let sp = d.join(SUMMARY);
+        let text = crate::input::read_text(&sp, crate::input::MAX_RECORD_BYTES).map_err(|e| {
+            Error::input(
+                &sp,
+                format!("cannot read (is {} a finished shard?): {e}", d.display()),
+            )
+        })?;
+        let s: Summary = serde_json::from_str(&text)
+            .map_err(|e| Error::input(&sp, format!("not a study summary: {e}")))?;
+        if s.fingerprint.is_empty() {
+            return Err(Error::input(
+                &sp,
+                "carries no study fingerprint (written by an older hevsweep): rerun the shard",
+            ));
+        }
+        for f in OUTPUTS {
+            let got = file_hash(&d.join(f))?;
+            if s.files.get(f) != Some(&got) {
+                return Err(Error::input(
+                    d.join(f),
+                    format!(
+                        "is not the file that {} recorded (another run wrote it, or it was changed): rerun the shard with --force",
+                        sp.display()
+                    ),
+                ));
+            }
+        }
+        let table = Table::read(&d.join("results.csv"))?;
+        parts.push((s, table, d.clone()));
+    }
+    parts.sort_by_key(|p| p.0.range[0]);
+    let (first, first_table, first_dir) = &parts[0];
+    let same = |s: &Summary| {
+        s.fingerprint == first.fingerprint
+            && s.design == first.design
+            && s.sampling == first.sampling
+            && s.variants_total == first.variants_total
+            && s.variants_in_design == first.variants_in_design
+            && s.cycles == first.cycles
+            && s.objectives == first.objectives
+            && s.calibrate == first.calibrate
+    };
+    for (s, t, d) in &parts[1..] {
+        if !same(s) {
+            return Err(Error::input(
+                d.join("summary.json"),
+                format!(
+                    "comes from a different study than {} (its fingerprint differs: design, sampling, variant count, cycles, objectives or calibration)",
+                    first_dir.display()
+                ),
+            ));
+        }
+        if t.header != first_table.header {
+            return Err(Error::input(
+                d.join("results.csv"),
+                format!(
+                    "its columns differ from {}",
+                    first_dir.join("results.csv").display()
+                ),
+            ));
+        }
+    }
+    let mut at = 0usize;
+    for (s, _, d) in &parts {
+        if s.range[0] != at {
+            let msg = if s.range[0] > at {
+                format!(
+                    "no shard covers variants {at}..{} (shard folders given: {})",
+                    s.range[0],
+                    dirs.len()
+                )
+            } else {
+                format!(
+                    "its variants {}..{} overlap another shard's",
+                    s.range[0], s.range[1]
+                )
+            };
+            return Err(Error::input(d.join("summary.json"), msg));
+        }
+        at = s.range[1];
+    }
+    if at != first.variants_total {
+        return Err(Error::Usage(format!(
+            "the shards cover variants 0..{at} of {}: shard(s) missing",
+            first.variants_total
+        )));
+    }
+    let objectives: Vec<Objective> = first
+        .objectives
+        .iter()
+        .map(|o| Objective::parse(o))
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| Error::input(first_dir.join("summary.json"), e))?;
+
+    let mut summary = Summary {
+        design: first.design.clone(),
+        design_file: first.design_file.clone(),
+        sampling: first.sampling.clone(),
+        shard: Shard::default().to_string(),
+        variants_total: first.variants_total,
+        variants_in_design: first.variants_in_design,
+        range: [0, first.variants_total],
+        cycles: first.cycles.clone(),
+        objectives: first.objectives.clone(),
+        calibrate: first.calibrate,
+        fingerprint: first.fingerprint.clone(),
+        swept: first.swept.clone(),
+        merged_from: parts.iter().map(|p| p.2.display().to_string()).collect(),
+        ..Summary::default()
+    };
+    let uniq = |f: &dyn Fn(&Summary) -> &String| {
+        let mut v: Vec<String> = Vec::new();
+        for p in &parts {
+            let x = f(&p.0);
+            if !x.is_empty() && !v.contains(x) {
+                v.push(x.clone());
+            }
+        }
+        v.join(", ")
+    };
+    summary.backend = uniq(&|s| &s.backend);
+    summary.adapter = uniq(&|s| &s.adapter);
+    let mut rows = Vec::new();
+    let header = first_table.header.clone();
+    let mut runs = 0.0;
+    for (s, t, _) in parts {
+        summary.counts.enumerated += s.counts.enumerated;
+        summary.counts.dropped_by_constraint += s.counts.dropped_by_constraint;
+        for (k, v) in &s.counts.dropped {
+            *summary.counts.dropped.entry(k.clone()).or_default() += v;
+        }
+        summary.timings.enumerate_s += s.timings.enumerate_s;
+        summary.timings.simulate_s += s.timings.simulate_s;
+        runs += s.timings.variant_cycles_per_s * s.timings.simulate_s;
+        rows.extend(t.rows);
+    }
+    if summary.timings.simulate_s > 0.0 {
+        summary.timings.variant_cycles_per_s = runs / summary.timings.simulate_s;
+    }
+    let _lock = crate::outdir::open(out)?;
+    for f in OUTPUTS.iter().chain([&SUMMARY, &PARTIAL, &PROGRESS]) {
+        let path = out.join(f);
+        if path.exists() {
+            std::fs::remove_file(&path).map_err(io_err(&path))?;
+        }
+    }
+    let table = Table { header, rows };
+    let text = finish(out, table, &objectives, &mut summary, Instant::now(), t0)?;
+    Ok(StudyReport { summary, text })
+}

@@ -1,0 +1,77 @@
+//! A study: every variant of a design (its sweep, or its own list) over one or more weighted
+//! cycles, in batches, with resume, shards and merge, then the Pareto front and its reports.
+//!
+//! Output folder:
+//! - `results.csv`: one row per variant and cycle (the `Outcome` columns, then `fuel_corr_g`,
+//!   `calibrated`, `calib_iterations`, then one column per swept parameter that has none among
+//!   those, named by its key), sorted by variant index; with several cycles each variant
+//!   also has a row whose cycle is `weighted` (see [`weighted_outcome`]);
+//! - `pareto.csv`: the front's rows (same columns), `pareto.svg` and `pareto.png`;
+//! - `summary.json`: counts, backend, timings, the best variant per objective.
+//!
+//! While a run is under way the folder holds `results.partial.csv` (the header, then each
+//! finished batch appended and synced to disk) and `progress.json` (written atomically after each
+//! append: how many batches and bytes of the partial file are complete). `resume` truncates the
+//! partial file to the recorded length (a batch appended but not recorded is dropped and run
+//! again) and goes on with the next batch, so no row is lost or doubled. The finished outputs are
+//! written atomically from the partial file; then both run files are removed.
+//!
+//! Each row of the partial file ends with a checksum of its fields, checked when the file is
+//! read back. The folder is locked for the run (`crate::outdir`); a finished run is not
+//! replaced without `force`, and summary.json records the study's fingerprint and each
+//! output's hash, which [`merge`] checks.
+//!
+//! Shards: shard k of n runs a contiguous index range of the study's variants (total = all
+//! variants, or the first `limit`), balanced over the variants that pass the constraints
+//! ([`Shard::balanced_range`]; an even index split above [`BALANCE_MAX`] variants). [`merge`] joins shard folders
+//! into outputs byte-identical (results.csv, pareto.csv, the plots) to one unsharded run.
+
+use std::collections::BTreeMap;
+use std::fs::OpenOptions;
+use std::io::{Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::cycle::Cycle;
+use crate::design::Design;
+use crate::error::{Error, Result};
+use crate::maps::Curve1;
+use crate::model::Powertrain;
+use crate::params::Params;
+use crate::pareto::{self, Objective, Sense};
+use crate::plot;
+use crate::procedure::{self, Kind, WltpFigures};
+use crate::report;
+use crate::results::{self, Outcome};
+use crate::run::RunEnd;
+use crate::simulator::Simulator;
+use crate::sweep::{self, Calibrate, VariantSet};
+
+mod calibrate;
+mod checkpoint;
+mod cycles;
+mod merge;
+mod run;
+mod shard;
+mod summary;
+mod table;
+
+pub use calibrate::*;
+use checkpoint::*;
+pub use checkpoint::{OUTPUTS, SUMMARY};
+pub use cycles::*;
+pub use merge::*;
+pub use run::*;
+pub use shard::*;
+pub use summary::*;
+pub use table::*;
+
+/// The cycle name of the weighted combination rows.
+pub const WEIGHTED: &str = "weighted";
+const PARTIAL: &str = "results.partial.csv";
+const PROGRESS: &str = "progress.json";
+
+/// The simulator a study calls: every variant of the slice over one cycle, results in order.
+pub type Simulate<'a> = dyn FnMut(&[Params], &Cycle) -> Result<Vec<RunEnd>> + 'a;

@@ -1,0 +1,572 @@
+//! Running a study: its steps (the options and cycles checked, the shard's variants
+//! enumerated, the output folder opened for the run, the batches simulated and recorded, the
+//! reports written) and the simulation of one batch over every cycle.
+
+use super::*;
+
+/// How a study runs.
+#[derive(Clone, Debug)]
+pub struct StudyOptions {
+    pub out: PathBuf,
+    pub shard: Shard,
+    /// Only the first `limit` variants of the design (before sharding).
+    pub limit: Option<usize>,
+    /// Continue an interrupted run in `out`.
+    pub resume: bool,
+    /// Variants per batch: the unit of resume (each finished batch is recorded on disk).
+    pub batch_size: usize,
+    /// Variants per call of the simulator (the device batch): consecutive batches are simulated
+    /// together up to this many variants, then recorded one by one. At most `batch_size` per
+    /// call when smaller.
+    pub device_batch: usize,
+    /// Replace a finished study (or discard an unfinished run) in `out` instead of refusing.
+    pub force: bool,
+    /// No progress bar (it is also off when stderr is not a terminal).
+    pub quiet: bool,
+    /// Recorded in summary.json.
+    pub backend: String,
+    pub adapter: String,
+    /// Overrides `[sweep.pareto] objectives`.
+    pub objectives: Option<Vec<Objective>>,
+}
+
+impl StudyOptions {
+    pub fn new(out: impl Into<PathBuf>) -> StudyOptions {
+        StudyOptions {
+            out: out.into(),
+            shard: Shard::default(),
+            limit: None,
+            resume: false,
+            batch_size: 512,
+            device_batch: 0,
+            force: false,
+            quiet: false,
+            backend: "cpu".into(),
+            adapter: String::new(),
+            objectives: None,
+        }
+    }
+}
+
+/// Shards of studies up to this many variants are balanced over the variants that pass the
+/// constraints ([`Shard::balanced_range`]); larger ones split the index range evenly.
+pub const BALANCE_MAX: usize = 10_000_000;
+
+/// The most variants one run (one shard) takes: its report holds every row in memory.
+pub const MAX_RUN_VARIANTS: usize = 20_000_000;
+/// Enumeration shows progress from this many variants on.
+const ENUMERATE_PROGRESS_FROM: usize = 200_000;
+
+/// The refusal of a run too large to finish, with the estimate that says why.
+fn too_many(design: &Design, shard: Shard, n: usize, n_cycles: usize) -> Error {
+    // About 1 kB per results row in memory, and the CPU path's 250 variant-cycles/s on 2 cores
+    // on the WLTC (docs/SCALING.md "Sizes and timings").
+    let rows = n as f64 * (n_cycles + usize::from(n_cycles > 1)) as f64;
+    let gb = rows * 1e3 / 1e9;
+    let days = n as f64 * n_cycles as f64 / 250.0 / 86_400.0;
+    let shards = n.div_ceil(MAX_RUN_VARIANTS);
+    Error::input(
+        &design.path,
+        format!(
+            "this run (shard {shard}) holds {n} variants, more than the {MAX_RUN_VARIANTS} one run takes: its report alone would hold about {gb:.0} GB in memory, and at about 250 variant-cycles/s (the CPU path on 2 cores) it would simulate for about {days:.0} days; split it into {shards} or more shards (--shard K/N), take a preview with --limit, or sample it (sampling = \"random\" or \"lhs\")"
+        ),
+    )
+}
+
+/// Runs a study into `opts.out` and writes its reports (see the module doc). `simulate` runs a
+/// batch of variants over one cycle: the CPU path, the GPU path, or a test double.
+pub fn run_study(
+    design: &Design,
+    cycles: &[StudyCycle],
+    opts: &StudyOptions,
+    simulate: &mut Simulate,
+) -> Result<StudyReport> {
+    run_study_with_dp(design, cycles, opts, simulate, None)
+}
+
+/// [`run_study`] on a [`Simulator`]: its path and controller (`Both`: the DP of each batch
+/// on the same path beside the ECMS rows). summary.json records the simulator's backend and
+/// adapter; `opts.device_batch` 0 takes the simulator's ([`Simulator::device_batch`]).
+pub fn run_on(
+    design: &Design,
+    cycles: &[StudyCycle],
+    opts: &StudyOptions,
+    sim: &Simulator,
+) -> Result<StudyReport> {
+    let mut opts = opts.clone();
+    opts.backend = sim.backend_name().into();
+    opts.adapter = sim.describe();
+    if opts.device_batch == 0 {
+        let steps = cycles.iter().map(|c| c.cycle.steps()).max().unwrap_or(1);
+        opts.device_batch = sim.device_batch(steps);
+    }
+    let mut segment = sim.segment(&design.powertrain);
+    let mut beside = sim.beside(&design.powertrain);
+    let dp_half = beside.as_mut().map(|f| f as &mut Simulate);
+    run_study_with_dp(design, cycles, &opts, &mut segment, dp_half)
+}
+
+/// [`run_study`] with the simulator of the DP beside the ECMS rows (`controller.kind = "both"`):
+/// `dp_simulate` runs the DP of a batch (the GPU path's `Gpu::run_dp`); None: `dp::run_batch`.
+pub fn run_study_with_dp(
+    design: &Design,
+    cycles: &[StudyCycle],
+    opts: &StudyOptions,
+    simulate: &mut Simulate,
+    dp_simulate: Option<&mut Simulate>,
+) -> Result<StudyReport> {
+    let t0 = Instant::now();
+    check_options(opts, cycles)?;
+    let set = VariantSet::from_design(design)?;
+    let spec = set.sweep();
+    check_controller_and_procedure(design, spec, cycles)?;
+    let objectives = objectives_of(opts, spec)?;
+    let cal = spec.and_then(|s| s.calibrate);
+    let total = set.len().min(opts.limit.unwrap_or(usize::MAX));
+    let range = shard_range(design, &set, opts, total);
+    if range.len() > MAX_RUN_VARIANTS {
+        return Err(too_many(design, opts.shard, range.len(), cycles.len()));
+    }
+    let (kept, dropped) = enumerate(design, &set, range.clone(), opts.quiet)?;
+    let t_enum = t0.elapsed().as_secs_f64();
+
+    let study_fp = study_fingerprint(design, cycles, opts.limit, &objectives);
+    let batches: Vec<&[usize]> = kept.chunks(opts.batch_size).collect();
+    let header = || header_line(design, &axis_columns(&set));
+    let mut ck = match Checkpoint::open(opts, &study_fp, &range, batches.len(), &header)? {
+        Opened::Finished(report) => return Ok(*report),
+        Opened::Run(ck) => ck,
+    };
+
+    let t_sim = Instant::now();
+    let runs = simulate_batches(
+        design,
+        &set,
+        &batches,
+        cycles,
+        cal.as_ref(),
+        opts,
+        &mut ck,
+        simulate,
+        dp_simulate,
+    )?;
+    let sim_s = t_sim.elapsed().as_secs_f64();
+
+    let t_rep = Instant::now();
+    let table = ck.read_back()?;
+    let wsum: f64 = cycles.iter().map(|c| c.weight).sum();
+    let mut summary = Summary {
+        design: design.name.clone(),
+        design_file: design.path.display().to_string(),
+        sampling: match spec.map(|s| s.sampling) {
+            None => "list".into(),
+            Some(sweep::Sampling::Grid) => "grid".into(),
+            Some(sweep::Sampling::Random { .. }) => "random".into(),
+            Some(sweep::Sampling::Lhs { .. }) => "lhs".into(),
+        },
+        shard: opts.shard.to_string(),
+        variants_total: total,
+        variants_in_design: set.len(),
+        range: [range.start, range.end],
+        cycles: cycles
+            .iter()
+            .map(|c| CycleInfo {
+                name: c.cycle.name.clone(),
+                weight: c.weight / wsum,
+                distance_km: c.cycle.distance_m() / 1000.0,
+                steps: c.cycle.steps(),
+            })
+            .collect(),
+        objectives: objectives.iter().map(|o| o.spec()).collect(),
+        calibrate: cal.is_some(),
+        counts: Counts {
+            enumerated: range.len(),
+            dropped_by_constraint: dropped.values().sum(),
+            dropped,
+            ..Counts::default()
+        },
+        backend: ck.state.backends.join(", "),
+        adapter: ck.state.adapters.join(", "),
+        fingerprint: study_fp,
+        swept: swept_columns(&set),
+        timings: Timings {
+            enumerate_s: t_enum,
+            simulate_s: sim_s,
+            variant_cycles_per_s: if sim_s > 0.0 {
+                runs as f64 / sim_s
+            } else {
+                0.0
+            },
+            resumed_batches: ck.resumed,
+            ..Timings::default()
+        },
+        ..Summary::default()
+    };
+    let text = finish(&opts.out, table, &objectives, &mut summary, t_rep, t0)?;
+    ck.remove()?;
+    Ok(StudyReport { summary, text })
+}
+
+/// The options' own limits, and the cycles' names and weights.
+fn check_options(opts: &StudyOptions, cycles: &[StudyCycle]) -> Result<()> {
+    if opts.batch_size == 0 {
+        return Err(Error::Usage("the batch size must be >= 1".into()));
+    }
+    if opts.limit == Some(0) {
+        return Err(Error::Usage("--limit must be >= 1".into()));
+    }
+    if cycles.is_empty() {
+        return Err(Error::Usage("a study needs at least one cycle".into()));
+    }
+    for (k, c) in cycles.iter().enumerate() {
+        if cycles[..k].iter().any(|o| o.cycle.name == c.cycle.name) || c.cycle.name == WEIGHTED {
+            return Err(Error::Usage(format!(
+                "cycle name \"{}\" is used twice or reserved: give each cycle file its own name",
+                c.cycle.name
+            )));
+        }
+        if !(c.weight.is_finite() && c.weight > 0.0) {
+            return Err(Error::Usage(format!(
+                "cycle {}: weight {} must be > 0",
+                c.cycle.name, c.weight
+            )));
+        }
+        let d = c.cycle.distance_m();
+        if cycles.len() > 1 && (d.is_nan() || d <= 0.0) {
+            return Err(Error::Usage(format!(
+                "cycle {} covers no distance: weights are distance shares, so it cannot be weighted",
+                c.cycle.name
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// `controller.kind = "both"` and the WLTP procedure take one cycle; the procedure calibrates
+/// s itself.
+fn check_controller_and_procedure(
+    design: &Design,
+    spec: Option<&sweep::SweepSpec>,
+    cycles: &[StudyCycle],
+) -> Result<()> {
+    if design.controller.kind == crate::dp::Controller::Both
+        && (cycles.len() != 1 || design.settings.procedure.kind == Kind::Wltp)
+    {
+        return Err(Error::input(
+            &design.path,
+            "controller.kind = \"both\" compares the ECMS with the DP on one charge-sustaining cycle: give one cycle and procedure single",
+        ));
+    }
+    if design.settings.procedure.kind == Kind::Wltp {
+        if cycles.len() != 1 {
+            return Err(Error::Usage(format!(
+                "the wltp procedure repeats one cycle, {} were given",
+                cycles.len()
+            )));
+        }
+        if spec.is_some_and(|s| s.calibrate.is_some()) {
+            return Err(Error::input(
+                &design.path,
+                "[sweep.calibrate] and procedure wltp: the procedure calibrates s itself (procedure.s_low, procedure.s_high, procedure.cs_tolerance_delta_soc); remove [sweep.calibrate]",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The front's objectives: the options', else the sweep's, else the default pair.
+fn objectives_of(opts: &StudyOptions, spec: Option<&sweep::SweepSpec>) -> Result<Vec<Objective>> {
+    let objectives = opts
+        .objectives
+        .clone()
+        .or_else(|| spec.and_then(|s| s.objectives.clone()))
+        .unwrap_or_else(Objective::default_pair);
+    if !(2..=3).contains(&objectives.len()) {
+        return Err(Error::Usage(format!(
+            "a front needs 2 or 3 objectives, got {}",
+            objectives.len()
+        )));
+    }
+    for (k, o) in objectives.iter().enumerate() {
+        if objectives[..k].iter().any(|x| x.column == o.column) {
+            return Err(Error::Usage(format!(
+                "objective {} is named twice",
+                o.column
+            )));
+        }
+    }
+    Ok(objectives)
+}
+
+/// The variant index range of this run's shard (balanced over the variants that pass the
+/// constraints up to [`BALANCE_MAX`]).
+fn shard_range(
+    design: &Design,
+    set: &VariantSet,
+    opts: &StudyOptions,
+    total: usize,
+) -> std::ops::Range<usize> {
+    let spec = set.sweep();
+    match spec {
+        Some(sp) if opts.shard.count > 1 && total <= BALANCE_MAX => {
+            opts.shard.balanced_range(total, &|i| {
+                sp.constraints
+                    .check(&design.powertrain, &set.params(i))
+                    .is_none()
+            })
+        }
+        _ => opts.shard.range(total),
+    }
+}
+
+/// This run's variants: each validated, those failing a constraint dropped (counted by the
+/// constraint's key).
+fn enumerate(
+    design: &Design,
+    set: &VariantSet,
+    range: std::ops::Range<usize>,
+    quiet: bool,
+) -> Result<(Vec<usize>, BTreeMap<String, usize>)> {
+    let spec = set.sweep();
+    // Enumerate this run's variants: validate each, drop those failing a constraint.
+    let mut kept: Vec<usize> = Vec::new();
+    let mut dropped: BTreeMap<String, usize> = BTreeMap::new();
+    let show = !quiet && range.len() >= ENUMERATE_PROGRESS_FROM;
+    let mut bar =
+        crate::progress::Progress::new("enumerate", "variants", range.len() as u64, 0, !show);
+    for i in range.clone() {
+        if (i - range.start) % 4096 == 4095 {
+            bar.inc(4096);
+        }
+        let p = set.params(i);
+        p.validate().map_err(|e| {
+            Error::input(&design.path, format!("variant {i} ({}): {e}", set.name(i)))
+        })?;
+        match spec.and_then(|s| s.constraints.check(&design.powertrain, &p)) {
+            Some(why) => *dropped.entry(why.to_string()).or_default() += 1,
+            None => kept.push(i),
+        }
+    }
+    bar.finish();
+    Ok((kept, dropped))
+}
+
+/// Simulates the batches not yet recorded, consecutive ones up to the device batch in one call,
+/// and records each batch's rows; returns the variant-cycle runs simulated.
+#[allow(clippy::too_many_arguments)]
+fn simulate_batches(
+    design: &Design,
+    set: &VariantSet,
+    batches: &[&[usize]],
+    cycles: &[StudyCycle],
+    cal: Option<&Calibrate>,
+    opts: &StudyOptions,
+    ck: &mut Checkpoint,
+    simulate: &mut Simulate,
+    mut dp_simulate: Option<&mut Simulate>,
+) -> Result<usize> {
+    let kept: usize = batches.iter().map(|b| b.len()).sum();
+    let done_variants: usize = batches[..ck.state.batches_done]
+        .iter()
+        .map(|b| b.len())
+        .sum();
+    let mut bar = crate::progress::Progress::new(
+        "simulate",
+        "variants",
+        kept as u64,
+        done_variants as u64,
+        opts.quiet,
+    );
+    let mut runs = 0usize;
+    // Rows per variant: one per cycle and a weighted one with several cycles; the procedure's one.
+    let per_variant = if design.settings.procedure.kind == Kind::Wltp {
+        1
+    } else {
+        cycles.len() + usize::from(cycles.len() > 1)
+    };
+    let group = opts.device_batch.max(opts.batch_size);
+    let mut b = ck.state.batches_done;
+    while b < batches.len() {
+        // Consecutive batches up to `group` variants go to the simulator in one call.
+        let mut e = b + 1;
+        let mut n = batches[b].len();
+        while e < batches.len() && n + batches[e].len() <= group {
+            n += batches[e].len();
+            e += 1;
+        }
+        let idx: Vec<usize> = batches[b..e].concat();
+        let rows = simulate_batch(
+            design,
+            set,
+            &idx,
+            cycles,
+            cal,
+            simulate,
+            dp_simulate.as_deref_mut(),
+        )?;
+        if rows.len() != idx.len() * per_variant {
+            return Err(Error::Usage(format!(
+                "the simulation returned {} rows for {} variants",
+                rows.len(),
+                idx.len()
+            )));
+        }
+        runs += idx.len() * cycles.len();
+        let mut at = 0;
+        for (j, chunk) in batches.iter().enumerate().take(e).skip(b) {
+            let mine = &rows[at..at + chunk.len() * per_variant];
+            at += mine.len();
+            ck.record(j, &csv_bytes(mine, false)?, mine.len())?;
+            bar.inc(chunk.len() as u64);
+        }
+        b = e;
+    }
+    bar.finish();
+    Ok(runs)
+}
+
+/// A variant's run on one cycle: the parameters it ran with (calibrated s), its end, and with
+/// calibration (calibrated, iterations).
+pub(super) type CycleRun = (Params, RunEnd, Option<(bool, u32)>);
+
+/// One batch over every cycle: each variant's cycle rows, then its weighted row (several cycles).
+pub(super) fn simulate_batch(
+    design: &Design,
+    set: &VariantSet,
+    idx: &[usize],
+    cycles: &[StudyCycle],
+    cal: Option<&Calibrate>,
+    simulate: &mut Simulate,
+    mut dp_simulate: Option<&mut Simulate>,
+) -> Result<Vec<(Outcome, Extra)>> {
+    let pt = &design.powertrain;
+    let params: Vec<Params> = idx.iter().map(|&i| set.params(i)).collect();
+    let names: Vec<String> = idx.iter().map(|&i| set.name(i)).collect();
+    let axis_cols = axis_columns(set);
+    let axes_of = |p: &Params| -> Vec<f64> {
+        axis_cols
+            .iter()
+            .map(|k| p.get(k).unwrap_or(f64::NAN))
+            .collect()
+    };
+    if design.settings.procedure.kind == Kind::Wltp {
+        let c = &cycles[0].cycle;
+        let d = c.distance_m();
+        let runs = procedure::run(&params, c, &design.settings.procedure, simulate)?;
+        return Ok(runs
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let o = results::outcome(idx[k], &names[k], &c.name, d, pt, &r.params, &r.cs);
+                let f = procedure::figures(pt, r, &design.settings, design.s_price, d);
+                let extra = Extra {
+                    fuel_corr_g: fuel_corrected_for(pt, &r.params, &o, design.s_price),
+                    calibrated: Some(r.calibrated),
+                    calib_iterations: Some(r.iterations),
+                    axes: axes_of(&r.params),
+                    wltp: Some(f),
+                    dp: None,
+                };
+                (o, extra)
+            })
+            .collect());
+    }
+    // per_cycle[c][k]: variant k's row on cycle c.
+    let mut per_cycle: Vec<Vec<(Outcome, Extra)>> = Vec::with_capacity(cycles.len());
+    for sc in cycles {
+        let c = &sc.cycle;
+        let d = c.distance_m();
+        let runs: Vec<CycleRun> = match cal {
+            Some(cal) => calibrate(&params, cal, &mut |ps| simulate(ps, c))?
+                .into_iter()
+                .zip(&params)
+                .map(|(r, p)| {
+                    let mut q = *p;
+                    q.s = r.s;
+                    (q, r.end, Some((r.calibrated, r.iterations)))
+                })
+                .collect(),
+            None => {
+                let ends = simulate(&params, c)?;
+                check_len(&ends, params.len())?;
+                params
+                    .iter()
+                    .zip(ends)
+                    .map(|(p, e)| (*p, e, None))
+                    .collect()
+            }
+        };
+        // `controller.kind = "both"`: the DP of the same variants (`dp_simulate`, else the CPU
+        // path).
+        let dp_ends = if design.controller.kind == crate::dp::Controller::Both {
+            let ends = match dp_simulate.as_deref_mut() {
+                Some(f) => f(&params, c)?,
+                None => crate::dp::run_batch(pt, &params, c, &design.controller.dp),
+            };
+            check_len(&ends, params.len())?;
+            Some(ends)
+        } else {
+            None
+        };
+        let rows = runs
+            .iter()
+            .enumerate()
+            .map(|(k, (p, end, calib))| {
+                let o = results::outcome(idx[k], &names[k], &c.name, d, pt, p, end);
+                let extra = Extra {
+                    fuel_corr_g: fuel_corrected_for(pt, p, &o, design.s_price),
+                    calibrated: calib.map(|x| x.0),
+                    calib_iterations: calib.map(|x| x.1),
+                    axes: axes_of(p),
+                    wltp: None,
+                    dp: dp_ends
+                        .as_ref()
+                        .map(|e| dp_gap(pt, p, end, &e[k], design.s_price)),
+                };
+                (o, extra)
+            })
+            .collect();
+        per_cycle.push(rows);
+    }
+    let weights: Vec<f64> = cycles.iter().map(|c| c.weight).collect();
+    let mut out = Vec::with_capacity(idx.len() * (cycles.len() + 1));
+    for k in 0..idx.len() {
+        let mine: Vec<&(Outcome, Extra)> = per_cycle.iter().map(|rows| &rows[k]).collect();
+        out.extend(mine.iter().map(|r| (*r).clone()));
+        if cycles.len() > 1 {
+            let outcomes: Vec<Outcome> = mine.iter().map(|r| r.0.clone()).collect();
+            let o = weighted_outcome(&outcomes, &weights);
+            let x = repetition_shares(
+                &weights,
+                &outcomes.iter().map(|r| r.distance_km).collect::<Vec<_>>(),
+            );
+            let extra = Extra {
+                fuel_corr_g: mine.iter().zip(&x).map(|(r, x)| x * r.1.fuel_corr_g).sum(),
+                calibrated: cal.map(|_| mine.iter().all(|r| r.1.calibrated == Some(true))),
+                calib_iterations: cal
+                    .map(|_| mine.iter().filter_map(|r| r.1.calib_iterations).sum()),
+                axes: mine[0].1.axes.clone(),
+                wltp: None,
+                dp: None,
+            };
+            out.push((o, extra));
+        }
+    }
+    Ok(out)
+}
+
+/// Every variant of the design's list over one cycle under its procedure, as results.csv rows
+/// (with the WLTP procedure: calibrated, with its figures). `simulate` as for [`run_study`].
+pub fn design_rows(
+    design: &Design,
+    cycle: &Cycle,
+    simulate: &mut Simulate,
+) -> Result<Vec<(Outcome, Extra)>> {
+    let set = VariantSet::from_design(design)?;
+    let idx: Vec<usize> = (0..set.len()).collect();
+    let cycles = [StudyCycle {
+        cycle: cycle.clone(),
+        weight: 1.0,
+    }];
+    simulate_batch(design, &set, &idx, &cycles, None, simulate, None)
+}

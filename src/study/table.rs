@@ -1,0 +1,210 @@
+//! results.csv's rows and table: the columns a study adds to `Outcome`, the swept columns, the
+//! CSV form of rows and the header from the row types.
+
+use super::*;
+
+/// The columns results.csv adds to `Outcome`.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct Extra {
+    /// Fuel corrected to delta SoC = 0 ([`fuel_corrected_g`]).
+    pub fuel_corr_g: f64,
+    /// With calibration: whether |delta_soc| reached the tolerance (empty without calibration).
+    pub calibrated: Option<bool>,
+    /// With calibration: simulations used (summed over cycles on a weighted row).
+    pub calib_iterations: Option<u32>,
+    /// The values of the swept parameters that have no column of their own in `Outcome`
+    /// ([`axis_columns`]), in each key's unit: written after the other columns.
+    #[serde(skip)]
+    pub axes: Vec<f64>,
+    /// With the WLTP procedure: its figures, written after `calib_iterations`.
+    #[serde(skip)]
+    pub wltp: Option<WltpFigures>,
+    /// With `controller.kind = "both"`: the DP beside the row, written after the procedure's
+    /// figures.
+    #[serde(skip)]
+    pub dp: Option<crate::dp::DpGap>,
+}
+
+/// The `Outcome` column of each design key that has one; a swept key without one gets a column
+/// of its own, named by the key.
+pub(super) const OUTCOME_PARAM_COLUMNS: &[&str] = &[
+    "battery.n_series",
+    "battery.n_parallel",
+    "gearbox.front_final_drive_ratio",
+    "machine.rear_final_drive_ratio",
+    "ecms.s",
+    "ecms.alpha_g_per_ah",
+    "battery.soc_initial",
+    "battery.cell_temp_c",
+];
+
+/// The results.csv column of each `OUTCOME_PARAM_COLUMNS` key, in the same order.
+pub(super) const OUTCOME_PARAM_NAMES: &[&str] = &[
+    "n_series",
+    "n_parallel",
+    "front_final_drive",
+    "rear_final_drive",
+    "s",
+    "alpha_g_per_ah",
+    "soc_initial",
+    "cell_temp_c",
+];
+
+/// The results.csv column of every swept key, in axis order (empty for a variant list).
+pub fn swept_columns(set: &VariantSet) -> Vec<String> {
+    set.sweep()
+        .map(|spec| {
+            spec.axis_keys()
+                .into_iter()
+                .map(
+                    |k| match OUTCOME_PARAM_COLUMNS.iter().position(|c| *c == k) {
+                        Some(i) => OUTCOME_PARAM_NAMES[i].to_string(),
+                        None => k.to_string(),
+                    },
+                )
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The swept keys that results.csv gives a column of their own (those outside
+/// `OUTCOME_PARAM_COLUMNS`), in axis order.
+pub fn axis_columns(set: &VariantSet) -> Vec<String> {
+    set.sweep()
+        .map(|spec| {
+            spec.axis_keys()
+                .into_iter()
+                .filter(|k| !OUTCOME_PARAM_COLUMNS.contains(k))
+                .map(str::to_string)
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// results.csv's rows as text: the header and each row's fields.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Table {
+    pub header: csv::StringRecord,
+    pub rows: Vec<csv::StringRecord>,
+}
+
+impl Table {
+    /// Reads a CSV file with a header row.
+    pub fn read(path: &Path) -> Result<Table> {
+        let mut r = csv::ReaderBuilder::new()
+            .from_path(path)
+            .map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
+        let header = r
+            .headers()
+            .map_err(|e| Error::input(path, format!("not valid CSV: {e}")))?
+            .clone();
+        let mut rows = Vec::new();
+        for rec in r.records() {
+            let rec = rec.map_err(|e| Error::input(path, format!("not valid CSV: {e}")))?;
+            rows.push(rec);
+        }
+        Ok(Table { header, rows })
+    }
+
+    /// Position of a column.
+    pub fn col(&self, name: &str) -> Option<usize> {
+        self.header.iter().position(|h| h == name)
+    }
+
+    pub(super) fn col_or_err(&self, name: &str, file: &Path) -> Result<usize> {
+        self.col(name)
+            .ok_or_else(|| Error::input(file, format!("no column {name}")))
+    }
+
+    /// Numbers of a column (NaN where a field is empty or not a number).
+    pub fn numbers(&self, col: usize) -> Vec<f64> {
+        self.rows
+            .iter()
+            .map(|r| r.get(col).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN))
+            .collect()
+    }
+
+    /// Writes the header and the rows (those of `only`, when given) atomically.
+    pub fn write(&self, path: &Path, only: Option<&[usize]>) -> Result<()> {
+        report::write_atomic(path, |w| {
+            let mut c = csv::Writer::from_writer(w);
+            c.write_record(&self.header)
+                .map_err(std::io::Error::other)?;
+            match only {
+                Some(idx) => {
+                    for &k in idx {
+                        c.write_record(&self.rows[k])
+                            .map_err(std::io::Error::other)?;
+                    }
+                }
+                None => {
+                    for r in &self.rows {
+                        c.write_record(r).map_err(std::io::Error::other)?;
+                    }
+                }
+            }
+            c.flush()
+        })
+    }
+}
+
+pub(super) fn csv_bytes(rows: &[(Outcome, Extra)], header: bool) -> Result<Vec<u8>> {
+    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
+    let mut out = Vec::new();
+    for (k, r) in rows.iter().enumerate() {
+        let mut w = csv::WriterBuilder::new()
+            .has_headers(header && k == 0)
+            .from_writer(Vec::new());
+        match (&r.1.wltp, &r.1.dp) {
+            (Some(f), Some(g)) => w.serialize((&r.0, &r.1, f, g)).map_err(fmt)?,
+            (Some(f), None) => w.serialize((&r.0, &r.1, f)).map_err(fmt)?,
+            (None, Some(g)) => w.serialize((&r.0, &r.1, g)).map_err(fmt)?,
+            (None, None) => w.serialize((&r.0, &r.1)).map_err(fmt)?,
+        }
+        let mut bytes = w
+            .into_inner()
+            .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))?;
+        if !r.1.axes.is_empty() {
+            // The axis columns go at the end of the row's (last) line.
+            bytes.pop();
+            for v in &r.1.axes {
+                bytes.extend_from_slice(format!(",{v}").as_bytes());
+            }
+            bytes.push(b'\n');
+        }
+        out.extend(bytes);
+    }
+    Ok(out)
+}
+
+/// The header line of results.csv (with its line end): the columns of the row types (`Outcome`,
+/// `Extra`, and the procedure's figures or the DP's columns where the design has them), then the
+/// axis columns.
+pub(super) fn header_line(design: &Design, axis_cols: &[String]) -> Result<Vec<u8>> {
+    let wltp = design.settings.procedure.kind == Kind::Wltp;
+    let extra = Extra {
+        wltp: wltp.then(WltpFigures::default),
+        dp: (design.controller.kind == crate::dp::Controller::Both).then(crate::dp::DpGap::default),
+        ..Extra::default()
+    };
+    let bytes = csv_bytes(&[(Outcome::default(), extra)], true)?;
+    let n = bytes
+        .iter()
+        .position(|&b| b == b'\n')
+        .unwrap_or(bytes.len());
+    let mut line = bytes[..n].to_vec();
+    for c in axis_cols {
+        line.push(b',');
+        line.extend_from_slice(c.as_bytes());
+    }
+    line.push(b'\n');
+    Ok(line)
+}
+
+/// Writes rows as results.csv (header from the row type, atomically).
+pub fn write_rows(path: &Path, design: &Design, rows: &[(Outcome, Extra)]) -> Result<()> {
+    let set = VariantSet::from_design(design)?;
+    let mut bytes = header_line(design, &axis_columns(&set))?;
+    bytes.extend(csv_bytes(rows, false)?);
+    report::write_atomic(path, |w| w.write_all(&bytes))
+}
