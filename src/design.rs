@@ -74,6 +74,9 @@ pub struct Design {
     pub variants: Vec<Variant>,
     /// The `[sweep]` table as written, interpreted by `crate::sweep`.
     pub sweep: Option<Table>,
+    /// The `[sweep]` table parsed when the design loads (so that its errors surface there,
+    /// once); None without one.
+    pub sweep_spec: Option<crate::sweep::SweepSpec>,
     /// The `[procedure]`, `[charger]` and `[use]` sections (`crate::procedure`).
     pub settings: crate::procedure::Settings,
     /// The `[controller]` section (`crate::dp`): the energy manager and the DP's grid.
@@ -332,7 +335,7 @@ impl Design {
             Some(v) => parse_variants(v, &base).map_err(err)?,
         };
 
-        Ok(Design {
+        let mut design = Design {
             path: path.to_path_buf(),
             name,
             cycle,
@@ -354,7 +357,10 @@ impl Design {
             settings,
             controller,
             s_price,
-        })
+            sweep_spec: None,
+        };
+        design.sweep_spec = crate::sweep::SweepSpec::parse_design(&design)?;
+        Ok(design)
     }
 }
 

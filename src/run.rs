@@ -37,3 +37,23 @@ impl Decision {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_decision_round_trips_and_keeps_the_index_out_of_the_unmet_bit() {
+        for (index, unmet, code) in [
+            (0, false, 0),
+            (0, true, 0x8000_0000),
+            (37, false, 37),
+            (37, true, 0x8000_0025),
+            (0x7fff_ffff, true, 0xffff_ffff),
+        ] {
+            let d = Decision { index, unmet };
+            assert_eq!(d.encode(), code);
+            assert_eq!(Decision::decode(code), d);
+        }
+    }
+}

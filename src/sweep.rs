@@ -225,9 +225,15 @@ pub struct SweepSpec {
 }
 
 impl SweepSpec {
-    /// The design's sweep, or None when it has no `[sweep]` table. Every error names the design
-    /// file and the offending key.
+    /// The design's sweep, parsed when the design loaded (`Design::sweep_spec`); None when it
+    /// has no `[sweep]` table.
     pub fn from_design(design: &Design) -> Result<Option<SweepSpec>> {
+        Ok(design.sweep_spec.clone())
+    }
+
+    /// Parses the design's `[sweep]` table (`Design::parse` does, once), or None when it has
+    /// none. Every error names the design file and the offending key.
+    pub(crate) fn parse_design(design: &Design) -> Result<Option<SweepSpec>> {
         let Some(table) = &design.sweep else {
             return Ok(None);
         };

@@ -534,3 +534,20 @@ fn an_endless_or_foreign_file_is_refused_without_echoing_it() {
     assert!(e.contains("not valid TOML at line 1"), "{e}");
     assert!(!e.contains("speed"), "the file's first line is echoed: {e}");
 }
+
+#[test]
+fn a_bad_sweep_is_an_error_of_the_design_load() {
+    // [sweep] is parsed when the design loads: the error names the file and the key there, and
+    // a good one is there for every later use.
+    let path = root().join("designs/sweep_at_load.toml");
+    let base = std::fs::read_to_string(base_design_path()).unwrap();
+    let bad = format!("{base}\n[sweep]\nsampling = \"grod\"\n");
+    let e = Design::parse(&path, &bad).unwrap_err().to_string();
+    assert!(e.contains("sweep_at_load.toml"), "{e}");
+    assert!(e.contains("sweep.sampling"), "{e}");
+    let good = format!("{base}\n[sweep]\n[sweep.axes]\n\"battery.n_series\" = [96, 120]\n");
+    let d = Design::parse(&path, &good).unwrap();
+    let spec = d.sweep_spec.as_ref().expect("parsed at load");
+    assert_eq!(spec.axis_keys(), ["battery.n_series"]);
+    assert_eq!(spec.len(), 2);
+}

@@ -239,7 +239,10 @@ pub fn load_design(path: &Path, pa: &ProcArgs) -> Result<Design> {
         design.controller.dp.soc_target = Some(t);
     }
     if dp(&design)
-        && hevsweep::sweep::SweepSpec::from_design(&design)?.is_some_and(|s| s.calibrate.is_some())
+        && design
+            .sweep_spec
+            .as_ref()
+            .is_some_and(|s| s.calibrate.is_some())
     {
         bail!(
             "{}: [sweep.calibrate] calibrates the ECMS's s; the DP controller has no s to calibrate",
