@@ -12,7 +12,8 @@ use std::path::{Path, PathBuf};
 use toml::{Table, Value};
 
 use crate::error::{Error, Result};
-use crate::maps::{self, CellTable, EngineMaps, MachineMaps};
+use crate::maps;
+pub use crate::model::Powertrain;
 use crate::params::Params;
 
 /// Design-level keys (shared by all variants of a batch), with the kind of value each takes.
@@ -55,21 +56,6 @@ enum Kind {
     Number,
 }
 
-/// What every variant of a design shares: maps, gear ratios and the control grid.
-#[derive(Clone, Debug)]
-pub struct Powertrain {
-    pub engine: EngineMaps,
-    pub machine: MachineMaps,
-    pub cell: CellTable,
-    /// Gearbox ratios, first gear first (dimensionless).
-    pub gear_ratios: Vec<f64>,
-    /// Number of split values per gear in traction (u from u_min to 1) and of recovery
-    /// fractions in braking (0 to 1).
-    pub n_split: usize,
-    /// Lowest traction split (u < 0: the machine generates while the engine drives more).
-    pub u_min: f64,
-}
-
 #[derive(Clone, Debug)]
 pub struct Variant {
     pub name: String,
@@ -88,6 +74,9 @@ pub struct Design {
     pub variants: Vec<Variant>,
     /// The `[sweep]` table as written, interpreted by `crate::sweep`.
     pub sweep: Option<Table>,
+    /// The `[sweep]` table parsed when the design loads (so that its errors surface there,
+    /// once); None without one.
+    pub sweep_spec: Option<crate::sweep::SweepSpec>,
     /// The `[procedure]`, `[charger]` and `[use]` sections (`crate::procedure`).
     pub settings: crate::procedure::Settings,
     /// The `[controller]` section (`crate::dp`): the energy manager and the DP's grid.
@@ -346,7 +335,7 @@ impl Design {
             Some(v) => parse_variants(v, &base).map_err(err)?,
         };
 
-        Ok(Design {
+        let mut design = Design {
             path: path.to_path_buf(),
             name,
             cycle,
@@ -368,7 +357,10 @@ impl Design {
             settings,
             controller,
             s_price,
-        })
+            sweep_spec: None,
+        };
+        design.sweep_spec = crate::sweep::SweepSpec::parse_design(&design)?;
+        Ok(design)
     }
 }
 
