@@ -15,6 +15,7 @@ use crate::error::{Error, Result};
 use crate::maps;
 pub use crate::model::Powertrain;
 use crate::params::Params;
+use crate::sweep::{self, CycleSpec, SweepSpec, VariantSet};
 
 /// Design-level keys (shared by all variants of a batch), with the kind of value each takes.
 const SHARED_KEYS: &[(&str, Kind)] = &[
@@ -56,11 +57,7 @@ enum Kind {
     Number,
 }
 
-#[derive(Clone, Debug)]
-pub struct Variant {
-    pub name: String,
-    pub params: Params,
-}
+pub use crate::sweep::Variant;
 
 #[derive(Clone, Debug)]
 pub struct Design {
@@ -359,8 +356,60 @@ impl Design {
             s_price,
             sweep_spec: None,
         };
-        design.sweep_spec = crate::sweep::SweepSpec::parse_design(&design)?;
+        design.sweep_spec = parse_sweep(&design)?;
         Ok(design)
+    }
+
+    /// The design's `[[sweep.cycles]]` alone (empty when there are none), resolved against the
+    /// design file's folder.
+    pub fn sweep_cycle_specs(&self) -> Result<Vec<CycleSpec>> {
+        match &self.sweep {
+            None => Ok(Vec::new()),
+            Some(t) => sweep::cycle_specs(&self.path, t),
+        }
+    }
+
+    /// True when the design lists its own variants (anything but the implicit "base" alone).
+    fn has_explicit_variants(&self) -> bool {
+        !(self.variants.len() == 1
+            && self.variants[0].name == "base"
+            && self.variants[0].params == self.base)
+    }
+}
+
+/// Parses the design's `[sweep]` table (`Design::parse` does, once), or None when it has none.
+/// Every error names the design file and the offending key.
+fn parse_sweep(design: &Design) -> Result<Option<SweepSpec>> {
+    let Some(table) = &design.sweep else {
+        return Ok(None);
+    };
+    let err = |msg: String| Error::input(&design.path, msg);
+    if design.has_explicit_variants() {
+        return Err(err(
+            "the design has both [[variants]] and [sweep]: use one (a sweep enumerates its own variants)"
+                .into(),
+        ));
+    }
+    SweepSpec::parse(&design.path, &design.base, table)
+        .map(Some)
+        .map_err(err)
+}
+
+impl SweepSpec {
+    /// The design's sweep, parsed when the design loaded (`Design::sweep_spec`); None when it
+    /// has no `[sweep]` table.
+    pub fn from_design(design: &Design) -> Result<Option<SweepSpec>> {
+        Ok(design.sweep_spec.clone())
+    }
+}
+
+impl VariantSet {
+    /// The variants a design's study runs: its sweep, or its own list (or its base alone).
+    pub fn from_design(design: &Design) -> Result<VariantSet> {
+        Ok(match &design.sweep_spec {
+            Some(s) => VariantSet::Sweep(Box::new(s.clone())),
+            None => VariantSet::List(design.variants.clone()),
+        })
     }
 }
 

@@ -464,7 +464,13 @@ pub fn solve_variant(
             }
             None => (ctx.fallback(inp, &st, &next).0, true),
         };
-        decisions.push(c.index | if unmet { crate::layout::UNMET_BIT } else { 0 });
+        decisions.push(
+            crate::run::Decision {
+                index: c.index,
+                unmet,
+            }
+            .encode(),
+        );
         ecms::apply(&c, unmet, p, inp, &mut st, &mut acc);
     }
     (RunEnd { acc, state: st }, decisions)

@@ -34,12 +34,12 @@
 //! `battery.n_parallel` draw a whole number uniformly from the integers inside [start, stop]
 //! (rounding the draw to the integer grid, each integer with the same probability).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use toml::{Table, Value};
 
-use crate::design::{Design, Powertrain, Variant};
 use crate::error::{Error, Result};
+use crate::model::Powertrain;
 use crate::params::Params;
 use crate::pareto::Objective;
 
@@ -225,28 +225,6 @@ pub struct SweepSpec {
 }
 
 impl SweepSpec {
-    /// The design's sweep, parsed when the design loaded (`Design::sweep_spec`); None when it
-    /// has no `[sweep]` table.
-    pub fn from_design(design: &Design) -> Result<Option<SweepSpec>> {
-        Ok(design.sweep_spec.clone())
-    }
-
-    /// Parses the design's `[sweep]` table (`Design::parse` does, once), or None when it has
-    /// none. Every error names the design file and the offending key.
-    pub(crate) fn parse_design(design: &Design) -> Result<Option<SweepSpec>> {
-        let Some(table) = &design.sweep else {
-            return Ok(None);
-        };
-        let err = |msg: String| Error::input(&design.path, msg);
-        if has_explicit_variants(design) {
-            return Err(err(
-                "the design has both [[variants]] and [sweep]: use one (a sweep enumerates its own variants)"
-                    .into(),
-            ));
-        }
-        parse_sweep(design, table).map(Some).map_err(err)
-    }
-
     /// Number of variants.
     pub fn len(&self) -> usize {
         self.len
@@ -309,18 +287,21 @@ impl SweepSpec {
     }
 }
 
-/// The design's `[[sweep.cycles]]` alone (empty when there are none), resolved against the design
-/// file's folder.
-pub fn cycle_specs(design: &Design) -> Result<Vec<CycleSpec>> {
-    let Some(table) = &design.sweep else {
-        return Ok(Vec::new());
-    };
-    let dir = design
-        .path
-        .parent()
-        .map(|d| d.to_path_buf())
-        .unwrap_or_default();
-    parse_cycles(table.get("cycles"), &dir).map_err(|e| Error::input(&design.path, e))
+/// The `[[sweep.cycles]]` of a design file's `[sweep]` table alone, resolved against the file's
+/// folder.
+pub fn cycle_specs(path: &Path, table: &Table) -> Result<Vec<CycleSpec>> {
+    parse_cycles(table.get("cycles"), &folder_of(path)).map_err(|e| Error::input(path, e))
+}
+
+fn folder_of(path: &Path) -> PathBuf {
+    path.parent().map(|d| d.to_path_buf()).unwrap_or_default()
+}
+
+/// One named parameter set: a design's variant, or a sweep's.
+#[derive(Clone, Debug)]
+pub struct Variant {
+    pub name: String,
+    pub params: Params,
 }
 
 /// The variants a study runs: a sweep, or the design's own list (or its base alone).
@@ -331,13 +312,6 @@ pub enum VariantSet {
 }
 
 impl VariantSet {
-    pub fn from_design(design: &Design) -> Result<VariantSet> {
-        Ok(match SweepSpec::from_design(design)? {
-            Some(s) => VariantSet::Sweep(Box::new(s)),
-            None => VariantSet::List(design.variants.clone()),
-        })
-    }
-
     pub fn len(&self) -> usize {
         match self {
             VariantSet::Sweep(s) => s.len(),
@@ -371,13 +345,6 @@ impl VariantSet {
     }
 }
 
-/// True when the design lists its own variants (anything but the implicit "base" alone).
-fn has_explicit_variants(design: &Design) -> bool {
-    !(design.variants.len() == 1
-        && design.variants[0].name == "base"
-        && design.variants[0].params == design.base)
-}
-
 const SWEEP_KEYS: [&str; 8] = [
     "sampling",
     "samples",
@@ -389,7 +356,15 @@ const SWEEP_KEYS: [&str; 8] = [
     "cycles",
 ];
 
-fn parse_sweep(design: &Design, t: &Table) -> std::result::Result<SweepSpec, String> {
+impl SweepSpec {
+    /// Parses a design file's `[sweep]` table over its base parameters (`Design::parse` does,
+    /// once); the error names the offending key.
+    pub fn parse(path: &Path, base: &Params, t: &Table) -> std::result::Result<SweepSpec, String> {
+        parse_sweep(path, base, t)
+    }
+}
+
+fn parse_sweep(path: &Path, base: &Params, t: &Table) -> std::result::Result<SweepSpec, String> {
     for key in t.keys() {
         if !SWEEP_KEYS.contains(&key.as_str()) && key != "pareto" {
             return Err(format!(
@@ -478,7 +453,7 @@ fn parse_sweep(design: &Design, t: &Table) -> std::result::Result<SweepSpec, Str
         (true, Some(v)) => Some(parse_calibrate(v)?),
     };
 
-    let axes = parse_axes(t.get("axes"), &design.base)?;
+    let axes = parse_axes(t.get("axes"), base)?;
     if calibrate.is_some() && axes.iter().any(|a| a.key == "ecms.s") {
         return Err(
             "sweep.axes.\"ecms.s\": s cannot be an axis when sweep.s = \"calibrate\" (use one)"
@@ -486,12 +461,7 @@ fn parse_sweep(design: &Design, t: &Table) -> std::result::Result<SweepSpec, Str
         );
     }
     let constraints = parse_constraints(t.get("constraints"))?;
-    let dir = design
-        .path
-        .parent()
-        .map(|d| d.to_path_buf())
-        .unwrap_or_default();
-    let cycles = parse_cycles(t.get("cycles"), &dir)?;
+    let cycles = parse_cycles(t.get("cycles"), &folder_of(path))?;
     let objectives = match t.get("pareto") {
         None => None,
         Some(v) => Some(parse_pareto(v)?),
@@ -519,8 +489,8 @@ fn parse_sweep(design: &Design, t: &Table) -> std::result::Result<SweepSpec, Str
         _ => Vec::new(),
     };
     Ok(SweepSpec {
-        path: design.path.clone(),
-        base: design.base,
+        path: path.to_path_buf(),
+        base: *base,
         axes,
         sampling,
         constraints,

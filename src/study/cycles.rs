@@ -42,7 +42,7 @@ pub fn study_cycles(
     if !weights.is_empty() {
         return Err(Error::Usage("--weight needs --cycle".into()));
     }
-    let specs = sweep::cycle_specs(design)?;
+    let specs = design.sweep_cycle_specs()?;
     if !specs.is_empty() {
         return specs
             .iter()
