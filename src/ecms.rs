@@ -69,51 +69,59 @@ impl State {
     }
 }
 
-/// Running totals over a cycle (SI: g, J, Ah).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Accum {
-    pub fuel_g: f64,
-    /// Battery terminal energy, net (J, > 0 drawn from the pack).
-    pub batt_j: f64,
-    /// Chemical energy, net: sum of P_i dt (J).
-    pub chem_j: f64,
-    pub wheel_pos_j: f64,
-    pub wheel_neg_j: f64,
-    /// Electrical energy returned by the machine while braking (J, >= 0).
-    pub regen_j: f64,
-    /// Friction-brake energy (J, >= 0).
-    pub brake_j: f64,
-    /// Cell Ah-throughput, both directions.
-    pub ah_cell: f64,
-    /// Severity-weighted cell Ah-throughput.
-    pub ah_eff_cell: f64,
-    pub peak_c_rate: f64,
-    pub unmet_steps: u32,
-    pub engine_starts: u32,
-    /// Distance from the start of the run to the start of the first step that burns fuel (m);
-    /// +inf when no step does. The charge-depleting test's all-electric range is read from it.
-    pub fire_m: f64,
-}
-
-impl Default for Accum {
-    fn default() -> Accum {
-        Accum {
-            fuel_g: 0.0,
-            batt_j: 0.0,
-            chem_j: 0.0,
-            wheel_pos_j: 0.0,
-            wheel_neg_j: 0.0,
-            regen_j: 0.0,
-            brake_j: 0.0,
-            ah_cell: 0.0,
-            ah_eff_cell: 0.0,
-            peak_c_rate: 0.0,
-            unmet_steps: 0,
-            engine_starts: 0,
-            fire_m: f64::INFINITY,
+/// The accumulated quantities of a run, one line each: the field (SI: g, J, Ah) and how two
+/// parts of a run combine (`sum`; `max`; `count`, a u32 sum; `min`, +inf when no step set it).
+/// Hands the list to the macro `$then`: `Accum` here and `layout::GpuAccum`, with its fold into
+/// `Accum`, are generated from it. What each quantity accumulates is `apply`'s (and its WGSL
+/// twin's) line for it.
+macro_rules! accum_list {
+    ($then:ident) => {
+        $then! {
+            fuel_g: sum,
+            /// Battery terminal energy, net (J, > 0 drawn from the pack).
+            batt_j: sum,
+            /// Chemical energy, net: sum of P_i dt (J).
+            chem_j: sum,
+            wheel_pos_j: sum,
+            wheel_neg_j: sum,
+            /// Electrical energy returned by the machine while braking (J, >= 0).
+            regen_j: sum,
+            /// Friction-brake energy (J, >= 0).
+            brake_j: sum,
+            /// Cell Ah-throughput, both directions.
+            ah_cell: sum,
+            /// Severity-weighted cell Ah-throughput.
+            ah_eff_cell: sum,
+            peak_c_rate: max,
+            unmet_steps: count,
+            engine_starts: count,
+            /// Distance from the start of the run to the start of the first step that burns
+            /// fuel (m); +inf when no step does. The charge-depleting test's all-electric range
+            /// is read from it.
+            fire_m: min,
         }
-    }
+    };
 }
+pub(crate) use accum_list;
+
+use crate::layout::accum_kind;
+
+macro_rules! accum_struct {
+    ($( $(#[$doc:meta])* $field:ident : $kind:ident, )*) => {
+        /// Running totals over a cycle (SI: g, J, Ah).
+        #[derive(Clone, Copy, Debug, PartialEq)]
+        pub struct Accum {
+            $( $(#[$doc])* pub $field: accum_kind!(host $kind), )*
+        }
+
+        impl Default for Accum {
+            fn default() -> Accum {
+                Accum { $( $field: accum_kind!(start $kind), )* }
+            }
+        }
+    };
+}
+accum_list!(accum_struct);
 
 /// Which of the three step kinds a step is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -16,316 +16,332 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::cycle::StepInput;
 use crate::design::Powertrain;
-use crate::ecms::VariantConsts;
+use crate::ecms::{Accum, VariantConsts};
 use crate::params::Params;
 
-/// A 1-D curve inside the table array: x at `x_off..x_off + n`, y at `y_off..y_off + n`.
-/// WGSL twin: `GpuCurve1` (shaders/shared/layout.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuCurve1 {
-    pub x_off: u32,
-    pub y_off: u32,
-    pub n: u32,
-    pub _pad0: u32,
+/// A `#[repr(C)]` Pod struct (Clone, Copy, Debug, Default, PartialEq, every member `pub`) and
+/// `FIELDS`, each member's name and byte offset in declaration order, which `layouts_match_naga`
+/// (tests/gpu.rs) compares with the WGSL twin. After `pad16`, a trailing `_pad: [u32; n]` of
+/// zeros rounds the size up to a multiple of 16 bytes (the WGSL twin spells its padding out).
+macro_rules! pod_struct {
+    (pad16 $(#[$m:meta])* pub struct $name:ident { $( $(#[$fm:meta])* $f:ident : $t:ty, )* }) => {
+        pod_struct! {
+            $(#[$m])*
+            pub struct $name {
+                $( $(#[$fm])* $f: $t, )*
+                _pad: [u32; pad_words(&[$( std::mem::size_of::<$t>(), )*])],
+            }
+        }
+    };
+    ($(#[$m:meta])* pub struct $name:ident { $( $(#[$fm:meta])* $f:ident : $t:ty, )* }) => {
+        $(#[$m])*
+        #[repr(C)]
+        #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+        pub struct $name {
+            $( $(#[$fm])* pub $f: $t, )*
+        }
+
+        impl $name {
+            /// Each member's name and byte offset, in declaration order.
+            pub const FIELDS: &'static [(&'static str, usize)] =
+                &[$( (stringify!($f), std::mem::offset_of!($name, $f)), )*];
+        }
+    };
+}
+
+/// The 4-byte words that round members of `sizes` bytes up to a multiple of 16 bytes.
+const fn pad_words(sizes: &[usize]) -> usize {
+    let mut total = 0;
+    let mut k = 0;
+    while k < sizes.len() {
+        total += sizes[k];
+        k += 1;
+    }
+    (16 - total % 16) % 16 / 4
+}
+
+pod_struct! {
+    /// A 1-D curve inside the table array: x at `x_off..x_off + n`, y at `y_off..y_off + n`.
+    /// WGSL twin: `GpuCurve1` (shaders/shared/layout.wgsl).
+    pub struct GpuCurve1 {
+        x_off: u32,
+        y_off: u32,
+        n: u32,
+        _pad0: u32,
+    }
 }
 const _: () = assert!(std::mem::size_of::<GpuCurve1>() == 16);
 
-/// A 2-D grid inside the table array: torque axis `x_off..x_off + nx`, speed axis
-/// `y_off..y_off + ny`, values `z_off..z_off + nx * ny` (row-major over torque, as `Grid2::z`);
-/// `x_inv_step` is `Grid2::x_uniform`'s 1 / spacing (0 when the torque axis is not evenly spaced).
-/// WGSL twin: `GpuGrid2` (shaders/shared/layout.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuGrid2 {
-    pub x_off: u32,
-    pub nx: u32,
-    pub y_off: u32,
-    pub ny: u32,
-    pub z_off: u32,
-    pub x_inv_step: f32,
-    pub _pad1: u32,
-    pub _pad2: u32,
+pod_struct! {
+    /// A 2-D grid inside the table array: torque axis `x_off..x_off + nx`, speed axis `y_off..y_off
+    /// + ny`, values `z_off..z_off + nx * ny` (row-major over torque, as `Grid2::z`); `x_inv_step`
+    /// is `Grid2::x_uniform`'s 1 / spacing (0 when the torque axis is not evenly spaced). WGSL
+    /// twin: `GpuGrid2` (shaders/shared/layout.wgsl).
+    pub struct GpuGrid2 {
+        x_off: u32,
+        nx: u32,
+        y_off: u32,
+        ny: u32,
+        z_off: u32,
+        x_inv_step: f32,
+        _pad1: u32,
+        _pad2: u32,
+    }
 }
 const _: () = assert!(std::mem::size_of::<GpuGrid2>() == 32);
 
-/// The cell table's resistance columns inside the table array: the column currents at
-/// `current_off..current_off + n_current`; column k's resistances over SoC at
-/// `r_charge_off + k n_soc` and `r_discharge_off + k n_soc`, on the SoC axis of
-/// `GpuTables::ocv_v` (n_soc = its `n`). WGSL twin: `GpuCellR` (shaders/shared/layout.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuCellR {
-    pub current_off: u32,
-    pub n_current: u32,
-    pub r_charge_off: u32,
-    pub r_discharge_off: u32,
-    pub _pad0: u32,
-    pub _pad1: u32,
-    pub _pad2: u32,
-    pub _pad3: u32,
+pod_struct! {
+    /// The cell table's resistance columns inside the table array: the column currents at
+    /// `current_off..current_off + n_current`; column k's resistances over SoC at
+    /// `r_charge_off + k n_soc` and `r_discharge_off + k n_soc`, on the SoC axis of
+    /// `GpuTables::ocv_v` (n_soc = its `n`). WGSL twin: `GpuCellR` (shaders/shared/layout.wgsl).
+    pub struct GpuCellR {
+        current_off: u32,
+        n_current: u32,
+        r_charge_off: u32,
+        r_discharge_off: u32,
+        _pad0: u32,
+        _pad1: u32,
+        _pad2: u32,
+        _pad3: u32,
+    }
 }
 const _: () = assert!(std::mem::size_of::<GpuCellR>() == 32);
 
-/// Where each map of the `Powertrain` sits in the table array, plus the control grid. Bound as a
-/// uniform. WGSL twin: `GpuTables` (shaders/shared/layout.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuTables {
-    pub fuel_gps: GpuGrid2,
-    pub full_load: GpuCurve1,
-    pub motoring: GpuCurve1,
-    pub mg_efficiency: GpuGrid2,
-    pub mg_torque_curve: GpuCurve1,
-    pub ocv_v: GpuCurve1,
-    pub cell_r: GpuCellR,
-    /// Gear ratios at `gears_off..gears_off + n_gears`, first gear first.
-    pub gears_off: u32,
-    pub n_gears: u32,
-    pub n_split: u32,
-    pub u_min: f32,
+pod_struct! {
+    /// Where each map of the `Powertrain` sits in the table array, plus the control grid. Bound as
+    /// a uniform. WGSL twin: `GpuTables` (shaders/shared/layout.wgsl).
+    pub struct GpuTables {
+        fuel_gps: GpuGrid2,
+        full_load: GpuCurve1,
+        motoring: GpuCurve1,
+        mg_efficiency: GpuGrid2,
+        mg_torque_curve: GpuCurve1,
+        ocv_v: GpuCurve1,
+        cell_r: GpuCellR,
+        /// Gear ratios at `gears_off..gears_off + n_gears`, first gear first.
+        gears_off: u32,
+        n_gears: u32,
+        n_split: u32,
+        u_min: f32,
+    }
 }
 const _: () = assert!(std::mem::size_of::<GpuTables>() == 176);
 
-/// One cycle step (`cycle::StepInput`) plus the distance driven before and after it, summed on the
-/// host in f64 in the order `ecms::apply` sums it, so the kernel never accumulates distance.
-/// WGSL twin: `GpuStep` (shaders/shared/layout.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuStep {
-    pub dt_s: f32,
-    pub v_mps: f32,
-    pub a_mps2: f32,
-    pub grade: f32,
-    pub distance_m: f32,
-    pub distance_end_m: f32,
-    pub _pad0: f32,
-    pub _pad1: f32,
+pod_struct! {
+    /// One cycle step (`cycle::StepInput`) plus the distance driven before and after it, summed on
+    /// the host in f64 in the order `ecms::apply` sums it, so the kernel never accumulates
+    /// distance. WGSL twin: `GpuStep` (shaders/shared/layout.wgsl).
+    pub struct GpuStep {
+        dt_s: f32,
+        v_mps: f32,
+        a_mps2: f32,
+        grade: f32,
+        distance_m: f32,
+        distance_end_m: f32,
+        _pad0: f32,
+        _pad1: f32,
+    }
 }
 const _: () = assert!(std::mem::size_of::<GpuStep>() == 32);
 
-/// Every `Params` field, in the same order, then the `VariantConsts` values.
-/// WGSL twin: `GpuParams` (shaders/shared/layout.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuParams {
-    pub glider_mass_kg: f32,
-    pub pack_overhead_frac: f32,
-    pub f0_n: f32,
-    pub f1_n_per_mps: f32,
-    pub f2_n_per_mps2: f32,
-    pub wheel_radius_m: f32,
-    pub wheel_inertia_kgm2: f32,
-    pub gravity_mps2: f32,
-    pub engine_inertia_kgm2: f32,
-    pub idle_speed_rad_s: f32,
-    pub engine_max_speed_rad_s: f32,
-    pub start_penalty_g: f32,
-    pub fuel_lhv_j_per_g: f32,
-    pub fuel_density_kg_per_l: f32,
-    pub front_final_drive: f32,
-    pub front_efficiency: f32,
-    pub mg_inertia_kgm2: f32,
-    pub mg_max_speed_rad_s: f32,
-    pub rear_final_drive: f32,
-    pub rear_efficiency: f32,
-    pub n_series: f32,
-    pub n_parallel: f32,
-    pub cell_capacity_ah: f32,
-    pub cell_mass_kg: f32,
-    pub cell_max_discharge_a: f32,
-    pub cell_max_charge_a: f32,
-    pub pack_max_current_a: f32,
-    pub soc_min: f32,
-    pub soc_max: f32,
-    pub soc_initial: f32,
-    pub cell_v_min: f32,
-    pub cell_v_max: f32,
-    pub cell_temp_k: f32,
-    pub aux_power_w: f32,
-    pub dcdc_efficiency: f32,
-    pub c_nom: f32,
-    pub t_nom_k: f32,
-    pub eol_loss_pct: f32,
-    pub s: f32,
-    pub alpha_g_per_ah: f32,
-    pub kp: f32,
-    pub soc_ref_start: f32,
-    pub soc_ref_end: f32,
-    // VariantConsts
-    pub mass_kg: f32,
-    pub m_app_ev_kg: f32,
-    pub q_pack_ah: f32,
-    pub i_discharge_max_a: f32,
-    pub i_charge_max_a: f32,
-    pub rate_nom: f32,
-    pub cycle_distance_m: f32,
-    // soc_min and soc_max in the fixed point of `GpuState::soc_hi/soc_lo` (the window rule is
-    // decided on the exact SoC).
-    pub soc_min_hi: i32,
-    pub soc_min_lo: u32,
-    pub soc_max_hi: i32,
-    pub soc_max_lo: u32,
-    pub _pad0: f32,
-    pub _pad1: f32,
+/// `GpuParams` from the parameter list (`params::param_list!`): its fields in `Params` order,
+/// then the `VariantConsts` tail and the fixed-point window.
+macro_rules! gpu_params {
+    ($( $field:ident : $key:literal $(* $scale:tt)? $(+ $offset:tt)? ),* $(,)?) => {
+        pod_struct! { pad16
+            /// Every `Params` field, in the same order, then the `VariantConsts` values.
+            /// WGSL twin: `GpuParams` (shaders/shared/layout.wgsl).
+            pub struct GpuParams {
+                $( $field: f32, )*
+                // VariantConsts
+                mass_kg: f32,
+                m_app_ev_kg: f32,
+                q_pack_ah: f32,
+                i_discharge_max_a: f32,
+                i_charge_max_a: f32,
+                rate_nom: f32,
+                cycle_distance_m: f32,
+                // soc_min and soc_max in the fixed point of `GpuState::soc_hi/soc_lo` (the
+                // window rule is decided on the exact SoC).
+                soc_min_hi: i32,
+                soc_min_lo: u32,
+                soc_max_hi: i32,
+                soc_max_lo: u32,
+            }
+        }
+
+        impl GpuParams {
+            /// The f32 copy of a variant: `p` field by field, then `vc` (both computed in f64).
+            pub fn new(p: &Params, vc: &VariantConsts) -> GpuParams {
+                let f = |x: f64| x as f32;
+                let (soc_min_hi, soc_min_lo) = soc_to_fixed(p.soc_min);
+                let (soc_max_hi, soc_max_lo) = soc_to_fixed(p.soc_max);
+                GpuParams {
+                    $( $field: f(p.$field), )*
+                    mass_kg: f(vc.mass_kg),
+                    m_app_ev_kg: f(vc.m_app_ev_kg),
+                    q_pack_ah: f(vc.q_pack_ah),
+                    i_discharge_max_a: f(vc.i_discharge_max_a),
+                    i_charge_max_a: f(vc.i_charge_max_a),
+                    rate_nom: f(vc.rate_nom),
+                    cycle_distance_m: f(vc.cycle_distance_m),
+                    soc_min_hi,
+                    soc_min_lo,
+                    soc_max_hi,
+                    soc_max_lo,
+                    _pad: Default::default(),
+                }
+            }
+        }
+    };
 }
+crate::params::param_list!(gpu_params);
 const _: () = assert!(std::mem::size_of::<GpuParams>() == 224);
 
 /// Number of `Params` fields at the head of `GpuParams`.
-pub const GPU_PARAMS_FIELDS: usize = 43;
+pub const GPU_PARAMS_FIELDS: usize = Params::FIELDS.len();
 
-impl GpuParams {
-    /// The f32 copy of a variant: `p` field by field, then `vc` (both computed in f64).
-    pub fn new(p: &Params, vc: &VariantConsts) -> GpuParams {
-        let f = |x: f64| x as f32;
-        let (soc_min_hi, soc_min_lo) = soc_to_fixed(p.soc_min);
-        let (soc_max_hi, soc_max_lo) = soc_to_fixed(p.soc_max);
-        GpuParams {
-            glider_mass_kg: f(p.glider_mass_kg),
-            pack_overhead_frac: f(p.pack_overhead_frac),
-            f0_n: f(p.f0_n),
-            f1_n_per_mps: f(p.f1_n_per_mps),
-            f2_n_per_mps2: f(p.f2_n_per_mps2),
-            wheel_radius_m: f(p.wheel_radius_m),
-            wheel_inertia_kgm2: f(p.wheel_inertia_kgm2),
-            gravity_mps2: f(p.gravity_mps2),
-            engine_inertia_kgm2: f(p.engine_inertia_kgm2),
-            idle_speed_rad_s: f(p.idle_speed_rad_s),
-            engine_max_speed_rad_s: f(p.engine_max_speed_rad_s),
-            start_penalty_g: f(p.start_penalty_g),
-            fuel_lhv_j_per_g: f(p.fuel_lhv_j_per_g),
-            fuel_density_kg_per_l: f(p.fuel_density_kg_per_l),
-            front_final_drive: f(p.front_final_drive),
-            front_efficiency: f(p.front_efficiency),
-            mg_inertia_kgm2: f(p.mg_inertia_kgm2),
-            mg_max_speed_rad_s: f(p.mg_max_speed_rad_s),
-            rear_final_drive: f(p.rear_final_drive),
-            rear_efficiency: f(p.rear_efficiency),
-            n_series: f(p.n_series),
-            n_parallel: f(p.n_parallel),
-            cell_capacity_ah: f(p.cell_capacity_ah),
-            cell_mass_kg: f(p.cell_mass_kg),
-            cell_max_discharge_a: f(p.cell_max_discharge_a),
-            cell_max_charge_a: f(p.cell_max_charge_a),
-            pack_max_current_a: f(p.pack_max_current_a),
-            soc_min: f(p.soc_min),
-            soc_max: f(p.soc_max),
-            soc_initial: f(p.soc_initial),
-            cell_v_min: f(p.cell_v_min),
-            cell_v_max: f(p.cell_v_max),
-            cell_temp_k: f(p.cell_temp_k),
-            aux_power_w: f(p.aux_power_w),
-            dcdc_efficiency: f(p.dcdc_efficiency),
-            c_nom: f(p.c_nom),
-            t_nom_k: f(p.t_nom_k),
-            eol_loss_pct: f(p.eol_loss_pct),
-            s: f(p.s),
-            alpha_g_per_ah: f(p.alpha_g_per_ah),
-            kp: f(p.kp),
-            soc_ref_start: f(p.soc_ref_start),
-            soc_ref_end: f(p.soc_ref_end),
-            mass_kg: f(vc.mass_kg),
-            m_app_ev_kg: f(vc.m_app_ev_kg),
-            q_pack_ah: f(vc.q_pack_ah),
-            i_discharge_max_a: f(vc.i_discharge_max_a),
-            i_charge_max_a: f(vc.i_charge_max_a),
-            rate_nom: f(vc.rate_nom),
-            cycle_distance_m: f(vc.cycle_distance_m),
-            soc_min_hi,
-            soc_min_lo,
-            soc_max_hi,
-            soc_max_lo,
-            _pad0: 0.0,
-            _pad1: 0.0,
-        }
+pod_struct! {
+    /// What carries over between dispatches (`ecms::State`): SoC, whether the engine ran in the
+    /// last step, distance. The SoC is fixed point, soc_hi 2^-24 + soc_lo 2^-56 (`soc_to_fixed`):
+    /// the kernel adds each step's f32 change to it exactly, in integer arithmetic, so the SoC does
+    /// not drift and the window rule resolves margins far below an f32 ulp (a strategy that rides
+    /// SoC_min decides at margins of 1e-8 and less). WGSL twin: `GpuState`
+    /// (shaders/shared/layout.wgsl).
+    pub struct GpuState {
+        soc_hi: i32,
+        soc_lo: u32,
+        engine_on: u32,
+        distance_m: f32,
     }
-}
-
-/// What carries over between dispatches (`ecms::State`): SoC, whether the engine ran in the last
-/// step, distance. The SoC is fixed point, soc_hi 2^-24 + soc_lo 2^-56 (`soc_to_fixed`): the
-/// kernel adds each step's f32 change to it exactly, in integer arithmetic, so the SoC does not
-/// drift and the window rule resolves margins far below an f32 ulp (a strategy that rides
-/// SoC_min decides at margins of 1e-8 and less).
-/// WGSL twin: `GpuState` (shaders/shared/layout.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuState {
-    pub soc_hi: i32,
-    pub soc_lo: u32,
-    pub engine_on: u32,
-    pub distance_m: f32,
 }
 const _: () = assert!(std::mem::size_of::<GpuState>() == 16);
 
-/// One chunk's partial sums for one variant (`ecms::Accum` over the chunk's steps only, started
-/// from zero by the kernel). The host folds these into f64.
-/// WGSL twin: `GpuAccum` (shaders/shared/layout.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuAccum {
-    pub fuel_g: f32,
-    pub batt_j: f32,
-    pub chem_j: f32,
-    pub wheel_pos_j: f32,
-    pub wheel_neg_j: f32,
-    pub regen_j: f32,
-    pub brake_j: f32,
-    pub ah_cell: f32,
-    pub ah_eff_cell: f32,
-    pub peak_c_rate: f32,
-    pub unmet_steps: u32,
-    pub engine_starts: u32,
-    /// Distance at the start of the chunk's first fuel-burning step; `NO_FIRE_M` when none.
-    pub fire_m: f32,
-    pub _pad0: u32,
-    pub _pad1: u32,
-    pub _pad2: u32,
+/// What an accumulator kind of `accum_list!` means: its host (f64) and GPU (f32) types, its
+/// starting value, how a chunk's GPU partial folds into the host total, and whether that
+/// partial is checked for finiteness (a `min` partial is `layout::NO_FIRE_M` when unset).
+macro_rules! accum_kind {
+    (host count) => {
+        u32
+    };
+    (host $k:ident) => {
+        f64
+    };
+    (gpu count) => {
+        u32
+    };
+    (gpu $k:ident) => {
+        f32
+    };
+    (start count) => {
+        0
+    };
+    (start min) => {
+        f64::INFINITY
+    };
+    (start $k:ident) => {
+        0.0
+    };
+    (fold sum, $a:expr, $g:expr) => {
+        $a += $g as f64
+    };
+    (fold max, $a:expr, $g:expr) => {
+        $a = $a.max($g as f64)
+    };
+    (fold count, $a:expr, $g:expr) => {
+        $a += $g
+    };
+    (fold min, $a:expr, $g:expr) => {
+        if $g < crate::layout::NO_FIRE_M {
+            $a = $a.min($g as f64)
+        }
+    };
+    (checked sum) => {
+        true
+    };
+    (checked max) => {
+        true
+    };
+    (checked $k:ident) => {
+        false
+    };
 }
+pub(crate) use accum_kind;
+
+/// `GpuAccum` from the accumulator list (`ecms::accum_list!`), and its fold into `ecms::Accum`.
+macro_rules! gpu_accum {
+    ($( $(#[$doc:meta])* $field:ident : $kind:ident, )*) => {
+        pod_struct! { pad16
+            /// One chunk's partial sums for one variant (`ecms::Accum` over the chunk's steps
+            /// only, started from zero by the kernel, a `min` quantity from `NO_FIRE_M`). The
+            /// host folds these into f64 (`add_to`).
+            /// WGSL twin: `GpuAccum` (shaders/shared/layout.wgsl).
+            pub struct GpuAccum {
+                $( $(#[$doc])* $field: accum_kind!(gpu $kind), )*
+            }
+        }
+
+        impl GpuAccum {
+            /// Every `sum` and `max` partial finite (a failed dispatch leaves NaN or inf).
+            pub fn is_finite(&self) -> bool {
+                $( (!accum_kind!(checked $kind) || (self.$field as f64).is_finite()) && )* true
+            }
+
+            /// Adds this chunk's partials to the f64 totals `acc` (`sum` and `count` add, `max`
+            /// keeps the larger, `min` the smaller of the values the chunk set).
+            pub fn add_to(&self, acc: &mut Accum) {
+                $( accum_kind!(fold $kind, acc.$field, self.$field); )*
+            }
+        }
+    };
+}
+crate::ecms::accum_list!(gpu_accum);
 const _: () = assert!(std::mem::size_of::<GpuAccum>() == 64);
 
 /// `GpuAccum::fire_m` of a chunk that burnt no fuel (WGSL `NO_FIRE_M`).
 pub const NO_FIRE_M: f32 = 3.0e38;
 
-/// What one dispatch does: steps `step_begin..step_begin + step_count` for variants
-/// `0..n_variants` of the batch. Bound as a uniform, rewritten before each dispatch.
-/// WGSL twin: `GpuChunk` (shaders/shared/layout.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuChunk {
-    pub step_begin: u32,
-    pub step_count: u32,
-    pub n_variants: u32,
-    /// Nonzero: write each step's chosen candidate to the decision buffer.
-    pub record: u32,
-    /// Decision buffer row length (the cycle's step count).
-    pub record_stride: u32,
-    pub _pad0: u32,
-    pub _pad1: u32,
-    pub _pad2: u32,
+pod_struct! {
+    /// What one dispatch does: steps `step_begin..step_begin + step_count` for variants
+    /// `0..n_variants` of the batch. Bound as a uniform, rewritten before each dispatch.
+    /// WGSL twin: `GpuChunk` (shaders/shared/layout.wgsl).
+    pub struct GpuChunk {
+        step_begin: u32,
+        step_count: u32,
+        n_variants: u32,
+        /// Nonzero: write each step's chosen candidate to the decision buffer.
+        record: u32,
+        /// Decision buffer row length (the cycle's step count).
+        record_stride: u32,
+        _pad0: u32,
+        _pad1: u32,
+        _pad2: u32,
+    }
 }
 const _: () = assert!(std::mem::size_of::<GpuChunk>() == 32);
 
-/// One variant's DP grid and where its tables sit (`dp::Grid`; MODEL.md "DP on the GPU"). The
-/// SoCs are fixed point (`soc_to_fixed`): `lo` the first point, `min` and `max` the range a next
-/// SoC must fall in to be a choice (the grid's ends widened by `dp.rs`'s rounding margin).
-/// `dp_tables` holds (J, psi) pairs (f32 bits), `stride` per step (engine layers x points, the
-/// same for every variant of a batch), steps 0 to K of this variant from `base`, then its points'
-/// SoCs (fixed point) from `nodes`. WGSL twin: `GpuDpGrid` (shaders/dp_step.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuDpGrid {
-    pub lo_hi: i32,
-    pub lo_lo: u32,
-    pub min_hi: i32,
-    pub min_lo: u32,
-    pub max_hi: i32,
-    pub max_lo: u32,
-    pub step: f32,
-    pub n: u32,
-    pub layers: u32,
-    pub stride: u32,
-    pub base: u32,
-    pub nodes: u32,
+pod_struct! {
+    /// One variant's DP grid and where its tables sit (`dp::Grid`; MODEL.md "DP on the GPU"). The
+    /// SoCs are fixed point (`soc_to_fixed`): `lo` the first point, `min` and `max` the range a
+    /// next SoC must fall in to be a choice (the grid's ends widened by `dp.rs`'s rounding margin).
+    /// `dp_tables` holds (J, psi) pairs (f32 bits), `stride` per step (engine layers x points, the
+    /// same for every variant of a batch), steps 0 to K of this variant from `base`, then its
+    /// points' SoCs (fixed point) from `nodes`. WGSL twin: `GpuDpGrid` (shaders/dp_step.wgsl).
+    pub struct GpuDpGrid {
+        lo_hi: i32,
+        lo_lo: u32,
+        min_hi: i32,
+        min_lo: u32,
+        max_hi: i32,
+        max_lo: u32,
+        step: f32,
+        n: u32,
+        layers: u32,
+        stride: u32,
+        base: u32,
+        nodes: u32,
+    }
 }
 const _: () = assert!(std::mem::size_of::<GpuDpGrid>() == 48);
 
@@ -515,6 +531,56 @@ mod tests {
             &slots[GPU_PARAMS_FIELDS..GPU_PARAMS_FIELDS + 7],
             &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
         );
+    }
+
+    /// Two chunks fold into f64 as each quantity's kind says: sums add, the peak is the larger,
+    /// counts add, the first firing is the smaller of the chunks that fired (an unfired chunk's
+    /// `NO_FIRE_M` is no distance).
+    #[test]
+    fn chunks_fold_by_kind() {
+        let a = GpuAccum {
+            fuel_g: 1.5,
+            batt_j: -2.0,
+            ah_eff_cell: 0.25,
+            peak_c_rate: 3.0,
+            unmet_steps: 2,
+            engine_starts: 1,
+            fire_m: NO_FIRE_M,
+            ..Default::default()
+        };
+        let b = GpuAccum {
+            fuel_g: 2.0,
+            batt_j: 5.0,
+            ah_eff_cell: 0.5,
+            peak_c_rate: 2.0,
+            unmet_steps: 1,
+            engine_starts: 4,
+            fire_m: 1250.0,
+            ..Default::default()
+        };
+        let mut acc = Accum::default();
+        assert_eq!(acc.fire_m, f64::INFINITY);
+        a.add_to(&mut acc);
+        assert_eq!(acc.fire_m, f64::INFINITY);
+        b.add_to(&mut acc);
+        assert_eq!(
+            (acc.fuel_g, acc.batt_j, acc.ah_eff_cell, acc.peak_c_rate),
+            (3.5, 3.0, 0.75, 3.0)
+        );
+        assert_eq!((acc.unmet_steps, acc.engine_starts), (3, 5));
+        assert_eq!(acc.fire_m, 1250.0);
+        assert_eq!((acc.regen_j, acc.brake_j, acc.chem_j), (0.0, 0.0, 0.0));
+        // The sentinel is no failure; a NaN sum or an infinite peak is.
+        assert!(a.is_finite() && b.is_finite());
+        let nan = GpuAccum {
+            regen_j: f32::NAN,
+            ..b
+        };
+        let inf = GpuAccum {
+            peak_c_rate: f32::INFINITY,
+            ..b
+        };
+        assert!(!nan.is_finite() && !inf.is_finite());
     }
 
     #[test]

@@ -120,99 +120,121 @@ fn every_shader_validates_with_naga() {
     }
 }
 
-#[test]
-fn layouts_match_naga() {
+/// Every host struct shared with WGSL: its name, size and `FIELDS` (member names and offsets).
+fn rust_layouts() -> Vec<(&'static str, usize, &'static [(&'static str, usize)])> {
     use hevsweep::layout::*;
-    // The DP kernel includes the step kernel whole: every shared struct is in it.
-    let (module, _) = parse_and_validate(shader::DP_STEP);
+    use std::mem::size_of;
+    vec![
+        ("GpuCurve1", size_of::<GpuCurve1>(), GpuCurve1::FIELDS),
+        ("GpuGrid2", size_of::<GpuGrid2>(), GpuGrid2::FIELDS),
+        ("GpuCellR", size_of::<GpuCellR>(), GpuCellR::FIELDS),
+        ("GpuTables", size_of::<GpuTables>(), GpuTables::FIELDS),
+        ("GpuStep", size_of::<GpuStep>(), GpuStep::FIELDS),
+        ("GpuParams", size_of::<GpuParams>(), GpuParams::FIELDS),
+        ("GpuState", size_of::<GpuState>(), GpuState::FIELDS),
+        ("GpuAccum", size_of::<GpuAccum>(), GpuAccum::FIELDS),
+        ("GpuChunk", size_of::<GpuChunk>(), GpuChunk::FIELDS),
+        ("GpuDpGrid", size_of::<GpuDpGrid>(), GpuDpGrid::FIELDS),
+    ]
+}
+
+/// The WGSL struct `name` of `module` against its Rust twin: equal sizes, members packed (4-byte
+/// scalars or 16-byte-multiple structs, so offsets never skip), and the same members (name and
+/// offset) in the same order, padding (`_pad...`, spelt out per member in WGSL, one array in a
+/// generated Rust struct) aside. Equal sizes and offsets alone would not catch two f32 members
+/// swapped on one side.
+fn compare_layout(
+    module: &naga::Module,
+    name: &str,
+    size: usize,
+    rust: &[(&str, usize)],
+) -> Result<(), String> {
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).unwrap();
-    let expect: &[(&str, usize, usize)] = &[
-        ("GpuCurve1", std::mem::size_of::<GpuCurve1>(), 4),
-        ("GpuGrid2", std::mem::size_of::<GpuGrid2>(), 8),
-        ("GpuCellR", std::mem::size_of::<GpuCellR>(), 8),
-        ("GpuTables", std::mem::size_of::<GpuTables>(), 11),
-        ("GpuStep", std::mem::size_of::<GpuStep>(), 8),
-        ("GpuParams", std::mem::size_of::<GpuParams>(), 56),
-        ("GpuState", std::mem::size_of::<GpuState>(), 4),
-        ("GpuAccum", std::mem::size_of::<GpuAccum>(), 16),
-        ("GpuChunk", std::mem::size_of::<GpuChunk>(), 8),
-        ("GpuDpGrid", std::mem::size_of::<GpuDpGrid>(), 12),
-    ];
-    for (name, size, members) in expect {
-        let (h, ty) = module
-            .types
-            .iter()
-            .find(|(_, t)| t.name.as_deref() == Some(*name))
-            .unwrap_or_else(|| panic!("WGSL has no struct {name}"));
-        assert_eq!(
-            layouter[h].size as usize, *size,
-            "{name}: WGSL size vs Rust size"
-        );
-        match &ty.inner {
-            naga::TypeInner::Struct { members: m, .. } => {
-                assert_eq!(m.len(), *members, "{name}: member count");
-                // 4-byte scalars or 16-byte-multiple structs, packed: offsets never skip.
-                let mut at = 0;
-                for mem in m {
-                    assert_eq!(mem.offset, at, "{name}.{:?}: offset", mem.name);
-                    at += layouter[mem.ty].size;
-                }
-            }
-            other => panic!("{name} is not a struct: {other:?}"),
+    let (h, ty) = module
+        .types
+        .iter()
+        .find(|(_, t)| t.name.as_deref() == Some(name))
+        .ok_or_else(|| format!("WGSL has no struct {name}"))?;
+    if layouter[h].size as usize != size {
+        return Err(format!(
+            "{name}: WGSL size {} vs Rust size {size} (a member added on one side only, or the \
+             WGSL padding to resize)",
+            layouter[h].size
+        ));
+    }
+    let naga::TypeInner::Struct { members, .. } = &ty.inner else {
+        return Err(format!("{name} is not a struct"));
+    };
+    let mut at = 0;
+    for m in members {
+        if m.offset != at {
+            return Err(format!(
+                "{name}.{:?}: WGSL offset {} skips",
+                m.name, m.offset
+            ));
         }
+        at += layouter[m.ty].size;
     }
-    // Member names and order, WGSL against the Rust struct as src/layout.rs writes it: equal
-    // sizes and offsets alone would not catch two f32 members swapped on one side.
-    let rust = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("src/layout.rs"))
-        .unwrap();
-    for (name, _, _) in expect {
-        let rust_fields = rust_struct_fields(&rust, name);
-        let (_, ty) = module
-            .types
-            .iter()
-            .find(|(_, t)| t.name.as_deref() == Some(*name))
-            .unwrap();
-        let naga::TypeInner::Struct { members, .. } = &ty.inner else {
-            unreachable!()
-        };
-        let wgsl_fields: Vec<String> = members
-            .iter()
-            .map(|m| m.name.clone().unwrap_or_default())
-            .collect();
-        assert_eq!(
-            wgsl_fields, rust_fields,
-            "{name}: member names and order, WGSL vs Rust"
-        );
+    let wgsl: Vec<(String, usize)> = members
+        .iter()
+        .map(|m| (m.name.clone().unwrap_or_default(), m.offset as usize))
+        .filter(|(n, _)| !n.starts_with("_pad"))
+        .collect();
+    let rust: Vec<(String, usize)> = rust
+        .iter()
+        .filter(|(n, _)| !n.starts_with("_pad"))
+        .map(|(n, o)| (n.to_string(), *o))
+        .collect();
+    if wgsl != rust {
+        return Err(format!(
+            "{name}: members (name, offset), WGSL vs Rust:\n{wgsl:?}\n{rust:?}"
+        ));
     }
-}
-
-/// The field names, in order, of `pub struct NAME { ... }` in Rust source `src`.
-fn rust_struct_fields(src: &str, name: &str) -> Vec<String> {
-    let head = format!("pub struct {name} {{");
-    let start = src
-        .find(&head)
-        .unwrap_or_else(|| panic!("src/layout.rs has no {head}"));
-    let body = &src[start + head.len()..];
-    let body = &body[..body.find("\n}").expect("struct body ends")];
-    body.lines()
-        .map(str::trim)
-        .filter(|l| !l.starts_with("//") && !l.starts_with('#') && !l.is_empty())
-        .filter_map(|l| l.strip_prefix("pub ").unwrap_or(l).split(':').next())
-        .map(|f| f.trim().to_string())
-        .collect()
+    Ok(())
 }
 
 #[test]
-fn the_field_check_catches_a_swap() {
-    // The check above on a struct whose two members are swapped on the Rust side.
-    let src = "pub struct GpuX {\n    pub a: f32,\n    /// doc\n    pub b: f32,\n}\n";
-    assert_eq!(rust_struct_fields(src, "GpuX"), vec!["a", "b"]);
-    let swapped = src
-        .replace("pub a", "pub c")
-        .replace("pub b", "pub a")
-        .replace("pub c", "pub b");
-    assert_ne!(rust_struct_fields(&swapped, "GpuX"), vec!["a", "b"]);
+fn layouts_match_naga() {
+    // The DP kernel includes the step kernel whole: every shared struct is in it.
+    let (module, _) = parse_and_validate(shader::DP_STEP);
+    for (name, size, fields) in rust_layouts() {
+        compare_layout(&module, name, size, fields).unwrap_or_else(|e| panic!("{e}"));
+    }
+    // The generated structs: the parameters in `Params` order at the head of `GpuParams`.
+    let head: Vec<&str> = hevsweep::layout::GpuParams::FIELDS
+        .iter()
+        .take(hevsweep::layout::GPU_PARAMS_FIELDS)
+        .map(|(n, _)| *n)
+        .collect();
+    assert_eq!(head, hevsweep::params::Params::FIELDS);
+}
+
+#[test]
+fn the_layout_check_catches_a_swap_and_a_missing_member() {
+    // layout.wgsl with two f32 members of GpuParams swapped, with one member more in GpuParams,
+    // and with one padding member less in GpuAccum.
+    let src = shader::assemble(shader::DP_STEP).unwrap();
+    let swap = "    soc_min: f32,\n    soc_max: f32,\n";
+    let pad = "    fire_m: f32,\n    _pad0: u32,\n    _pad1: u32,\n    _pad2: u32,\n";
+    assert!(src.contains(swap) && src.contains(pad));
+    let swapped = src.replace(swap, "    soc_max: f32,\n    soc_min: f32,\n");
+    let more = src.replace(
+        swap,
+        "    soc_min: f32,\n    extra: f32,\n    soc_max: f32,\n",
+    );
+    let fewer = src.replace(pad, "    fire_m: f32,\n    _pad0: u32,\n    _pad1: u32,\n");
+    let params = rust_layouts()[5];
+    let accum = rust_layouts()[7];
+    for (text, (name, size, fields), what) in [
+        (&swapped, params, "soc_max"),
+        (&more, params, "size 228"),
+        (&fewer, accum, "size 60"),
+    ] {
+        let module = naga::front::wgsl::parse_str(text).unwrap();
+        let e = compare_layout(&module, name, size, fields).unwrap_err();
+        assert!(e.contains(name) && e.contains(what), "{e}");
+    }
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -644,41 +644,14 @@ impl Fold {
     /// silently wrong total).
     pub(super) fn add(&mut self, part: &[GpuAccum], c: &ChunkInfo) -> Result<()> {
         for (v, g) in part.iter().enumerate() {
-            let floats = [
-                g.fuel_g,
-                g.batt_j,
-                g.chem_j,
-                g.wheel_pos_j,
-                g.wheel_neg_j,
-                g.regen_j,
-                g.brake_j,
-                g.ah_cell,
-                g.ah_eff_cell,
-                g.peak_c_rate,
-            ];
-            if floats.iter().any(|x| !x.is_finite()) {
+            if !g.is_finite() {
                 return Err(Error::Gpu(format!(
                     "dispatch of steps {}..{} gave non-finite totals for variant {v} of the batch",
                     c.begin,
                     c.begin + c.count
                 )));
             }
-            let a = &mut self.acc[v];
-            a.fuel_g += g.fuel_g as f64;
-            a.batt_j += g.batt_j as f64;
-            a.chem_j += g.chem_j as f64;
-            a.wheel_pos_j += g.wheel_pos_j as f64;
-            a.wheel_neg_j += g.wheel_neg_j as f64;
-            a.regen_j += g.regen_j as f64;
-            a.brake_j += g.brake_j as f64;
-            a.ah_cell += g.ah_cell as f64;
-            a.ah_eff_cell += g.ah_eff_cell as f64;
-            a.peak_c_rate = a.peak_c_rate.max(g.peak_c_rate as f64);
-            a.unmet_steps += g.unmet_steps;
-            a.engine_starts += g.engine_starts;
-            if g.fire_m < layout::NO_FIRE_M {
-                a.fire_m = a.fire_m.min(g.fire_m as f64);
-            }
+            g.add_to(&mut self.acc[v]);
         }
         Ok(())
     }
