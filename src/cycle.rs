@@ -308,11 +308,7 @@ fn parse_text(file: &str, text: &str) -> Result<Cycle> {
     let err = |line: u64, msg: String| Error::input(file, format!("line {line}: {msg}"));
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
 
-    // Keep only the data lines (header included), trimmed, and remember which file line each
-    // came from: the reader counts lines in the kept text, `file_line` maps them back.
     // Control characters mean this is not a text table at all.
-    let mut kept = String::with_capacity(text.len());
-    let mut file_line: Vec<u64> = Vec::new();
     let mut line_count = 0u64;
     for (idx, line) in text.lines().enumerate() {
         let line_no = idx as u64 + 1;
@@ -329,54 +325,27 @@ fn parse_text(file: &str, text: &str) -> Result<Cycle> {
                 ),
             ));
         }
-        let trimmed = line.trim();
-        if !trimmed.is_empty() && !trimmed.starts_with('#') {
-            kept.push_str(trimmed);
-            kept.push('\n');
-            file_line.push(line_no);
-        }
     }
     let last_file_line = line_count.max(1);
-    // A reader line number (1-based, in `kept`) as the line of the file.
-    let to_file_line = |kept_line: u64| {
-        let i = kept_line.saturating_sub(1) as usize;
-        file_line.get(i).copied().unwrap_or(last_file_line)
-    };
+    let rows =
+        crate::csvtext::rows(text).map_err(|(line, e)| err(line, format!("not valid CSV: {e}")))?;
+    let mut records = rows.iter();
 
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(kept.as_bytes());
-    let mut records = reader.records();
-
-    let line_of = |r: &csv::StringRecord| to_file_line(r.position().map_or(0, |p| p.line()));
-    let csv_err = |e: csv::Error| {
-        let line = e
-            .position()
-            .map_or(last_file_line, |p| to_file_line(p.line()));
-        err(line, format!("not valid CSV: {e}"))
+    let Some(header) = records.next() else {
+        return Err(err(
+            last_file_line,
+            "no header row: missing columns time_s and speed_kmh or speed_mps".to_string(),
+        ));
     };
-
-    let header = match records.next() {
-        Some(r) => r.map_err(csv_err)?,
-        None => {
-            return Err(err(
-                last_file_line,
-                "no header row: missing columns time_s and speed_kmh or speed_mps".to_string(),
-            ))
-        }
-    };
-    let cols = read_header(&header).map_err(|m| err(line_of(&header), m))?;
+    let cols = read_header(&header.cells).map_err(|m| err(header.line, m))?;
 
     let mut time_s: Vec<f64> = Vec::new();
     let mut speed_mps: Vec<f64> = Vec::new();
     let mut grade: Vec<f64> = Vec::new();
     let mut phase: Vec<u32> = Vec::new();
-    let mut last_line = line_of(&header);
-    for record in records {
-        let record = record.map_err(csv_err)?;
-        let line = line_of(&record);
+    let mut last_line = header.line;
+    for row in records {
+        let (line, record) = (row.line, &row.cells);
         last_line = line;
         if record.len() != cols.count {
             return Err(err(
@@ -396,7 +365,7 @@ fn parse_text(file: &str, text: &str) -> Result<Cycle> {
                     format!(
                         "non-numeric value \"{}\" in column {}",
                         crate::input::shown(raw),
-                        &header[idx]
+                        &header.cells[idx]
                     ),
                 )
             })
@@ -505,10 +474,10 @@ fn parse_text(file: &str, text: &str) -> Result<Cycle> {
 }
 
 /// Finds the known columns in the header row; the message names any missing or unknown column.
-fn read_header(header: &csv::StringRecord) -> std::result::Result<Columns, String> {
+fn read_header(header: &[String]) -> std::result::Result<Columns, String> {
     let (mut time, mut kmh, mut mps, mut grade, mut phase) = (None, None, None, None, None);
     for (idx, name) in header.iter().enumerate() {
-        let slot = match name {
+        let slot = match name.as_str() {
             "time_s" => &mut time,
             "speed_kmh" => &mut kmh,
             "speed_mps" => &mut mps,

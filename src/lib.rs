@@ -6,6 +6,7 @@
 pub mod bench;
 pub mod cellfit;
 pub mod cpu;
+pub mod csvtext;
 pub mod cycle;
 pub mod design;
 pub mod dp;

@@ -324,48 +324,18 @@ impl CellTable {
 // CSV reading
 // ---------------------------------------------------------------------------------------------
 
-/// One data line of a CSV file: its 1-based line number in the file and its trimmed cells.
-struct Row {
-    line: u64,
-    cells: Vec<String>,
-}
+use crate::csvtext::Row;
 
-/// Reads a CSV file into rows, skipping `#` comment lines and blank lines.
+/// Reads a CSV file into rows (`csvtext::rows`: `#` comment lines and blank lines skipped, file
+/// line numbers kept), dropping rows whose cells are all empty.
 fn read_rows(path: &Path) -> Result<Vec<Row>> {
     let bytes = crate::input::read_capped(path, crate::input::MAX_TABLE_BYTES)
         .map_err(|e| Error::input(path, format!("cannot read the file: {e}")))?;
     let text = std::str::from_utf8(&bytes)
         .map_err(|e| Error::input(path, format!("not UTF-8 text: {e}")))?;
-    let mut rows = Vec::new();
-    // Line by line, so that every message carries the file's own line number (comments and
-    // blank lines included); each line is one CSV record.
-    for (k, raw) in text.lines().enumerate() {
-        let line = k as u64 + 1;
-        let trimmed = raw.trim();
-        if trimmed.is_empty() || trimmed.starts_with('#') {
-            continue;
-        }
-        let mut reader = csv::ReaderBuilder::new()
-            .has_headers(false)
-            .flexible(true)
-            .trim(csv::Trim::All)
-            .from_reader(trimmed.as_bytes());
-        let record = match reader.records().next() {
-            Some(Ok(r)) => r,
-            Some(Err(e)) => {
-                return Err(Error::input(
-                    path,
-                    format!("line {line}: malformed CSV: {e}"),
-                ))
-            }
-            None => continue,
-        };
-        let cells: Vec<String> = record.iter().map(str::to_string).collect();
-        if cells.iter().all(|c| c.is_empty()) {
-            continue;
-        }
-        rows.push(Row { line, cells });
-    }
+    let mut rows = crate::csvtext::rows(text)
+        .map_err(|(line, e)| Error::input(path, format!("line {line}: malformed CSV: {e}")))?;
+    rows.retain(|r| !r.cells.iter().all(|c| c.is_empty()));
     if rows.is_empty() {
         return Err(Error::input(
             path,
