@@ -120,8 +120,11 @@ fn every_shader_validates_with_naga() {
     }
 }
 
-/// Every host struct shared with WGSL: its name, size and `FIELDS` (member names and offsets).
-fn rust_layouts() -> Vec<(&'static str, usize, &'static [(&'static str, usize)])> {
+/// A host struct shared with WGSL: its name, size and `FIELDS` (member names and offsets).
+type RustLayout = (&'static str, usize, &'static [(&'static str, usize)]);
+
+/// Every host struct shared with WGSL.
+fn rust_layouts() -> Vec<RustLayout> {
     use hevsweep::layout::*;
     use std::mem::size_of;
     vec![

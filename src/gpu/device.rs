@@ -200,21 +200,7 @@ impl Gpu {
             label: Some(shader::ECMS_STEP),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         });
-        let uniform = |binding: u32| uniform_entry(binding, false);
-        // The bindings of shaders/ecms_step.wgsl.
-        let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("ecms_step bindings"),
-            entries: &[
-                storage(0, true),  // tables
-                uniform(1),        // header
-                storage(2, true),  // steps
-                storage(3, true),  // params
-                storage(4, false), // state
-                storage(5, false), // accum
-                uniform(6),        // chunk
-                storage(7, false), // decisions
-            ],
-        });
+        let bind_layout = bind_group_layout(&device, "ecms_step", &[]).map_err(Error::Gpu)?;
         let pipeline = compute_pipeline(
             &device,
             &module,
@@ -281,32 +267,60 @@ impl Gpu {
     }
 }
 
-/// A storage buffer binding of a compute kernel.
-pub(crate) fn storage(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
+/// The layout entries of entry point `entry`'s bind group: the bindings build.rs reflected from
+/// its WGSL (`shader::BINDINGS`), every one visible to compute. `dynamic` names the uniforms the
+/// host binds at an offset per dispatch (`has_dynamic_offset`, which the shader cannot say); the
+/// error names an entry without reflected bindings, or a `dynamic` name that the entry does not
+/// use as a uniform.
+pub(crate) fn layout_entries(
+    entry: &str,
+    dynamic: &[&str],
+) -> std::result::Result<Vec<wgpu::BindGroupLayoutEntry>, String> {
+    let bindings = shader::bindings(entry)
+        .ok_or_else(|| format!("{entry}: no such entry point among the kernels"))?;
+    for name in dynamic {
+        if !bindings
+            .iter()
+            .any(|b| b.name == *name && b.kind == shader::BindingKind::Uniform)
+        {
+            return Err(format!(
+                "{entry}: '{name}' is bound at a dynamic offset but is no uniform the entry uses"
+            ));
+        }
     }
+    Ok(bindings
+        .iter()
+        .map(|b| wgpu::BindGroupLayoutEntry {
+            binding: b.binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: match b.kind {
+                    shader::BindingKind::Uniform => wgpu::BufferBindingType::Uniform,
+                    shader::BindingKind::Storage { read_only } => {
+                        wgpu::BufferBindingType::Storage { read_only }
+                    }
+                },
+                has_dynamic_offset: dynamic.contains(&b.name),
+                min_binding_size: None,
+            },
+            count: None,
+        })
+        .collect())
 }
 
-/// A uniform buffer binding of a compute kernel (`dynamic`: bound at an offset per dispatch).
-pub(crate) fn uniform_entry(binding: u32, dynamic: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: dynamic,
-            min_binding_size: None,
-        },
-        count: None,
-    }
+/// The bind group layout of entry point `entry` (`layout_entries`).
+pub(crate) fn bind_group_layout(
+    device: &wgpu::Device,
+    entry: &str,
+    dynamic: &[&str],
+) -> std::result::Result<wgpu::BindGroupLayout, String> {
+    let entries = layout_entries(entry, dynamic)?;
+    Ok(
+        device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(entry),
+            entries: &entries,
+        }),
+    )
 }
 
 /// The pipeline of entry point `entry` of `module` over one bind group, `WORKGROUP_SIZE` set.
@@ -365,5 +379,46 @@ impl Scopes {
         } else {
             Err(Error::Gpu(format!("{what}: {}", errors.join("; "))))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dynamic_of(e: &[wgpu::BindGroupLayoutEntry]) -> Vec<(u32, bool)> {
+        e.iter()
+            .map(|x| match x.ty {
+                wgpu::BindingType::Buffer {
+                    has_dynamic_offset, ..
+                } => (x.binding, has_dynamic_offset),
+                _ => unreachable!(),
+            })
+            .collect()
+    }
+
+    /// The DP passes bind `chunk` at an offset per dispatch: its entry, and only it, is dynamic;
+    /// a dynamic name the shader does not use as a uniform is an error.
+    #[test]
+    fn dynamic_offsets_only_where_named_and_only_on_uniforms() {
+        let chunk = shader::bindings("dp_forward")
+            .unwrap()
+            .iter()
+            .find(|b| b.name == "chunk")
+            .unwrap()
+            .binding;
+        for entry in ["dp_backward", "dp_forward"] {
+            let e = layout_entries(entry, &["chunk"]).unwrap();
+            for (binding, dynamic) in dynamic_of(&e) {
+                assert_eq!(dynamic, binding == chunk, "{entry}: binding {binding}");
+            }
+        }
+        let e = layout_entries("ecms_step", &[]).unwrap();
+        assert!(dynamic_of(&e).iter().all(|(_, d)| !d));
+        for bad in ["tables", "no_such_variable"] {
+            let msg = layout_entries("dp_forward", &[bad]).unwrap_err();
+            assert!(msg.contains(bad) && msg.contains("no uniform"), "{msg}");
+        }
+        assert!(layout_entries("no_such_entry", &[]).is_err());
     }
 }

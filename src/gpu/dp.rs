@@ -22,7 +22,7 @@ use crate::design::Powertrain;
 use crate::dp::{self, DpOptions};
 use crate::ecms::{Accum, State};
 use crate::error::{Error, Result};
-use crate::gpu::device::{compute_pipeline, storage, uniform_entry, Gpu, Scopes};
+use crate::gpu::device::{bind_group_layout, compute_pipeline, Gpu, Scopes};
 use crate::gpu::run::{batched, entry, warn_fallback, BatchOut, ChunkInfo, Fold, Shared};
 use crate::gpu::{OnFailure, RunOutput, RunStats};
 use crate::layout::{self, GpuAccum, GpuChunk, GpuDpGrid, GpuStep};
@@ -70,34 +70,10 @@ impl Gpu {
             label: Some(crate::gpu::shader::DP_STEP),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         });
-        // The bindings of shaders/dp_step.wgsl each pass uses (0 to 7 are the step kernel's).
-        let backward_layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("dp_backward bindings"),
-            entries: &[
-                storage(0, true),        // tables
-                uniform_entry(1, false), // header
-                storage(2, true),        // steps
-                storage(3, true),        // params
-                uniform_entry(6, true),  // chunk, one slot per step
-                storage(8, true),        // dp_grid
-                storage(10, false),      // dp_tables
-            ],
-        });
-        let forward_layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("dp_forward bindings"),
-            entries: &[
-                storage(0, true),        // tables
-                uniform_entry(1, false), // header
-                storage(2, true),        // steps
-                storage(3, true),        // params
-                storage(4, false),       // state
-                storage(5, false),       // accum
-                uniform_entry(6, true),  // chunk, one slot per chunk
-                storage(7, false),       // decisions
-                storage(8, true),        // dp_grid
-                storage(10, false),      // dp_tables
-            ],
-        });
+        // Both passes bind `chunk` at an offset: one slot per step (backward), per chunk (forward).
+        let backward_layout =
+            bind_group_layout(d, "dp_backward", &["chunk"]).map_err(Error::Gpu)?;
+        let forward_layout = bind_group_layout(d, "dp_forward", &["chunk"]).map_err(Error::Gpu)?;
         let wg = self.config.workgroup_size;
         let backward = compute_pipeline(d, &module, &backward_layout, "dp_backward", wg);
         let forward = compute_pipeline(d, &module, &forward_layout, "dp_forward", wg);

@@ -2,63 +2,38 @@
 //!
 //! A line `// #include "shared/x.wgsl"` is replaced by that file's (assembled) text, once per
 //! kernel: a file included a second time is skipped. The line being a comment keeps every file
-//! readable on its own. `tests/gpu.rs` parses and validates every assembled kernel with naga.
+//! readable on its own. build.rs assembles every kernel with the same code (src/gpu/wgsl.rs),
+//! validates it with naga (a shader error fails the build, naming the shader) and reflects the
+//! bindings each entry point uses (`BINDINGS`); `tests/gpu.rs` checks the struct layouts.
 
-/// Every WGSL file, by its path under `shaders/`.
-pub const SOURCES: &[(&str, &str)] = &[
-    (
-        "ecms_step.wgsl",
-        include_str!("../../shaders/ecms_step.wgsl"),
-    ),
-    ("dp_step.wgsl", include_str!("../../shaders/dp_step.wgsl")),
-    (
-        "shared/layout.wgsl",
-        include_str!("../../shaders/shared/layout.wgsl"),
-    ),
-    (
-        "shared/fixed.wgsl",
-        include_str!("../../shaders/shared/fixed.wgsl"),
-    ),
-    (
-        "shared/maps.wgsl",
-        include_str!("../../shaders/shared/maps.wgsl"),
-    ),
-    (
-        "shared/vehicle.wgsl",
-        include_str!("../../shaders/shared/vehicle.wgsl"),
-    ),
-    (
-        "shared/engine.wgsl",
-        include_str!("../../shaders/shared/engine.wgsl"),
-    ),
-    (
-        "shared/machine.wgsl",
-        include_str!("../../shaders/shared/machine.wgsl"),
-    ),
-    (
-        "shared/battery.wgsl",
-        include_str!("../../shaders/shared/battery.wgsl"),
-    ),
-    (
-        "shared/aging.wgsl",
-        include_str!("../../shaders/shared/aging.wgsl"),
-    ),
-];
+include!("wgsl.rs");
 
-/// The kernels (files with an entry point), and the entry point of each.
-pub const KERNELS: &[(&str, &str)] = &[
-    ("ecms_step.wgsl", "ecms_step"),
-    ("dp_step.wgsl", "dp_backward"),
-    ("dp_step.wgsl", "dp_forward"),
-];
+/// Every WGSL file, by its path under `shaders/` (`FILES`, embedded by build.rs).
+pub const SOURCES: &[(&str, &str)] = include!(concat!(env!("OUT_DIR"), "/wgsl_sources.rs"));
 
-/// The step kernel.
-pub const ECMS_STEP: &str = "ecms_step.wgsl";
+/// How an entry point uses a binding of group 0.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BindingKind {
+    Uniform,
+    Storage { read_only: bool },
+}
 
-/// The DP kernel (the step kernel included whole, and the DP's two passes).
-pub const DP_STEP: &str = "dp_step.wgsl";
+/// One binding of group 0 an entry point uses: its number, its WGSL variable, its kind.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Binding {
+    pub binding: u32,
+    pub name: &'static str,
+    pub kind: BindingKind,
+}
 
-const INCLUDE: &str = "// #include \"";
+/// The bindings each entry point of `KERNELS` uses, by binding number, as naga reflects them
+/// from the assembled kernel at build time.
+pub const BINDINGS: &[(&str, &[Binding])] = include!(concat!(env!("OUT_DIR"), "/wgsl_bindings.rs"));
+
+/// The bindings entry point `entry` uses.
+pub fn bindings(entry: &str) -> Option<&'static [Binding]> {
+    BINDINGS.iter().find(|(e, _)| *e == entry).map(|(_, b)| *b)
+}
 
 /// The text of one file under `shaders/`.
 pub fn source(name: &str) -> Option<&'static str> {
@@ -68,52 +43,7 @@ pub fn source(name: &str) -> Option<&'static str> {
 /// The kernel `name` with every include replaced; the error names the file and line of a bad
 /// include.
 pub fn assemble(name: &str) -> Result<String, String> {
-    let mut out = String::new();
-    let mut seen: Vec<String> = Vec::new();
-    expand(name, &mut out, &mut seen, 0)?;
-    Ok(out)
-}
-
-fn expand(
-    name: &str,
-    out: &mut String,
-    seen: &mut Vec<String>,
-    depth: usize,
-) -> Result<(), String> {
-    if depth > 16 {
-        return Err(format!(
-            "shaders/{name}: includes nested deeper than 16 (a cycle?)"
-        ));
-    }
-    let text = source(name).ok_or_else(|| format!("shaders/{name}: no such shader"))?;
-    seen.push(name.to_string());
-    for (i, line) in text.lines().enumerate() {
-        let t = line.trim();
-        match t.strip_prefix(INCLUDE) {
-            Some(rest) => {
-                let inc = rest
-                    .strip_suffix('"')
-                    .ok_or_else(|| format!("shaders/{name}:{}: malformed include '{t}'", i + 1))?;
-                if source(inc).is_none() {
-                    return Err(format!(
-                        "shaders/{name}:{}: include of unknown file '{inc}'",
-                        i + 1
-                    ));
-                }
-                if seen.iter().any(|s| s == inc) {
-                    continue;
-                }
-                out.push_str(&format!("// ---- begin {inc}\n"));
-                expand(inc, out, seen, depth + 1)?;
-                out.push_str(&format!("// ---- end {inc}\n"));
-            }
-            None => {
-                out.push_str(line);
-                out.push('\n');
-            }
-        }
-    }
-    Ok(())
+    assemble_from(name, &source)
 }
 
 #[cfg(test)]
@@ -132,6 +62,25 @@ mod tests {
             );
         }
         assert!(s.contains("fn segment("));
+    }
+
+    #[test]
+    fn every_file_is_embedded_and_every_entry_reflected() {
+        let names: Vec<&str> = SOURCES.iter().map(|(n, _)| *n).collect();
+        assert_eq!(names, FILES);
+        for (_, entry) in KERNELS {
+            let b = bindings(entry).unwrap_or_else(|| panic!("{entry}: no bindings"));
+            // Each entry reads the tables and the parameters, in binding order.
+            assert!(b.windows(2).all(|w| w[0].binding < w[1].binding), "{entry}");
+            for name in ["tables", "params", "chunk"] {
+                assert!(b.iter().any(|x| x.name == name), "{entry}: {name}");
+            }
+        }
+        let ecms = bindings("ecms_step").unwrap();
+        let accum = ecms.iter().find(|b| b.name == "accum").unwrap();
+        assert_eq!(accum.kind, BindingKind::Storage { read_only: false });
+        let chunk = ecms.iter().find(|b| b.name == "chunk").unwrap();
+        assert_eq!(chunk.kind, BindingKind::Uniform);
     }
 
     #[test]
