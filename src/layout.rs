@@ -4,11 +4,13 @@
 //! Rules (the WGSL side states the same):
 //! - only 4-byte scalars (`f32`, `u32`), so the WGSL alignment of every member is 4 and the Rust
 //!   and WGSL offsets agree member by member;
-//! - every struct a size that is a multiple of 16 bytes, with the gap filled by explicit `_pad`
-//!   fields (uniform buffers require it for nested structs, and it keeps storage array strides
-//!   equal to `size_of`);
+//! - every struct a size that is a multiple of 16 bytes, with the gap filled by `_pad` fields
+//!   (uniform buffers require it for nested structs, and it keeps storage array strides equal to
+//!   `size_of`); `GpuParams` and `GpuAccum`, generated from the parameter and accumulator lists,
+//!   end in one `_pad` array sized to fit, their WGSL twins spell the padding out;
 //! - a `const` size assert under every struct, so a drift fails to compile; the test
-//!   `layouts_match_naga` in tests/gpu.rs also asks naga for the WGSL sizes.
+//!   `layouts_match_naga` in tests/gpu.rs also asks naga for the WGSL sizes and compares every
+//!   member's name and offset with `FIELDS` (`pod_struct!`).
 //!
 //! Every f32 here is computed on the host in f64 and cast once.
 

@@ -1,6 +1,8 @@
 // The structs the host shares with the kernels. Each is the twin of the Rust struct of the same
 // name in src/layout.rs (same members, same order, 4-byte scalars only, explicit _pad members up
-// to a multiple of 16 bytes); tests/gpu.rs `layouts_match_naga` checks the sizes.
+// to a multiple of 16 bytes); tests/gpu.rs `layouts_match_naga` checks the sizes and every
+// member's name and offset. A member added to GpuParams or GpuAccum (generated on the Rust side
+// from the parameter and accumulator lists) may need the _pad members below it resized.
 
 // Rust twin: layout::GpuCurve1. A 1-D curve inside `tables`.
 struct GpuCurve1 {
