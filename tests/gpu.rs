@@ -214,29 +214,28 @@ fn layouts_match_naga() {
 }
 
 #[test]
-fn the_layout_check_catches_a_swap_and_a_missing_member() {
-    // layout.wgsl with two f32 members of GpuParams swapped, with one member more in GpuParams,
-    // and with one padding member less in GpuAccum.
+fn the_layout_check_catches_a_swap_and_a_member_more() {
+    // layout.wgsl with two f32 members of GpuParams swapped, and with one member more at the
+    // head of GpuParams and at the end of GpuAccum.
     let src = shader::assemble(shader::DP_STEP).unwrap();
     let swap = "    soc_min: f32,\n    soc_max: f32,\n";
-    let pad = "    fire_m: f32,\n    _pad0: u32,\n    _pad1: u32,\n    _pad2: u32,\n";
-    assert!(src.contains(swap) && src.contains(pad));
+    assert!(src.contains(swap));
     let swapped = src.replace(swap, "    soc_max: f32,\n    soc_min: f32,\n");
-    let more = src.replace(
-        swap,
-        "    soc_min: f32,\n    extra: f32,\n    soc_max: f32,\n",
-    );
-    let fewer = src.replace(pad, "    fire_m: f32,\n    _pad0: u32,\n    _pad1: u32,\n");
+    let head = "struct GpuParams {\n";
+    let more_params = src.replacen(head, &format!("{head}    extra: f32,\n"), 1);
+    let start = src.find("struct GpuAccum {").unwrap();
+    let end = start + src[start..].find("\n}").unwrap();
+    let more_accum = format!("{}\n    extra: u32,{}", &src[..end], &src[end..]);
     let params = rust_layouts()[5];
     let accum = rust_layouts()[7];
     for (text, (name, size, fields), what) in [
-        (&swapped, params, "soc_max"),
-        (&more, params, "size 228"),
-        (&fewer, accum, "size 60"),
+        (&swapped, params, "soc_max".to_string()),
+        (&more_params, params, format!("size {}", params.1 + 4)),
+        (&more_accum, accum, format!("size {}", accum.1 + 4)),
     ] {
         let module = naga::front::wgsl::parse_str(text).unwrap();
         let e = compare_layout(&module, name, size, fields).unwrap_err();
-        assert!(e.contains(name) && e.contains(what), "{e}");
+        assert!(e.contains(name) && e.contains(&what), "{e}");
     }
 }
 
