@@ -8,6 +8,7 @@ pub mod bench;
 pub mod cellfit;
 pub mod compare;
 pub mod cpu;
+pub mod csvtext;
 pub mod cycle;
 pub mod design;
 pub mod dp;
