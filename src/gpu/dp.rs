@@ -216,48 +216,30 @@ impl Gpu {
         stats: &mut RunStats,
     ) -> Result<BatchOut> {
         self.check_alive("before the DP batch")?;
+        let b = self.dp_batch(pipes, sh, vars, gsteps.len(), cycle, opts, stride, record)?;
+        self.dp_backward(pipes, &b, stride, stats)?;
+        self.dp_forward(pipes, &b, stats)?;
+        self.dp_read_back(&b, vars, cycle, record)
+    }
+
+    /// The buffers and bind groups of one DP batch: the value tables with their terminal slices,
+    /// the grids, the variants' buffers, one uniform slot per backward step and forward chunk.
+    #[allow(clippy::too_many_arguments)]
+    fn dp_batch(
+        &self,
+        pipes: &DpPipelines,
+        sh: &Shared,
+        vars: &[Params],
+        k_steps: usize,
+        cycle: &Cycle,
+        opts: &DpOptions,
+        stride: usize,
+        record: bool,
+    ) -> Result<DpBatch> {
         let d = &self.device;
         let n = vars.len();
-        let k_steps = gsteps.len();
-        let points = opts.soc_points.max(3);
-        let per = table_entries(k_steps, stride, points);
         let scopes = Scopes::push(d);
-
-        // Grids, the terminal slice (J_N = 0, psi_N = target - x, D.3) and the point SoCs.
-        let mut grids = Vec::with_capacity(n);
-        let tables = d.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("dp tables"),
-            size: (n * per * 8) as u64,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        for (v, p) in vars.iter().enumerate() {
-            let target = opts.target(p);
-            let g = dp::grid(p, opts, target);
-            let terminal = v * per + k_steps * stride;
-            grids.push(GpuDpGrid::new(
-                &g,
-                dp::layers(p),
-                stride,
-                (v * per) as u32,
-                (terminal + stride) as u32,
-            ));
-            let xs: Vec<f64> = (0..g.n).map(|i| g.x(i)).collect();
-            let mut tail: Vec<[u32; 2]> = (0..stride)
-                .map(|e| [0f32.to_bits(), ((target - xs[e % g.n]) as f32).to_bits()])
-                .collect();
-            tail.extend(xs.iter().map(|&x| {
-                let (hi, lo) = layout::soc_to_fixed(x);
-                [hi as u32, lo]
-            }));
-            self.queue
-                .write_buffer(&tables, (terminal * 8) as u64, bytemuck::cast_slice(&tail));
-        }
-        let grid_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("dp grid"),
-            contents: bytemuck::cast_slice(&grids),
-            usage: wgpu::BufferUsages::STORAGE,
-        });
+        let (tables, grid_buf) = self.dp_tables(vars, k_steps, opts, stride);
         let (params_buf, state_buf, accum_buf) = self.variant_buffers(vars, cycle.distance_m());
         let dec_buf = d.create_buffer(&wgpu::BufferDescriptor {
             label: Some("decisions"),
@@ -265,47 +247,7 @@ impl Gpu {
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
-
-        // One uniform slot per backward step, then one per forward chunk.
-        let chunk_len = self.forward_chunk();
-        let chunks: Vec<ChunkInfo> = (0..k_steps)
-            .step_by(chunk_len)
-            .map(|begin| ChunkInfo {
-                begin,
-                count: chunk_len.min(k_steps - begin),
-            })
-            .collect();
-        let align = (self.limits.min_uniform_buffer_offset_alignment as usize)
-            .max(std::mem::size_of::<GpuChunk>());
-        let mut slots = vec![0u8; (k_steps + chunks.len()) * align];
-        let mut put = |slot: usize, c: GpuChunk| {
-            slots[slot * align..slot * align + std::mem::size_of::<GpuChunk>()]
-                .copy_from_slice(bytemuck::bytes_of(&c));
-        };
-        for k in 0..k_steps {
-            put(
-                k,
-                GpuChunk {
-                    step_begin: k as u32,
-                    step_count: 1,
-                    n_variants: n as u32,
-                    ..Default::default()
-                },
-            );
-        }
-        for (c, ch) in chunks.iter().enumerate() {
-            put(
-                k_steps + c,
-                GpuChunk {
-                    step_begin: ch.begin as u32,
-                    step_count: ch.count as u32,
-                    n_variants: n as u32,
-                    record: record as u32,
-                    record_stride: k_steps as u32,
-                    ..Default::default()
-                },
-            );
-        }
+        let (chunks, align, slots) = self.dp_chunk_slots(n, k_steps, record);
         let chunk_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("dp chunks"),
             contents: &slots,
@@ -356,12 +298,137 @@ impl Gpu {
             mapped_at_creation: false,
         });
         scopes.check("creating the DP batch's buffers")?;
+        Ok(DpBatch {
+            n,
+            k_steps,
+            align,
+            chunks,
+            state_buf,
+            accum_buf,
+            dec_buf,
+            partial,
+            bind_backward,
+            bind_forward,
+            _tables: tables,
+            _grid: grid_buf,
+            _params: params_buf,
+            _chunks: chunk_buf,
+        })
+    }
 
-        // The backward pass (D.2, D.3), step K - 1 down to 0.
-        let grid_b = self.grid(n * stride);
-        let grid_f = self.grid(n);
+    /// The value tables of a batch, each variant's terminal slice written (J_N = 0,
+    /// psi_N = target - x, D.3, then the point SoCs in fixed point), and the grids' buffer.
+    fn dp_tables(
+        &self,
+        vars: &[Params],
+        k_steps: usize,
+        opts: &DpOptions,
+        stride: usize,
+    ) -> (wgpu::Buffer, wgpu::Buffer) {
+        let d = &self.device;
+        let n = vars.len();
+        let points = opts.soc_points.max(3);
+        let per = table_entries(k_steps, stride, points);
+        let mut grids = Vec::with_capacity(n);
+        let tables = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("dp tables"),
+            size: (n * per * 8) as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        for (v, p) in vars.iter().enumerate() {
+            let target = opts.target(p);
+            let g = dp::grid(p, opts, target);
+            let terminal = v * per + k_steps * stride;
+            grids.push(GpuDpGrid::new(
+                &g,
+                dp::layers(p),
+                stride,
+                (v * per) as u32,
+                (terminal + stride) as u32,
+            ));
+            let xs: Vec<f64> = (0..g.n).map(|i| g.x(i)).collect();
+            let mut tail: Vec<[u32; 2]> = (0..stride)
+                .map(|e| [0f32.to_bits(), ((target - xs[e % g.n]) as f32).to_bits()])
+                .collect();
+            tail.extend(xs.iter().map(|&x| {
+                let (hi, lo) = layout::soc_to_fixed(x);
+                [hi as u32, lo]
+            }));
+            self.queue
+                .write_buffer(&tables, (terminal * 8) as u64, bytemuck::cast_slice(&tail));
+        }
+        let grid_buf = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("dp grid"),
+            contents: bytemuck::cast_slice(&grids),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        (tables, grid_buf)
+    }
+
+    /// The forward chunks of a batch and its uniform slots: one per backward step, then one per
+    /// forward chunk, each at the adapter's uniform offset alignment.
+    fn dp_chunk_slots(
+        &self,
+        n: usize,
+        k_steps: usize,
+        record: bool,
+    ) -> (Vec<ChunkInfo>, usize, Vec<u8>) {
+        let chunk_len = self.forward_chunk();
+        let chunks: Vec<ChunkInfo> = (0..k_steps)
+            .step_by(chunk_len)
+            .map(|begin| ChunkInfo {
+                begin,
+                count: chunk_len.min(k_steps - begin),
+            })
+            .collect();
+        let align = (self.limits.min_uniform_buffer_offset_alignment as usize)
+            .max(std::mem::size_of::<GpuChunk>());
+        let mut slots = vec![0u8; (k_steps + chunks.len()) * align];
+        let mut put = |slot: usize, c: GpuChunk| {
+            slots[slot * align..slot * align + std::mem::size_of::<GpuChunk>()]
+                .copy_from_slice(bytemuck::bytes_of(&c));
+        };
+        for k in 0..k_steps {
+            put(
+                k,
+                GpuChunk {
+                    step_begin: k as u32,
+                    step_count: 1,
+                    n_variants: n as u32,
+                    ..Default::default()
+                },
+            );
+        }
+        for (c, ch) in chunks.iter().enumerate() {
+            put(
+                k_steps + c,
+                GpuChunk {
+                    step_begin: ch.begin as u32,
+                    step_count: ch.count as u32,
+                    n_variants: n as u32,
+                    record: record as u32,
+                    record_stride: k_steps as u32,
+                    ..Default::default()
+                },
+            );
+        }
+        (chunks, align, slots)
+    }
+
+    /// The backward pass (D.2, D.3), step K - 1 down to 0: a pass per step, since step k reads
+    /// what step k + 1 wrote.
+    fn dp_backward(
+        &self,
+        pipes: &DpPipelines,
+        b: &DpBatch,
+        stride: usize,
+        stats: &mut RunStats,
+    ) -> Result<()> {
+        let d = &self.device;
+        let grid_b = self.grid(b.n * stride);
         stats.grid = (stats.grid.0.max(grid_b.0), stats.grid.1.max(grid_b.1));
-        let order: Vec<usize> = (0..k_steps).rev().collect();
+        let order: Vec<usize> = (0..b.k_steps).rev().collect();
         let mut in_flight: Option<wgpu::SubmissionIndex> = None;
         for group in order.chunks(STEPS_PER_SUBMIT) {
             let what = format!(
@@ -374,13 +441,12 @@ impl Gpu {
                 label: Some("dp backward"),
             });
             for &k in group {
-                // A pass per step: step k reads what step k + 1 wrote.
                 let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: Some("dp_backward"),
                     timestamp_writes: None,
                 });
                 pass.set_pipeline(&pipes.backward);
-                pass.set_bind_group(0, &bind_backward, &[(k * align) as u32]);
+                pass.set_bind_group(0, &b.bind_backward, &[(k * b.align) as u32]);
                 pass.dispatch_workgroups(grid_b.0, grid_b.1, 1);
             }
             let index = self.queue.submit([enc.finish()]);
@@ -391,23 +457,29 @@ impl Gpu {
                 self.wait(Some(prev), &what)?;
             }
         }
+        Ok(())
+    }
 
-        // The forward pass (D.4), chunk by chunk, each chunk's partial sums kept apart.
+    /// The forward pass (D.4), chunk by chunk, each chunk's partial sums copied apart.
+    fn dp_forward(&self, pipes: &DpPipelines, b: &DpBatch, stats: &mut RunStats) -> Result<()> {
+        let d = &self.device;
+        let grid_f = self.grid(b.n);
+        let acc_bytes = (b.n * std::mem::size_of::<GpuAccum>()) as u64;
         let scopes = Scopes::push(d);
         let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("dp forward"),
         });
-        for (c, ch) in chunks.iter().enumerate() {
+        for (c, ch) in b.chunks.iter().enumerate() {
             {
                 let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: Some("dp_forward"),
                     timestamp_writes: None,
                 });
                 pass.set_pipeline(&pipes.forward);
-                pass.set_bind_group(0, &bind_forward, &[((k_steps + c) * align) as u32]);
+                pass.set_bind_group(0, &b.bind_forward, &[((b.k_steps + c) * b.align) as u32]);
                 pass.dispatch_workgroups(grid_f.0, grid_f.1, 1);
             }
-            enc.copy_buffer_to_buffer(&accum_buf, 0, &partial, c as u64 * acc_bytes, acc_bytes);
+            enc.copy_buffer_to_buffer(&b.accum_buf, 0, &b.partial, c as u64 * acc_bytes, acc_bytes);
             stats.dispatches += 1;
             stats.chunk_steps_min = if stats.chunk_steps_min == 0 {
                 ch.count as u32
@@ -419,14 +491,26 @@ impl Gpu {
         let index = self.queue.submit([enc.finish()]);
         scopes.check("DP forward pass")?;
         self.wait(Some(index), "DP forward pass")?;
+        Ok(())
+    }
 
-        let sums = self.read_back(&[&partial], "reading back the DP's partial sums")?;
+    /// Reads a batch back: the chunks' partial sums folded into f64, the states and, when
+    /// recorded, the decisions.
+    fn dp_read_back(
+        &self,
+        b: &DpBatch,
+        vars: &[Params],
+        cycle: &Cycle,
+        record: bool,
+    ) -> Result<BatchOut> {
+        let n = b.n;
+        let sums = self.read_back(&[&b.partial], "reading back the DP's partial sums")?;
         let all: Vec<GpuAccum> = bytemuck::pod_collect_to_vec(&sums[0]);
         let mut fold = Fold::new(vars);
-        for (c, ch) in chunks.iter().enumerate() {
+        for (c, ch) in b.chunks.iter().enumerate() {
             fold.add(&all[c * n..(c + 1) * n], ch)?;
         }
-        let (states, decisions) = self.read_state(&state_buf, record.then_some(&dec_buf))?;
+        let (states, decisions) = self.read_state(&b.state_buf, record.then_some(&b.dec_buf))?;
         // The final distance as `ecms::apply` sums it (step by step, f64).
         let end_distance = cycle
             .step_inputs()
@@ -437,6 +521,26 @@ impl Gpu {
             decisions,
         })
     }
+}
+
+/// What `Gpu::dp_batch` sets up for one batch; the buffers only the bind groups use are kept
+/// alive with them.
+struct DpBatch {
+    n: usize,
+    k_steps: usize,
+    /// Bytes between uniform slots.
+    align: usize,
+    chunks: Vec<ChunkInfo>,
+    state_buf: wgpu::Buffer,
+    accum_buf: wgpu::Buffer,
+    dec_buf: wgpu::Buffer,
+    partial: wgpu::Buffer,
+    bind_backward: wgpu::BindGroup,
+    bind_forward: wgpu::BindGroup,
+    _tables: wgpu::Buffer,
+    _grid: wgpu::Buffer,
+    _params: wgpu::Buffer,
+    _chunks: wgpu::Buffer,
 }
 
 /// A DP batch on the CPU path (the auto-mode fallback), decisions included when asked for.
