@@ -22,11 +22,11 @@
 
 use rayon::prelude::*;
 
-use crate::cpu::RunEnd;
 use crate::cycle::{Cycle, StepInput};
-use crate::design::Powertrain;
 use crate::ecms::{self, Accum, Candidate, Drive, State, StepConsts, VariantConsts};
+use crate::model::Powertrain;
 use crate::params::Params;
+use crate::run::RunEnd;
 
 /// Which energy manager runs a variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]

@@ -17,8 +17,8 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::cycle::StepInput;
-use crate::design::Powertrain;
 use crate::ecms::{Accum, VariantConsts};
+use crate::model::Powertrain;
 use crate::params::Params;
 
 /// A `#[repr(C)]` Pod struct (Clone, Copy, Debug, Default, PartialEq, every member `pub`) and

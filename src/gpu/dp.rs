@@ -16,9 +16,7 @@
 
 use wgpu::util::DeviceExt;
 
-use crate::cpu::RunEnd;
 use crate::cycle::Cycle;
-use crate::design::Powertrain;
 use crate::dp::{self, DpOptions};
 use crate::ecms::{Accum, State};
 use crate::error::{Error, Result};
@@ -26,7 +24,9 @@ use crate::gpu::device::{bind_group_layout, compute_pipeline, Gpu, Scopes};
 use crate::gpu::run::{batched, entry, warn_fallback, BatchOut, ChunkInfo, Fold, Shared};
 use crate::gpu::{OnFailure, RunOutput, RunStats};
 use crate::layout::{self, GpuAccum, GpuChunk, GpuDpGrid, GpuStep};
+use crate::model::Powertrain;
 use crate::params::Params;
+use crate::run::RunEnd;
 
 /// Backward steps per submission (each waits for the one before it, so a hung device is caught
 /// within `wait_timeout_s` of a submission, not of the whole pass).

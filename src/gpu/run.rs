@@ -17,7 +17,7 @@ use std::time::Instant;
 
 use wgpu::util::DeviceExt;
 
-use crate::cpu::{self, RunEnd};
+use crate::cpu;
 use crate::cycle::Cycle;
 use crate::ecms::{Accum, State, VariantConsts};
 use crate::error::{Error, Result};
@@ -26,6 +26,7 @@ use crate::gpu::{Fault, OnFailure};
 use crate::layout::{self, GpuAccum, GpuChunk, GpuParams, GpuState, GpuStep};
 use crate::model::Powertrain;
 use crate::params::Params;
+use crate::run::RunEnd;
 
 /// Bytes of staging memory one of the two staging buffers may take (it holds several chunks'
 /// partial sums of a batch).
