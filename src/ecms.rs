@@ -69,6 +69,57 @@ impl State {
     }
 }
 
+/// What an accumulator kind of `accum_list!` means: its host (f64) and GPU (f32) types, its
+/// starting value, how a chunk's GPU partial folds into the host total, and whether that
+/// partial is checked for finiteness (a `min` partial is `layout::NO_FIRE_M` when unset; the fold arms expand in `layout`).
+macro_rules! accum_kind {
+    (host count) => {
+        u32
+    };
+    (host $k:ident) => {
+        f64
+    };
+    (gpu count) => {
+        u32
+    };
+    (gpu $k:ident) => {
+        f32
+    };
+    (start count) => {
+        0
+    };
+    (start min) => {
+        f64::INFINITY
+    };
+    (start $k:ident) => {
+        0.0
+    };
+    (fold sum, $a:expr, $g:expr) => {
+        $a += $g as f64
+    };
+    (fold max, $a:expr, $g:expr) => {
+        $a = $a.max($g as f64)
+    };
+    (fold count, $a:expr, $g:expr) => {
+        $a += $g
+    };
+    (fold min, $a:expr, $g:expr) => {
+        if $g < crate::layout::NO_FIRE_M {
+            $a = $a.min($g as f64)
+        }
+    };
+    (checked sum) => {
+        true
+    };
+    (checked max) => {
+        true
+    };
+    (checked $k:ident) => {
+        false
+    };
+}
+pub(crate) use accum_kind;
+
 /// The accumulated quantities of a run, one line each: the field (SI: g, J, Ah) and how two
 /// parts of a run combine (`sum`; `max`; `count`, a u32 sum; `min`, +inf when no step set it).
 /// Hands the list to the macro `$then`: `Accum` here and `layout::GpuAccum`, with its fold into
@@ -103,8 +154,6 @@ macro_rules! accum_list {
     };
 }
 pub(crate) use accum_list;
-
-use crate::layout::accum_kind;
 
 macro_rules! accum_struct {
     ($( $(#[$doc:meta])* $field:ident : $kind:ident, )*) => {

@@ -17,7 +17,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::cycle::StepInput;
-use crate::ecms::{Accum, VariantConsts};
+use crate::ecms::{accum_kind, Accum, VariantConsts};
 use crate::model::Powertrain;
 use crate::params::Params;
 
@@ -219,57 +219,6 @@ pod_struct! {
     }
 }
 const _: () = assert!(std::mem::size_of::<GpuState>() == 16);
-
-/// What an accumulator kind of `accum_list!` means: its host (f64) and GPU (f32) types, its
-/// starting value, how a chunk's GPU partial folds into the host total, and whether that
-/// partial is checked for finiteness (a `min` partial is `layout::NO_FIRE_M` when unset).
-macro_rules! accum_kind {
-    (host count) => {
-        u32
-    };
-    (host $k:ident) => {
-        f64
-    };
-    (gpu count) => {
-        u32
-    };
-    (gpu $k:ident) => {
-        f32
-    };
-    (start count) => {
-        0
-    };
-    (start min) => {
-        f64::INFINITY
-    };
-    (start $k:ident) => {
-        0.0
-    };
-    (fold sum, $a:expr, $g:expr) => {
-        $a += $g as f64
-    };
-    (fold max, $a:expr, $g:expr) => {
-        $a = $a.max($g as f64)
-    };
-    (fold count, $a:expr, $g:expr) => {
-        $a += $g
-    };
-    (fold min, $a:expr, $g:expr) => {
-        if $g < crate::layout::NO_FIRE_M {
-            $a = $a.min($g as f64)
-        }
-    };
-    (checked sum) => {
-        true
-    };
-    (checked max) => {
-        true
-    };
-    (checked $k:ident) => {
-        false
-    };
-}
-pub(crate) use accum_kind;
 
 /// `GpuAccum` from the accumulator list (`ecms::accum_list!`), and its fold into `ecms::Accum`.
 macro_rules! gpu_accum {

@@ -5,6 +5,7 @@
 //! `simulator::Simulator` picks the path and the controller.
 
 pub mod bench;
+pub mod calibrate;
 pub mod cellfit;
 pub mod compare;
 pub mod cpu;

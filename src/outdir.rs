@@ -16,8 +16,7 @@ use crate::error::{Error, Result};
 
 /// The lock file inside an output folder.
 pub const LOCK: &str = ".hevsweep.lock";
-/// The name prefix of the temporary files written beside an output before it is renamed.
-pub const TMP_PREFIX: &str = ".hevsweep-tmp-";
+pub use crate::report::TMP_PREFIX;
 /// The longest holder line read back from a lock file.
 const HOLDER_MAX: u64 = 4096;
 

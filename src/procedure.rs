@@ -21,14 +21,13 @@
 use serde::Serialize;
 use toml::{Table, Value};
 
-use crate::compare::{column_diff, Check};
+use crate::calibrate::{calibrate, curve_mean};
 use crate::cycle::Cycle;
 use crate::error::Result;
 use crate::model::Powertrain;
 use crate::model::{aging, battery};
 use crate::params::Params;
 use crate::run::RunEnd;
-use crate::study::{calibrate, curve_mean};
 use crate::sweep::Calibrate;
 
 /// The break-off threshold of the CD test: a cycle with REEC below it is the confirmation cycle.
@@ -812,141 +811,4 @@ pub fn daily_life(
         years_to_eol: years,
         km_to_eol: years * u.days_per_year * km_day,
     }
-}
-
-/// One compared column of the procedure's figures (CPU against GPU).
-pub struct FigureColumn {
-    pub name: &'static str,
-    pub get: fn(&WltpFigures) -> f64,
-    pub check: Check,
-}
-
-/// The procedure's columns with their CPU-vs-GPU tolerances (docs/VALIDATION.md "The PHEV
-/// procedure"). The CD test's cycle count is a threshold decision (REEC against 0.04): it must
-/// agree for 99 % of the variants; every figure built from it is judged the same way, with a
-/// median bound.
-pub const FIGURE_COLUMNS: &[FigureColumn] = &[
-    FigureColumn {
-        name: "n_cd_cycles",
-        get: |f| f.n_cd_cycles as f64,
-        check: Check::Share {
-            tol: 0.0,
-            share: 0.99,
-            median: 0.0,
-            floor: 1.0,
-        },
-    },
-    FigureColumn {
-        name: "cd_capped",
-        get: |f| f.cd_capped as u8 as f64,
-        check: Check::Equal,
-    },
-    FigureColumn {
-        name: "aer_km",
-        get: |f| f.aer_km,
-        check: SHARE_2PCT,
-    },
-    FigureColumn {
-        name: "eaer_km",
-        get: |f| f.eaer_km,
-        check: SHARE_2PCT,
-    },
-    FigureColumn {
-        name: "r_cdc_km",
-        get: |f| f.r_cdc_km,
-        check: SHARE_1PCT,
-    },
-    FigureColumn {
-        name: "uf_cd",
-        get: |f| f.uf_cd,
-        check: SHARE_1PCT,
-    },
-    FigureColumn {
-        name: "fc_cs_l_per_100km",
-        get: |f| f.fc_cs_l_per_100km,
-        check: SHARE_1PCT,
-    },
-    FigureColumn {
-        name: "co2_cs_g_per_km",
-        get: |f| f.co2_cs_g_per_km,
-        check: SHARE_1PCT,
-    },
-    FigureColumn {
-        name: "fc_weighted_l_per_100km",
-        get: |f| f.fc_weighted_l_per_100km,
-        check: SHARE_1PCT,
-    },
-    FigureColumn {
-        name: "co2_weighted_g_per_km",
-        get: |f| f.co2_weighted_g_per_km,
-        check: SHARE_1PCT,
-    },
-    FigureColumn {
-        name: "ec_weighted_kwh_per_100km",
-        get: |f| f.ec_weighted_kwh_per_100km,
-        check: SHARE_1PCT,
-    },
-    FigureColumn {
-        name: "years_to_eol",
-        get: |f| f.years_to_eol.unwrap_or(0.0),
-        check: SHARE_1PCT,
-    },
-];
-
-const SHARE_1PCT: Check = Check::Share {
-    tol: 0.01,
-    share: 0.99,
-    median: 0.002,
-    floor: 0.01,
-};
-const SHARE_2PCT: Check = Check::Share {
-    tol: 0.02,
-    share: 0.99,
-    median: 0.005,
-    floor: 0.1,
-};
-
-/// CPU against GPU figures of the same variants: the table `validate --procedure wltp` prints
-/// and the failures (empty when every column is within its tolerance).
-pub fn compare(cpu: &[WltpFigures], gpu: &[WltpFigures]) -> (String, Vec<String>) {
-    let n = cpu.len().min(gpu.len());
-    let mut table = format!(
-        "{n} variants, WLTP procedure\n{:<26} {:<36} {:>11} {:>11} {:>6}\n",
-        "column", "check", "median", "max", "over"
-    );
-    let mut failures = Vec::new();
-    if cpu.len() != gpu.len() {
-        failures.push(format!(
-            "{} CPU rows against {} GPU rows",
-            cpu.len(),
-            gpu.len()
-        ));
-    }
-    for col in FIGURE_COLUMNS {
-        let d: Vec<f64> = (0..n)
-            .map(|i| col.check.diff((col.get)(&cpu[i]), (col.get)(&gpu[i])))
-            .collect();
-        let c = column_diff(col.name, col.check, d);
-        table.push_str(&format!(
-            "{:<26} {:<36} {:>11.3e} {:>11.3e} {:>6}  {}\n",
-            c.name,
-            c.check.describe(),
-            c.median,
-            c.max,
-            c.over,
-            if c.pass { "ok" } else { "FAIL" }
-        ));
-        if !c.pass {
-            failures.push(format!(
-                "{}: {} (median {:.3e}, max {:.3e} at variant {}, {} over)",
-                c.name,
-                c.check.describe(),
-                c.median,
-                c.max,
-                c.worst,
-                c.over
-            ));
-        }
-    }
-    (table, failures)
 }

@@ -8,6 +8,9 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 
+/// The name prefix of the temporary files written beside an output before it is renamed.
+pub const TMP_PREFIX: &str = ".hevsweep-tmp-";
+
 /// Writes `path` atomically with the bytes `fill` produces.
 pub fn write_atomic(
     path: &Path,
@@ -18,7 +21,7 @@ pub fn write_atomic(
         _ => Path::new("."),
     };
     let mut tmp = tempfile::Builder::new()
-        .prefix(crate::outdir::TMP_PREFIX)
+        .prefix(TMP_PREFIX)
         .tempfile_in(dir)
         .map_err(|e| Error::output(path, plain(&e)))?;
     {

@@ -540,7 +540,7 @@ fn procedure_on_the_gpu_matches_the_cpu_path() {
             .collect()
     };
     let (fc, fg) = (fig(&cpu_runs), fig(&gpu_runs));
-    let (table, failures) = procedure::compare(&fc, &fg);
+    let (table, failures) = hevsweep::compare::compare_wltp(&fc, &fg);
     eprintln!("{table}");
     assert!(failures.is_empty(), "{failures:?}");
     for (a, b) in cpu_runs.iter().zip(&gpu_runs) {

@@ -234,7 +234,7 @@ fn validate_wltp(
             figures.push(path_figures);
             times.push(t0.elapsed().as_secs_f64());
         }
-        let (table, f) = procedure::compare(&figures[0], &figures[1]);
+        let (table, f) = hevsweep::compare::compare_wltp(&figures[0], &figures[1]);
         println!("\n{}", c.name);
         print!("{table}");
         println!("time: cpu {:.2} s, gpu {:.2} s", times[0], times[1]);

@@ -1,8 +1,8 @@
 //! Seeded random variants around a base design: the sets tests, `validate --random` and `bench`
 //! use. splitmix64 (Steele, Lea, Flood 2014), so a seed gives the same set on every machine.
 
-use crate::design::Variant;
 use crate::params::{Params, KELVIN_OFFSET};
+use crate::sweep::Variant;
 
 /// The splitmix64 generator.
 #[derive(Clone, Debug)]

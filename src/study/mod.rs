@@ -37,8 +37,6 @@ use serde::{Deserialize, Serialize};
 use crate::cycle::Cycle;
 use crate::design::Design;
 use crate::error::{Error, Result};
-use crate::maps::Curve1;
-use crate::model::Powertrain;
 use crate::params::Params;
 use crate::pareto::{self, Objective, Sense};
 use crate::plot;
@@ -49,7 +47,6 @@ use crate::run::RunEnd;
 use crate::simulator::Simulator;
 use crate::sweep::{self, Calibrate, VariantSet};
 
-mod calibrate;
 mod checkpoint;
 mod cycles;
 mod merge;
@@ -58,7 +55,7 @@ mod shard;
 mod summary;
 mod table;
 
-pub use calibrate::*;
+pub use crate::calibrate::*;
 use checkpoint::*;
 pub use checkpoint::{OUTPUTS, SUMMARY};
 pub use cycles::*;

@@ -1,7 +1,14 @@
-//! Numerics of a study's rows: the charge-sustaining correction of fuel, the DP gap, and the
-//! calibration of s to charge-sustaining (no I/O).
+//! Numerics of a study's rows and of the WLTP procedure: the charge-sustaining correction of
+//! fuel, the DP gap, and the calibration of s to charge-sustaining (no I/O).
 
-use super::*;
+use crate::dp::DpGap;
+use crate::error::{Error, Result};
+use crate::maps::Curve1;
+use crate::model::Powertrain;
+use crate::params::Params;
+use crate::results::Outcome;
+use crate::run::RunEnd;
+use crate::sweep::Calibrate;
 
 /// Mean of a piecewise-linear curve over [a, b] (either order; the value at a when a = b).
 pub fn curve_mean(c: &Curve1, a: f64, b: f64) -> f64 {
@@ -57,13 +64,7 @@ pub fn fuel_corrected_for(pt: &Powertrain, p: &Params, o: &Outcome, s_price: f64
 
 /// The DP beside an ECMS run of the same variant (D.5): the ECMS's fuel corrected from its own
 /// final SoC to the DP's, at the declared price, against the DP's fuel.
-pub fn dp_gap(
-    pt: &Powertrain,
-    p: &Params,
-    ecms: &RunEnd,
-    dp: &RunEnd,
-    s_price: f64,
-) -> crate::dp::DpGap {
+pub fn dp_gap(pt: &Powertrain, p: &Params, ecms: &RunEnd, dp: &RunEnd, s_price: f64) -> DpGap {
     let (a, b) = (ecms.state.soc, dp.state.soc);
     let ocv = curve_mean(&pt.cell.ocv_v, a.min(b), a.max(b));
     let ecms_at_dp = fuel_corrected_g(
@@ -76,7 +77,7 @@ pub fn dp_gap(
         p.fuel_lhv_j_per_g,
     );
     let f = dp.acc.fuel_g;
-    crate::dp::DpGap {
+    DpGap {
         fuel_dp_g: f,
         soc_final_dp: b,
         dp_gap_pct: if f > 0.0 {
@@ -101,7 +102,7 @@ pub struct Calibrated {
     pub calibrated: bool,
 }
 
-pub(super) fn check_len(ends: &[RunEnd], n: usize) -> Result<()> {
+pub(crate) fn check_len(ends: &[RunEnd], n: usize) -> Result<()> {
     if ends.len() != n {
         return Err(Error::Usage(format!(
             "the simulator returned {} results for {n} variants",
