@@ -3,6 +3,25 @@
 //! Data flows one way: design + cycle -> variants -> (CPU | GPU) step loop -> per-variant
 //! results -> reports. `cpu` is the f64 reference; `gpu` runs the same step in WGSL;
 //! `simulator::Simulator` picks the path and the controller.
+//!
+//! A study from a program, as `hevsweep sweep` runs it (results.csv, pareto.csv, the plots and
+//! summary.json in the output folder):
+//!
+//! ```no_run
+//! use hevsweep::{design::Design, gpu::GpuConfig, simulator::Simulator, study, Backend};
+//!
+//! # fn main() -> hevsweep::Result<()> {
+//! let design = Design::load("designs/pack_sizing_cs.toml".as_ref())?;
+//! let cycles = study::study_cycles(&design, &[], &[])?;
+//! let sim = Simulator::for_design(&design, Backend::Auto, GpuConfig::default())?;
+//! let report = study::run_on(&design, &cycles, &study::StudyOptions::new("out/pack"), &sim)?;
+//! print!("{}", report.text);
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! One batch of variants over one cycle: `Simulator::run(powertrain, params, cycle, options)`,
+//! and `results::outcomes` for their rows.
 
 pub mod bench;
 pub mod calibrate;
