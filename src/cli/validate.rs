@@ -82,10 +82,12 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
     println!(
         "cpu: {}; gpu: f32 kernels, chunk steps {}",
         cpu_line(),
-        config
-            .chunk_steps
-            .map(|k| k.to_string())
-            .unwrap_or_else(|| "adaptive".into())
+        match (config.chunk_steps, dp(&design)) {
+            (Some(k), _) => k.to_string(),
+            // The DP's forward pass runs fixed chunks (`Gpu::run_dp`), not adaptive ones.
+            (None, true) => format!("{} (the DP's fixed forward chunks)", config.max_chunk_steps),
+            (None, false) => "adaptive".into(),
+        }
     );
     // Both paths run every variant on every cycle.
     let runs = (2 * vars.len() * cycles.len()) as u64;
