@@ -687,6 +687,19 @@ fn resume_after_a_kill_loses_and_doubles_nothing() {
     let mut sim = cpu_sim(&design);
     let e = study::run_study(&design, &cycles, &o2, &mut sim).unwrap_err();
     assert!(e.to_string().contains("different study"), "{e}");
+
+    // An oversized progress record (a sparse file) is refused by its size, not read whole.
+    std::fs::File::create(again.join("progress.json"))
+        .unwrap()
+        .set_len(hevsweep::input::MAX_RECORD_BYTES + 1)
+        .unwrap();
+    let mut o3 = opts(&again, 4);
+    o3.resume = true;
+    let e = study::run_study(&design, &cycles, &o3, &mut sim).unwrap_err();
+    assert!(
+        e.to_string().contains("progress.json") && e.to_string().contains("over the limit"),
+        "{e}"
+    );
     for d in [&whole, &out, &again] {
         std::fs::remove_dir_all(d).unwrap();
     }

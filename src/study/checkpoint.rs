@@ -141,8 +141,9 @@ pub(super) fn finished_same(
     shard: Shard,
     range: &std::ops::Range<usize>,
 ) -> Option<Summary> {
-    let text = std::fs::read_to_string(dir.join(SUMMARY)).ok()?;
-    let s: Summary = serde_json::from_str(&text).ok()?;
+    let bytes =
+        crate::input::read_capped(&dir.join(SUMMARY), crate::input::MAX_RECORD_BYTES).ok()?;
+    let s: Summary = serde_json::from_slice(&bytes).ok()?;
     let intact = OUTPUTS.iter().all(|f| {
         s.files
             .get(*f)
@@ -245,9 +246,9 @@ impl Checkpoint {
                 opts.out.display()
             )));
             }
-            let text = std::fs::read_to_string(&progress_path)
+            let bytes = crate::input::read_capped(&progress_path, crate::input::MAX_RECORD_BYTES)
                 .map_err(|e| Error::input(&progress_path, format!("cannot read: {e}")))?;
-            let pr: Progress = serde_json::from_str(&text)
+            let pr: Progress = serde_json::from_slice(&bytes)
                 .map_err(|e| Error::input(&progress_path, format!("not a progress record: {e}")))?;
             if pr.fingerprint != fp
                 || pr.batches_total != n_batches
