@@ -749,8 +749,38 @@ pub fn decide(
     inp: &StepInput,
     st: &State,
 ) -> (Candidate, bool) {
+    decide_by(pt, p, vc, inp, st, true)
+}
+
+/// `decide` with the search's plain scalar loop always, never the vector lanes of
+/// `cpu::simd`: the reference the tests hold the vector search to (same decisions, so the same
+/// results to the byte).
+pub fn decide_scalar(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+) -> (Candidate, bool) {
+    decide_by(pt, p, vc, inp, st, false)
+}
+
+#[inline(always)]
+fn decide_by(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+    vector: bool,
+) -> (Candidate, bool) {
     let sc = step_consts(pt, p, vc, inp, st);
-    let (index, unmet) = match search(pt, p, vc, &sc, inp, st) {
+    let searched = if vector {
+        search(pt, p, vc, &sc, inp, st)
+    } else {
+        search_scalar(pt, p, vc, &sc, inp, st)
+    };
+    let (index, unmet) = match searched {
         Some(index) => (index, false),
         None => (fallback(pt, p, vc, &sc, inp, st), true),
     };
@@ -763,9 +793,27 @@ pub fn decide(
 }
 
 /// The search of `decide`: the feasible candidate of least H, ties to the lower index; None when
-/// no candidate is feasible. Only the index and H are kept: with `evaluate` inlined, the terms
-/// that the comparison does not read are not computed, and no candidate is copied.
+/// no candidate is feasible. A traction step's engaged candidates go through the vector lanes of
+/// `cpu::simd` where the CPU has them (the same decision as `search_scalar`).
 fn search(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+) -> Option<u32> {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(best) = crate::cpu::simd::search_traction(pt, p, vc, sc, inp, st) {
+        return best;
+    }
+    search_scalar(pt, p, vc, sc, inp, st)
+}
+
+/// The scalar search: every candidate in index order. Only the index and H are kept: with
+/// `evaluate` inlined, the terms that the comparison does not read are not computed, and no
+/// candidate is copied.
+fn search_scalar(
     pt: &Powertrain,
     p: &Params,
     vc: &VariantConsts,

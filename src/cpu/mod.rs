@@ -4,6 +4,9 @@
 
 use rayon::prelude::*;
 
+#[cfg(target_arch = "x86_64")]
+pub mod simd;
+
 use crate::cycle::{Cycle, StepInput};
 use crate::design::Powertrain;
 use crate::ecms::{self, Accum, Candidate, State, VariantConsts};
