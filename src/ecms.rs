@@ -793,7 +793,7 @@ fn decide_by(
 }
 
 /// The search of `decide`: the feasible candidate of least H, ties to the lower index; None when
-/// no candidate is feasible. A traction step's engaged candidates go through the vector lanes of
+/// no candidate is feasible. Traction and braking steps go through the vector lanes of
 /// `cpu::simd` where the CPU has them (the same decision as `search_scalar`).
 fn search(
     pt: &Powertrain,
@@ -804,7 +804,7 @@ fn search(
     st: &State,
 ) -> Option<u32> {
     #[cfg(target_arch = "x86_64")]
-    if let Some(best) = crate::cpu::simd::search_traction(pt, p, vc, sc, inp, st) {
+    if let Some(best) = crate::cpu::simd::search(pt, p, vc, sc, inp, st) {
         return best;
     }
     search_scalar(pt, p, vc, sc, inp, st)
