@@ -24,6 +24,7 @@
 //! map); otherwise `search` returns None and the scalar loop runs.
 
 use std::arch::x86_64::*;
+use std::cell::RefCell;
 
 use crate::cycle::StepInput;
 use crate::design::Powertrain;
@@ -388,43 +389,105 @@ impl<'a> StepLanes<'a> {
     }
 }
 
-/// The running argmin of the search over candidates taken in index order.
-struct Best {
-    h: f64,
-    index: Option<u32>,
+/// A feasible candidate of a step: its index, fuel and priced electricity, start penalty and
+/// cell current |I| / n_p (what `ecms::priced` needs for H).
+#[derive(Clone, Copy)]
+struct Feasible {
+    index: u32,
+    energy: f64,
+    penalty: f64,
+    i_cell: f64,
 }
 
-impl Best {
-    /// Four evaluated candidates, indices `first` + lane, `lanes` of them real: each feasible
-    /// one priced as `ecms::priced` prices it against the best H so far (the aging term only
-    /// when H without it is below that bound), and kept when its H is strictly less.
-    #[allow(clippy::too_many_arguments)]
+impl Feasible {
+    /// H without the aging term, the same sum as `ecms::priced`'s.
     #[inline(always)]
-    fn offer(
-        &mut self,
-        p: &Params,
-        vc: &VariantConsts,
-        lanes: &Evaluated,
-        penalty: f64,
-        first: usize,
-        real: usize,
-    ) {
-        for l in 0..real {
-            if lanes.mask & (1 << l) == 0 {
-                continue;
-            }
-            let (e, i_cell) = (lanes.energy[l], lanes.i_cell[l]);
-            let lower = e + penalty;
-            let h = if p.alpha_g_per_ah > 0.0 && lower < self.h {
-                let sigma = ecms::severity(p, vc, i_cell / p.cell_capacity_ah);
-                e + p.alpha_g_per_ah * sigma * i_cell / 3600.0 + penalty
-            } else {
-                lower
-            };
-            if h < self.h {
-                self.h = h;
-                self.index = Some((first + l) as u32);
-            }
+    fn lower(&self) -> f64 {
+        self.energy + self.penalty
+    }
+
+    /// H with the aging term (`ecms::priced`).
+    #[inline(always)]
+    fn full(&self, p: &Params, vc: &VariantConsts) -> f64 {
+        let sigma = ecms::severity(p, vc, self.i_cell / p.cell_capacity_ah);
+        self.energy + p.alpha_g_per_ah * sigma * self.i_cell / 3600.0 + self.penalty
+    }
+}
+
+thread_local! {
+    /// The feasible candidates of the step being searched (kept between steps for its capacity).
+    static FEASIBLE: RefCell<Vec<Feasible>> = const { RefCell::new(Vec::new()) };
+}
+
+/// The search's choice among the feasible candidates (in index order): the first of least H,
+/// which is what the scalar loop's strict `<` keeps. H is at least its lower bound (the aging
+/// term is >= 0, and the sums keep one order, so in floating point too). So the candidate of
+/// least lower bound is priced first, and then only those whose lower bound is not above the
+/// best H so far; of equal H the lower index wins. The pow and exp of the aging term are paid
+/// for the few candidates near the minimum, not for every improvement of a running minimum.
+fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Option<u32> {
+    let mut m = None;
+    let mut m_lower = f64::INFINITY;
+    for (k, c) in f.iter().enumerate() {
+        if c.lower() < m_lower {
+            m_lower = c.lower();
+            m = Some(k);
+        }
+    }
+    let m = m?;
+    if !(p.alpha_g_per_ah > 0.0) {
+        return Some(f[m].index);
+    }
+    let mut best_h = f[m].full(p, vc);
+    if best_h.is_nan() {
+        return scan(p, vc, f);
+    }
+    let mut best = m;
+    for (k, c) in f.iter().enumerate() {
+        if k == m || c.lower() > best_h {
+            continue;
+        }
+        let h = c.full(p, vc);
+        if h < best_h || (h == best_h && k < best) {
+            best_h = h;
+            best = k;
+        }
+    }
+    Some(f[best].index)
+}
+
+/// The scalar loop's own order (`ecms::evaluate` with the running bound): `choose` where the
+/// least lower bound's H is NaN.
+fn scan(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Option<u32> {
+    let mut best_h = f64::INFINITY;
+    let mut best = None;
+    for c in f {
+        let lower = c.lower();
+        let h = if p.alpha_g_per_ah > 0.0 && lower < best_h {
+            c.full(p, vc)
+        } else {
+            lower
+        };
+        if h < best_h {
+            best_h = h;
+            best = Some(c.index);
+        }
+    }
+    best
+}
+
+/// Four evaluated lanes, the real ones (`real`, indices `first` + lane) that are feasible
+/// appended to `f`.
+#[inline(always)]
+fn collect(f: &mut Vec<Feasible>, lanes: &Evaluated, penalty: f64, first: usize, real: usize) {
+    for l in 0..real {
+        if lanes.mask & (1 << l) != 0 {
+            f.push(Feasible {
+                index: (first + l) as u32,
+                energy: lanes.energy[l],
+                penalty,
+                i_cell: lanes.i_cell[l],
+            });
         }
     }
 }
@@ -451,10 +514,30 @@ unsafe fn search_avx2(
     eta_x: UniformAxis,
     fuel_x: UniformAxis,
 ) -> Option<u32> {
-    let mut best = Best {
-        h: f64::INFINITY,
-        index: None,
-    };
+    FEASIBLE.with_borrow_mut(|f| {
+        f.clear();
+        collect_step(pt, p, vc, sc, inp, st, eta_x, fuel_x, f);
+        choose(p, vc, f)
+    })
+}
+
+/// The feasible candidates of a traction or braking step, in index order, into `f`.
+///
+/// # Safety
+/// The CPU has AVX2.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn collect_step(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+    eta_x: UniformAxis,
+    fuel_x: UniformAxis,
+    f: &mut Vec<Feasible>,
+) {
     let n = pt.n_split;
     let span = _mm256_set1_pd((n as u32 - 1) as f64);
     let lanes = StepLanes::new(pt, p, vc, sc, inp.dt_s, st, eta_x);
@@ -464,25 +547,29 @@ unsafe fn search_avx2(
         let t_wh = _mm256_set1_pd(sc.t_wh_ev);
         if !sc.mg_speed_ok {
             // Every candidate fails the machine check of `ecms::drive`.
-            return None;
+            return;
         }
         for j0 in (0..n).step_by(LANES) {
             let u = _mm256_div_pd(lane_indices(j0), span);
             if let Some(ev) = lanes.eval(t_wh, u, None) {
-                best.offer(p, vc, &ev, 0.0, j0, LANES.min(n - j0));
+                collect(f, &ev, 0.0, j0, LANES.min(n - j0));
             }
         }
-        return best.index;
+        return;
     }
     // Index 0, pure electric, as the scalar loop evaluates it.
-    let c = ecms::evaluate(pt, p, vc, sc, inp, st, 0, false, best.h);
-    if c.feasible && c.h < best.h {
-        best.h = c.h;
-        best.index = Some(0);
+    let c = ecms::evaluate(pt, p, vc, sc, inp, st, 0, false, f64::NEG_INFINITY);
+    if c.feasible {
+        f.push(Feasible {
+            index: 0,
+            energy: c.mdot_gps + sc.s * c.p_i_w / p.fuel_lhv_j_per_g,
+            penalty: 0.0,
+            i_cell: c.i_a.abs() / p.n_parallel,
+        });
     }
     if !sc.mg_speed_ok {
         // Every engaged candidate fails the machine check of `ecms::drive`.
-        return best.index;
+        return;
     }
     // Every candidate below is engaged: the start penalty is the same for all (`ecms::priced`).
     let penalty = if !st.engine_on {
@@ -531,11 +618,10 @@ unsafe fn search_avx2(
                 split(j0)
             };
             if let Some(ev) = lanes.eval(t_wh, u, Some(&engine)) {
-                best.offer(p, vc, &ev, penalty, 1 + k * n + j0, LANES.min(n - j0));
+                collect(f, &ev, penalty, 1 + k * n + j0, LANES.min(n - j0));
             }
         }
     }
-    best.index
 }
 
 /// j0, j0 + 1, j0 + 2, j0 + 3 as f64.
