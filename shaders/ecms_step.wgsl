@@ -45,7 +45,9 @@ struct State {
     distance_m: f32,
 }
 
-// ecms::StepConsts
+// ecms::StepConsts: the same members under the same names, in the same order, but the Rust
+// twin's `gears` array: this kernel computes one gear's GearConsts when its candidate loop
+// enters the gear (next_gear_consts), one gear's worth of registers instead of MAX_GEARS.
 struct StepConsts {
     mode: u32,
     w_wh: f32,
@@ -57,8 +59,8 @@ struct StepConsts {
     p_aux_batt_w: f32,
     s: f32,
     n_candidates: u32,
-    // Not in the Rust twin: the machine maps at this step's machine speed (the same for every
-    // candidate), looked up once.
+    // The machine maps at this step's machine speed (the same for every candidate), looked up
+    // once (model::machine::MachineAtSpeed).
     mg: MachineAtSpeed,
 }
 
@@ -165,9 +167,10 @@ fn control(mode: u32, index: u32) -> Control {
     return Control(k + 1u, header.u_min + (1.0 - header.u_min) * f32(j) / span);
 }
 
-// What every traction candidate of one gear shares (the Rust twin computes it per candidate;
-// the values are the same): ratio, wheel torque with the engine inertia (4.13, 4.14), crank
-// speed (4.8) and the engine maps at the operating speed.
+// ecms::GearConsts, what every traction candidate of one gear shares: ratio, wheel torque with
+// the engine inertia (4.13, 4.14), crank speed (4.8), the operating speed and the engine maps
+// there. The same members as the Rust twin, plus `gear`: the Rust twin is an element of
+// StepConsts.gears, indexed by the gear; this one is computed per gear and says which.
 struct GearConsts {
     gear: u32,
     ratio: f32,

@@ -14,7 +14,8 @@
 
 use crate::cycle::StepInput;
 use crate::design::Powertrain;
-use crate::maps::segment;
+use crate::model::engine::EngineAtSpeed;
+use crate::model::machine::MachineAtSpeed;
 use crate::model::{aging, battery, engine, machine, vehicle};
 use crate::params::Params;
 
@@ -124,6 +125,11 @@ pub enum Mode {
 }
 
 /// Quantities of a step shared by all its candidates (hoisted out of the candidate loop).
+///
+/// One struct on both paths: the kernel's `StepConsts` (shaders/ecms_step.wgsl) has these
+/// members under these names, in this order, but `gears`. The kernel computes a gear's
+/// `GearConsts` when its candidate loop enters the gear (one gear's worth of registers instead
+/// of an array of MAX_GEARS), so its `GearConsts` carries the gear's number as well.
 #[derive(Clone, Copy, Debug)]
 pub struct StepConsts {
     pub mode: Mode,
@@ -139,12 +145,9 @@ pub struct StepConsts {
     /// Equivalence factor of this step (adaptive form s0 + kp (SoC_ref - SoC), never below 0).
     pub s: f64,
     pub n_candidates: u32,
-    /// Machine speed (4.9), its torque limit (0 above the maximum speed) and the efficiency map's
-    /// speed segment: one machine speed per step, shared by all candidates.
-    pub w_mg: f64,
-    pub mg_speed_ok: bool,
-    pub mg_t_max: f64,
-    pub mg_eff_segment: (usize, f64),
+    /// The machine maps at the step's machine speed (4.9): one speed per step, shared by all
+    /// candidates.
+    pub mg: MachineAtSpeed,
     /// Per-gear quantities shared by all splits of that gear (traction steps only).
     pub gears: [GearConsts; MAX_GEARS],
 }
@@ -152,7 +155,8 @@ pub struct StepConsts {
 /// Most gears a design may have (design.rs enforces it).
 pub const MAX_GEARS: usize = 16;
 
-/// What one engaged gear of a traction step shares among its splits.
+/// What one engaged gear of a traction step shares among its splits; the kernel's
+/// `GearConsts` has the same members (and the gear's number, see [`StepConsts`]).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct GearConsts {
     /// Gearbox times final-drive ratio.
@@ -161,13 +165,11 @@ pub struct GearConsts {
     pub t_wh: f64,
     /// Kinematic crank speed (4.8).
     pub w_kin: f64,
-    /// Whether the engine can run in this gear, and at which speed (clutch slip in first gear).
-    pub speed_ok: bool,
-    pub w_ice: f64,
-    /// Full-load and motoring torques at w_ice and the fuel map's speed segment there.
-    pub t_max: f64,
-    pub t_motoring: f64,
-    pub fuel_segment: (usize, f64),
+    /// The engine's speed in this gear (clutch slip at idle in first gear); None when it cannot
+    /// run in this gear (`engine::operating_speed_rad_s`).
+    pub w_op: Option<f64>,
+    /// The engine maps at w_op (default where w_op is None).
+    pub engine: EngineAtSpeed,
 }
 
 pub fn step_consts(
@@ -201,8 +203,6 @@ pub fn step_consts(
         Mode::Traction => 1 + pt.gear_ratios.len() as u32 * n_split,
         Mode::Braking => n_split,
     };
-    let w_mg = w_wh * p.rear_final_drive;
-    let mg_speed_ok = w_mg <= p.mg_max_speed_rad_s;
     let mut gears = [GearConsts::default(); MAX_GEARS];
     if mode == Mode::Traction {
         for (k, g) in gears.iter_mut().enumerate().take(pt.gear_ratios.len()) {
@@ -217,12 +217,9 @@ pub fn step_consts(
                 p.engine_max_speed_rad_s,
                 k == 0,
             );
-            g.speed_ok = w_op.is_some();
+            g.w_op = w_op;
             if let Some(w_ice) = w_op {
-                g.w_ice = w_ice;
-                g.t_max = pt.engine.full_load.eval(w_ice);
-                g.t_motoring = pt.engine.motoring.eval(w_ice);
-                g.fuel_segment = segment(&pt.engine.fuel_gps.y, w_ice);
+                g.engine = EngineAtSpeed::new(&pt.engine, w_ice);
             }
         }
     }
@@ -237,14 +234,7 @@ pub fn step_consts(
         p_aux_batt_w: battery::terminal_power_w(0.0, p.aux_power_w, p.dcdc_efficiency),
         s: 0.0,
         n_candidates,
-        w_mg,
-        mg_speed_ok,
-        mg_t_max: if mg_speed_ok {
-            pt.machine.torque_curve.eval(w_mg)
-        } else {
-            0.0
-        },
-        mg_eff_segment: segment(&pt.machine.efficiency.y, w_mg),
+        mg: MachineAtSpeed::new(&pt.machine, w_wh * p.rear_final_drive),
         gears,
     };
     sc.set_state(pt, p, vc, st);
@@ -421,24 +411,31 @@ fn engine_point(
         return Some(0.0);
     }
     let g = &sc.gears[(c.gear - 1) as usize];
-    if !g.speed_ok {
+    let Some(w_ice) = g.w_op else {
         c.feasible = false;
         return Some(0.0);
-    }
+    };
+    let t_max = g.engine.full_load_nm;
     let mut t_ice = vehicle::shaft_torque_nm(t_front, g.ratio, p.front_efficiency);
-    if t_ice > g.t_max {
+    if t_ice > t_max {
         if !saturate {
             return None;
         }
-        t_ice = g.t_max;
+        t_ice = t_max;
     }
-    let mdot = engine::fuel_rate_at(&pt.engine, t_ice, g.t_max, g.t_motoring, g.fuel_segment);
+    let mdot = engine::fuel_rate_at(
+        &pt.engine,
+        t_ice,
+        t_max,
+        g.engine.motoring_nm,
+        g.engine.fuel_speed,
+    );
     c.mdot_gps = mdot.unwrap_or(0.0);
     if mdot.is_none() {
         c.feasible = false;
     }
     c.t_ice = t_ice;
-    c.w_ice = g.w_ice;
+    c.w_ice = w_ice;
     Some(vehicle::wheel_side_torque_nm(
         t_ice,
         g.ratio,
@@ -506,18 +503,21 @@ pub fn drive(
         // Cheap engine checks first: a gear whose speed is out of range, or a torque above the
         // full-load curve, rejects the candidate before the machine and the battery.
         let g = &sc.gears[(c.gear - 1) as usize];
-        if !g.speed_ok || vehicle::shaft_torque_nm(t_front, g.ratio, p.front_efficiency) > g.t_max {
+        if g.w_op.is_none()
+            || vehicle::shaft_torque_nm(t_front, g.ratio, p.front_efficiency)
+                > g.engine.full_load_nm
+        {
             return None;
         }
     }
     // Machine (4.9, 4.16, 4.21, 4.22).
     let t_mg = vehicle::shaft_torque_nm(t_rear, p.rear_final_drive, p.rear_efficiency);
-    if !(sc.mg_speed_ok && t_mg.abs() <= sc.mg_t_max) {
+    if !sc.mg.within_limits_at(t_mg, p.mg_max_speed_rad_s) {
         return None;
     }
     let (p_mg, p_batt) = machine_power(pt, sc, t_mg);
     c.t_mg = t_mg;
-    c.w_mg = sc.w_mg;
+    c.w_mg = sc.mg.w_rad_s;
     c.p_mg_w = p_mg;
     c.p_batt_w = p_batt;
     c.t_rear_del = vehicle::wheel_side_torque_nm(t_mg, p.rear_final_drive, p.rear_efficiency);
@@ -618,8 +618,14 @@ fn saturated(
         return rejected(c);
     };
     let mut t_mg = vehicle::shaft_torque_nm(t_rear, p.rear_final_drive, p.rear_efficiency);
-    if !(sc.mg_speed_ok && t_mg.abs() <= sc.mg_t_max) {
-        t_mg = t_mg.clamp(-sc.mg_t_max, sc.mg_t_max);
+    if !sc.mg.within_limits_at(t_mg, p.mg_max_speed_rad_s) {
+        // Above the maximum speed the machine gives no torque.
+        let t_lim = if sc.mg.w_rad_s <= p.mg_max_speed_rad_s {
+            sc.mg.torque_max_nm
+        } else {
+            0.0
+        };
+        t_mg = t_mg.clamp(-t_lim, t_lim);
     }
     let mut cur = battery_point(p, vc, sc, st, dt, t_mg, pt);
     if !cur.ok {
@@ -627,7 +633,7 @@ fn saturated(
         cur = battery_point(p, vc, sc, st, dt, t_mg, pt);
     }
     c.t_mg = t_mg;
-    c.w_mg = sc.w_mg;
+    c.w_mg = sc.mg.w_rad_s;
     c.t_rear_del = vehicle::wheel_side_torque_nm(t_mg, p.rear_final_drive, p.rear_efficiency);
     battery_terms(&mut c, sc, &cur, dt);
     // No candidate delivers more than the trace asks for.
@@ -682,8 +688,8 @@ struct BatteryPoint {
 /// with the auxiliaries (4.23).
 #[inline(always)]
 fn machine_power(pt: &Powertrain, sc: &StepConsts, t_mg: f64) -> (f64, f64) {
-    let eta = pt.machine.efficiency_at_speed(t_mg, sc.mg_eff_segment);
-    let p_mg = machine::electric_power_w(t_mg, sc.w_mg, eta);
+    let eta = pt.machine.efficiency_at_speed(t_mg, sc.mg.efficiency_speed);
+    let p_mg = machine::electric_power_w(t_mg, sc.mg.w_rad_s, eta);
     (p_mg, p_mg + sc.p_aux_batt_w)
 }
 

@@ -1202,6 +1202,58 @@ fn decide_matches_a_full_search() {
     assert!(unmet_seen > 0, "no unmet step was exercised");
 }
 
+/// The vector search (`cpu::simd`, AVX2 lanes where the CPU has them) decides every step as the
+/// plain scalar loop (`ecms::decide_scalar`), and so gives the same candidate, field for field:
+/// random variants with the aging term priced, left out (alpha = 0) and heavy, from SoC_min
+/// (unmet steps, the fallback), from near full charge (the cell voltage window and SoC_max bind
+/// in braking) and mid-window, over WLTC class 3b, UDDS and HWFET, each run on its own decisions.
+#[test]
+fn vector_search_decides_as_the_scalar_loop() {
+    use hevsweep::ecms::{self, Accum, State, VariantConsts};
+    println!(
+        "vector search on this CPU: {}",
+        hevsweep::cpu::simd::available()
+    );
+    let d = base_design();
+    let pt = &d.powertrain;
+    let cycles = [
+        wltc3b(),
+        shipped_cycle("udds.csv"),
+        shipped_cycle("hwfet.csv"),
+    ];
+    let vars = hevsweep::gpu::sample::random_variants(&d.base, 18, 7);
+    let (mut steps_seen, mut unmet_seen, mut moved) = (0usize, 0usize, 0usize);
+    for (n, v) in vars.iter().enumerate() {
+        let mut p = v.params;
+        match n % 6 {
+            0 => p.soc_initial = p.soc_min,
+            1 => p.soc_initial = p.soc_max - 0.01,
+            2 => p.alpha_g_per_ah = 0.0,
+            3 => p.alpha_g_per_ah = p.alpha_g_per_ah.max(0.5) * 20.0,
+            _ => {}
+        }
+        let c = &cycles[n % cycles.len()];
+        let vc = VariantConsts::new(&p, c.distance_m());
+        let mut st = State::initial(&p);
+        let mut acc = Accum::default();
+        for (k, inp) in c.step_inputs().iter().enumerate() {
+            let got = ecms::decide(pt, &p, &vc, inp, &st);
+            let want = ecms::decide_scalar(pt, &p, &vc, inp, &st);
+            assert_eq!(got, want, "variant {n} on {} step {k}", c.name);
+            steps_seen += 1;
+            unmet_seen += got.1 as usize;
+            moved += (got.0.index != 0) as usize;
+            ecms::apply(&got.0, got.1, &p, inp, &mut st, &mut acc);
+        }
+    }
+    assert!(steps_seen > 18 * 700, "{steps_seen}");
+    assert!(unmet_seen > 0, "no unmet step was exercised");
+    assert!(
+        moved > steps_seen / 4,
+        "{moved} of {steps_seen} steps off candidate 0"
+    );
+}
+
 // ------------------------------------------------------------------------------------------------
 // 10. The cell voltage window binds near full charge
 // ------------------------------------------------------------------------------------------------

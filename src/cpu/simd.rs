@@ -113,11 +113,7 @@ impl<'a> MapLanes<'a> {
         let trunc = _mm256_cvtepi32_pd(_mm256_cvttpd_epi32(u));
         let i = _mm256_blendv_pd(_mm256_blendv_pd(zero, trunc, pos), self.last, hi);
         let t_mid = _mm256_sub_pd(u, trunc);
-        let tx = _mm256_blendv_pd(
-            _mm256_blendv_pd(zero, t_mid, pos),
-            _mm256_set1_pd(1.0),
-            hi,
-        );
+        let tx = _mm256_blendv_pd(_mm256_blendv_pd(zero, t_mid, pos), _mm256_set1_pd(1.0), hi);
         // k = i ny + j, exact in f64; 0 <= i <= points - 2 and 0 <= j <= ny - 2, so k + ny + 1 is
         // at most the grid's last index.
         let k = _mm256_cvttpd_epi32(_mm256_add_pd(_mm256_mul_pd(i, self.ny), self.j));
@@ -242,10 +238,10 @@ impl<'a> StepLanes<'a> {
         g_all[MAX_BRANCH_SEGMENTS..].copy_from_slice(&sc.chg.g_ohm);
         StepLanes {
             sc,
-            eta_map: MapLanes::new(&pt.machine.efficiency, eta_x, sc.mg_eff_segment),
+            eta_map: MapLanes::new(&pt.machine.efficiency, eta_x, sc.mg.efficiency_speed),
             eta_of_abs: pt.machine.efficiency.x[0] >= 0.0,
-            mg_t_max: _mm256_set1_pd(sc.mg_t_max),
-            w_mg: _mm256_set1_pd(sc.w_mg),
+            mg_t_max: _mm256_set1_pd(sc.mg.torque_max_nm),
+            w_mg: _mm256_set1_pd(sc.mg.w_rad_s),
             p_aux: _mm256_set1_pd(sc.p_aux_batt_w),
             rear_final_drive: p.rear_final_drive,
             rear_efficiency: p.rear_efficiency,
@@ -425,6 +421,8 @@ thread_local! {
 /// least lower bound is priced first, and then only those whose lower bound is not above the
 /// best H so far; of equal H the lower index wins. The pow and exp of the aging term are paid
 /// for the few candidates near the minimum, not for every improvement of a running minimum.
+// `!(alpha > 0.0)`: the scalar code prices aging only when `alpha > 0.0` holds (not for NaN).
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
 fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Option<u32> {
     let mut m = None;
     let mut m_lower = f64::INFINITY;
@@ -525,7 +523,8 @@ unsafe fn search_avx2(
 ///
 /// # Safety
 /// The CPU has AVX2.
-#[allow(clippy::too_many_arguments)]
+// `!(w <= w_max)`: a NaN speed fails the machine's limits (`MachineAtSpeed::within_limits_at`).
+#[allow(clippy::too_many_arguments, clippy::neg_cmp_op_on_partial_ord)]
 #[inline(always)]
 unsafe fn collect_step(
     pt: &Powertrain,
@@ -545,7 +544,7 @@ unsafe fn collect_step(
         // Recovery shares u_j = j / (n - 1) of the braking torque (`ecms::control`); no engine,
         // no fuel, no start.
         let t_wh = _mm256_set1_pd(sc.t_wh_ev);
-        if !sc.mg_speed_ok {
+        if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
             // Every candidate fails the machine check of `ecms::drive`.
             return;
         }
@@ -567,7 +566,7 @@ unsafe fn collect_step(
             i_cell: c.i_a.abs() / p.n_parallel,
         });
     }
-    if !sc.mg_speed_ok {
+    if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
         // Every engaged candidate fails the machine check of `ecms::drive`.
         return;
     }
@@ -600,16 +599,16 @@ unsafe fn collect_step(
     for (k, g) in sc.gears.iter().enumerate().take(pt.gear_ratios.len()) {
         // `ecms::split` rejects a gear whose wheel torque is not positive, `ecms::drive` one out
         // of its speed range: every split of the gear.
-        if !g.speed_ok || g.t_wh <= 0.0 {
+        if g.w_op.is_none() || g.t_wh <= 0.0 {
             continue;
         }
         let t_wh = _mm256_set1_pd(g.t_wh);
         let engine = EngineLanes {
             ratio: g.ratio,
             efficiency: p.front_efficiency,
-            t_max: _mm256_set1_pd(g.t_max),
-            t_motoring: _mm256_set1_pd(g.t_motoring),
-            fuel_map: MapLanes::new(&pt.engine.fuel_gps, fuel_x, g.fuel_segment),
+            t_max: _mm256_set1_pd(g.engine.full_load_nm),
+            t_motoring: _mm256_set1_pd(g.engine.motoring_nm),
+            fuel_map: MapLanes::new(&pt.engine.fuel_gps, fuel_x, g.engine.fuel_speed),
         };
         for j0 in (0..n).step_by(LANES) {
             let u = if tabled {

@@ -1,6 +1,26 @@
 //! The engine (MODEL.md "Engine", "Kinematics"; excerpt 4.8, 4.17).
 
-use crate::maps::EngineMaps;
+use crate::maps::{segment, EngineMaps};
+
+/// What the engine maps give at one speed (the splits of one gear share the engine's speed):
+/// the twin of the kernel's `EngineAtSpeed` (shaders/shared/engine.wgsl), the same members.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EngineAtSpeed {
+    pub full_load_nm: f64,
+    pub motoring_nm: f64,
+    /// The fuel map's speed segment (`maps::segment`).
+    pub fuel_speed: (usize, f64),
+}
+
+impl EngineAtSpeed {
+    pub fn new(maps: &EngineMaps, w_rad_s: f64) -> EngineAtSpeed {
+        EngineAtSpeed {
+            full_load_nm: maps.full_load.eval(w_rad_s),
+            motoring_nm: maps.motoring.eval(w_rad_s),
+            fuel_speed: segment(&maps.fuel_gps.y, w_rad_s),
+        }
+    }
+}
 
 /// Where an engaged engine runs for a kinematic crank speed: at that speed, or at idle through a
 /// slipping clutch when below idle and slipping is allowed (launch). None when the speed is out

@@ -1,5 +1,35 @@
 //! The electric machine (MODEL.md "Electric machine"; excerpt 4.18 to 4.22).
 
+use crate::maps::{segment, MachineMaps};
+
+/// What the machine maps give at one speed (every candidate of a step runs the machine at the
+/// same speed, so both paths look these up once per step): the twin of the kernel's
+/// `MachineAtSpeed` (shaders/shared/machine.wgsl), the same members.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MachineAtSpeed {
+    pub w_rad_s: f64,
+    /// T_mg_max(omega) (4.18), looked up at any speed (`within_limits_at` checks the speed).
+    pub torque_max_nm: f64,
+    /// The efficiency map's speed segment (`maps::segment`).
+    pub efficiency_speed: (usize, f64),
+}
+
+impl MachineAtSpeed {
+    pub fn new(maps: &MachineMaps, w_rad_s: f64) -> MachineAtSpeed {
+        MachineAtSpeed {
+            w_rad_s,
+            torque_max_nm: maps.torque_curve.eval(w_rad_s),
+            efficiency_speed: segment(&maps.efficiency.y, w_rad_s),
+        }
+    }
+
+    /// Inside the envelope (4.18): |T| <= T_max(omega), omega <= omega_max.
+    #[inline(always)]
+    pub fn within_limits_at(&self, t_nm: f64, w_max: f64) -> bool {
+        self.w_rad_s <= w_max && t_nm.abs() <= self.torque_max_nm
+    }
+}
+
 /// Electric power at the machine terminals (W, > 0 draws from the battery):
 /// motoring P = T omega / eta (4.21), generating P = T omega eta (4.22); zero torque draws nothing.
 pub fn electric_power_w(t_nm: f64, w_rad_s: f64, efficiency: f64) -> f64 {
