@@ -13,9 +13,9 @@
 //! - standstill (v = 0): one candidate, engine off, only the auxiliaries draw.
 
 use crate::cycle::StepInput;
-use crate::design::Powertrain;
 use crate::model::engine::EngineAtSpeed;
 use crate::model::machine::MachineAtSpeed;
+use crate::model::Powertrain;
 use crate::model::{aging, battery, engine, machine, vehicle};
 use crate::params::Params;
 
@@ -70,51 +70,59 @@ impl State {
     }
 }
 
-/// Running totals over a cycle (SI: g, J, Ah).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Accum {
-    pub fuel_g: f64,
-    /// Battery terminal energy, net (J, > 0 drawn from the pack).
-    pub batt_j: f64,
-    /// Chemical energy, net: sum of P_i dt (J).
-    pub chem_j: f64,
-    pub wheel_pos_j: f64,
-    pub wheel_neg_j: f64,
-    /// Electrical energy returned by the machine while braking (J, >= 0).
-    pub regen_j: f64,
-    /// Friction-brake energy (J, >= 0).
-    pub brake_j: f64,
-    /// Cell Ah-throughput, both directions.
-    pub ah_cell: f64,
-    /// Severity-weighted cell Ah-throughput.
-    pub ah_eff_cell: f64,
-    pub peak_c_rate: f64,
-    pub unmet_steps: u32,
-    pub engine_starts: u32,
-    /// Distance from the start of the run to the start of the first step that burns fuel (m);
-    /// +inf when no step does. The charge-depleting test's all-electric range is read from it.
-    pub fire_m: f64,
-}
-
-impl Default for Accum {
-    fn default() -> Accum {
-        Accum {
-            fuel_g: 0.0,
-            batt_j: 0.0,
-            chem_j: 0.0,
-            wheel_pos_j: 0.0,
-            wheel_neg_j: 0.0,
-            regen_j: 0.0,
-            brake_j: 0.0,
-            ah_cell: 0.0,
-            ah_eff_cell: 0.0,
-            peak_c_rate: 0.0,
-            unmet_steps: 0,
-            engine_starts: 0,
-            fire_m: f64::INFINITY,
+/// The accumulated quantities of a run, one line each: the field (SI: g, J, Ah) and how two
+/// parts of a run combine (`sum`; `max`; `count`, a u32 sum; `min`, +inf when no step set it).
+/// Hands the list to the macro `$then`: `Accum` here and `layout::GpuAccum`, with its fold into
+/// `Accum`, are generated from it. What each quantity accumulates is `apply`'s (and its WGSL
+/// twin's) line for it.
+macro_rules! accum_list {
+    ($then:ident) => {
+        $then! {
+            fuel_g: sum,
+            /// Battery terminal energy, net (J, > 0 drawn from the pack).
+            batt_j: sum,
+            /// Chemical energy, net: sum of P_i dt (J).
+            chem_j: sum,
+            wheel_pos_j: sum,
+            wheel_neg_j: sum,
+            /// Electrical energy returned by the machine while braking (J, >= 0).
+            regen_j: sum,
+            /// Friction-brake energy (J, >= 0).
+            brake_j: sum,
+            /// Cell Ah-throughput, both directions.
+            ah_cell: sum,
+            /// Severity-weighted cell Ah-throughput.
+            ah_eff_cell: sum,
+            peak_c_rate: max,
+            unmet_steps: count,
+            engine_starts: count,
+            /// Distance from the start of the run to the start of the first step that burns
+            /// fuel (m); +inf when no step does. The charge-depleting test's all-electric range
+            /// is read from it.
+            fire_m: min,
         }
-    }
+    };
 }
+pub(crate) use accum_list;
+
+use crate::layout::accum_kind;
+
+macro_rules! accum_struct {
+    ($( $(#[$doc:meta])* $field:ident : $kind:ident, )*) => {
+        /// Running totals over a cycle (SI: g, J, Ah).
+        #[derive(Clone, Copy, Debug, PartialEq)]
+        pub struct Accum {
+            $( $(#[$doc])* pub $field: accum_kind!(host $kind), )*
+        }
+
+        impl Default for Accum {
+            fn default() -> Accum {
+                Accum { $( $field: accum_kind!(start $kind), )* }
+            }
+        }
+    };
+}
+accum_list!(accum_struct);
 
 /// Which of the three step kinds a step is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -745,9 +753,10 @@ fn battery_solution(
     }
 }
 
-/// The decision of one step: the feasible candidate of least H (ties to the lower index), or,
-/// when none is feasible, the fallback candidate delivering the most wheel torque (the step is
-/// then unmet).
+/// The decision of one step: the feasible candidate of least H (ties to the lower index); when
+/// none is feasible but some would be without the SoC floor, the one of those that ends at the
+/// highest SoC (the trace is followed, the floor gives way: docs/MODEL.md "SoC window"); else
+/// the fallback candidate delivering the most wheel torque (the step is then unmet).
 pub fn decide(
     pt: &Powertrain,
     p: &Params,
@@ -786,13 +795,20 @@ fn decide_by(
     } else {
         search_scalar(pt, p, vc, &sc, inp, st)
     };
-    let (index, unmet) = match searched {
-        Some(index) => (index, false),
-        None => (fallback(pt, p, vc, &sc, inp, st), true),
+    let floorless;
+    let (index, unmet, pe) = match searched {
+        Some(index) => (index, false, p),
+        None => {
+            floorless = without_floor(p);
+            match highest_end_soc(pt, &floorless, vc, &sc, inp, st) {
+                Some(index) => (index, false, &floorless),
+                None => (fallback(pt, p, vc, &sc, inp, st), true, p),
+            }
+        }
     };
     // The chosen candidate again, whole: the same inputs give the same numbers (its bound was
     // above its H when it won, so the aging term was computed then too).
-    let mut best = evaluate(pt, p, vc, &sc, inp, st, index, unmet, f64::INFINITY);
+    let mut best = evaluate(pt, pe, vc, &sc, inp, st, index, unmet, f64::INFINITY);
     best.sigma = severity(p, vc, best.c_rate);
     energy_terms(&mut best, p, &sc, inp.dt_s);
     (best, unmet)
@@ -839,8 +855,38 @@ fn search_scalar(
     best
 }
 
-/// The fallback of `decide` when no candidate is feasible: the saturated candidate delivering the
-/// most wheel torque, ties to the lower index.
+/// The variant with no SoC floor: every candidate's end SoC passes the window's lower bound.
+fn without_floor(p: &Params) -> Params {
+    Params {
+        soc_min: f64::NEG_INFINITY,
+        ..*p
+    }
+}
+
+/// The second stage of `decide` (run with the floor removed from `p`): the feasible candidate
+/// ending at the highest SoC, ties to the lower index; None when none is feasible.
+fn highest_end_soc(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+) -> Option<u32> {
+    let mut best_soc = f64::NEG_INFINITY;
+    let mut best = None;
+    for index in 0..sc.n_candidates {
+        let c = evaluate(pt, p, vc, sc, inp, st, index, false, f64::INFINITY);
+        if c.feasible && c.soc_next > best_soc {
+            best_soc = c.soc_next;
+            best = Some(index);
+        }
+    }
+    best
+}
+
+/// The fallback of `decide` when no candidate is feasible, even without the SoC floor: the
+/// saturated candidate delivering the most wheel torque, ties to the lower index.
 fn fallback(
     pt: &Powertrain,
     p: &Params,
