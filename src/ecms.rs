@@ -764,7 +764,7 @@ pub fn decide(
     inp: &StepInput,
     st: &State,
 ) -> (Candidate, bool) {
-    decide_by(pt, p, vc, inp, st, true)
+    decide_by(pt, p, vc, inp, st, By::Widest)
 }
 
 /// `decide` with the search's plain scalar loop always, never the vector lanes of
@@ -777,7 +777,33 @@ pub fn decide_scalar(
     inp: &StepInput,
     st: &State,
 ) -> (Candidate, bool) {
-    decide_by(pt, p, vc, inp, st, false)
+    decide_by(pt, p, vc, inp, st, By::Scalar)
+}
+
+/// `decide` with the vector lanes of the given width (the scalar loop where this CPU lacks it):
+/// for the tests, which hold every width to `decide_scalar`.
+#[cfg(target_arch = "x86_64")]
+pub fn decide_with(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+    width: crate::cpu::simd::Width,
+) -> (Candidate, bool) {
+    decide_by(pt, p, vc, inp, st, By::Width(width))
+}
+
+/// Which search `decide_by` runs.
+#[derive(Clone, Copy)]
+enum By {
+    /// The widest vector lanes this CPU has, else the scalar loop.
+    Widest,
+    /// The scalar loop.
+    Scalar,
+    /// The vector lanes of this width, else the scalar loop.
+    #[cfg(target_arch = "x86_64")]
+    Width(crate::cpu::simd::Width),
 }
 
 #[inline(always)]
@@ -787,14 +813,10 @@ fn decide_by(
     vc: &VariantConsts,
     inp: &StepInput,
     st: &State,
-    vector: bool,
+    by: By,
 ) -> (Candidate, bool) {
     let sc = step_consts(pt, p, vc, inp, st);
-    let searched = if vector {
-        search(pt, p, vc, &sc, inp, st)
-    } else {
-        search_scalar(pt, p, vc, &sc, inp, st)
-    };
+    let searched = search(pt, p, vc, &sc, inp, st, by);
     let floorless;
     let (index, unmet, pe) = match searched {
         Some(index) => (index, false, p),
@@ -816,7 +838,9 @@ fn decide_by(
 
 /// The search of `decide`: the feasible candidate of least H, ties to the lower index; None when
 /// no candidate is feasible. Traction and braking steps go through the vector lanes of
-/// `cpu::simd` where the CPU has them (the same decision as `search_scalar`).
+/// `cpu::simd` where `by` asks for them and the CPU has them (the same decision as
+/// `search_scalar`).
+#[inline(always)]
 fn search(
     pt: &Powertrain,
     p: &Params,
@@ -824,11 +848,22 @@ fn search(
     sc: &StepConsts,
     inp: &StepInput,
     st: &State,
+    by: By,
 ) -> Option<u32> {
     #[cfg(target_arch = "x86_64")]
-    if let Some(best) = crate::cpu::simd::search(pt, p, vc, sc, inp, st) {
-        return best;
+    {
+        use crate::cpu::simd;
+        let lanes = match by {
+            By::Widest => simd::search(pt, p, vc, sc, inp, st),
+            By::Width(w) => simd::search_with(w, pt, p, vc, sc, inp, st),
+            By::Scalar => None,
+        };
+        if let Some(best) = lanes {
+            return best;
+        }
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = by;
     search_scalar(pt, p, vc, sc, inp, st)
 }
 

@@ -1255,17 +1255,24 @@ fn decide_matches_a_full_search() {
     assert!(unmet_seen > 0, "no unmet step was exercised");
 }
 
-/// The vector search (`cpu::simd`, AVX2 lanes where the CPU has them) decides every step as the
-/// plain scalar loop (`ecms::decide_scalar`), and so gives the same candidate, field for field:
+/// The vector search (`cpu::simd`: the AVX-512 and the AVX2 lanes, each where the CPU has it)
+/// decides every step as the plain scalar loop (`ecms::decide_scalar`), and so gives the same
+/// candidate, field for field:
 /// random variants with the aging term priced, left out (alpha = 0) and heavy, from SoC_min
 /// (unmet steps, the fallback), from near full charge (the cell voltage window and SoC_max bind
 /// in braking) and mid-window, over WLTC class 3b, UDDS and HWFET, each run on its own decisions.
+#[cfg(target_arch = "x86_64")]
 #[test]
 fn vector_search_decides_as_the_scalar_loop() {
+    use hevsweep::cpu::simd::{self, Width};
     use hevsweep::ecms::{self, Accum, State, VariantConsts};
-    println!(
-        "vector search on this CPU: {}",
-        hevsweep::cpu::simd::available()
+    // Every width this CPU runs, the widest (what `decide` takes) and each narrower one.
+    let widths = simd::widths();
+    println!("vector widths on this CPU: {widths:?}");
+    assert_eq!(simd::widest(), widths.first().copied());
+    assert!(
+        Width::Avx2.available() || !Width::Avx512.available(),
+        "AVX-512 without AVX2"
     );
     let d = base_design();
     let pt = &d.powertrain;
@@ -1275,7 +1282,7 @@ fn vector_search_decides_as_the_scalar_loop() {
         shipped_cycle("hwfet.csv"),
     ];
     let vars = hevsweep::gpu::sample::random_variants(&d.base, 18, 7);
-    let (mut steps_seen, mut unmet_seen, mut moved) = (0usize, 0usize, 0usize);
+    let (mut steps_seen, mut unmet_seen, mut floored, mut moved) = (0usize, 0, 0, 0);
     for (n, v) in vars.iter().enumerate() {
         let mut p = v.params;
         match n % 6 {
@@ -1293,14 +1300,24 @@ fn vector_search_decides_as_the_scalar_loop() {
             let got = ecms::decide(pt, &p, &vc, inp, &st);
             let want = ecms::decide_scalar(pt, &p, &vc, inp, &st);
             assert_eq!(got, want, "variant {n} on {} step {k}", c.name);
+            for &w in &widths {
+                let at = ecms::decide_with(pt, &p, &vc, inp, &st, w);
+                assert_eq!(at, want, "{w:?}: variant {n} on {} step {k}", c.name);
+            }
             steps_seen += 1;
             unmet_seen += got.1 as usize;
+            // The search found nothing and the floor gave way (`decide`'s second stage).
+            floored += (!got.1 && got.0.soc_next < p.soc_min && got.0.soc_next < st.soc) as usize;
             moved += (got.0.index != 0) as usize;
             ecms::apply(&got.0, got.1, &p, inp, &mut st, &mut acc);
         }
     }
+    println!("{steps_seen} steps, {floored} past the SoC floor, {unmet_seen} unmet");
     assert!(steps_seen > 18 * 700, "{steps_seen}");
-    assert!(unmet_seen > 0, "no unmet step was exercised");
+    assert!(
+        floored + unmet_seen > 0,
+        "no step past the search's first stage was exercised"
+    );
     assert!(
         moved > steps_seen / 4,
         "{moved} of {steps_seen} steps off candidate 0"

@@ -1,24 +1,25 @@
 //! The search of `ecms::search` with the splits of one gear in f64 vector lanes.
 //!
 //! A traction step's engaged candidates (gear k, split j) and a braking step's recovery shares
-//! are evaluated four at a time in the 256-bit lanes of AVX2, chosen at run time
-//! (`is_x86_feature_detected!`), so one binary runs on any x86-64 and takes the scalar loop
-//! where AVX2 is missing. Every lane computes what `ecms::drive` and `ecms::complete` compute for
-//! its candidate, with the same operations in the same order (IEEE add, subtract, multiply,
-//! divide and square root, which round the same in a vector lane as in a scalar register; no
-//! fused multiply-add), with selects where the scalar code branches or returns early: a lane's H
-//! is bit for bit the scalar one. The lanes are then read in index order, with the aging term (a
-//! pow and an exp, scalar) priced only when the lower bound can still beat the best H so far, as
-//! `ecms::evaluate` prices it, and the strict `<` keeps ties at the lower index. So the decision
-//! is the scalar search's, always, and the chosen candidate is evaluated again by the scalar
-//! code (`ecms::decide`): results are the same to the byte. The tests
-//! `vector_search_decides_as_the_scalar_loop` (tests/physics.rs) and `decide_matches_a_full_search`
-//! hold it to that.
+//! are evaluated eight at a time in the 512-bit lanes of AVX-512 or four at a time in the 256-bit
+//! lanes of AVX2, the widest the CPU has, chosen at run time (`is_x86_feature_detected!`), so one
+//! binary runs on any x86-64 and takes the scalar loop where AVX2 is missing. Both widths are one
+//! generic code (`Lanes`, with an implementation per width). Every lane computes what
+//! `ecms::drive` and `ecms::complete` compute for its candidate, with the same operations in the
+//! same order (IEEE add, subtract, multiply, divide and square root, which round the same in a
+//! vector lane as in a scalar register; no fused multiply-add), with selects where the scalar
+//! code branches or returns early: a lane's H is bit for bit the scalar one. The lanes are then
+//! read in index order, with the aging term (a pow and an exp, scalar) priced only when the lower
+//! bound can still beat the best H so far, as `ecms::evaluate` prices it, and the strict `<`
+//! keeps ties at the lower index. So the decision is the scalar search's, always, and the chosen
+//! candidate is evaluated again by the scalar code (`ecms::decide`): results are the same to the
+//! byte, at either width. The tests `vector_search_decides_as_the_scalar_loop` (tests/physics.rs,
+//! every width this CPU has) and `decide_matches_a_full_search` hold it to that.
 //!
 //! What the scalar loop rejects candidate by candidate, these skip whole: a gear whose engine
 //! speed is out of range or whose own wheel torque is not positive (`ecms::split`), a machine
-//! over its speed limit, and four lanes that all fail the engine's full-load or the machine's
-//! torque limit (the checks `ecms::drive` makes first).
+//! over its speed limit, and a vector of lanes that all fail the engine's full-load or the
+//! machine's torque limit (the checks `ecms::drive` makes first).
 //!
 //! The maps' torque axes must be evenly spaced (`maps::UniformAxis`, true of every generated
 //! map); otherwise `search` returns None and the scalar loop runs.
@@ -33,21 +34,63 @@ use crate::maps::{Grid2, UniformAxis};
 use crate::model::battery::MAX_BRANCH_SEGMENTS;
 use crate::params::Params;
 
-/// Lanes of one vector.
-const LANES: usize = 4;
+/// The most lanes of any width.
+const MAX_LANES: usize = 8;
 
 /// Splits per gear whose u a traction step computes once for all gears.
 const U_TABLE: usize = 128;
 
-/// Whether this CPU runs the vector search.
-#[inline]
-pub fn available() -> bool {
-    is_x86_feature_detected!("avx2")
+/// The lane code of one search.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Width {
+    /// Four f64 lanes (AVX2).
+    Avx2,
+    /// Eight f64 lanes (AVX-512 F and DQ).
+    Avx512,
 }
 
-/// `ecms::search` of a traction or braking step in vector lanes: Some(the scalar search's
-/// result), or None at a standstill, when the CPU lacks AVX2, or when a map's torque axis is not
-/// evenly spaced (the caller then runs the scalar loop).
+impl Width {
+    /// Whether this CPU runs this width.
+    #[inline]
+    pub fn available(self) -> bool {
+        match self {
+            Width::Avx2 => is_x86_feature_detected!("avx2"),
+            Width::Avx512 => {
+                is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512dq")
+            }
+        }
+    }
+}
+
+/// The widths this CPU runs, widest first (empty without AVX2).
+pub fn widths() -> Vec<Width> {
+    [Width::Avx512, Width::Avx2]
+        .into_iter()
+        .filter(|w| w.available())
+        .collect()
+}
+
+/// The widest lane code this CPU runs; None without AVX2.
+#[inline]
+pub fn widest() -> Option<Width> {
+    if Width::Avx512.available() {
+        Some(Width::Avx512)
+    } else if Width::Avx2.available() {
+        Some(Width::Avx2)
+    } else {
+        None
+    }
+}
+
+/// Whether this CPU runs the vector search (at some width).
+#[inline]
+pub fn available() -> bool {
+    widest().is_some()
+}
+
+/// `ecms::search` of a traction or braking step in the widest vector lanes: Some(the scalar
+/// search's result), or None at a standstill, when the CPU lacks AVX2, or when a map's torque
+/// axis is not evenly spaced (the caller then runs the scalar loop).
 #[inline]
 pub fn search(
     pt: &Powertrain,
@@ -57,7 +100,21 @@ pub fn search(
     inp: &StepInput,
     st: &State,
 ) -> Option<Option<u32>> {
-    if sc.mode == Mode::Standstill || !available() {
+    search_with(widest()?, pt, p, vc, sc, inp, st)
+}
+
+/// `search` at the given width: None also where this CPU lacks it.
+#[inline]
+pub fn search_with(
+    width: Width,
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+) -> Option<Option<u32>> {
+    if sc.mode == Mode::Standstill || !width.available() {
         return None;
     }
     let (Some(eta_x), Some(fuel_x)) = (
@@ -66,160 +123,482 @@ pub fn search(
     ) else {
         return None;
     };
-    // SAFETY: AVX2 is present (checked above); the functions below it are called only from it
-    // (AVX2 code), and they read the maps only at indices their segments clamp to the grids
-    // (see `bilinear`).
-    Some(unsafe { search_avx2(pt, p, vc, sc, inp, st, eta_x, fuel_x) })
+    // SAFETY: the width's features are present (checked above); the functions below are called
+    // only from the function of that width, and they read the maps only at indices their segments
+    // clamp to the grids (see `bilinear`).
+    Some(unsafe {
+        match width {
+            Width::Avx2 => search_avx2(pt, p, vc, sc, inp, st, eta_x, fuel_x),
+            Width::Avx512 => search_avx512(pt, p, vc, sc, inp, st, eta_x, fuel_x),
+        }
+    })
+}
+
+/// The vector operations the search uses, one implementation per width. Every function is
+/// `#[inline(always)]` so that it is compiled inside the `#[target_feature]` function of its
+/// width, and each is the IEEE operation of its scalar twin.
+///
+/// # Safety
+/// Calling any function needs the CPU features of the implementation's width.
+trait Lanes {
+    /// f64 lanes.
+    type V: Copy;
+    /// A lane mask.
+    type M: Copy;
+    /// i32 lanes (gather indices).
+    type I: Copy;
+    /// Lanes per vector.
+    const N: usize;
+    /// The bits of a mask with every lane set.
+    const ALL: u32;
+    unsafe fn splat(x: f64) -> Self::V;
+    unsafe fn zero() -> Self::V;
+    /// j0, j0 + 1, ... as f64 (exact: the scalar code's `j as f64`).
+    unsafe fn indices(j0: usize) -> Self::V;
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn sub(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn div(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn sqrt(a: Self::V) -> Self::V;
+    /// `f64::max(a, b)` where b is not NaN (a NaN a gives b).
+    unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
+    /// |a|, the sign bit cleared (f64::abs).
+    unsafe fn abs(a: Self::V) -> Self::V;
+    /// -a, the sign bit flipped.
+    unsafe fn neg(a: Self::V) -> Self::V;
+    /// a >= b (false for NaN)
+    unsafe fn ge(a: Self::V, b: Self::V) -> Self::M;
+    /// a > b (false for NaN)
+    unsafe fn gt(a: Self::V, b: Self::V) -> Self::M;
+    /// a <= b (false for NaN)
+    unsafe fn le(a: Self::V, b: Self::V) -> Self::M;
+    /// a < b (false for NaN)
+    unsafe fn lt(a: Self::V, b: Self::V) -> Self::M;
+    /// !(a < b) (true for NaN)
+    unsafe fn nlt(a: Self::V, b: Self::V) -> Self::M;
+    unsafe fn and(a: Self::M, b: Self::M) -> Self::M;
+    unsafe fn or(a: Self::M, b: Self::M) -> Self::M;
+    /// !a & b
+    unsafe fn andnot(a: Self::M, b: Self::M) -> Self::M;
+    unsafe fn all_set() -> Self::M;
+    /// Bit l for lane l.
+    unsafe fn bits(m: Self::M) -> u32;
+    /// t where m, else f.
+    unsafe fn select(m: Self::M, t: Self::V, f: Self::V) -> Self::V;
+    /// a + 1 where m, else a (a + 0, the same for a >= 0).
+    unsafe fn add_one_where(m: Self::M, a: Self::V) -> Self::V;
+    /// Truncation to i32 (`cvttpd`).
+    unsafe fn trunc(a: Self::V) -> Self::I;
+    unsafe fn to_f64(i: Self::I) -> Self::V;
+    /// base[i] per lane.
+    ///
+    /// # Safety
+    /// Every lane's index lies in the slice at base.
+    unsafe fn gather(base: *const f64, i: Self::I) -> Self::V;
+    /// Stores N f64 at `to`.
+    ///
+    /// # Safety
+    /// N f64 fit at `to`.
+    unsafe fn store(to: *mut f64, a: Self::V);
+    /// Loads N f64 from `from`.
+    ///
+    /// # Safety
+    /// N f64 lie at `from`.
+    unsafe fn load(from: *const f64) -> Self::V;
+}
+
+/// Four lanes of AVX2.
+struct Avx2;
+
+impl Lanes for Avx2 {
+    type V = __m256d;
+    type M = __m256d;
+    type I = __m128i;
+    const N: usize = 4;
+    const ALL: u32 = 0b1111;
+    #[inline(always)]
+    unsafe fn splat(x: f64) -> __m256d {
+        _mm256_set1_pd(x)
+    }
+    #[inline(always)]
+    unsafe fn zero() -> __m256d {
+        _mm256_setzero_pd()
+    }
+    #[inline(always)]
+    unsafe fn indices(j0: usize) -> __m256d {
+        let j = j0 as f64;
+        _mm256_setr_pd(j, j + 1.0, j + 2.0, j + 3.0)
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_add_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn sub(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_sub_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn mul(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_mul_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn div(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_div_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn sqrt(a: __m256d) -> __m256d {
+        _mm256_sqrt_pd(a)
+    }
+    #[inline(always)]
+    unsafe fn max(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_max_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn abs(a: __m256d) -> __m256d {
+        _mm256_andnot_pd(_mm256_set1_pd(-0.0), a)
+    }
+    #[inline(always)]
+    unsafe fn neg(a: __m256d) -> __m256d {
+        _mm256_xor_pd(a, _mm256_set1_pd(-0.0))
+    }
+    #[inline(always)]
+    unsafe fn ge(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_GE_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn gt(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_GT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn le(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_LE_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn lt(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_LT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn nlt(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_NLT_UQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn and(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_and_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn or(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_or_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn andnot(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_andnot_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn all_set() -> __m256d {
+        let z = _mm256_setzero_pd();
+        _mm256_cmp_pd::<_CMP_EQ_OQ>(z, z)
+    }
+    #[inline(always)]
+    unsafe fn bits(m: __m256d) -> u32 {
+        _mm256_movemask_pd(m) as u32
+    }
+    #[inline(always)]
+    unsafe fn select(m: __m256d, t: __m256d, f: __m256d) -> __m256d {
+        _mm256_blendv_pd(f, t, m)
+    }
+    #[inline(always)]
+    unsafe fn add_one_where(m: __m256d, a: __m256d) -> __m256d {
+        _mm256_add_pd(a, _mm256_and_pd(m, _mm256_set1_pd(1.0)))
+    }
+    #[inline(always)]
+    unsafe fn trunc(a: __m256d) -> __m128i {
+        _mm256_cvttpd_epi32(a)
+    }
+    #[inline(always)]
+    unsafe fn to_f64(i: __m128i) -> __m256d {
+        _mm256_cvtepi32_pd(i)
+    }
+    #[inline(always)]
+    unsafe fn gather(base: *const f64, i: __m128i) -> __m256d {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_i32gather_pd::<8>(base, i) }
+    }
+    #[inline(always)]
+    unsafe fn store(to: *mut f64, a: __m256d) {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_storeu_pd(to, a) }
+    }
+    #[inline(always)]
+    unsafe fn load(from: *const f64) -> __m256d {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_loadu_pd(from) }
+    }
+}
+
+/// Eight lanes of AVX-512 (F and DQ), with mask registers.
+struct Avx512;
+
+impl Lanes for Avx512 {
+    type V = __m512d;
+    type M = __mmask8;
+    type I = __m256i;
+    const N: usize = 8;
+    const ALL: u32 = 0xff;
+    #[inline(always)]
+    unsafe fn splat(x: f64) -> __m512d {
+        _mm512_set1_pd(x)
+    }
+    #[inline(always)]
+    unsafe fn zero() -> __m512d {
+        _mm512_setzero_pd()
+    }
+    #[inline(always)]
+    unsafe fn indices(j0: usize) -> __m512d {
+        _mm512_add_pd(
+            _mm512_set1_pd(j0 as f64),
+            _mm512_setr_pd(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0),
+        )
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_add_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn sub(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_sub_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn mul(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_mul_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn div(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_div_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn sqrt(a: __m512d) -> __m512d {
+        _mm512_sqrt_pd(a)
+    }
+    #[inline(always)]
+    unsafe fn max(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_max_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn abs(a: __m512d) -> __m512d {
+        _mm512_andnot_pd(_mm512_set1_pd(-0.0), a)
+    }
+    #[inline(always)]
+    unsafe fn neg(a: __m512d) -> __m512d {
+        _mm512_xor_pd(a, _mm512_set1_pd(-0.0))
+    }
+    #[inline(always)]
+    unsafe fn ge(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_GE_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn gt(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn le(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_LE_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn lt(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_LT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn nlt(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_NLT_UQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn and(a: __mmask8, b: __mmask8) -> __mmask8 {
+        a & b
+    }
+    #[inline(always)]
+    unsafe fn or(a: __mmask8, b: __mmask8) -> __mmask8 {
+        a | b
+    }
+    #[inline(always)]
+    unsafe fn andnot(a: __mmask8, b: __mmask8) -> __mmask8 {
+        !a & b
+    }
+    #[inline(always)]
+    unsafe fn all_set() -> __mmask8 {
+        0xff
+    }
+    #[inline(always)]
+    unsafe fn bits(m: __mmask8) -> u32 {
+        m as u32
+    }
+    #[inline(always)]
+    unsafe fn select(m: __mmask8, t: __m512d, f: __m512d) -> __m512d {
+        _mm512_mask_blend_pd(m, f, t)
+    }
+    #[inline(always)]
+    unsafe fn add_one_where(m: __mmask8, a: __m512d) -> __m512d {
+        _mm512_mask_add_pd(a, m, a, _mm512_set1_pd(1.0))
+    }
+    #[inline(always)]
+    unsafe fn trunc(a: __m512d) -> __m256i {
+        _mm512_cvttpd_epi32(a)
+    }
+    #[inline(always)]
+    unsafe fn to_f64(i: __m256i) -> __m512d {
+        _mm512_cvtepi32_pd(i)
+    }
+    #[inline(always)]
+    unsafe fn gather(base: *const f64, i: __m256i) -> __m512d {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_i32gather_pd::<8>(i, base) }
+    }
+    #[inline(always)]
+    unsafe fn store(to: *mut f64, a: __m512d) {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_storeu_pd(to, a) }
+    }
+    #[inline(always)]
+    unsafe fn load(from: *const f64) -> __m512d {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_loadu_pd(from) }
+    }
 }
 
 /// A map's even torque axis as vectors: start, 1 / spacing, last segment and end (points - 1),
 /// and the grid with the speed segment of the step or gear.
-struct MapLanes<'a> {
+struct MapLanes<'a, S: Lanes> {
     grid: &'a Grid2,
-    x0: __m256d,
-    inv_step: __m256d,
-    last: __m256d,
-    end: __m256d,
-    ny: __m256d,
-    j: __m256d,
-    ty: __m256d,
+    x0: S::V,
+    inv_step: S::V,
+    last: S::V,
+    end: S::V,
+    ny: S::V,
+    j: S::V,
+    ty: S::V,
 }
 
-impl<'a> MapLanes<'a> {
+impl<'a, S: Lanes> MapLanes<'a, S> {
     #[inline(always)]
-    unsafe fn new(grid: &'a Grid2, axis: UniformAxis, speed_segment: (usize, f64)) -> MapLanes<'a> {
+    unsafe fn new(grid: &'a Grid2, axis: UniformAxis, speed_segment: (usize, f64)) -> Self {
         let n = grid.x.len();
         MapLanes {
             grid,
-            x0: _mm256_set1_pd(axis.x0),
-            inv_step: _mm256_set1_pd(axis.inv_step),
-            last: _mm256_set1_pd((n - 2) as f64),
-            end: _mm256_set1_pd((n - 1) as f64),
-            ny: _mm256_set1_pd(grid.y.len() as f64),
-            j: _mm256_set1_pd(speed_segment.0 as f64),
-            ty: _mm256_set1_pd(speed_segment.1),
+            x0: S::splat(axis.x0),
+            inv_step: S::splat(axis.inv_step),
+            last: S::splat((n - 2) as f64),
+            end: S::splat((n - 1) as f64),
+            ny: S::splat(grid.y.len() as f64),
+            j: S::splat(speed_segment.0 as f64),
+            ty: S::splat(speed_segment.1),
         }
     }
 
-    /// `Grid2::eval_at_speed` of four torques: `UniformAxis::segment` (u >= end: the last
+    /// `Grid2::eval_at_speed` of a vector of torques: `UniformAxis::segment` (u >= end: the last
     /// segment at weight 1; !(u > 0), NaN included: the first at weight 0; else the truncation
     /// and u - i), then the four corners and the same two-stage interpolation.
     #[inline(always)]
-    unsafe fn bilinear(&self, x: __m256d) -> __m256d {
-        let zero = _mm256_setzero_pd();
-        let u = _mm256_mul_pd(_mm256_sub_pd(x, self.x0), self.inv_step);
-        let hi = _mm256_cmp_pd::<_CMP_GE_OQ>(u, self.end);
-        let pos = _mm256_cmp_pd::<_CMP_GT_OQ>(u, zero);
-        let trunc = _mm256_cvtepi32_pd(_mm256_cvttpd_epi32(u));
-        let i = _mm256_blendv_pd(_mm256_blendv_pd(zero, trunc, pos), self.last, hi);
-        let t_mid = _mm256_sub_pd(u, trunc);
-        let tx = _mm256_blendv_pd(_mm256_blendv_pd(zero, t_mid, pos), _mm256_set1_pd(1.0), hi);
+    unsafe fn bilinear(&self, x: S::V) -> S::V {
+        let zero = S::zero();
+        let u = S::mul(S::sub(x, self.x0), self.inv_step);
+        let hi = S::ge(u, self.end);
+        let pos = S::gt(u, zero);
+        let trunc = S::to_f64(S::trunc(u));
+        let i = S::select(hi, self.last, S::select(pos, trunc, zero));
+        let t_mid = S::sub(u, trunc);
+        let tx = S::select(hi, S::splat(1.0), S::select(pos, t_mid, zero));
         // k = i ny + j, exact in f64; 0 <= i <= points - 2 and 0 <= j <= ny - 2, so k + ny + 1 is
         // at most the grid's last index.
-        let k = _mm256_cvttpd_epi32(_mm256_add_pd(_mm256_mul_pd(i, self.ny), self.j));
+        let k = S::trunc(S::add(S::mul(i, self.ny), self.j));
         let z = self.grid.z.as_ptr();
         let ny = self.grid.y.len();
         // SAFETY: every index k, k + 1, k + ny, k + ny + 1 lies in z (above).
         let (z00, z01, z10, z11) = unsafe {
             (
-                _mm256_i32gather_pd::<8>(z, k),
-                _mm256_i32gather_pd::<8>(z.add(1), k),
-                _mm256_i32gather_pd::<8>(z.add(ny), k),
-                _mm256_i32gather_pd::<8>(z.add(ny + 1), k),
+                S::gather(z, k),
+                S::gather(z.add(1), k),
+                S::gather(z.add(ny), k),
+                S::gather(z.add(ny + 1), k),
             )
         };
-        let lo = _mm256_add_pd(z00, _mm256_mul_pd(self.ty, _mm256_sub_pd(z01, z00)));
-        let hi = _mm256_add_pd(z10, _mm256_mul_pd(self.ty, _mm256_sub_pd(z11, z10)));
-        _mm256_add_pd(lo, _mm256_mul_pd(tx, _mm256_sub_pd(hi, lo)))
+        let lo = S::add(z00, S::mul(self.ty, S::sub(z01, z00)));
+        let hi = S::add(z10, S::mul(self.ty, S::sub(z11, z10)));
+        S::add(lo, S::mul(tx, S::sub(hi, lo)))
     }
 }
 
-/// |x| (the sign bit cleared, as f64::abs).
-#[inline(always)]
-unsafe fn abs(x: __m256d) -> __m256d {
-    _mm256_andnot_pd(_mm256_set1_pd(-0.0), x)
-}
-
-/// `vehicle::shaft_torque_nm` of four wheel-side torques: t / (ratio eta) for t >= 0, else
+/// `vehicle::shaft_torque_nm` of a vector of wheel-side torques: t / (ratio eta) for t >= 0, else
 /// t eta / ratio (a NaN takes the second form, as the scalar `if`). Only the forms some lane
 /// takes are computed (the splits of one vector mostly share a sign).
 #[inline(always)]
-unsafe fn shaft_torque(t: __m256d, ratio: f64, efficiency: f64) -> __m256d {
-    let ge = _mm256_cmp_pd::<_CMP_GE_OQ>(t, _mm256_setzero_pd());
-    let mask = _mm256_movemask_pd(ge);
+unsafe fn shaft_torque<S: Lanes>(t: S::V, ratio: f64, efficiency: f64) -> S::V {
+    let ge = S::ge(t, S::zero());
+    let mask = S::bits(ge);
     let drive = if mask != 0 {
-        _mm256_div_pd(t, _mm256_set1_pd(ratio * efficiency))
+        S::div(t, S::splat(ratio * efficiency))
     } else {
         t
     };
-    if mask == 0b1111 {
+    if mask == S::ALL {
         return drive;
     }
-    let back = _mm256_div_pd(
-        _mm256_mul_pd(t, _mm256_set1_pd(efficiency)),
-        _mm256_set1_pd(ratio),
-    );
-    _mm256_blendv_pd(back, drive, ge)
+    let back = S::div(S::mul(t, S::splat(efficiency)), S::splat(ratio));
+    S::select(ge, drive, back)
 }
 
-/// `machine::electric_power_w` of four torques at the step's speed: P = T omega / eta when the
-/// mechanical power is > 0 (4.21), else T omega eta (4.22); only the forms some lane takes.
+/// `machine::electric_power_w` of a vector of torques at the step's speed: P = T omega / eta when
+/// the mechanical power is > 0 (4.21), else T omega eta (4.22); only the forms some lane takes.
 #[inline(always)]
-unsafe fn electric_power(t_mg: __m256d, w_mg: __m256d, eta: __m256d) -> __m256d {
-    let p_mech = _mm256_mul_pd(t_mg, w_mg);
-    let motoring = _mm256_cmp_pd::<_CMP_GT_OQ>(p_mech, _mm256_setzero_pd());
-    match _mm256_movemask_pd(motoring) {
-        0b1111 => _mm256_div_pd(p_mech, eta),
-        0 => _mm256_mul_pd(p_mech, eta),
-        _ => _mm256_blendv_pd(
-            _mm256_mul_pd(p_mech, eta),
-            _mm256_div_pd(p_mech, eta),
-            motoring,
-        ),
+unsafe fn electric_power<S: Lanes>(t_mg: S::V, w_mg: S::V, eta: S::V) -> S::V {
+    let p_mech = S::mul(t_mg, w_mg);
+    let motoring = S::gt(p_mech, S::zero());
+    match S::bits(motoring) {
+        m if m == S::ALL => S::div(p_mech, eta),
+        0 => S::mul(p_mech, eta),
+        _ => S::select(motoring, S::div(p_mech, eta), S::mul(p_mech, eta)),
     }
 }
 
 /// What every candidate of a step shares, as vectors: the machine at the step's speed, the
 /// pack's branches (4.24) and limits, the prices of H.
-struct StepLanes<'a> {
+struct StepLanes<'a, S: Lanes> {
     sc: &'a StepConsts,
-    eta_map: MapLanes<'a>,
+    eta_map: MapLanes<'a, S>,
     eta_of_abs: bool,
-    mg_t_max: __m256d,
-    w_mg: __m256d,
-    p_aux: __m256d,
+    mg_t_max: S::V,
+    w_mg: S::V,
+    p_aux: S::V,
     rear_final_drive: f64,
     rear_efficiency: f64,
     /// E and G of both branches in one table, the charge branch's segments after the
     /// discharge branch's.
     e_all: [f64; 2 * MAX_BRANCH_SEGMENTS],
     g_all: [f64; 2 * MAX_BRANCH_SEGMENTS],
-    i_dis_max: __m256d,
-    i_chg_max: __m256d,
-    soc: __m256d,
-    soc_min: __m256d,
-    soc_max: __m256d,
-    soc_per_a: __m256d,
-    dt: __m256d,
-    n_series: __m256d,
-    n_parallel: __m256d,
-    v_min: __m256d,
-    v_max: __m256d,
-    voc_p: __m256d,
-    s: __m256d,
-    lhv: __m256d,
+    i_dis_max: S::V,
+    i_chg_max: S::V,
+    soc: S::V,
+    soc_min: S::V,
+    soc_max: S::V,
+    soc_per_a: S::V,
+    dt: S::V,
+    n_series: S::V,
+    n_parallel: S::V,
+    v_min: S::V,
+    v_max: S::V,
+    voc_p: S::V,
+    s: S::V,
+    lhv: S::V,
 }
 
 /// An engaged gear's engine, as vectors.
-struct EngineLanes<'a> {
+struct EngineLanes<'a, S: Lanes> {
     ratio: f64,
     efficiency: f64,
-    t_max: __m256d,
-    t_motoring: __m256d,
-    fuel_map: MapLanes<'a>,
+    t_max: S::V,
+    t_motoring: S::V,
+    fuel_map: MapLanes<'a, S>,
 }
 
-impl<'a> StepLanes<'a> {
+impl<'a, S: Lanes> StepLanes<'a, S> {
     #[inline(always)]
     unsafe fn new(
         pt: &'a Powertrain,
@@ -229,7 +608,7 @@ impl<'a> StepLanes<'a> {
         dt: f64,
         st: &State,
         eta_x: UniformAxis,
-    ) -> StepLanes<'a> {
+    ) -> Self {
         let mut e_all = [0.0; 2 * MAX_BRANCH_SEGMENTS];
         let mut g_all = [0.0; 2 * MAX_BRANCH_SEGMENTS];
         e_all[..MAX_BRANCH_SEGMENTS].copy_from_slice(&sc.dis.e_v);
@@ -240,146 +619,128 @@ impl<'a> StepLanes<'a> {
             sc,
             eta_map: MapLanes::new(&pt.machine.efficiency, eta_x, sc.mg.efficiency_speed),
             eta_of_abs: pt.machine.efficiency.x[0] >= 0.0,
-            mg_t_max: _mm256_set1_pd(sc.mg.torque_max_nm),
-            w_mg: _mm256_set1_pd(sc.mg.w_rad_s),
-            p_aux: _mm256_set1_pd(sc.p_aux_batt_w),
+            mg_t_max: S::splat(sc.mg.torque_max_nm),
+            w_mg: S::splat(sc.mg.w_rad_s),
+            p_aux: S::splat(sc.p_aux_batt_w),
             rear_final_drive: p.rear_final_drive,
             rear_efficiency: p.rear_efficiency,
             e_all,
             g_all,
-            i_dis_max: _mm256_set1_pd(vc.i_discharge_max_a),
-            i_chg_max: _mm256_set1_pd(vc.i_charge_max_a),
-            soc: _mm256_set1_pd(st.soc),
-            soc_min: _mm256_set1_pd(p.soc_min),
-            soc_max: _mm256_set1_pd(p.soc_max),
-            soc_per_a: _mm256_set1_pd(3600.0 * vc.q_pack_ah),
-            dt: _mm256_set1_pd(dt),
-            n_series: _mm256_set1_pd(p.n_series),
-            n_parallel: _mm256_set1_pd(p.n_parallel),
-            v_min: _mm256_set1_pd(p.cell_v_min),
-            v_max: _mm256_set1_pd(p.cell_v_max),
-            voc_p: _mm256_set1_pd(sc.voc_p),
-            s: _mm256_set1_pd(sc.s),
-            lhv: _mm256_set1_pd(p.fuel_lhv_j_per_g),
+            i_dis_max: S::splat(vc.i_discharge_max_a),
+            i_chg_max: S::splat(vc.i_charge_max_a),
+            soc: S::splat(st.soc),
+            soc_min: S::splat(p.soc_min),
+            soc_max: S::splat(p.soc_max),
+            soc_per_a: S::splat(3600.0 * vc.q_pack_ah),
+            dt: S::splat(dt),
+            n_series: S::splat(p.n_series),
+            n_parallel: S::splat(p.n_parallel),
+            v_min: S::splat(p.cell_v_min),
+            v_max: S::splat(p.cell_v_max),
+            voc_p: S::splat(sc.voc_p),
+            s: S::splat(sc.s),
+            lhv: S::splat(p.fuel_lhv_j_per_g),
         }
     }
 
-    /// Four candidates of wheel torque `t_wh` and splits `u` (`engine`: the engaged gear's,
-    /// None with the engine decoupled, braking): the mask of the feasible ones (`ecms::drive`
-    /// and `ecms::complete` accept them), H without the aging term, and the pack current.
+    /// A vector of candidates of wheel torque `t_wh` and splits `u` (`engine`: the engaged
+    /// gear's, None with the engine decoupled, braking): the mask of the feasible ones
+    /// (`ecms::drive` and `ecms::complete` accept them), H without the aging term, and the pack
+    /// current.
     #[inline(always)]
     unsafe fn eval(
         &self,
-        t_wh: __m256d,
-        u: __m256d,
-        engine: Option<&EngineLanes>,
+        t_wh: S::V,
+        u: S::V,
+        engine: Option<&EngineLanes<S>>,
     ) -> Option<Evaluated> {
-        let zero = _mm256_setzero_pd();
-        let one = _mm256_set1_pd(1.0);
+        let zero = S::zero();
+        let one = S::splat(1.0);
         // Split (4.13 to 4.16), the cheap engine check (over the full-load torque) and the
         // machine's torque limit.
-        let t_rear = _mm256_mul_pd(u, t_wh);
-        let t_mg = shaft_torque(t_rear, self.rear_final_drive, self.rear_efficiency);
-        let mut ok = _mm256_cmp_pd::<_CMP_LE_OQ>(abs(t_mg), self.mg_t_max);
+        let t_rear = S::mul(u, t_wh);
+        let t_mg = shaft_torque::<S>(t_rear, self.rear_final_drive, self.rear_efficiency);
+        let mut ok = S::le(S::abs(t_mg), self.mg_t_max);
         let mut t_ice = zero;
         if let Some(g) = engine {
-            let t_front = _mm256_mul_pd(_mm256_sub_pd(one, u), t_wh);
-            t_ice = shaft_torque(t_front, g.ratio, g.efficiency);
-            ok = _mm256_andnot_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(t_ice, g.t_max), ok);
+            let t_front = S::mul(S::sub(one, u), t_wh);
+            t_ice = shaft_torque::<S>(t_front, g.ratio, g.efficiency);
+            ok = S::andnot(S::gt(t_ice, g.t_max), ok);
         }
-        if _mm256_movemask_pd(ok) == 0 {
-            // Rejected before the machine's power, all four.
+        if S::bits(ok) == 0 {
+            // Rejected before the machine's power, every lane.
             return None;
         }
         // The machine's electric power and the terminal power (4.21 to 4.23).
         let eta = self
             .eta_map
-            .bilinear(if self.eta_of_abs { abs(t_mg) } else { t_mg });
-        let p_mg = electric_power(t_mg, self.w_mg, eta);
-        let p_batt = _mm256_add_pd(p_mg, self.p_aux);
+            .bilinear(if self.eta_of_abs { S::abs(t_mg) } else { t_mg });
+        let p_mg = electric_power::<S>(t_mg, self.w_mg, eta);
+        let p_batt = S::add(p_mg, self.p_aux);
         // Engine fuel (4.17): below zero torque the fuel is cut, feasible down to the motoring
         // torque; else the map, never below 0. Decoupled: no fuel.
         let mut mdot = zero;
         if let Some(g) = engine {
-            let not_motoring = _mm256_cmp_pd::<_CMP_NLT_UQ>(t_ice, zero);
-            let dragged = _mm256_cmp_pd::<_CMP_GE_OQ>(t_ice, g.t_motoring);
-            ok = _mm256_and_pd(ok, _mm256_or_pd(not_motoring, dragged));
-            let fuel = _mm256_max_pd(g.fuel_map.bilinear(t_ice), zero);
-            mdot = _mm256_blendv_pd(zero, fuel, not_motoring);
+            let not_motoring = S::nlt(t_ice, zero);
+            let dragged = S::ge(t_ice, g.t_motoring);
+            ok = S::and(ok, S::or(not_motoring, dragged));
+            let fuel = S::max(g.fuel_map.bilinear(t_ice), zero);
+            mdot = S::select(not_motoring, fuel, zero);
         }
         // Battery (4.24): the branch of the power's sign, the segment holding |P| (the first knot
         // above it), the current on that segment's line.
         let sc = self.sc;
-        let charging = _mm256_cmp_pd::<_CMP_LT_OQ>(p_batt, zero);
-        let p_abs = abs(p_batt);
+        let charging = S::lt(p_batt, zero);
+        let p_abs = S::abs(p_batt);
         let mut seg = zero;
-        let mut below = _mm256_cmp_pd::<_CMP_EQ_OQ>(zero, zero);
+        let mut below = S::all_set();
         for k in 0..sc.dis.n_knots {
-            let knot = _mm256_blendv_pd(
-                _mm256_set1_pd(sc.dis.p_knot_w[k]),
-                _mm256_set1_pd(sc.chg.p_knot_w[k]),
+            let knot = S::select(
                 charging,
+                S::splat(sc.chg.p_knot_w[k]),
+                S::splat(sc.dis.p_knot_w[k]),
             );
-            below = _mm256_and_pd(below, _mm256_cmp_pd::<_CMP_LE_OQ>(knot, p_abs));
-            seg = _mm256_add_pd(seg, _mm256_and_pd(below, one));
+            below = S::and(below, S::le(knot, p_abs));
+            seg = S::add_one_where(below, seg);
         }
-        let chg_offset = _mm256_set1_pd(MAX_BRANCH_SEGMENTS as f64);
-        let at = _mm256_cvttpd_epi32(_mm256_add_pd(seg, _mm256_and_pd(charging, chg_offset)));
+        let chg_offset = S::splat(MAX_BRANCH_SEGMENTS as f64);
+        let at = S::trunc(S::add(seg, S::select(charging, chg_offset, zero)));
         // SAFETY: seg <= n_knots < MAX_BRANCH_SEGMENTS, plus at most that offset.
         let (e, g) = unsafe {
             (
-                _mm256_i32gather_pd::<8>(self.e_all.as_ptr(), at),
-                _mm256_i32gather_pd::<8>(self.g_all.as_ptr(), at),
+                S::gather(self.e_all.as_ptr(), at),
+                S::gather(self.g_all.as_ptr(), at),
             )
         };
-        let disc = _mm256_sub_pd(
-            _mm256_mul_pd(e, e),
-            _mm256_mul_pd(_mm256_mul_pd(_mm256_set1_pd(4.0), g), p_batt),
-        );
-        ok = _mm256_and_pd(ok, _mm256_cmp_pd::<_CMP_GE_OQ>(disc, zero));
-        let i = _mm256_div_pd(
-            _mm256_mul_pd(_mm256_set1_pd(2.0), p_batt),
-            _mm256_add_pd(e, _mm256_sqrt_pd(disc)),
-        );
+        let disc = S::sub(S::mul(e, e), S::mul(S::mul(S::splat(4.0), g), p_batt));
+        ok = S::and(ok, S::ge(disc, zero));
+        let i = S::div(S::mul(S::splat(2.0), p_batt), S::add(e, S::sqrt(disc)));
         // Current limits, the SoC window after the step (4.25), the cell voltage window.
-        ok = _mm256_and_pd(ok, _mm256_cmp_pd::<_CMP_LE_OQ>(i, self.i_dis_max));
-        let minus_i = _mm256_xor_pd(i, _mm256_set1_pd(-0.0));
-        ok = _mm256_and_pd(ok, _mm256_cmp_pd::<_CMP_LE_OQ>(minus_i, self.i_chg_max));
-        let soc_next = _mm256_sub_pd(
-            self.soc,
-            _mm256_div_pd(_mm256_mul_pd(i, self.dt), self.soc_per_a),
-        );
-        let above_min = _mm256_or_pd(
-            _mm256_cmp_pd::<_CMP_GE_OQ>(soc_next, self.soc_min),
-            _mm256_cmp_pd::<_CMP_GE_OQ>(soc_next, self.soc),
-        );
-        let below_max = _mm256_or_pd(
-            _mm256_cmp_pd::<_CMP_LE_OQ>(soc_next, self.soc_max),
-            _mm256_cmp_pd::<_CMP_LE_OQ>(soc_next, self.soc),
-        );
-        ok = _mm256_and_pd(ok, _mm256_and_pd(above_min, below_max));
-        let v_cell = _mm256_div_pd(_mm256_sub_pd(e, _mm256_mul_pd(g, i)), self.n_series);
-        ok = _mm256_and_pd(ok, _mm256_cmp_pd::<_CMP_GE_OQ>(v_cell, self.v_min));
-        ok = _mm256_and_pd(ok, _mm256_cmp_pd::<_CMP_LE_OQ>(v_cell, self.v_max));
+        ok = S::and(ok, S::le(i, self.i_dis_max));
+        ok = S::and(ok, S::le(S::neg(i), self.i_chg_max));
+        let soc_next = S::sub(self.soc, S::div(S::mul(i, self.dt), self.soc_per_a));
+        let above_min = S::or(S::ge(soc_next, self.soc_min), S::ge(soc_next, self.soc));
+        let below_max = S::or(S::le(soc_next, self.soc_max), S::le(soc_next, self.soc));
+        ok = S::and(ok, S::and(above_min, below_max));
+        let v_cell = S::div(S::sub(e, S::mul(g, i)), self.n_series);
+        ok = S::and(ok, S::ge(v_cell, self.v_min));
+        ok = S::and(ok, S::le(v_cell, self.v_max));
         // Fuel and priced electricity (4.26 and MODEL.md "Energy management").
-        let p_i = _mm256_mul_pd(self.voc_p, i);
-        let energy = _mm256_add_pd(mdot, _mm256_div_pd(_mm256_mul_pd(self.s, p_i), self.lhv));
-        let mask = _mm256_movemask_pd(ok) as u32;
+        let p_i = S::mul(self.voc_p, i);
+        let energy = S::add(mdot, S::div(S::mul(self.s, p_i), self.lhv));
+        let mask = S::bits(ok);
         if mask == 0 {
             return None;
         }
         let mut out = Evaluated {
             mask,
-            energy: [0.0; LANES],
-            i_cell: [0.0; LANES],
+            energy: [0.0; MAX_LANES],
+            i_cell: [0.0; MAX_LANES],
         };
-        // SAFETY: LANES f64 each, unaligned stores.
+        // SAFETY: N <= MAX_LANES f64 each, unaligned stores.
         unsafe {
-            _mm256_storeu_pd(out.energy.as_mut_ptr(), energy);
-            _mm256_storeu_pd(
-                out.i_cell.as_mut_ptr(),
-                _mm256_div_pd(abs(i), self.n_parallel),
-            );
+            S::store(out.energy.as_mut_ptr(), energy);
+            S::store(out.i_cell.as_mut_ptr(), S::div(S::abs(i), self.n_parallel));
         }
         Some(out)
     }
@@ -474,7 +835,7 @@ fn scan(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Option<u32> {
     best
 }
 
-/// Four evaluated lanes, the real ones (`real`, indices `first` + lane) that are feasible
+/// A vector of evaluated lanes, the real ones (`real`, indices `first` + lane) that are feasible
 /// appended to `f`.
 #[inline(always)]
 fn collect(f: &mut Vec<Feasible>, lanes: &Evaluated, penalty: f64, first: usize, real: usize) {
@@ -490,12 +851,12 @@ fn collect(f: &mut Vec<Feasible>, lanes: &Evaluated, penalty: f64, first: usize,
     }
 }
 
-/// Four evaluated candidates, lane by lane: the feasible ones (bit l), fuel and priced
+/// A vector of evaluated candidates, lane by lane: the feasible ones (bit l), fuel and priced
 /// electricity, the cell current |I| / n_p.
 struct Evaluated {
     mask: u32,
-    energy: [f64; LANES],
-    i_cell: [f64; LANES],
+    energy: [f64; MAX_LANES],
+    i_cell: [f64; MAX_LANES],
 }
 
 /// # Safety
@@ -514,7 +875,30 @@ unsafe fn search_avx2(
 ) -> Option<u32> {
     FEASIBLE.with_borrow_mut(|f| {
         f.clear();
-        collect_step(pt, p, vc, sc, inp, st, eta_x, fuel_x, f);
+        // SAFETY: AVX2 is present (this function's contract).
+        unsafe { collect_step::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f) };
+        choose(p, vc, f)
+    })
+}
+
+/// # Safety
+/// The CPU has AVX-512 F and DQ.
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx512f,avx512dq")]
+unsafe fn search_avx512(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+    eta_x: UniformAxis,
+    fuel_x: UniformAxis,
+) -> Option<u32> {
+    FEASIBLE.with_borrow_mut(|f| {
+        f.clear();
+        // SAFETY: AVX-512 F and DQ are present (this function's contract).
+        unsafe { collect_step::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f) };
         choose(p, vc, f)
     })
 }
@@ -522,11 +906,11 @@ unsafe fn search_avx2(
 /// The feasible candidates of a traction or braking step, in index order, into `f`.
 ///
 /// # Safety
-/// The CPU has AVX2.
+/// The CPU has the features of `S`.
 // `!(w <= w_max)`: a NaN speed fails the machine's limits (`MachineAtSpeed::within_limits_at`).
 #[allow(clippy::too_many_arguments, clippy::neg_cmp_op_on_partial_ord)]
 #[inline(always)]
-unsafe fn collect_step(
+unsafe fn collect_step<S: Lanes>(
     pt: &Powertrain,
     p: &Params,
     vc: &VariantConsts,
@@ -538,20 +922,20 @@ unsafe fn collect_step(
     f: &mut Vec<Feasible>,
 ) {
     let n = pt.n_split;
-    let span = _mm256_set1_pd((n as u32 - 1) as f64);
-    let lanes = StepLanes::new(pt, p, vc, sc, inp.dt_s, st, eta_x);
+    let span = S::splat((n as u32 - 1) as f64);
+    let lanes = StepLanes::<S>::new(pt, p, vc, sc, inp.dt_s, st, eta_x);
     if sc.mode == Mode::Braking {
         // Recovery shares u_j = j / (n - 1) of the braking torque (`ecms::control`); no engine,
         // no fuel, no start.
-        let t_wh = _mm256_set1_pd(sc.t_wh_ev);
+        let t_wh = S::splat(sc.t_wh_ev);
         if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
             // Every candidate fails the machine check of `ecms::drive`.
             return;
         }
-        for j0 in (0..n).step_by(LANES) {
-            let u = _mm256_div_pd(lane_indices(j0), span);
+        for j0 in (0..n).step_by(S::N) {
+            let u = S::div(S::indices(j0), span);
             if let Some(ev) = lanes.eval(t_wh, u, None) {
-                collect(f, &ev, 0.0, j0, LANES.min(n - j0));
+                collect(f, &ev, 0.0, j0, S::N.min(n - j0));
             }
         }
         return;
@@ -578,22 +962,19 @@ unsafe fn collect_step(
     };
     // The split grid of `ecms::control`, u_j = u_min + (1 - u_min) j / (n - 1), once for all
     // gears (within the table's length; beyond it, per gear).
-    let u_min = _mm256_set1_pd(pt.u_min);
-    let u_span = _mm256_set1_pd(1.0 - pt.u_min);
+    let u_min = S::splat(pt.u_min);
+    let u_span = S::splat(1.0 - pt.u_min);
     let split = |j0: usize| {
-        // SAFETY: AVX2 is present (this function's contract).
-        unsafe {
-            _mm256_add_pd(
-                u_min,
-                _mm256_div_pd(_mm256_mul_pd(u_span, lane_indices(j0)), span),
-            )
-        }
+        // SAFETY: the features of S are present (this function's contract).
+        unsafe { S::add(u_min, S::div(S::mul(u_span, S::indices(j0)), span)) }
     };
     let tabled = n <= U_TABLE;
-    let mut u_table = [_mm256_setzero_pd(); U_TABLE / LANES];
+    // U_TABLE is a multiple of every N, so a vector at j0 < n <= U_TABLE fits.
+    let mut u_table = [0.0; U_TABLE];
     if tabled {
-        for (b, u) in u_table.iter_mut().enumerate().take(n.div_ceil(LANES)) {
-            *u = split(b * LANES);
+        for j0 in (0..n).step_by(S::N) {
+            // SAFETY: j0 + N <= U_TABLE (above).
+            unsafe { S::store(u_table.as_mut_ptr().add(j0), split(j0)) };
         }
     }
     for (k, g) in sc.gears.iter().enumerate().take(pt.gear_ratios.len()) {
@@ -602,30 +983,24 @@ unsafe fn collect_step(
         if g.w_op.is_none() || g.t_wh <= 0.0 {
             continue;
         }
-        let t_wh = _mm256_set1_pd(g.t_wh);
-        let engine = EngineLanes {
+        let t_wh = S::splat(g.t_wh);
+        let engine = EngineLanes::<S> {
             ratio: g.ratio,
             efficiency: p.front_efficiency,
-            t_max: _mm256_set1_pd(g.engine.full_load_nm),
-            t_motoring: _mm256_set1_pd(g.engine.motoring_nm),
+            t_max: S::splat(g.engine.full_load_nm),
+            t_motoring: S::splat(g.engine.motoring_nm),
             fuel_map: MapLanes::new(&pt.engine.fuel_gps, fuel_x, g.engine.fuel_speed),
         };
-        for j0 in (0..n).step_by(LANES) {
+        for j0 in (0..n).step_by(S::N) {
             let u = if tabled {
-                u_table[j0 / LANES]
+                // SAFETY: j0 + N <= U_TABLE (above).
+                unsafe { S::load(u_table.as_ptr().add(j0)) }
             } else {
                 split(j0)
             };
             if let Some(ev) = lanes.eval(t_wh, u, Some(&engine)) {
-                collect(f, &ev, penalty, 1 + k * n + j0, LANES.min(n - j0));
+                collect(f, &ev, penalty, 1 + k * n + j0, S::N.min(n - j0));
             }
         }
     }
-}
-
-/// j0, j0 + 1, j0 + 2, j0 + 3 as f64.
-#[inline(always)]
-unsafe fn lane_indices(j0: usize) -> __m256d {
-    let j = j0 as f64;
-    _mm256_setr_pd(j, j + 1.0, j + 2.0, j + 3.0)
 }
