@@ -581,12 +581,46 @@ struct StepLanes<'a, S: Lanes> {
     soc_per_a: S::V,
     dt: S::V,
     n_series: S::V,
-    n_parallel: S::V,
     v_min: S::V,
     v_max: S::V,
+    /// The cell voltage window as bounds on the branch voltage E - G I, with a relative margin
+    /// of 1e-12 (far above the 2^-53 of rounding) inside (`v_in_*`) and outside (`v_out_*`);
+    /// None where they do not hold (a limit or n_s not positive and finite): see `eval`.
+    v_margin: Option<VoltageMargin<S>>,
     voc_p: S::V,
     s: S::V,
     lhv: S::V,
+}
+
+/// The cell voltage window v_min <= (E - G I) / n_s <= v_max (MODEL.md "Battery") as bounds on
+/// w = E - G I. For 0 < v and 0 < n_s, all finite, the computed v n_s (1 + 1e-12) is above
+/// v n_s by far more than its two roundings (2^-53 each), so w >= it gives w / n_s >= v, and so
+/// does its rounding (rounding is monotone, v a double); the same holds at the other three
+/// bounds. A lane inside both inner bounds passes the window, a lane beyond an outer one fails it,
+/// as the division would decide; any other (within about 1e-12 of a limit, or NaN) takes the
+/// division.
+struct VoltageMargin<S: Lanes> {
+    in_lo: S::V,
+    in_hi: S::V,
+    out_lo: S::V,
+    out_hi: S::V,
+}
+
+impl<S: Lanes> VoltageMargin<S> {
+    #[inline(always)]
+    unsafe fn new(v_min: f64, v_max: f64, n_series: f64) -> Option<Self> {
+        let positive = |x: f64| x > 0.0 && x.is_finite();
+        if !(positive(v_min) && positive(v_max) && positive(n_series)) {
+            return None;
+        }
+        let (lo, hi) = (v_min * n_series, v_max * n_series);
+        Some(VoltageMargin {
+            in_lo: S::splat(lo * (1.0 + 1e-12)),
+            in_hi: S::splat(hi * (1.0 - 1e-12)),
+            out_lo: S::splat(lo * (1.0 - 1e-12)),
+            out_hi: S::splat(hi * (1.0 + 1e-12)),
+        })
+    }
 }
 
 /// An engaged gear's engine, as vectors.
@@ -634,9 +668,9 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             soc_per_a: S::splat(3600.0 * vc.q_pack_ah),
             dt: S::splat(dt),
             n_series: S::splat(p.n_series),
-            n_parallel: S::splat(p.n_parallel),
             v_min: S::splat(p.cell_v_min),
             v_max: S::splat(p.cell_v_max),
+            v_margin: VoltageMargin::new(p.cell_v_min, p.cell_v_max, p.n_series),
             voc_p: S::splat(sc.voc_p),
             s: S::splat(sc.s),
             lhv: S::splat(p.fuel_lhv_j_per_g),
@@ -722,9 +756,30 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         let above_min = S::or(S::ge(soc_next, self.soc_min), S::ge(soc_next, self.soc));
         let below_max = S::or(S::le(soc_next, self.soc_max), S::le(soc_next, self.soc));
         ok = S::and(ok, S::and(above_min, below_max));
-        let v_cell = S::div(S::sub(e, S::mul(g, i)), self.n_series);
-        ok = S::and(ok, S::ge(v_cell, self.v_min));
-        ok = S::and(ok, S::le(v_cell, self.v_max));
+        let w = S::sub(e, S::mul(g, i));
+        let exact = |ok: S::M| {
+            // SAFETY: the features of S are present (this function's contract).
+            unsafe {
+                let v_cell = S::div(w, self.n_series);
+                S::and(
+                    S::and(ok, S::ge(v_cell, self.v_min)),
+                    S::le(v_cell, self.v_max),
+                )
+            }
+        };
+        ok = match &self.v_margin {
+            Some(m) => {
+                let inside = S::and(S::ge(w, m.in_lo), S::le(w, m.in_hi));
+                let outside = S::or(S::lt(w, m.out_lo), S::gt(w, m.out_hi));
+                if S::bits(S::andnot(S::or(inside, outside), ok)) == 0 {
+                    // Every lane still feasible is decided by the margin (see `VoltageMargin`).
+                    S::and(ok, inside)
+                } else {
+                    exact(ok)
+                }
+            }
+            None => exact(ok),
+        };
         // Fuel and priced electricity (4.26 and MODEL.md "Energy management").
         let p_i = S::mul(self.voc_p, i);
         let energy = S::add(mdot, S::div(S::mul(self.s, p_i), self.lhv));
@@ -735,25 +790,26 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         let mut out = Evaluated {
             mask,
             energy: [0.0; MAX_LANES],
-            i_cell: [0.0; MAX_LANES],
+            i_abs: [0.0; MAX_LANES],
         };
         // SAFETY: N <= MAX_LANES f64 each, unaligned stores.
         unsafe {
             S::store(out.energy.as_mut_ptr(), energy);
-            S::store(out.i_cell.as_mut_ptr(), S::div(S::abs(i), self.n_parallel));
+            S::store(out.i_abs.as_mut_ptr(), S::abs(i));
         }
         Some(out)
     }
 }
 
 /// A feasible candidate of a step: its index, fuel and priced electricity, start penalty and
-/// cell current |I| / n_p (what `ecms::priced` needs for H).
+/// pack current |I| (what `ecms::priced` needs for H: the cell current |I| / n_p is divided out
+/// only for the candidates priced).
 #[derive(Clone, Copy)]
 struct Feasible {
     index: u32,
     energy: f64,
     penalty: f64,
-    i_cell: f64,
+    i_abs: f64,
 }
 
 impl Feasible {
@@ -766,8 +822,9 @@ impl Feasible {
     /// H with the aging term (`ecms::priced`).
     #[inline(always)]
     fn full(&self, p: &Params, vc: &VariantConsts) -> f64 {
-        let sigma = ecms::severity(p, vc, self.i_cell / p.cell_capacity_ah);
-        self.energy + p.alpha_g_per_ah * sigma * self.i_cell / 3600.0 + self.penalty
+        let i_cell = self.i_abs / p.n_parallel;
+        let sigma = ecms::severity(p, vc, i_cell / p.cell_capacity_ah);
+        self.energy + p.alpha_g_per_ah * sigma * i_cell / 3600.0 + self.penalty
     }
 }
 
@@ -845,18 +902,18 @@ fn collect(f: &mut Vec<Feasible>, lanes: &Evaluated, penalty: f64, first: usize,
                 index: (first + l) as u32,
                 energy: lanes.energy[l],
                 penalty,
-                i_cell: lanes.i_cell[l],
+                i_abs: lanes.i_abs[l],
             });
         }
     }
 }
 
 /// A vector of evaluated candidates, lane by lane: the feasible ones (bit l), fuel and priced
-/// electricity, the cell current |I| / n_p.
+/// electricity, the pack current |I|.
 struct Evaluated {
     mask: u32,
     energy: [f64; MAX_LANES],
-    i_cell: [f64; MAX_LANES],
+    i_abs: [f64; MAX_LANES],
 }
 
 /// # Safety
@@ -947,7 +1004,7 @@ unsafe fn collect_step<S: Lanes>(
             index: 0,
             energy: c.mdot_gps + sc.s * c.p_i_w / p.fuel_lhv_j_per_g,
             penalty: 0.0,
-            i_cell: c.i_a.abs() / p.n_parallel,
+            i_abs: c.i_a.abs(),
         });
     }
     if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
