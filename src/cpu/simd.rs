@@ -587,6 +587,9 @@ struct StepLanes<'a, S: Lanes> {
     /// of 1e-12 (far above the 2^-53 of rounding) inside (`v_in_*`) and outside (`v_out_*`);
     /// None where they do not hold (a limit or n_s not positive and finite): see `eval`.
     v_margin: Option<VoltageMargin<S>>,
+    /// The SoC window after the step as bounds on I dt (see `SocMargin`); None where they do not
+    /// hold.
+    soc_margin: Option<SocMargin<S>>,
     voc_p: S::V,
     s: S::V,
     lhv: S::V,
@@ -614,11 +617,63 @@ impl<S: Lanes> VoltageMargin<S> {
             return None;
         }
         let (lo, hi) = (v_min * n_series, v_max * n_series);
-        Some(VoltageMargin {
-            in_lo: S::splat(lo * (1.0 + 1e-12)),
-            in_hi: S::splat(hi * (1.0 - 1e-12)),
-            out_lo: S::splat(lo * (1.0 - 1e-12)),
-            out_hi: S::splat(hi * (1.0 + 1e-12)),
+        let (in_lo, in_hi) = (lo * (1.0 + 1e-12), hi * (1.0 - 1e-12));
+        let (out_lo, out_hi) = (lo * (1.0 - 1e-12), hi * (1.0 + 1e-12));
+        // The argument above, checked at the four bounds (w / n_s is monotone in w).
+        let v = |w: f64| w / n_series;
+        let holds =
+            v(in_lo) >= v_min && v(in_hi) <= v_max && v(out_lo) < v_min && v(out_hi) > v_max;
+        holds.then(|| VoltageMargin {
+            in_lo: S::splat(in_lo),
+            in_hi: S::splat(in_hi),
+            out_lo: S::splat(out_lo),
+            out_hi: S::splat(out_hi),
+        })
+    }
+}
+
+/// The SoC window after the step (4.25) as bounds on x = I dt. The window passes where
+/// SoC' = SoC - x / (3600 Q) is >= m = min(SoC_min, SoC) and <= M = max(SoC_max, SoC) (the
+/// scalar code's `soc_allowed`: at or above the floor or not falling, at or below the ceiling or
+/// not rising). SoC' is monotone in x (IEEE division and subtraction round monotonically), so a
+/// bound x_b for which the computed SoC'(x_b) is on the right side of a limit decides every x
+/// beyond it. The bounds are where SoC' is 2e-12 inside or outside a limit (far above the
+/// roundings), and each is checked once per step with the lanes' own operations; where a check
+/// fails (a limit not finite, say) there is no margin. A lane between an inner and an outer
+/// bound, or NaN, takes the division.
+struct SocMargin<S: Lanes> {
+    in_lo: S::V,
+    in_hi: S::V,
+    out_lo: S::V,
+    out_hi: S::V,
+}
+
+impl<S: Lanes> SocMargin<S> {
+    #[inline(always)]
+    unsafe fn new(soc: f64, soc_min: f64, soc_max: f64, soc_per_a: f64, dt: f64) -> Option<Self> {
+        if !(soc_per_a > 0.0 && soc_per_a.is_finite() && soc.is_finite()) {
+            return None;
+        }
+        let (m, big_m) = (soc_min.min(soc), soc_max.max(soc));
+        let tau = 2e-12;
+        // x = I dt with I above these fails the floor, below these passes it (and the ceiling).
+        let (in_lo, out_lo) = ((soc - m - tau) * soc_per_a, (soc - m + tau) * soc_per_a);
+        let (in_hi, out_hi) = (
+            (soc - big_m + tau) * soc_per_a,
+            (soc - big_m - tau) * soc_per_a,
+        );
+        // SoC' as the lanes compute it from x.
+        let next = |x: f64| soc - x / soc_per_a;
+        let holds = next(in_lo) >= m
+            && next(out_lo) < m
+            && next(in_hi) <= big_m
+            && next(out_hi) > big_m
+            && dt.is_finite();
+        holds.then(|| SocMargin {
+            in_lo: S::splat(in_lo),
+            in_hi: S::splat(in_hi),
+            out_lo: S::splat(out_lo),
+            out_hi: S::splat(out_hi),
         })
     }
 }
@@ -671,6 +726,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             v_min: S::splat(p.cell_v_min),
             v_max: S::splat(p.cell_v_max),
             v_margin: VoltageMargin::new(p.cell_v_min, p.cell_v_max, p.n_series),
+            soc_margin: SocMargin::new(st.soc, p.soc_min, p.soc_max, 3600.0 * vc.q_pack_ah, dt),
             voc_p: S::splat(sc.voc_p),
             s: S::splat(sc.s),
             lhv: S::splat(p.fuel_lhv_j_per_g),
@@ -752,10 +808,29 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         // Current limits, the SoC window after the step (4.25), the cell voltage window.
         ok = S::and(ok, S::le(i, self.i_dis_max));
         ok = S::and(ok, S::le(S::neg(i), self.i_chg_max));
-        let soc_next = S::sub(self.soc, S::div(S::mul(i, self.dt), self.soc_per_a));
-        let above_min = S::or(S::ge(soc_next, self.soc_min), S::ge(soc_next, self.soc));
-        let below_max = S::or(S::le(soc_next, self.soc_max), S::le(soc_next, self.soc));
-        ok = S::and(ok, S::and(above_min, below_max));
+        let x = S::mul(i, self.dt);
+        let exact = |ok: S::M| {
+            // SAFETY: the features of S are present (this function's contract).
+            unsafe {
+                let soc_next = S::sub(self.soc, S::div(x, self.soc_per_a));
+                let above_min = S::or(S::ge(soc_next, self.soc_min), S::ge(soc_next, self.soc));
+                let below_max = S::or(S::le(soc_next, self.soc_max), S::le(soc_next, self.soc));
+                S::and(ok, S::and(above_min, below_max))
+            }
+        };
+        ok = match &self.soc_margin {
+            Some(m) => {
+                let inside = S::and(S::le(x, m.in_lo), S::ge(x, m.in_hi));
+                let outside = S::or(S::ge(x, m.out_lo), S::le(x, m.out_hi));
+                if S::bits(S::andnot(S::or(inside, outside), ok)) == 0 {
+                    // Every lane still feasible is decided by the margin (see `SocMargin`).
+                    S::and(ok, inside)
+                } else {
+                    exact(ok)
+                }
+            }
+            None => exact(ok),
+        };
         let w = S::sub(e, S::mul(g, i));
         let exact = |ok: S::M| {
             // SAFETY: the features of S are present (this function's contract).
