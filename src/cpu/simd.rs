@@ -743,6 +743,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         t_wh: S::V,
         u: S::V,
         engine: Option<&EngineLanes<S>>,
+        cut: Option<(S::V, S::V)>,
     ) -> Option<Evaluated> {
         let zero = S::zero();
         let one = S::splat(1.0);
@@ -858,6 +859,11 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         // Fuel and priced electricity (4.26 and MODEL.md "Energy management").
         let p_i = S::mul(self.voc_p, i);
         let energy = S::add(mdot, S::div(S::mul(self.s, p_i), self.lhv));
+        if let Some((penalty, bound)) = cut {
+            // H >= its lower bound energy + penalty (`Feasible::lower`, the same sum): a lane
+            // above the H of a candidate already found cannot be the first of least H.
+            ok = S::andnot(S::gt(S::add(energy, penalty), bound), ok);
+        }
         let mask = S::bits(ok);
         if mask == 0 {
             return None;
@@ -916,7 +922,9 @@ thread_local! {
 /// for the few candidates near the minimum, not for every improvement of a running minimum.
 // `!(alpha > 0.0)`: the scalar code prices aging only when `alpha > 0.0` holds (not for NaN).
 #[allow(clippy::neg_cmp_op_on_partial_ord)]
-fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Option<u32> {
+/// Err where the least lower bound's H is NaN (the caller then runs `scan` over every feasible
+/// candidate).
+fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Result<Option<u32>, ()> {
     let mut m = None;
     let mut m_lower = f64::INFINITY;
     for (k, c) in f.iter().enumerate() {
@@ -925,13 +933,15 @@ fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Option<u32> {
             m = Some(k);
         }
     }
-    let m = m?;
+    let Some(m) = m else {
+        return Ok(None);
+    };
     if !(p.alpha_g_per_ah > 0.0) {
-        return Some(f[m].index);
+        return Ok(Some(f[m].index));
     }
     let mut best_h = f[m].full(p, vc);
     if best_h.is_nan() {
-        return scan(p, vc, f);
+        return Err(());
     }
     let mut best = m;
     for (k, c) in f.iter().enumerate() {
@@ -944,7 +954,7 @@ fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Option<u32> {
             best = k;
         }
     }
-    Some(f[best].index)
+    Ok(Some(f[best].index))
 }
 
 /// The scalar loop's own order (`ecms::evaluate` with the running bound): `choose` where the
@@ -1008,8 +1018,21 @@ unsafe fn search_avx2(
     FEASIBLE.with_borrow_mut(|f| {
         f.clear();
         // SAFETY: AVX2 is present (this function's contract).
-        unsafe { collect_step::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f) };
-        choose(p, vc, f)
+        let cut = unsafe { collect_step::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, true) };
+        match choose(p, vc, f) {
+            Ok(best) => best,
+            Err(()) => {
+                if cut {
+                    // The scalar order needs every feasible candidate: collected again, whole.
+                    f.clear();
+                    // SAFETY: as above.
+                    unsafe {
+                        collect_step::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, false)
+                    };
+                }
+                scan(p, vc, f)
+            }
+        }
     })
 }
 
@@ -1030,12 +1053,30 @@ unsafe fn search_avx512(
     FEASIBLE.with_borrow_mut(|f| {
         f.clear();
         // SAFETY: AVX-512 F and DQ are present (this function's contract).
-        unsafe { collect_step::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f) };
-        choose(p, vc, f)
+        let cut = unsafe { collect_step::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, true) };
+        match choose(p, vc, f) {
+            Ok(best) => best,
+            Err(()) => {
+                if cut {
+                    // The scalar order needs every feasible candidate: collected again, whole.
+                    f.clear();
+                    // SAFETY: as above.
+                    unsafe {
+                        collect_step::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, false)
+                    };
+                }
+                scan(p, vc, f)
+            }
+        }
     })
 }
 
-/// The feasible candidates of a traction or braking step, in index order, into `f`.
+/// The feasible candidates of a traction or braking step, in index order, into `f`; with `cut`,
+/// of a traction step only those whose lower bound is not above the H of one found before (the
+/// least lower bound of index 0 and of each gear is priced as it comes). What is left out cannot
+/// be `choose`'s choice, which is the first of least H (its H is above a candidate's H), unless
+/// an H is NaN: a NaN met while pricing here ends the cut, and the caller collects again without
+/// it when `choose` meets one. Returns whether a cut was applied.
 ///
 /// # Safety
 /// The CPU has the features of `S`.
@@ -1052,7 +1093,8 @@ unsafe fn collect_step<S: Lanes>(
     eta_x: UniformAxis,
     fuel_x: UniformAxis,
     f: &mut Vec<Feasible>,
-) {
+    cut: bool,
+) -> bool {
     let n = pt.n_split;
     let span = S::splat((n as u32 - 1) as f64);
     let lanes = StepLanes::<S>::new(pt, p, vc, sc, inp.dt_s, st, eta_x);
@@ -1062,15 +1104,15 @@ unsafe fn collect_step<S: Lanes>(
         let t_wh = S::splat(sc.t_wh_ev);
         if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
             // Every candidate fails the machine check of `ecms::drive`.
-            return;
+            return false;
         }
         for j0 in (0..n).step_by(S::N) {
             let u = S::div(S::indices(j0), span);
-            if let Some(ev) = lanes.eval(t_wh, u, None) {
+            if let Some(ev) = lanes.eval(t_wh, u, None, None) {
                 collect(f, &ev, 0.0, j0, S::N.min(n - j0));
             }
         }
-        return;
+        return false;
     }
     // Index 0, pure electric, as the scalar loop evaluates it.
     let c = ecms::evaluate(pt, p, vc, sc, inp, st, 0, false, f64::NEG_INFINITY);
@@ -1084,7 +1126,7 @@ unsafe fn collect_step<S: Lanes>(
     }
     if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
         // Every engaged candidate fails the machine check of `ecms::drive`.
-        return;
+        return false;
     }
     // Every candidate below is engaged: the start penalty is the same for all (`ecms::priced`).
     let penalty = if !st.engine_on {
@@ -1092,6 +1134,30 @@ unsafe fn collect_step<S: Lanes>(
     } else {
         0.0
     };
+    // The least H found so far (of the least lower bound of index 0 and of each gear).
+    let mut cut = cut;
+    let mut bound = f64::INFINITY;
+    let mut applied = false;
+    let tighten = |f: &[Feasible], bound: &mut f64, cut: &mut bool| {
+        let least = f.iter().map(Feasible::lower).fold(f64::INFINITY, f64::min);
+        if *cut && least < *bound {
+            let c = f
+                .iter()
+                .find(|c| c.lower() == least)
+                .expect("the least is one of them");
+            let h = if p.alpha_g_per_ah > 0.0 {
+                c.full(p, vc)
+            } else {
+                c.lower()
+            };
+            if h.is_nan() {
+                (*cut, *bound) = (false, f64::INFINITY);
+            } else {
+                *bound = bound.min(h);
+            }
+        }
+    };
+    tighten(f, &mut bound, &mut cut);
     // The split grid of `ecms::control`, u_j = u_min + (1 - u_min) j / (n - 1), once for all
     // gears (within the table's length; beyond it, per gear).
     let u_min = S::splat(pt.u_min);
@@ -1130,9 +1196,23 @@ unsafe fn collect_step<S: Lanes>(
             } else {
                 split(j0)
             };
-            if let Some(ev) = lanes.eval(t_wh, u, Some(&engine)) {
+            applied |= cut && bound < f64::INFINITY;
+            let lanes_cut = cut.then(|| (S::splat(penalty), S::splat(bound)));
+            if let Some(ev) = lanes.eval(t_wh, u, Some(&engine), lanes_cut) {
                 collect(f, &ev, penalty, 1 + k * n + j0, S::N.min(n - j0));
             }
         }
+        let from = f.len() - added_since(f, 1 + k * n);
+        tighten(&f[from..], &mut bound, &mut cut);
     }
+    applied
+}
+
+/// How many of `f`'s last entries have an index >= `first` (they are in index order).
+#[inline(always)]
+fn added_since(f: &[Feasible], first: usize) -> usize {
+    f.iter()
+        .rev()
+        .take_while(|c| c.index as usize >= first)
+        .count()
 }
