@@ -21,6 +21,11 @@
 //! over its speed limit, and a vector of lanes that all fail the engine's full-load or the
 //! machine's torque limit (the checks `ecms::drive` makes first).
 //!
+//! Divisions whose outcome a margin decides are skipped (the cell voltage and SoC windows,
+//! `VoltageMargin` and `SocMargin`: the division runs where a lane is near a limit), and a
+//! traction step stores only the lanes whose lower bound is not above an H already priced
+//! (`collect_step`).
+//!
 //! The maps' torque axes must be evenly spaced (`maps::UniformAxis`, true of every generated
 //! map); otherwise `search` returns None and the scalar loop runs.
 
