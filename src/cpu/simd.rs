@@ -1,0 +1,1223 @@
+//! The search of `ecms::search` with the splits of one gear in f64 vector lanes.
+//!
+//! A traction step's engaged candidates (gear k, split j) and a braking step's recovery shares
+//! are evaluated eight at a time in the 512-bit lanes of AVX-512 or four at a time in the 256-bit
+//! lanes of AVX2, the widest the CPU has, chosen at run time (`is_x86_feature_detected!`), so one
+//! binary runs on any x86-64 and takes the scalar loop where AVX2 is missing. Both widths are one
+//! generic code (`Lanes`, with an implementation per width). Every lane computes what
+//! `ecms::drive` and `ecms::complete` compute for its candidate, with the same operations in the
+//! same order (IEEE add, subtract, multiply, divide and square root, which round the same in a
+//! vector lane as in a scalar register; no fused multiply-add), with selects where the scalar
+//! code branches or returns early: a lane's H is bit for bit the scalar one. The lanes are then
+//! read in index order, with the aging term (a pow and an exp, scalar) priced only when the lower
+//! bound can still beat the best H so far, as `ecms::evaluate` prices it, and the strict `<`
+//! keeps ties at the lower index. So the decision is the scalar search's, always, and the chosen
+//! candidate is evaluated again by the scalar code (`ecms::decide`): results are the same to the
+//! byte, at either width. The tests `vector_search_decides_as_the_scalar_loop` (tests/physics.rs,
+//! every width this CPU has) and `decide_matches_a_full_search` hold it to that.
+//!
+//! What the scalar loop rejects candidate by candidate, these skip whole: a gear whose engine
+//! speed is out of range or whose own wheel torque is not positive (`ecms::split`), a machine
+//! over its speed limit, and a vector of lanes that all fail the engine's full-load or the
+//! machine's torque limit (the checks `ecms::drive` makes first).
+//!
+//! Divisions whose outcome a margin decides are skipped (the cell voltage and SoC windows,
+//! `VoltageMargin` and `SocMargin`: the division runs where a lane is near a limit), and a
+//! traction step stores only the lanes whose lower bound is not above an H already priced
+//! (`collect_step`).
+//!
+//! The maps' torque axes must be evenly spaced (`maps::UniformAxis`, true of every generated
+//! map); otherwise `search` returns None and the scalar loop runs.
+
+use std::arch::x86_64::*;
+use std::cell::RefCell;
+
+use crate::cycle::StepInput;
+use crate::design::Powertrain;
+use crate::ecms::{self, Mode, State, StepConsts, VariantConsts};
+use crate::maps::{Grid2, UniformAxis};
+use crate::model::battery::MAX_BRANCH_SEGMENTS;
+use crate::params::Params;
+
+/// The most lanes of any width.
+const MAX_LANES: usize = 8;
+
+/// Splits per gear whose u a traction step computes once for all gears.
+const U_TABLE: usize = 128;
+
+/// The lane code of one search.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Width {
+    /// Four f64 lanes (AVX2).
+    Avx2,
+    /// Eight f64 lanes (AVX-512 F and DQ).
+    Avx512,
+}
+
+impl Width {
+    /// Whether this CPU runs this width.
+    #[inline]
+    pub fn available(self) -> bool {
+        match self {
+            Width::Avx2 => is_x86_feature_detected!("avx2"),
+            Width::Avx512 => {
+                is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512dq")
+            }
+        }
+    }
+}
+
+/// The widths this CPU runs, widest first (empty without AVX2).
+pub fn widths() -> Vec<Width> {
+    [Width::Avx512, Width::Avx2]
+        .into_iter()
+        .filter(|w| w.available())
+        .collect()
+}
+
+/// The widest lane code this CPU runs; None without AVX2.
+#[inline]
+pub fn widest() -> Option<Width> {
+    if Width::Avx512.available() {
+        Some(Width::Avx512)
+    } else if Width::Avx2.available() {
+        Some(Width::Avx2)
+    } else {
+        None
+    }
+}
+
+/// Whether this CPU runs the vector search (at some width).
+#[inline]
+pub fn available() -> bool {
+    widest().is_some()
+}
+
+/// `ecms::search` of a traction or braking step in the widest vector lanes: Some(the scalar
+/// search's result), or None at a standstill, when the CPU lacks AVX2, or when a map's torque
+/// axis is not evenly spaced (the caller then runs the scalar loop).
+#[inline]
+pub fn search(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+) -> Option<Option<u32>> {
+    search_with(widest()?, pt, p, vc, sc, inp, st)
+}
+
+/// `search` at the given width: None also where this CPU lacks it.
+#[inline]
+pub fn search_with(
+    width: Width,
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+) -> Option<Option<u32>> {
+    if sc.mode == Mode::Standstill || !width.available() {
+        return None;
+    }
+    let (Some(eta_x), Some(fuel_x)) = (
+        pt.machine.efficiency.x_uniform,
+        pt.engine.fuel_gps.x_uniform,
+    ) else {
+        return None;
+    };
+    // SAFETY: the width's features are present (checked above); the functions below are called
+    // only from the function of that width, and they read the maps only at indices their segments
+    // clamp to the grids (see `bilinear`).
+    Some(unsafe {
+        match width {
+            Width::Avx2 => search_avx2(pt, p, vc, sc, inp, st, eta_x, fuel_x),
+            Width::Avx512 => search_avx512(pt, p, vc, sc, inp, st, eta_x, fuel_x),
+        }
+    })
+}
+
+/// The vector operations the search uses, one implementation per width. Every function is
+/// `#[inline(always)]` so that it is compiled inside the `#[target_feature]` function of its
+/// width, and each is the IEEE operation of its scalar twin.
+///
+/// # Safety
+/// Calling any function needs the CPU features of the implementation's width.
+trait Lanes {
+    /// f64 lanes.
+    type V: Copy;
+    /// A lane mask.
+    type M: Copy;
+    /// i32 lanes (gather indices).
+    type I: Copy;
+    /// Lanes per vector.
+    const N: usize;
+    /// The bits of a mask with every lane set.
+    const ALL: u32;
+    unsafe fn splat(x: f64) -> Self::V;
+    unsafe fn zero() -> Self::V;
+    /// j0, j0 + 1, ... as f64 (exact: the scalar code's `j as f64`).
+    unsafe fn indices(j0: usize) -> Self::V;
+    unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn sub(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn div(a: Self::V, b: Self::V) -> Self::V;
+    unsafe fn sqrt(a: Self::V) -> Self::V;
+    /// `f64::max(a, b)` where b is not NaN (a NaN a gives b).
+    unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
+    /// |a|, the sign bit cleared (f64::abs).
+    unsafe fn abs(a: Self::V) -> Self::V;
+    /// -a, the sign bit flipped.
+    unsafe fn neg(a: Self::V) -> Self::V;
+    /// a >= b (false for NaN)
+    unsafe fn ge(a: Self::V, b: Self::V) -> Self::M;
+    /// a > b (false for NaN)
+    unsafe fn gt(a: Self::V, b: Self::V) -> Self::M;
+    /// a <= b (false for NaN)
+    unsafe fn le(a: Self::V, b: Self::V) -> Self::M;
+    /// a < b (false for NaN)
+    unsafe fn lt(a: Self::V, b: Self::V) -> Self::M;
+    /// !(a < b) (true for NaN)
+    unsafe fn nlt(a: Self::V, b: Self::V) -> Self::M;
+    unsafe fn and(a: Self::M, b: Self::M) -> Self::M;
+    unsafe fn or(a: Self::M, b: Self::M) -> Self::M;
+    /// !a & b
+    unsafe fn andnot(a: Self::M, b: Self::M) -> Self::M;
+    unsafe fn all_set() -> Self::M;
+    /// Bit l for lane l.
+    unsafe fn bits(m: Self::M) -> u32;
+    /// t where m, else f.
+    unsafe fn select(m: Self::M, t: Self::V, f: Self::V) -> Self::V;
+    /// a + 1 where m, else a (a + 0, the same for a >= 0).
+    unsafe fn add_one_where(m: Self::M, a: Self::V) -> Self::V;
+    /// Truncation to i32 (`cvttpd`).
+    unsafe fn trunc(a: Self::V) -> Self::I;
+    unsafe fn to_f64(i: Self::I) -> Self::V;
+    /// base[i] per lane.
+    ///
+    /// # Safety
+    /// Every lane's index lies in the slice at base.
+    unsafe fn gather(base: *const f64, i: Self::I) -> Self::V;
+    /// Stores N f64 at `to`.
+    ///
+    /// # Safety
+    /// N f64 fit at `to`.
+    unsafe fn store(to: *mut f64, a: Self::V);
+    /// Loads N f64 from `from`.
+    ///
+    /// # Safety
+    /// N f64 lie at `from`.
+    unsafe fn load(from: *const f64) -> Self::V;
+}
+
+/// Four lanes of AVX2.
+struct Avx2;
+
+impl Lanes for Avx2 {
+    type V = __m256d;
+    type M = __m256d;
+    type I = __m128i;
+    const N: usize = 4;
+    const ALL: u32 = 0b1111;
+    #[inline(always)]
+    unsafe fn splat(x: f64) -> __m256d {
+        _mm256_set1_pd(x)
+    }
+    #[inline(always)]
+    unsafe fn zero() -> __m256d {
+        _mm256_setzero_pd()
+    }
+    #[inline(always)]
+    unsafe fn indices(j0: usize) -> __m256d {
+        let j = j0 as f64;
+        _mm256_setr_pd(j, j + 1.0, j + 2.0, j + 3.0)
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_add_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn sub(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_sub_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn mul(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_mul_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn div(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_div_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn sqrt(a: __m256d) -> __m256d {
+        _mm256_sqrt_pd(a)
+    }
+    #[inline(always)]
+    unsafe fn max(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_max_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn abs(a: __m256d) -> __m256d {
+        _mm256_andnot_pd(_mm256_set1_pd(-0.0), a)
+    }
+    #[inline(always)]
+    unsafe fn neg(a: __m256d) -> __m256d {
+        _mm256_xor_pd(a, _mm256_set1_pd(-0.0))
+    }
+    #[inline(always)]
+    unsafe fn ge(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_GE_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn gt(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_GT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn le(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_LE_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn lt(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_LT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn nlt(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_NLT_UQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn and(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_and_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn or(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_or_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn andnot(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_andnot_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn all_set() -> __m256d {
+        let z = _mm256_setzero_pd();
+        _mm256_cmp_pd::<_CMP_EQ_OQ>(z, z)
+    }
+    #[inline(always)]
+    unsafe fn bits(m: __m256d) -> u32 {
+        _mm256_movemask_pd(m) as u32
+    }
+    #[inline(always)]
+    unsafe fn select(m: __m256d, t: __m256d, f: __m256d) -> __m256d {
+        _mm256_blendv_pd(f, t, m)
+    }
+    #[inline(always)]
+    unsafe fn add_one_where(m: __m256d, a: __m256d) -> __m256d {
+        _mm256_add_pd(a, _mm256_and_pd(m, _mm256_set1_pd(1.0)))
+    }
+    #[inline(always)]
+    unsafe fn trunc(a: __m256d) -> __m128i {
+        _mm256_cvttpd_epi32(a)
+    }
+    #[inline(always)]
+    unsafe fn to_f64(i: __m128i) -> __m256d {
+        _mm256_cvtepi32_pd(i)
+    }
+    #[inline(always)]
+    unsafe fn gather(base: *const f64, i: __m128i) -> __m256d {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_i32gather_pd::<8>(base, i) }
+    }
+    #[inline(always)]
+    unsafe fn store(to: *mut f64, a: __m256d) {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_storeu_pd(to, a) }
+    }
+    #[inline(always)]
+    unsafe fn load(from: *const f64) -> __m256d {
+        // SAFETY: the caller's contract.
+        unsafe { _mm256_loadu_pd(from) }
+    }
+}
+
+/// Eight lanes of AVX-512 (F and DQ), with mask registers.
+struct Avx512;
+
+impl Lanes for Avx512 {
+    type V = __m512d;
+    type M = __mmask8;
+    type I = __m256i;
+    const N: usize = 8;
+    const ALL: u32 = 0xff;
+    #[inline(always)]
+    unsafe fn splat(x: f64) -> __m512d {
+        _mm512_set1_pd(x)
+    }
+    #[inline(always)]
+    unsafe fn zero() -> __m512d {
+        _mm512_setzero_pd()
+    }
+    #[inline(always)]
+    unsafe fn indices(j0: usize) -> __m512d {
+        _mm512_add_pd(
+            _mm512_set1_pd(j0 as f64),
+            _mm512_setr_pd(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0),
+        )
+    }
+    #[inline(always)]
+    unsafe fn add(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_add_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn sub(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_sub_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn mul(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_mul_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn div(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_div_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn sqrt(a: __m512d) -> __m512d {
+        _mm512_sqrt_pd(a)
+    }
+    #[inline(always)]
+    unsafe fn max(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_max_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn abs(a: __m512d) -> __m512d {
+        _mm512_andnot_pd(_mm512_set1_pd(-0.0), a)
+    }
+    #[inline(always)]
+    unsafe fn neg(a: __m512d) -> __m512d {
+        _mm512_xor_pd(a, _mm512_set1_pd(-0.0))
+    }
+    #[inline(always)]
+    unsafe fn ge(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_GE_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn gt(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn le(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_LE_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn lt(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_LT_OQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn nlt(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_NLT_UQ>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn and(a: __mmask8, b: __mmask8) -> __mmask8 {
+        a & b
+    }
+    #[inline(always)]
+    unsafe fn or(a: __mmask8, b: __mmask8) -> __mmask8 {
+        a | b
+    }
+    #[inline(always)]
+    unsafe fn andnot(a: __mmask8, b: __mmask8) -> __mmask8 {
+        !a & b
+    }
+    #[inline(always)]
+    unsafe fn all_set() -> __mmask8 {
+        0xff
+    }
+    #[inline(always)]
+    unsafe fn bits(m: __mmask8) -> u32 {
+        m as u32
+    }
+    #[inline(always)]
+    unsafe fn select(m: __mmask8, t: __m512d, f: __m512d) -> __m512d {
+        _mm512_mask_blend_pd(m, f, t)
+    }
+    #[inline(always)]
+    unsafe fn add_one_where(m: __mmask8, a: __m512d) -> __m512d {
+        _mm512_mask_add_pd(a, m, a, _mm512_set1_pd(1.0))
+    }
+    #[inline(always)]
+    unsafe fn trunc(a: __m512d) -> __m256i {
+        _mm512_cvttpd_epi32(a)
+    }
+    #[inline(always)]
+    unsafe fn to_f64(i: __m256i) -> __m512d {
+        _mm512_cvtepi32_pd(i)
+    }
+    #[inline(always)]
+    unsafe fn gather(base: *const f64, i: __m256i) -> __m512d {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_i32gather_pd::<8>(i, base) }
+    }
+    #[inline(always)]
+    unsafe fn store(to: *mut f64, a: __m512d) {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_storeu_pd(to, a) }
+    }
+    #[inline(always)]
+    unsafe fn load(from: *const f64) -> __m512d {
+        // SAFETY: the caller's contract.
+        unsafe { _mm512_loadu_pd(from) }
+    }
+}
+
+/// A map's even torque axis as vectors: start, 1 / spacing, last segment and end (points - 1),
+/// and the grid with the speed segment of the step or gear.
+struct MapLanes<'a, S: Lanes> {
+    grid: &'a Grid2,
+    x0: S::V,
+    inv_step: S::V,
+    last: S::V,
+    end: S::V,
+    ny: S::V,
+    j: S::V,
+    ty: S::V,
+}
+
+impl<'a, S: Lanes> MapLanes<'a, S> {
+    #[inline(always)]
+    unsafe fn new(grid: &'a Grid2, axis: UniformAxis, speed_segment: (usize, f64)) -> Self {
+        let n = grid.x.len();
+        MapLanes {
+            grid,
+            x0: S::splat(axis.x0),
+            inv_step: S::splat(axis.inv_step),
+            last: S::splat((n - 2) as f64),
+            end: S::splat((n - 1) as f64),
+            ny: S::splat(grid.y.len() as f64),
+            j: S::splat(speed_segment.0 as f64),
+            ty: S::splat(speed_segment.1),
+        }
+    }
+
+    /// `Grid2::eval_at_speed` of a vector of torques: `UniformAxis::segment` (u >= end: the last
+    /// segment at weight 1; !(u > 0), NaN included: the first at weight 0; else the truncation
+    /// and u - i), then the four corners and the same two-stage interpolation.
+    #[inline(always)]
+    unsafe fn bilinear(&self, x: S::V) -> S::V {
+        let zero = S::zero();
+        let u = S::mul(S::sub(x, self.x0), self.inv_step);
+        let hi = S::ge(u, self.end);
+        let pos = S::gt(u, zero);
+        let trunc = S::to_f64(S::trunc(u));
+        let i = S::select(hi, self.last, S::select(pos, trunc, zero));
+        let t_mid = S::sub(u, trunc);
+        let tx = S::select(hi, S::splat(1.0), S::select(pos, t_mid, zero));
+        // k = i ny + j, exact in f64; 0 <= i <= points - 2 and 0 <= j <= ny - 2, so k + ny + 1 is
+        // at most the grid's last index.
+        let k = S::trunc(S::add(S::mul(i, self.ny), self.j));
+        let z = self.grid.z.as_ptr();
+        let ny = self.grid.y.len();
+        // SAFETY: every index k, k + 1, k + ny, k + ny + 1 lies in z (above).
+        let (z00, z01, z10, z11) = unsafe {
+            (
+                S::gather(z, k),
+                S::gather(z.add(1), k),
+                S::gather(z.add(ny), k),
+                S::gather(z.add(ny + 1), k),
+            )
+        };
+        let lo = S::add(z00, S::mul(self.ty, S::sub(z01, z00)));
+        let hi = S::add(z10, S::mul(self.ty, S::sub(z11, z10)));
+        S::add(lo, S::mul(tx, S::sub(hi, lo)))
+    }
+}
+
+/// `vehicle::shaft_torque_nm` of a vector of wheel-side torques: t / (ratio eta) for t >= 0, else
+/// t eta / ratio (a NaN takes the second form, as the scalar `if`). Only the forms some lane
+/// takes are computed (the splits of one vector mostly share a sign).
+#[inline(always)]
+unsafe fn shaft_torque<S: Lanes>(t: S::V, ratio: f64, efficiency: f64) -> S::V {
+    let ge = S::ge(t, S::zero());
+    let mask = S::bits(ge);
+    let drive = if mask != 0 {
+        S::div(t, S::splat(ratio * efficiency))
+    } else {
+        t
+    };
+    if mask == S::ALL {
+        return drive;
+    }
+    let back = S::div(S::mul(t, S::splat(efficiency)), S::splat(ratio));
+    S::select(ge, drive, back)
+}
+
+/// `machine::electric_power_w` of a vector of torques at the step's speed: P = T omega / eta when
+/// the mechanical power is > 0 (4.21), else T omega eta (4.22); only the forms some lane takes.
+#[inline(always)]
+unsafe fn electric_power<S: Lanes>(t_mg: S::V, w_mg: S::V, eta: S::V) -> S::V {
+    let p_mech = S::mul(t_mg, w_mg);
+    let motoring = S::gt(p_mech, S::zero());
+    match S::bits(motoring) {
+        m if m == S::ALL => S::div(p_mech, eta),
+        0 => S::mul(p_mech, eta),
+        _ => S::select(motoring, S::div(p_mech, eta), S::mul(p_mech, eta)),
+    }
+}
+
+/// What every candidate of a step shares, as vectors: the machine at the step's speed, the
+/// pack's branches (4.24) and limits, the prices of H.
+struct StepLanes<'a, S: Lanes> {
+    sc: &'a StepConsts,
+    eta_map: MapLanes<'a, S>,
+    eta_of_abs: bool,
+    mg_t_max: S::V,
+    w_mg: S::V,
+    p_aux: S::V,
+    rear_final_drive: f64,
+    rear_efficiency: f64,
+    /// E and G of both branches in one table, the charge branch's segments after the
+    /// discharge branch's.
+    e_all: [f64; 2 * MAX_BRANCH_SEGMENTS],
+    g_all: [f64; 2 * MAX_BRANCH_SEGMENTS],
+    i_dis_max: S::V,
+    i_chg_max: S::V,
+    soc: S::V,
+    soc_min: S::V,
+    soc_max: S::V,
+    soc_per_a: S::V,
+    dt: S::V,
+    n_series: S::V,
+    v_min: S::V,
+    v_max: S::V,
+    /// The cell voltage window as bounds on the branch voltage E - G I, with a relative margin
+    /// of 1e-12 (far above the 2^-53 of rounding) inside (`v_in_*`) and outside (`v_out_*`);
+    /// None where they do not hold (a limit or n_s not positive and finite): see `eval`.
+    v_margin: Option<VoltageMargin<S>>,
+    /// The SoC window after the step as bounds on I dt (see `SocMargin`); None where they do not
+    /// hold.
+    soc_margin: Option<SocMargin<S>>,
+    voc_p: S::V,
+    s: S::V,
+    lhv: S::V,
+}
+
+/// The cell voltage window v_min <= (E - G I) / n_s <= v_max (MODEL.md "Battery") as bounds on
+/// w = E - G I. For 0 < v and 0 < n_s, all finite, the computed v n_s (1 + 1e-12) is above
+/// v n_s by far more than its two roundings (2^-53 each), so w >= it gives w / n_s >= v, and so
+/// does its rounding (rounding is monotone, v a double); the same holds at the other three
+/// bounds. A lane inside both inner bounds passes the window, a lane beyond an outer one fails it,
+/// as the division would decide; any other (within about 1e-12 of a limit, or NaN) takes the
+/// division.
+struct VoltageMargin<S: Lanes> {
+    in_lo: S::V,
+    in_hi: S::V,
+    out_lo: S::V,
+    out_hi: S::V,
+}
+
+impl<S: Lanes> VoltageMargin<S> {
+    #[inline(always)]
+    unsafe fn new(v_min: f64, v_max: f64, n_series: f64) -> Option<Self> {
+        let positive = |x: f64| x > 0.0 && x.is_finite();
+        if !(positive(v_min) && positive(v_max) && positive(n_series)) {
+            return None;
+        }
+        let (lo, hi) = (v_min * n_series, v_max * n_series);
+        let (in_lo, in_hi) = (lo * (1.0 + 1e-12), hi * (1.0 - 1e-12));
+        let (out_lo, out_hi) = (lo * (1.0 - 1e-12), hi * (1.0 + 1e-12));
+        // The argument above, checked at the four bounds (w / n_s is monotone in w).
+        let v = |w: f64| w / n_series;
+        let holds =
+            v(in_lo) >= v_min && v(in_hi) <= v_max && v(out_lo) < v_min && v(out_hi) > v_max;
+        holds.then(|| VoltageMargin {
+            in_lo: S::splat(in_lo),
+            in_hi: S::splat(in_hi),
+            out_lo: S::splat(out_lo),
+            out_hi: S::splat(out_hi),
+        })
+    }
+}
+
+/// The SoC window after the step (4.25) as bounds on x = I dt. The window passes where
+/// SoC' = SoC - x / (3600 Q) is >= m = min(SoC_min, SoC) and <= M = max(SoC_max, SoC) (the
+/// scalar code's `soc_allowed`: at or above the floor or not falling, at or below the ceiling or
+/// not rising). SoC' is monotone in x (IEEE division and subtraction round monotonically), so a
+/// bound x_b for which the computed SoC'(x_b) is on the right side of a limit decides every x
+/// beyond it. The bounds are where SoC' is 2e-12 inside or outside a limit (far above the
+/// roundings), and each is checked once per step with the lanes' own operations; where a check
+/// fails (a limit not finite, say) there is no margin. A lane between an inner and an outer
+/// bound, or NaN, takes the division.
+struct SocMargin<S: Lanes> {
+    in_lo: S::V,
+    in_hi: S::V,
+    out_lo: S::V,
+    out_hi: S::V,
+}
+
+impl<S: Lanes> SocMargin<S> {
+    #[inline(always)]
+    unsafe fn new(soc: f64, soc_min: f64, soc_max: f64, soc_per_a: f64, dt: f64) -> Option<Self> {
+        if !(soc_per_a > 0.0 && soc_per_a.is_finite() && soc.is_finite()) {
+            return None;
+        }
+        let (m, big_m) = (soc_min.min(soc), soc_max.max(soc));
+        let tau = 2e-12;
+        // x = I dt with I above these fails the floor, below these passes it (and the ceiling).
+        let (in_lo, out_lo) = ((soc - m - tau) * soc_per_a, (soc - m + tau) * soc_per_a);
+        let (in_hi, out_hi) = (
+            (soc - big_m + tau) * soc_per_a,
+            (soc - big_m - tau) * soc_per_a,
+        );
+        // SoC' as the lanes compute it from x.
+        let next = |x: f64| soc - x / soc_per_a;
+        let holds = next(in_lo) >= m
+            && next(out_lo) < m
+            && next(in_hi) <= big_m
+            && next(out_hi) > big_m
+            && dt.is_finite();
+        holds.then(|| SocMargin {
+            in_lo: S::splat(in_lo),
+            in_hi: S::splat(in_hi),
+            out_lo: S::splat(out_lo),
+            out_hi: S::splat(out_hi),
+        })
+    }
+}
+
+/// An engaged gear's engine, as vectors.
+struct EngineLanes<'a, S: Lanes> {
+    ratio: f64,
+    efficiency: f64,
+    t_max: S::V,
+    t_motoring: S::V,
+    fuel_map: MapLanes<'a, S>,
+}
+
+impl<'a, S: Lanes> StepLanes<'a, S> {
+    #[inline(always)]
+    unsafe fn new(
+        pt: &'a Powertrain,
+        p: &Params,
+        vc: &VariantConsts,
+        sc: &'a StepConsts,
+        dt: f64,
+        st: &State,
+        eta_x: UniformAxis,
+    ) -> Self {
+        let mut e_all = [0.0; 2 * MAX_BRANCH_SEGMENTS];
+        let mut g_all = [0.0; 2 * MAX_BRANCH_SEGMENTS];
+        e_all[..MAX_BRANCH_SEGMENTS].copy_from_slice(&sc.dis.e_v);
+        e_all[MAX_BRANCH_SEGMENTS..].copy_from_slice(&sc.chg.e_v);
+        g_all[..MAX_BRANCH_SEGMENTS].copy_from_slice(&sc.dis.g_ohm);
+        g_all[MAX_BRANCH_SEGMENTS..].copy_from_slice(&sc.chg.g_ohm);
+        StepLanes {
+            sc,
+            eta_map: MapLanes::new(&pt.machine.efficiency, eta_x, sc.mg.efficiency_speed),
+            eta_of_abs: pt.machine.efficiency.x[0] >= 0.0,
+            mg_t_max: S::splat(sc.mg.torque_max_nm),
+            w_mg: S::splat(sc.mg.w_rad_s),
+            p_aux: S::splat(sc.p_aux_batt_w),
+            rear_final_drive: p.rear_final_drive,
+            rear_efficiency: p.rear_efficiency,
+            e_all,
+            g_all,
+            i_dis_max: S::splat(vc.i_discharge_max_a),
+            i_chg_max: S::splat(vc.i_charge_max_a),
+            soc: S::splat(st.soc),
+            soc_min: S::splat(p.soc_min),
+            soc_max: S::splat(p.soc_max),
+            soc_per_a: S::splat(3600.0 * vc.q_pack_ah),
+            dt: S::splat(dt),
+            n_series: S::splat(p.n_series),
+            v_min: S::splat(p.cell_v_min),
+            v_max: S::splat(p.cell_v_max),
+            v_margin: VoltageMargin::new(p.cell_v_min, p.cell_v_max, p.n_series),
+            soc_margin: SocMargin::new(st.soc, p.soc_min, p.soc_max, 3600.0 * vc.q_pack_ah, dt),
+            voc_p: S::splat(sc.voc_p),
+            s: S::splat(sc.s),
+            lhv: S::splat(p.fuel_lhv_j_per_g),
+        }
+    }
+
+    /// A vector of candidates of wheel torque `t_wh` and splits `u` (`engine`: the engaged
+    /// gear's, None with the engine decoupled, braking): the mask of the feasible ones
+    /// (`ecms::drive` and `ecms::complete` accept them), H without the aging term, and the pack
+    /// current.
+    #[inline(always)]
+    unsafe fn eval(
+        &self,
+        t_wh: S::V,
+        u: S::V,
+        engine: Option<&EngineLanes<S>>,
+        cut: Option<(S::V, S::V)>,
+    ) -> Option<Evaluated> {
+        let zero = S::zero();
+        let one = S::splat(1.0);
+        // Split (4.13 to 4.16), the cheap engine check (over the full-load torque) and the
+        // machine's torque limit.
+        let t_rear = S::mul(u, t_wh);
+        let t_mg = shaft_torque::<S>(t_rear, self.rear_final_drive, self.rear_efficiency);
+        let mut ok = S::le(S::abs(t_mg), self.mg_t_max);
+        let mut t_ice = zero;
+        if let Some(g) = engine {
+            let t_front = S::mul(S::sub(one, u), t_wh);
+            t_ice = shaft_torque::<S>(t_front, g.ratio, g.efficiency);
+            ok = S::andnot(S::gt(t_ice, g.t_max), ok);
+        }
+        if S::bits(ok) == 0 {
+            // Rejected before the machine's power, every lane.
+            return None;
+        }
+        // The machine's electric power and the terminal power (4.21 to 4.23).
+        let eta = self
+            .eta_map
+            .bilinear(if self.eta_of_abs { S::abs(t_mg) } else { t_mg });
+        let p_mg = electric_power::<S>(t_mg, self.w_mg, eta);
+        let p_batt = S::add(p_mg, self.p_aux);
+        // Engine fuel (4.17): below zero torque the fuel is cut, feasible down to the motoring
+        // torque; else the map, never below 0. Decoupled: no fuel.
+        let mut mdot = zero;
+        if let Some(g) = engine {
+            let not_motoring = S::nlt(t_ice, zero);
+            let dragged = S::ge(t_ice, g.t_motoring);
+            ok = S::and(ok, S::or(not_motoring, dragged));
+            let fuel = S::max(g.fuel_map.bilinear(t_ice), zero);
+            mdot = S::select(not_motoring, fuel, zero);
+        }
+        // Battery (4.24): the branch of the power's sign, the segment holding |P| (the first knot
+        // above it), the current on that segment's line.
+        let sc = self.sc;
+        let charging = S::lt(p_batt, zero);
+        let p_abs = S::abs(p_batt);
+        let mut seg = zero;
+        let mut below = S::all_set();
+        for k in 0..sc.dis.n_knots {
+            let knot = S::select(
+                charging,
+                S::splat(sc.chg.p_knot_w[k]),
+                S::splat(sc.dis.p_knot_w[k]),
+            );
+            below = S::and(below, S::le(knot, p_abs));
+            seg = S::add_one_where(below, seg);
+        }
+        let chg_offset = S::splat(MAX_BRANCH_SEGMENTS as f64);
+        let at = S::trunc(S::add(seg, S::select(charging, chg_offset, zero)));
+        // SAFETY: seg <= n_knots < MAX_BRANCH_SEGMENTS, plus at most that offset.
+        let (e, g) = unsafe {
+            (
+                S::gather(self.e_all.as_ptr(), at),
+                S::gather(self.g_all.as_ptr(), at),
+            )
+        };
+        let disc = S::sub(S::mul(e, e), S::mul(S::mul(S::splat(4.0), g), p_batt));
+        ok = S::and(ok, S::ge(disc, zero));
+        let i = S::div(S::mul(S::splat(2.0), p_batt), S::add(e, S::sqrt(disc)));
+        // Current limits, the SoC window after the step (4.25), the cell voltage window.
+        ok = S::and(ok, S::le(i, self.i_dis_max));
+        ok = S::and(ok, S::le(S::neg(i), self.i_chg_max));
+        let x = S::mul(i, self.dt);
+        let exact = |ok: S::M| {
+            // SAFETY: the features of S are present (this function's contract).
+            unsafe {
+                let soc_next = S::sub(self.soc, S::div(x, self.soc_per_a));
+                let above_min = S::or(S::ge(soc_next, self.soc_min), S::ge(soc_next, self.soc));
+                let below_max = S::or(S::le(soc_next, self.soc_max), S::le(soc_next, self.soc));
+                S::and(ok, S::and(above_min, below_max))
+            }
+        };
+        ok = match &self.soc_margin {
+            Some(m) => {
+                let inside = S::and(S::le(x, m.in_lo), S::ge(x, m.in_hi));
+                let outside = S::or(S::ge(x, m.out_lo), S::le(x, m.out_hi));
+                if S::bits(S::andnot(S::or(inside, outside), ok)) == 0 {
+                    // Every lane still feasible is decided by the margin (see `SocMargin`).
+                    S::and(ok, inside)
+                } else {
+                    exact(ok)
+                }
+            }
+            None => exact(ok),
+        };
+        let w = S::sub(e, S::mul(g, i));
+        let exact = |ok: S::M| {
+            // SAFETY: the features of S are present (this function's contract).
+            unsafe {
+                let v_cell = S::div(w, self.n_series);
+                S::and(
+                    S::and(ok, S::ge(v_cell, self.v_min)),
+                    S::le(v_cell, self.v_max),
+                )
+            }
+        };
+        ok = match &self.v_margin {
+            Some(m) => {
+                let inside = S::and(S::ge(w, m.in_lo), S::le(w, m.in_hi));
+                let outside = S::or(S::lt(w, m.out_lo), S::gt(w, m.out_hi));
+                if S::bits(S::andnot(S::or(inside, outside), ok)) == 0 {
+                    // Every lane still feasible is decided by the margin (see `VoltageMargin`).
+                    S::and(ok, inside)
+                } else {
+                    exact(ok)
+                }
+            }
+            None => exact(ok),
+        };
+        // Fuel and priced electricity (4.26 and MODEL.md "Energy management").
+        let p_i = S::mul(self.voc_p, i);
+        let energy = S::add(mdot, S::div(S::mul(self.s, p_i), self.lhv));
+        if let Some((penalty, bound)) = cut {
+            // H >= its lower bound energy + penalty (`Feasible::lower`, the same sum): a lane
+            // above the H of a candidate already found cannot be the first of least H.
+            ok = S::andnot(S::gt(S::add(energy, penalty), bound), ok);
+        }
+        let mask = S::bits(ok);
+        if mask == 0 {
+            return None;
+        }
+        let mut out = Evaluated {
+            mask,
+            energy: [0.0; MAX_LANES],
+            i_abs: [0.0; MAX_LANES],
+        };
+        // SAFETY: N <= MAX_LANES f64 each, unaligned stores.
+        unsafe {
+            S::store(out.energy.as_mut_ptr(), energy);
+            S::store(out.i_abs.as_mut_ptr(), S::abs(i));
+        }
+        Some(out)
+    }
+}
+
+/// A feasible candidate of a step: its index, fuel and priced electricity, start penalty and
+/// pack current |I| (what `ecms::priced` needs for H: the cell current |I| / n_p is divided out
+/// only for the candidates priced).
+#[derive(Clone, Copy)]
+struct Feasible {
+    index: u32,
+    energy: f64,
+    penalty: f64,
+    i_abs: f64,
+}
+
+impl Feasible {
+    /// H without the aging term, the same sum as `ecms::priced`'s.
+    #[inline(always)]
+    fn lower(&self) -> f64 {
+        self.energy + self.penalty
+    }
+
+    /// H with the aging term (`ecms::priced`).
+    #[inline(always)]
+    fn full(&self, p: &Params, vc: &VariantConsts) -> f64 {
+        let i_cell = self.i_abs / p.n_parallel;
+        let sigma = ecms::severity(p, vc, i_cell / p.cell_capacity_ah);
+        self.energy + p.alpha_g_per_ah * sigma * i_cell / 3600.0 + self.penalty
+    }
+}
+
+thread_local! {
+    /// The feasible candidates of the step being searched (kept between steps for its capacity).
+    static FEASIBLE: RefCell<Vec<Feasible>> = const { RefCell::new(Vec::new()) };
+}
+
+/// The search's choice among the feasible candidates (in index order): the first of least H,
+/// which is what the scalar loop's strict `<` keeps. H is at least its lower bound (the aging
+/// term is >= 0, and the sums keep one order, so in floating point too). So the candidate of
+/// least lower bound is priced first, and then only those whose lower bound is not above the
+/// best H so far; of equal H the lower index wins. The pow and exp of the aging term are paid
+/// for the few candidates near the minimum, not for every improvement of a running minimum.
+// `!(alpha > 0.0)`: the scalar code prices aging only when `alpha > 0.0` holds (not for NaN).
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
+/// Err where the least lower bound's H is NaN (the caller then runs `scan` over every feasible
+/// candidate).
+fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Result<Option<u32>, ()> {
+    let mut m = None;
+    let mut m_lower = f64::INFINITY;
+    for (k, c) in f.iter().enumerate() {
+        if c.lower() < m_lower {
+            m_lower = c.lower();
+            m = Some(k);
+        }
+    }
+    let Some(m) = m else {
+        return Ok(None);
+    };
+    if !(p.alpha_g_per_ah > 0.0) {
+        return Ok(Some(f[m].index));
+    }
+    let mut best_h = f[m].full(p, vc);
+    if best_h.is_nan() {
+        return Err(());
+    }
+    let mut best = m;
+    for (k, c) in f.iter().enumerate() {
+        if k == m || c.lower() > best_h {
+            continue;
+        }
+        let h = c.full(p, vc);
+        if h < best_h || (h == best_h && k < best) {
+            best_h = h;
+            best = k;
+        }
+    }
+    Ok(Some(f[best].index))
+}
+
+/// The scalar loop's own order (`ecms::evaluate` with the running bound): `choose` where the
+/// least lower bound's H is NaN.
+fn scan(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Option<u32> {
+    let mut best_h = f64::INFINITY;
+    let mut best = None;
+    for c in f {
+        let lower = c.lower();
+        let h = if p.alpha_g_per_ah > 0.0 && lower < best_h {
+            c.full(p, vc)
+        } else {
+            lower
+        };
+        if h < best_h {
+            best_h = h;
+            best = Some(c.index);
+        }
+    }
+    best
+}
+
+/// A vector of evaluated lanes, the real ones (`real`, indices `first` + lane) that are feasible
+/// appended to `f`.
+#[inline(always)]
+fn collect(f: &mut Vec<Feasible>, lanes: &Evaluated, penalty: f64, first: usize, real: usize) {
+    for l in 0..real {
+        if lanes.mask & (1 << l) != 0 {
+            f.push(Feasible {
+                index: (first + l) as u32,
+                energy: lanes.energy[l],
+                penalty,
+                i_abs: lanes.i_abs[l],
+            });
+        }
+    }
+}
+
+/// A vector of evaluated candidates, lane by lane: the feasible ones (bit l), fuel and priced
+/// electricity, the pack current |I|.
+struct Evaluated {
+    mask: u32,
+    energy: [f64; MAX_LANES],
+    i_abs: [f64; MAX_LANES],
+}
+
+/// # Safety
+/// The CPU has AVX2.
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx2")]
+unsafe fn search_avx2(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+    eta_x: UniformAxis,
+    fuel_x: UniformAxis,
+) -> Option<u32> {
+    FEASIBLE.with_borrow_mut(|f| {
+        f.clear();
+        // SAFETY: AVX2 is present (this function's contract).
+        let cut = unsafe { collect_step::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, true) };
+        match choose(p, vc, f) {
+            Ok(best) => best,
+            Err(()) => {
+                if cut {
+                    // The scalar order needs every feasible candidate: collected again, whole.
+                    f.clear();
+                    // SAFETY: as above.
+                    unsafe {
+                        collect_step::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, false)
+                    };
+                }
+                scan(p, vc, f)
+            }
+        }
+    })
+}
+
+/// # Safety
+/// The CPU has AVX-512 F and DQ.
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx512f,avx512dq")]
+unsafe fn search_avx512(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+    eta_x: UniformAxis,
+    fuel_x: UniformAxis,
+) -> Option<u32> {
+    FEASIBLE.with_borrow_mut(|f| {
+        f.clear();
+        // SAFETY: AVX-512 F and DQ are present (this function's contract).
+        let cut = unsafe { collect_step::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, true) };
+        match choose(p, vc, f) {
+            Ok(best) => best,
+            Err(()) => {
+                if cut {
+                    // The scalar order needs every feasible candidate: collected again, whole.
+                    f.clear();
+                    // SAFETY: as above.
+                    unsafe {
+                        collect_step::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, false)
+                    };
+                }
+                scan(p, vc, f)
+            }
+        }
+    })
+}
+
+/// The feasible candidates of a traction or braking step, in index order, into `f`; with `cut`,
+/// of a traction step only those whose lower bound is not above the H of one found before (the
+/// least lower bound of index 0 and of each gear is priced as it comes). What is left out cannot
+/// be `choose`'s choice, which is the first of least H (its H is above a candidate's H), unless
+/// an H is NaN: a NaN met while pricing here ends the cut, and the caller collects again without
+/// it when `choose` meets one. Returns whether a cut was applied.
+///
+/// # Safety
+/// The CPU has the features of `S`.
+// `!(w <= w_max)`: a NaN speed fails the machine's limits (`MachineAtSpeed::within_limits_at`).
+#[allow(clippy::too_many_arguments, clippy::neg_cmp_op_on_partial_ord)]
+#[inline(always)]
+unsafe fn collect_step<S: Lanes>(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+    eta_x: UniformAxis,
+    fuel_x: UniformAxis,
+    f: &mut Vec<Feasible>,
+    cut: bool,
+) -> bool {
+    let n = pt.n_split;
+    let span = S::splat((n as u32 - 1) as f64);
+    let lanes = StepLanes::<S>::new(pt, p, vc, sc, inp.dt_s, st, eta_x);
+    if sc.mode == Mode::Braking {
+        // Recovery shares u_j = j / (n - 1) of the braking torque (`ecms::control`); no engine,
+        // no fuel, no start.
+        let t_wh = S::splat(sc.t_wh_ev);
+        if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
+            // Every candidate fails the machine check of `ecms::drive`.
+            return false;
+        }
+        for j0 in (0..n).step_by(S::N) {
+            let u = S::div(S::indices(j0), span);
+            if let Some(ev) = lanes.eval(t_wh, u, None, None) {
+                collect(f, &ev, 0.0, j0, S::N.min(n - j0));
+            }
+        }
+        return false;
+    }
+    // Index 0, pure electric, as the scalar loop evaluates it.
+    let c = ecms::evaluate(pt, p, vc, sc, inp, st, 0, false, f64::NEG_INFINITY);
+    if c.feasible {
+        f.push(Feasible {
+            index: 0,
+            energy: c.mdot_gps + sc.s * c.p_i_w / p.fuel_lhv_j_per_g,
+            penalty: 0.0,
+            i_abs: c.i_a.abs(),
+        });
+    }
+    if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
+        // Every engaged candidate fails the machine check of `ecms::drive`.
+        return false;
+    }
+    // Every candidate below is engaged: the start penalty is the same for all (`ecms::priced`).
+    let penalty = if !st.engine_on {
+        p.start_penalty_g / inp.dt_s
+    } else {
+        0.0
+    };
+    // The least H found so far (of the least lower bound of index 0 and of each gear).
+    let mut cut = cut;
+    let mut bound = f64::INFINITY;
+    let mut applied = false;
+    let tighten = |f: &[Feasible], bound: &mut f64, cut: &mut bool| {
+        let least = f.iter().map(Feasible::lower).fold(f64::INFINITY, f64::min);
+        if *cut && least < *bound {
+            let c = f
+                .iter()
+                .find(|c| c.lower() == least)
+                .expect("the least is one of them");
+            let h = if p.alpha_g_per_ah > 0.0 {
+                c.full(p, vc)
+            } else {
+                c.lower()
+            };
+            if h.is_nan() {
+                (*cut, *bound) = (false, f64::INFINITY);
+            } else {
+                *bound = bound.min(h);
+            }
+        }
+    };
+    tighten(f, &mut bound, &mut cut);
+    // The split grid of `ecms::control`, u_j = u_min + (1 - u_min) j / (n - 1), once for all
+    // gears (within the table's length; beyond it, per gear).
+    let u_min = S::splat(pt.u_min);
+    let u_span = S::splat(1.0 - pt.u_min);
+    let split = |j0: usize| {
+        // SAFETY: the features of S are present (this function's contract).
+        unsafe { S::add(u_min, S::div(S::mul(u_span, S::indices(j0)), span)) }
+    };
+    let tabled = n <= U_TABLE;
+    // U_TABLE is a multiple of every N, so a vector at j0 < n <= U_TABLE fits.
+    let mut u_table = [0.0; U_TABLE];
+    if tabled {
+        for j0 in (0..n).step_by(S::N) {
+            // SAFETY: j0 + N <= U_TABLE (above).
+            unsafe { S::store(u_table.as_mut_ptr().add(j0), split(j0)) };
+        }
+    }
+    for (k, g) in sc.gears.iter().enumerate().take(pt.gear_ratios.len()) {
+        // `ecms::split` rejects a gear whose wheel torque is not positive, `ecms::drive` one out
+        // of its speed range: every split of the gear.
+        if g.w_op.is_none() || g.t_wh <= 0.0 {
+            continue;
+        }
+        let t_wh = S::splat(g.t_wh);
+        let engine = EngineLanes::<S> {
+            ratio: g.ratio,
+            efficiency: p.front_efficiency,
+            t_max: S::splat(g.engine.full_load_nm),
+            t_motoring: S::splat(g.engine.motoring_nm),
+            fuel_map: MapLanes::new(&pt.engine.fuel_gps, fuel_x, g.engine.fuel_speed),
+        };
+        for j0 in (0..n).step_by(S::N) {
+            let u = if tabled {
+                // SAFETY: j0 + N <= U_TABLE (above).
+                unsafe { S::load(u_table.as_ptr().add(j0)) }
+            } else {
+                split(j0)
+            };
+            applied |= cut && bound < f64::INFINITY;
+            let lanes_cut = cut.then(|| (S::splat(penalty), S::splat(bound)));
+            if let Some(ev) = lanes.eval(t_wh, u, Some(&engine), lanes_cut) {
+                collect(f, &ev, penalty, 1 + k * n + j0, S::N.min(n - j0));
+            }
+        }
+        let from = f.len() - added_since(f, 1 + k * n);
+        tighten(&f[from..], &mut bound, &mut cut);
+    }
+    applied
+}
+
+/// How many of `f`'s last entries have an index >= `first` (they are in index order).
+#[inline(always)]
+fn added_since(f: &[Feasible], first: usize) -> usize {
+    f.iter()
+        .rev()
+        .take_while(|c| c.index as usize >= first)
+        .count()
+}
