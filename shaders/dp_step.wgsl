@@ -136,7 +136,7 @@ fn dp_choose(p: GpuParams, g: GpuDpGrid, inp: GpuStep, st: State, k1: u32) -> Dp
 
 // The backward pass at step chunk.step_begin (D.2, D.3): every (variant, layer, point) writes
 // its J and psi from step k + 1's. Where no candidate is a choice, fallback: the ECMS's unmet
-// fallback (decide) and the tables at its next state.
+// fallback (unmet_decision) and the tables at its next state.
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn dp_backward(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -163,9 +163,9 @@ fn dp_backward(
     let ch = dp_choose(p, g, inp, st, k + 1u);
     var out = vec2<f32>(ch.j, ch.psi);
     if !ch.found {
-        let d = decide(p, inp, st);
-        let nx = dp_next(g, k + 1u, d.c.soc_next, d.c.gear > 0u);
-        out = vec2<f32>(dp_stage_cost(d.c, p, st, inp.dt_s) + nx.x, nx.y);
+        let c = unmet_decision(p, inp, st);
+        let nx = dp_next(g, k + 1u, c.soc_next, c.gear > 0u);
+        out = vec2<f32>(dp_stage_cost(c, p, st, inp.dt_s) + nx.x, nx.y);
     }
     dp_tables[g.base + k * g.stride + node] = bitcast<vec2<u32>>(out);
 }
@@ -199,7 +199,7 @@ fn dp_forward(
             c = candidate_at(p, step_consts(p, inp, st), inp, st, ch.index, false);
             c.sigma = severity(p, c.c_rate);
         } else {
-            c = decide(p, inp, st).c;
+            c = unmet_decision(p, inp, st);
             unmet = true;
         }
         if chunk.record != 0u {

@@ -514,8 +514,21 @@ fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
         best.sigma = severity(q, best.c_rate);
         return Decision(best, false);
     }
+    return Decision(saturated_fallback(p, sc, inp, st), true);
+}
+
+// ecms::unmet_decision: decide's last stage alone (the DP's choice where none of its candidates
+// is feasible; it has no floor stage, docs/MODEL.md).
+fn unmet_decision(p: GpuParams, inp: GpuStep, st: State) -> Candidate {
+    return saturated_fallback(p, step_consts(p, inp, st), inp, st);
+}
+
+// ecms::fallback, then the chosen candidate whole: the saturated candidate delivering the most
+// wheel torque (strict >, ties to the lower index).
+fn saturated_fallback(p: GpuParams, sc: StepConsts, inp: GpuStep, st: State) -> Candidate {
     var best_t = -F32_MAX;
-    gc = GearConsts();
+    var best_index = 0u;
+    var gc = GearConsts();
     for (var index = 0u; index < sc.n_candidates; index++) {
         gc = next_gear_consts(p, sc, inp, gc, index);
         let c = evaluate(p, sc, gc, inp, st, index, true, F32_MAX);
@@ -526,7 +539,7 @@ fn decide(p: GpuParams, inp: GpuStep, st: State) -> Decision {
     }
     var best = candidate_at(p, sc, inp, st, best_index, true);
     best.sigma = severity(p, best.c_rate);
-    return Decision(best, true);
+    return best;
 }
 
 // ecms::apply: state update (4.25) and accumulators. The accumulators are this chunk's partial

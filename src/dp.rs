@@ -364,7 +364,7 @@ impl Ctx<'_> {
     /// candidate delivering the most wheel torque), the step unmet, and its next state's J and
     /// psi.
     fn fallback(&self, inp: &StepInput, st: &State, next: &NextTables) -> (Candidate, f64, f64) {
-        let (c, _) = ecms::decide(self.pt, self.p, &self.vc, inp, st);
+        let c = ecms::unmet_decision(self.pt, self.p, &self.vc, inp, st);
         let (j1, psi1) = next.at(c.soc_next, c.gear > 0);
         (c, stage_cost(&c, self.p, st, inp.dt_s) + j1, psi1)
     }

@@ -879,10 +879,65 @@ fn decide_by(
     };
     // The chosen candidate again, whole: the same inputs give the same numbers (its bound was
     // above its H when it won, so the aging term was computed then too).
-    let mut best = evaluate(pt, pe, vc, &sc, inp, st, index, unmet, f64::INFINITY);
+    (chosen(pt, pe, vc, &sc, inp, st, index, unmet), unmet)
+}
+
+/// Candidate `index` of a step evaluated whole, as a decision takes it (`saturate` on unmet
+/// steps), its severity and energy terms filled in.
+#[allow(clippy::too_many_arguments)]
+fn chosen(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+    index: u32,
+    saturate: bool,
+) -> Candidate {
+    let mut best = evaluate(pt, p, vc, sc, inp, st, index, saturate, f64::INFINITY);
     best.sigma = severity(p, vc, best.c_rate);
-    energy_terms(&mut best, p, &sc, inp.dt_s);
-    (best, unmet)
+    energy_terms(&mut best, p, sc, inp.dt_s);
+    best
+}
+
+/// The unmet decision of a step alone: `decide`'s last stage, the saturated candidate delivering
+/// the most wheel torque (the DP's choice where none of its candidates is feasible; its grid ends
+/// at SoC_min, so it has no floor stage: docs/MODEL.md).
+pub fn unmet_decision(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+) -> Candidate {
+    let sc = step_consts(pt, p, vc, inp, st);
+    let index = fallback(pt, p, vc, &sc, inp, st);
+    chosen(pt, p, vc, &sc, inp, st, index, true)
+}
+
+/// A recorded decision (the GPU path's, or the DP's) evaluated again in f64, as `decide` would
+/// have returned it: a met step without the SoC floor (the floor only decides feasibility, so
+/// this is the same candidate whether the search or the floor stage chose it), an unmet one in
+/// the saturated form. None when the step has no candidate `index` here.
+pub fn replayed(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+    index: u32,
+    unmet: bool,
+) -> Option<Candidate> {
+    let sc = step_consts(pt, p, vc, inp, st);
+    if index >= sc.n_candidates {
+        return None;
+    }
+    Some(if unmet {
+        chosen(pt, p, vc, &sc, inp, st, index, true)
+    } else {
+        chosen(pt, &without_floor(p), vc, &sc, inp, st, index, false)
+    })
 }
 
 /// The search of `decide`: the feasible candidate of least H, ties to the lower index; None when

@@ -463,3 +463,58 @@ fn the_simulator_runs_the_controller_it_is_given() {
     assert_eq!(s.backend_name(), "cpu");
     assert_eq!(s.device_batch(c.steps()), 0);
 }
+
+/// A DP state with no feasible candidate takes the ECMS's unmet fallback alone, not the ECMS's
+/// floor stage (docs/MODEL.md): at 5 km/h from SoC_min, where every candidate would sink below
+/// the grid, each step is unmet with the saturated candidate, and the run and the replay of its
+/// own decisions (what `trace` prints) agree to the byte.
+#[test]
+fn dp_at_the_floor_takes_the_unmet_fallback_and_replays_it() {
+    let d = design_with(&[("battery.soc_initial", 0.15)]);
+    let p = d.variants[0].params;
+    let cycle = Cycle::constant("walk", 1.0, 21, 5.0 / 3.6);
+    let steps = cycle.step_inputs();
+    let opts = DpOptions {
+        soc_points: 101,
+        ..DpOptions::default()
+    };
+    let (end, decisions) = dp::solve_variant(
+        &d.powertrain,
+        &p,
+        &steps,
+        cycle.distance_m(),
+        &opts,
+        opts.target(&p),
+    );
+    assert_eq!(end.acc.unmet_steps, 20);
+    let (rows, replayed) = cpu::replay_variant(&d.powertrain, &p, &cycle, &decisions).unwrap();
+    assert_eq!(replayed, end, "the trace of a DP run is that run");
+    // Each step's candidate is the saturated fallback's at the SoC before it (the most wheel
+    // torque: the engine's state does not enter that choice), not the floor stage's.
+    let vc = VariantConsts::new(&p, cycle.distance_m());
+    let mut floor_differs = 0;
+    for (r, inp) in rows.iter().zip(&steps) {
+        let st = State {
+            soc: r.soc_before,
+            ..State::initial(&p)
+        };
+        let want = ecms::unmet_decision(&d.powertrain, &p, &vc, inp, &st);
+        assert!(r.unmet);
+        assert_eq!(r.choice.index, want.index, "t = {}", r.t_s);
+        assert_eq!(
+            (r.choice.soc_next, r.choice.mdot_gps),
+            (want.soc_next, want.mdot_gps)
+        );
+        // The floor stage takes a candidate in its plain form, the fallback in its saturated one.
+        let (ecms_choice, ecms_unmet) = ecms::decide(&d.powertrain, &p, &vc, inp, &st);
+        assert!(
+            !ecms_unmet,
+            "the ECMS follows the trace under the floor rule here"
+        );
+        floor_differs += (ecms_choice.mdot_gps != want.mdot_gps) as usize;
+    }
+    assert!(
+        floor_differs > 0,
+        "the case does not tell the two stages apart"
+    );
+}

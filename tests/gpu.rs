@@ -515,14 +515,14 @@ fn the_floor_rule_matches_on_both_paths() {
                 g.state.soc,
                 e.state.soc
             );
+            let mine = &decisions[k * c.steps()..(k + 1) * c.steps()];
             for (i, r) in rows.iter().enumerate() {
-                assert_eq!(
-                    decisions[k * c.steps() + i],
-                    r.choice.index,
-                    "{} variant {k} step {i}",
-                    c.name
-                );
+                assert_eq!(mine[i], r.choice.index, "{} variant {k} step {i}", c.name);
             }
+            // What `trace --backend gpu` prints: the kernel's decisions replayed in f64 are the
+            // CPU run, to the byte (the floor stage's candidates taken in their plain form).
+            let (_, replayed) = cpu::replay_variant(&d.powertrain, p, &c, mine).unwrap();
+            assert_eq!(replayed, e, "{} variant {k}: replay", c.name);
         }
     }
 }

@@ -1164,7 +1164,7 @@ fn adaptive_ecms_pulls_the_soc_towards_the_reference() {
 }
 
 /// The search's aging prune (`ecms::evaluate`'s `bound`) changes no decision: at every step of
-/// 600 s of WLTC class 3b, for variants with aging priced, `decide` picks the candidate (and H) of
+/// WLTC class 3b, for variants with aging priced, `decide` picks the candidate (and H) of
 /// a brute-force argmin over every candidate evaluated in full.
 #[test]
 fn decide_matches_a_full_search() {

@@ -102,17 +102,14 @@ pub fn replay_variant(
     }
     trace_with(p, cycle, |i, vc, inp, st| {
         let Decision { index, unmet } = Decision::decode(decisions[i]);
-        let sc = ecms::step_consts(pt, p, vc, inp, st);
-        if index >= sc.n_candidates {
-            return Err(format!(
+        match ecms::replayed(pt, p, vc, inp, st, index, unmet) {
+            Some(c) => Ok((c, unmet)),
+            None => Err(format!(
                 "step {i} (t = {} s): candidate {index} was recorded, the step has {} here",
-                cycle.time_s[i], sc.n_candidates
-            ));
+                cycle.time_s[i],
+                ecms::step_consts(pt, p, vc, inp, st).n_candidates
+            )),
         }
-        let mut c = ecms::evaluate(pt, p, vc, &sc, inp, st, index, unmet, f64::INFINITY);
-        c.sigma = ecms::severity(p, vc, c.c_rate);
-        ecms::energy_terms(&mut c, p, &sc, inp.dt_s);
-        Ok((c, unmet))
     })
 }
 

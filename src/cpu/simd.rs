@@ -119,7 +119,7 @@ pub fn search_with(
     inp: &StepInput,
     st: &State,
 ) -> Option<Option<u32>> {
-    if sc.mode == Mode::Standstill || !width.available() {
+    if sc.mode == Mode::Standstill || !width.available() || !gathers_in_bounds(pt, sc) {
         return None;
     }
     let (Some(eta_x), Some(fuel_x)) = (
@@ -137,6 +137,24 @@ pub fn search_with(
             Width::Avx512 => search_avx512(pt, p, vc, sc, inp, st, eta_x, fuel_x),
         }
     })
+}
+
+/// Whether every index the lanes gather lies in its table, checked on the step's own data
+/// (the maps and step constants are public fields, so a caller could hand in inconsistent ones;
+/// the scalar loop then takes the step and panics on a bad index where the lanes would read out
+/// of bounds). A map of n x ny points read at speed segment j needs n, ny >= 2, n ny values and
+/// j <= ny - 2 (`MapLanes::bilinear`); a branch needs n_knots < MAX_BRANCH_SEGMENTS.
+fn gathers_in_bounds(pt: &Powertrain, sc: &StepConsts) -> bool {
+    let map_ok = |g: &crate::maps::Grid2, j: usize| {
+        g.x.len() >= 2 && g.y.len() >= 2 && g.z.len() == g.x.len() * g.y.len() && j + 2 <= g.y.len()
+    };
+    let gears = pt.gear_ratios.len().min(sc.gears.len());
+    map_ok(&pt.machine.efficiency, sc.mg.efficiency_speed.0)
+        && sc.gears[..gears]
+            .iter()
+            .all(|g| g.w_op.is_none() || map_ok(&pt.engine.fuel_gps, g.engine.fuel_speed.0))
+        && sc.dis.n_knots < MAX_BRANCH_SEGMENTS
+        && sc.chg.n_knots < MAX_BRANCH_SEGMENTS
 }
 
 /// The vector operations the search uses, one implementation per width. Every function is
