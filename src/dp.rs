@@ -34,7 +34,7 @@ use crate::run::RunEnd;
 pub enum Controller {
     /// The adaptive, aging-aware ECMS (the default).
     Ecms,
-    /// Dynamic programming over the SoC: the optimal benchmark (CPU path).
+    /// Dynamic programming over the SoC: the optimal benchmark (either path).
     Dp,
     /// A study's ECMS rows with the DP of the same variants beside them (`fuel_dp_g`,
     /// `dp_gap_pct`).

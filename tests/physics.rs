@@ -1274,6 +1274,13 @@ fn vector_search_decides_as_the_scalar_loop() {
         Width::Avx2.available() || !Width::Avx512.available(),
         "AVX-512 without AVX2"
     );
+    // On an x86-64 with AVX2 the lanes must be held here, not skipped.
+    #[cfg(target_arch = "x86_64")]
+    assert_eq!(
+        widths.contains(&Width::Avx2),
+        std::arch::is_x86_feature_detected!("avx2"),
+        "{widths:?}"
+    );
     let d = base_design();
     let pt = &d.powertrain;
     let cycles = [

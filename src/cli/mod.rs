@@ -44,7 +44,7 @@ pub struct ProcArgs {
     #[arg(long = "dn-km")]
     pub dn_km: Option<f64>,
     /// The energy manager: ecms (default, or the design's [controller] kind), dp (dynamic
-    /// programming over the SoC, charge-sustaining, CPU path; docs/MODEL.md), or both (sweep: the
+    /// programming over the SoC, charge-sustaining, on either path; docs/MODEL.md), or both (sweep: the
     /// ECMS rows with the DP's fuel_dp_g and dp_gap_pct beside them).
     #[arg(long, value_enum)]
     pub controller: Option<Controller>,
