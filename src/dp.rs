@@ -456,12 +456,7 @@ pub fn solve_variant(
         };
         let (sc, drives) = ctx.drives(inp, &st);
         let (c, unmet) = match ctx.choose(&sc, &drives, inp, &st, &next) {
-            Some((index, _, _)) => {
-                let mut c = ecms::evaluate(pt, p, &vc, &sc, inp, &st, index, false, f64::INFINITY);
-                c.sigma = ecms::severity(p, &vc, c.c_rate);
-                ecms::energy_terms(&mut c, p, &sc, inp.dt_s);
-                (c, false)
-            }
+            Some((index, _, _)) => (ecms::chosen(pt, p, &vc, &sc, inp, &st, index, false), false),
             None => (ctx.fallback(inp, &st, &next).0, true),
         };
         decisions.push(

@@ -885,7 +885,7 @@ fn decide_by(
 /// Candidate `index` of a step evaluated whole, as a decision takes it (`saturate` on unmet
 /// steps), its severity and energy terms filled in.
 #[allow(clippy::too_many_arguments)]
-fn chosen(
+pub fn chosen(
     pt: &Powertrain,
     p: &Params,
     vc: &VariantConsts,
