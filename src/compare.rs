@@ -110,11 +110,26 @@ impl Check {
     }
 }
 
-/// One compared column of `Outcome`.
-pub struct Column {
+/// One compared column of a row type: `Outcome` (a run's results) or `WltpFigures` (the
+/// procedure's).
+pub struct Column<T = Outcome> {
     pub name: &'static str,
-    pub get: fn(&Outcome) -> f64,
+    pub get: fn(&T) -> f64,
     pub check: Check,
+}
+
+/// Every column's differences over the first min(cpu, gpu) rows, under its check.
+pub fn column_diffs<T>(columns: &[Column<T>], cpu: &[T], gpu: &[T]) -> Vec<ColumnDiff> {
+    let n = cpu.len().min(gpu.len());
+    columns
+        .iter()
+        .map(|col| {
+            let d: Vec<f64> = (0..n)
+                .map(|i| col.check.diff((col.get)(&cpu[i]), (col.get)(&gpu[i])))
+                .collect();
+            column_diff(col.name, col.check, d)
+        })
+        .collect()
 }
 
 /// Every numeric column of `Outcome`, with its check.
@@ -429,15 +444,7 @@ pub fn compare(cycle: &str, cpu: &[Outcome], gpu: &[Outcome]) -> Report {
         .filter(|(c, g)| c.variant != g.variant || c.name != g.name || c.cycle != g.cycle)
         .count()
         + cpu.len().abs_diff(gpu.len());
-    let columns = COLUMNS
-        .iter()
-        .map(|col| {
-            let d: Vec<f64> = (0..n)
-                .map(|i| col.check.diff((col.get)(&cpu[i]), (col.get)(&gpu[i])))
-                .collect();
-            column_diff(col.name, col.check, d)
-        })
-        .collect();
+    let columns = column_diffs(COLUMNS, cpu, gpu);
     Report {
         cycle: cycle.to_string(),
         variants: n,
@@ -618,18 +625,14 @@ pub fn progress_chunk(n: usize) -> usize {
 // The WLTP procedure's figures (validate --procedure wltp).
 
 /// One compared column of the procedure's figures (CPU against GPU).
-pub struct FigureColumn {
-    pub name: &'static str,
-    pub get: fn(&WltpFigures) -> f64,
-    pub check: Check,
-}
+pub type FigureColumn = Column<WltpFigures>;
 
 /// The procedure's columns with their CPU-vs-GPU tolerances (docs/VALIDATION.md "The PHEV
 /// procedure"). The CD test's cycle count is a threshold decision (REEC against 0.04): it must
 /// agree for 99 % of the variants; every figure built from it is judged the same way, with a
 /// median bound.
 pub const FIGURE_COLUMNS: &[FigureColumn] = &[
-    FigureColumn {
+    Column {
         name: "n_cd_cycles",
         get: |f| f.n_cd_cycles as f64,
         check: Check::Share {
@@ -639,57 +642,57 @@ pub const FIGURE_COLUMNS: &[FigureColumn] = &[
             floor: 1.0,
         },
     },
-    FigureColumn {
+    Column {
         name: "cd_capped",
         get: |f| f.cd_capped as u8 as f64,
         check: Check::Equal,
     },
-    FigureColumn {
+    Column {
         name: "aer_km",
         get: |f| f.aer_km,
         check: SHARE_2PCT,
     },
-    FigureColumn {
+    Column {
         name: "eaer_km",
         get: |f| f.eaer_km,
         check: SHARE_2PCT,
     },
-    FigureColumn {
+    Column {
         name: "r_cdc_km",
         get: |f| f.r_cdc_km,
         check: SHARE_1PCT,
     },
-    FigureColumn {
+    Column {
         name: "uf_cd",
         get: |f| f.uf_cd,
         check: SHARE_1PCT,
     },
-    FigureColumn {
+    Column {
         name: "fc_cs_l_per_100km",
         get: |f| f.fc_cs_l_per_100km,
         check: SHARE_1PCT,
     },
-    FigureColumn {
+    Column {
         name: "co2_cs_g_per_km",
         get: |f| f.co2_cs_g_per_km,
         check: SHARE_1PCT,
     },
-    FigureColumn {
+    Column {
         name: "fc_weighted_l_per_100km",
         get: |f| f.fc_weighted_l_per_100km,
         check: SHARE_1PCT,
     },
-    FigureColumn {
+    Column {
         name: "co2_weighted_g_per_km",
         get: |f| f.co2_weighted_g_per_km,
         check: SHARE_1PCT,
     },
-    FigureColumn {
+    Column {
         name: "ec_weighted_kwh_per_100km",
         get: |f| f.ec_weighted_kwh_per_100km,
         check: SHARE_1PCT,
     },
-    FigureColumn {
+    Column {
         name: "years_to_eol",
         get: |f| f.years_to_eol.unwrap_or(0.0),
         check: SHARE_1PCT,
@@ -725,11 +728,7 @@ pub fn compare_wltp(cpu: &[WltpFigures], gpu: &[WltpFigures]) -> (String, Vec<St
             gpu.len()
         ));
     }
-    for col in FIGURE_COLUMNS {
-        let d: Vec<f64> = (0..n)
-            .map(|i| col.check.diff((col.get)(&cpu[i]), (col.get)(&gpu[i])))
-            .collect();
-        let c = column_diff(col.name, col.check, d);
+    for c in column_diffs(FIGURE_COLUMNS, cpu, gpu) {
         table.push_str(&format!(
             "{:<26} {:<36} {:>11.3e} {:>11.3e} {:>6}  {}\n",
             c.name,
