@@ -896,7 +896,11 @@ pub fn chosen(
     saturate: bool,
 ) -> Candidate {
     let mut best = evaluate(pt, p, vc, sc, inp, st, index, saturate, f64::INFINITY);
-    best.sigma = severity(p, vc, best.c_rate);
+    // `priced` has computed the severity of this C-rate where it priced aging (sigma is 0 where
+    // it did not; a computed 0 is computed again to the same 0).
+    if best.sigma == 0.0 {
+        best.sigma = severity(p, vc, best.c_rate);
+    }
     energy_terms(&mut best, p, sc, inp.dt_s);
     best
 }

@@ -30,13 +30,13 @@
 //! map); otherwise `search` returns None and the scalar loop runs.
 
 use std::arch::x86_64::*;
-use std::cell::RefCell;
+use std::cell::Cell;
 
 use crate::cycle::StepInput;
 use crate::design::Powertrain;
 use crate::ecms::{self, Mode, State, StepConsts, VariantConsts};
 use crate::maps::{Grid2, UniformAxis};
-use crate::model::battery::MAX_BRANCH_SEGMENTS;
+use crate::model::battery::{self, MAX_BRANCH_SEGMENTS};
 use crate::params::Params;
 
 /// The most lanes of any width.
@@ -616,6 +616,56 @@ struct StepLanes<'a, S: Lanes> {
     voc_p: S::V,
     s: S::V,
     lhv: S::V,
+    /// A lower bound on the priced electricity from the terminal power (see `PricedBound`);
+    /// None where it does not hold.
+    priced_bound: Option<PricedBound<S>>,
+}
+
+/// A lower bound on the priced electricity s Voc_p I / LHV of (4.26) from the terminal power P
+/// alone, c P with c of the power's branch, so that the cut can be decided before the pack's
+/// current. On a segment of line E - G I with G >= 0 and E > 0, the current of (4.24),
+/// I = 2 P / (E + sqrt(E^2 - 4 G P)), is at least P / E: the root is at most E for P >= 0 and at
+/// least E for P < 0. Rounded, the root is at most E (1 + 2 eps) or at least E (1 - 2 eps), so
+/// the computed I is at least P / E - 4 eps |P| / E. Over the segments, P / E >= P / E_max of
+/// the discharge branch for P >= 0 and >= P / E_min of the charge branch for P < 0 (the charge
+/// branch takes P < 0), and with s >= 0, Voc_p > 0 the priced electricity is at least c P,
+/// c = s Voc_p / (LHV E_max) or s Voc_p / (LHV E_min). Requiring E_max <= 2 E_min on each
+/// branch keeps |P| / E within 2 |P| / E_b, so every rounding (of I, of the price, of c and of
+/// the sums) stays below 1e-12 of the magnitudes summed, far inside the 1e-9 the cut allows
+/// (`StepLanes::eval`).
+struct PricedBound<S: Lanes> {
+    c_dis: S::V,
+    c_chg: S::V,
+}
+
+impl<S: Lanes> PricedBound<S> {
+    #[inline(always)]
+    unsafe fn new(sc: &StepConsts, lhv: f64) -> Option<Self> {
+        // The least and greatest E of a branch's segments, where every segment has G >= 0 and
+        // E > 0, all finite.
+        let e_range = |b: &battery::Branch| {
+            let mut range = (f64::INFINITY, 0.0f64);
+            for s in 0..=b.n_knots {
+                let (e, g) = (b.e_v[s], b.g_ohm[s]);
+                if !(e > 0.0 && e.is_finite() && g >= 0.0 && g.is_finite()) {
+                    return None;
+                }
+                range = (range.0.min(e), range.1.max(e));
+            }
+            (range.1 <= 2.0 * range.0).then_some(range)
+        };
+        let (_, dis_max) = e_range(&sc.dis)?;
+        let (chg_min, _) = e_range(&sc.chg)?;
+        let finite_positive = |x: f64| x > 0.0 && x.is_finite();
+        if !(sc.s >= 0.0 && sc.s.is_finite() && finite_positive(sc.voc_p) && finite_positive(lhv)) {
+            return None;
+        }
+        let price = sc.s * sc.voc_p / lhv;
+        Some(PricedBound {
+            c_dis: S::splat(price / dis_max),
+            c_chg: S::splat(price / chg_min),
+        })
+    }
 }
 
 /// The cell voltage window v_min <= (E - G I) / n_s <= v_max (MODEL.md "Battery") as bounds on
@@ -753,6 +803,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             voc_p: S::splat(sc.voc_p),
             s: S::splat(sc.s),
             lhv: S::splat(p.fuel_lhv_j_per_g),
+            priced_bound: PricedBound::new(sc, p.fuel_lhv_j_per_g),
         }
     }
 
@@ -801,10 +852,27 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             let fuel = S::max(g.fuel_map.bilinear(t_ice), zero);
             mdot = S::select(not_motoring, fuel, zero);
         }
+        let charging = S::lt(p_batt, zero);
+        if let (Some((penalty, bound)), Some(pb)) = (cut, &self.priced_bound) {
+            // The cut before the pack: a lane whose lower bound on H, fuel + c P + penalty (see
+            // `PricedBound`), is above the bound by more than 1e-9 of the magnitudes has its
+            // computed H above the bound too, and the cut below leaves it out; a block of such
+            // lanes (or infeasible ones) is done without its current. NaN is never above.
+            let priced = S::mul(S::select(charging, pb.c_chg, pb.c_dis), p_batt);
+            let lower = S::add(S::add(mdot, priced), penalty);
+            let scale = S::add(
+                S::add(S::add(mdot, S::abs(priced)), S::abs(penalty)),
+                S::abs(bound),
+            );
+            let tolerance = S::mul(S::splat(1e-9), scale);
+            ok = S::andnot(S::gt(lower, S::add(bound, tolerance)), ok);
+            if S::bits(ok) == 0 {
+                return None;
+            }
+        }
         // Battery (4.24): the branch of the power's sign, the segment holding |P| (the first knot
         // above it), the current on that segment's line.
         let sc = self.sc;
-        let charging = S::lt(p_batt, zero);
         let p_abs = S::abs(p_batt);
         let mut seg = zero;
         let mut below = S::all_set();
@@ -914,6 +982,8 @@ struct Feasible {
     energy: f64,
     penalty: f64,
     i_abs: f64,
+    /// H with the aging term where `collect_step` has priced it already.
+    priced: Option<f64>,
 }
 
 impl Feasible {
@@ -930,15 +1000,31 @@ impl Feasible {
         let sigma = ecms::severity(p, vc, i_cell / p.cell_capacity_ah);
         self.energy + p.alpha_g_per_ah * sigma * i_cell / 3600.0 + self.penalty
     }
+
+    /// `full`, priced once.
+    #[inline(always)]
+    fn full_once(&mut self, p: &Params, vc: &VariantConsts) -> f64 {
+        match self.priced {
+            Some(h) => h,
+            None => {
+                let h = self.full(p, vc);
+                self.priced = Some(h);
+                h
+            }
+        }
+    }
 }
 
 thread_local! {
     /// The feasible candidates of the step being searched (kept between steps for its capacity).
-    static FEASIBLE: RefCell<Vec<Feasible>> = const { RefCell::new(Vec::new()) };
+    static FEASIBLE: Cell<Vec<Feasible>> = const { Cell::new(Vec::new()) };
+    /// The gear of the last engaged candidate chosen on this thread (a variant's steps run in
+    /// order on one thread): `collect_step` searches it first. Only the speed depends on it.
+    static LAST_GEAR: Cell<usize> = const { Cell::new(0) };
 }
 
-/// The search's choice among the feasible candidates (in index order): the first of least H,
-/// which is what the scalar loop's strict `<` keeps. H is at least its lower bound (the aging
+/// The search's choice among the feasible candidates (in any order): the first in index order
+/// of least H, which is what the scalar loop's strict `<` keeps. H is at least its lower bound (the aging
 /// term is >= 0, and the sums keep one order, so in floating point too). So the candidate of
 /// least lower bound is priced first, and then only those whose lower bound is not above the
 /// best H so far; of equal H the lower index wins. The pow and exp of the aging term are paid
@@ -947,11 +1033,12 @@ thread_local! {
 #[allow(clippy::neg_cmp_op_on_partial_ord)]
 /// Err where the least lower bound's H is NaN (the caller then runs `scan` over every feasible
 /// candidate).
-fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Result<Option<u32>, ()> {
+fn choose(p: &Params, vc: &VariantConsts, f: &mut [Feasible]) -> Result<Option<u32>, ()> {
     let mut m = None;
     let mut m_lower = f64::INFINITY;
     for (k, c) in f.iter().enumerate() {
-        if c.lower() < m_lower {
+        let tie = m.is_some_and(|m: usize| c.lower() == m_lower && c.index < f[m].index);
+        if c.lower() < m_lower || tie {
             m_lower = c.lower();
             m = Some(k);
         }
@@ -962,17 +1049,18 @@ fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Result<Option<u32>,
     if !(p.alpha_g_per_ah > 0.0) {
         return Ok(Some(f[m].index));
     }
-    let mut best_h = f[m].full(p, vc);
+    let mut best_h = f[m].full_once(p, vc);
     if best_h.is_nan() {
         return Err(());
     }
     let mut best = m;
-    for (k, c) in f.iter().enumerate() {
-        if k == m || c.lower() > best_h {
+    for k in 0..f.len() {
+        if k == m || f[k].lower() > best_h {
             continue;
         }
-        let h = c.full(p, vc);
-        if h < best_h || (h == best_h && k < best) {
+        let h = f[k].full_once(p, vc);
+        let c = &f[k];
+        if h < best_h || (h == best_h && c.index < f[best].index) {
             best_h = h;
             best = k;
         }
@@ -980,8 +1068,8 @@ fn choose(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Result<Option<u32>,
     Ok(Some(f[best].index))
 }
 
-/// The scalar loop's own order (`ecms::evaluate` with the running bound): `choose` where the
-/// least lower bound's H is NaN.
+/// The scalar loop's own order (`ecms::evaluate` with the running bound) over `f` in index
+/// order: `choose` where the least lower bound's H is NaN.
 fn scan(p: &Params, vc: &VariantConsts, f: &[Feasible]) -> Option<u32> {
     let mut best_h = f64::INFINITY;
     let mut best = None;
@@ -1011,6 +1099,7 @@ fn collect(f: &mut Vec<Feasible>, lanes: &Evaluated, penalty: f64, first: usize,
                 energy: lanes.energy[l],
                 penalty,
                 i_abs: lanes.i_abs[l],
+                priced: None,
             });
         }
     }
@@ -1038,25 +1127,8 @@ unsafe fn search_avx2(
     eta_x: UniformAxis,
     fuel_x: UniformAxis,
 ) -> Option<u32> {
-    FEASIBLE.with_borrow_mut(|f| {
-        f.clear();
-        // SAFETY: AVX2 is present (this function's contract).
-        let cut = unsafe { collect_step::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, true) };
-        match choose(p, vc, f) {
-            Ok(best) => best,
-            Err(()) => {
-                if cut {
-                    // The scalar order needs every feasible candidate: collected again, whole.
-                    f.clear();
-                    // SAFETY: as above.
-                    unsafe {
-                        collect_step::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, false)
-                    };
-                }
-                scan(p, vc, f)
-            }
-        }
-    })
+    // SAFETY: AVX2 is present (this function's contract).
+    unsafe { search_lanes::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x) }
 }
 
 /// # Safety
@@ -1073,28 +1145,55 @@ unsafe fn search_avx512(
     eta_x: UniformAxis,
     fuel_x: UniformAxis,
 ) -> Option<u32> {
-    FEASIBLE.with_borrow_mut(|f| {
-        f.clear();
-        // SAFETY: AVX-512 F and DQ are present (this function's contract).
-        let cut = unsafe { collect_step::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, true) };
-        match choose(p, vc, f) {
-            Ok(best) => best,
-            Err(()) => {
-                if cut {
-                    // The scalar order needs every feasible candidate: collected again, whole.
-                    f.clear();
-                    // SAFETY: as above.
-                    unsafe {
-                        collect_step::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x, f, false)
-                    };
-                }
-                scan(p, vc, f)
-            }
-        }
-    })
+    // SAFETY: AVX-512 F and DQ are present (this function's contract).
+    unsafe { search_lanes::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x) }
 }
 
-/// The feasible candidates of a traction or braking step, in index order, into `f`; with `cut`,
+/// The search of one step in lanes of `S`: collect, choose, and where an H is NaN the scalar
+/// order over every feasible candidate.
+///
+/// # Safety
+/// The CPU has the features of `S`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn search_lanes<S: Lanes>(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    inp: &StepInput,
+    st: &State,
+    eta_x: UniformAxis,
+    fuel_x: UniformAxis,
+) -> Option<u32> {
+    // Taken out of the thread's slot and put back (no closure: a closure here would be compiled
+    // without the features of S, and the lane code in it not inlined).
+    let mut f = FEASIBLE.take();
+    f.clear();
+    // SAFETY: the features of S are present (this function's contract).
+    let cut = unsafe { collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, true) };
+    let best = match choose(p, vc, &mut f) {
+        Ok(best) => best,
+        Err(()) => {
+            if cut {
+                // The scalar order needs every feasible candidate: collected again, whole.
+                f.clear();
+                // SAFETY: as above.
+                unsafe { collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, false) };
+            }
+            f.sort_unstable_by_key(|c| c.index);
+            scan(p, vc, &f)
+        }
+    };
+    FEASIBLE.set(f);
+    if let Some(index) = best.filter(|&i| i > 0 && sc.mode != Mode::Braking) {
+        LAST_GEAR.set((index as usize - 1) / pt.n_split);
+    }
+    best
+}
+
+/// The feasible candidates of a traction or braking step into `f` (braking: in index order;
+/// traction: index 0, then the gears from the last one chosen, each in index order); with `cut`,
 /// of a traction step only those whose lower bound is not above the H of one found before (the
 /// least lower bound of index 0 and of each gear is priced as it comes). What is left out cannot
 /// be `choose`'s choice, which is the first of least H (its H is above a candidate's H), unless
@@ -1145,6 +1244,7 @@ unsafe fn collect_step<S: Lanes>(
             energy: c.mdot_gps + sc.s * c.p_i_w / p.fuel_lhv_j_per_g,
             penalty: 0.0,
             i_abs: c.i_a.abs(),
+            priced: None,
         });
     }
     if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
@@ -1161,15 +1261,15 @@ unsafe fn collect_step<S: Lanes>(
     let mut cut = cut;
     let mut bound = f64::INFINITY;
     let mut applied = false;
-    let tighten = |f: &[Feasible], bound: &mut f64, cut: &mut bool| {
+    let tighten = |f: &mut [Feasible], bound: &mut f64, cut: &mut bool| {
         let least = f.iter().map(Feasible::lower).fold(f64::INFINITY, f64::min);
         if *cut && least < *bound {
             let c = f
-                .iter()
+                .iter_mut()
                 .find(|c| c.lower() == least)
                 .expect("the least is one of them");
             let h = if p.alpha_g_per_ah > 0.0 {
-                c.full(p, vc)
+                c.full_once(p, vc)
             } else {
                 c.lower()
             };
@@ -1198,12 +1298,19 @@ unsafe fn collect_step<S: Lanes>(
             unsafe { S::store(u_table.as_mut_ptr().add(j0), split(j0)) };
         }
     }
-    for (k, g) in sc.gears.iter().enumerate().take(pt.gear_ratios.len()) {
+    // The gear of the last engaged choice first: its bound is most often the tightest, and
+    // the choice does not depend on the order (`choose`).
+    let n_gears = pt.gear_ratios.len();
+    let first = LAST_GEAR.get().min(n_gears.saturating_sub(1));
+    let order = std::iter::once(first).chain((0..n_gears).filter(move |&k| k != first));
+    for k in order {
+        let g = &sc.gears[k];
         // `ecms::split` rejects a gear whose wheel torque is not positive, `ecms::drive` one out
         // of its speed range: every split of the gear.
         if g.w_op.is_none() || g.t_wh <= 0.0 {
             continue;
         }
+        let from = f.len();
         let t_wh = S::splat(g.t_wh);
         let engine = EngineLanes::<S> {
             ratio: g.ratio,
@@ -1225,17 +1332,7 @@ unsafe fn collect_step<S: Lanes>(
                 collect(f, &ev, penalty, 1 + k * n + j0, S::N.min(n - j0));
             }
         }
-        let from = f.len() - added_since(f, 1 + k * n);
-        tighten(&f[from..], &mut bound, &mut cut);
+        tighten(&mut f[from..], &mut bound, &mut cut);
     }
     applied
-}
-
-/// How many of `f`'s last entries have an index >= `first` (they are in index order).
-#[inline(always)]
-fn added_since(f: &[Feasible], first: usize) -> usize {
-    f.iter()
-        .rev()
-        .take_while(|c| c.index as usize >= first)
-        .count()
 }
