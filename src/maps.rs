@@ -27,25 +27,26 @@ const RPM_TO_RAD_S: f64 = std::f64::consts::PI / 30.0;
 /// axis), and the fraction t = (x - axis[i]) / (axis[i+1] - axis[i]) clamped to [0, 1].
 ///
 /// Binary search over a strictly increasing axis of at least 2 points (the constructors of
-/// [`Curve1`] and [`Grid2`] guarantee both). The loop has the shape a GPU kernel can mirror: a
-/// bracket [lo, hi] that halves until hi = lo + 1. An axis of fewer than 2 points gives (0, 0).
+/// [`Curve1`] and [`Grid2`] guarantee both). The WGSL twin halves a bracket [lo, hi] until
+/// hi = lo + 1; this loop finds the same index with a select per halving instead of a branch.
+/// An axis of fewer than 2 points gives (0, 0).
 /// A NaN x gives i = 0 and a NaN fraction (NaN propagates to the caller, as it should).
 pub fn segment(axis: &[f64], x: f64) -> (usize, f64) {
     let n = axis.len();
     if n < 2 {
         return (0, 0.0);
     }
-    // Invariant: axis[lo] <= x or lo == 0; x < axis[hi] or hi == n - 1.
-    let mut lo = 0usize;
-    let mut hi = n - 1;
-    while hi - lo > 1 {
-        let mid = (lo + hi) / 2;
-        if axis[mid] <= x {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
+    // lo is the last index of [0, n - 2] with axis[lo] <= x, or 0 where there is none (x below
+    // the axis, or NaN): the points at or below x are a prefix of the axis. Invariant: lo lies
+    // in [base, base + size). The step is a select, not a branch (the comparisons of a lookup
+    // are not predictable).
+    let (mut base, mut size) = (0usize, n - 1);
+    while size > 1 {
+        let half = size / 2;
+        base += usize::from(axis[base + half] <= x) * half;
+        size -= half;
     }
+    let lo = base;
     let t = (x - axis[lo]) / (axis[lo + 1] - axis[lo]);
     (lo, t.clamp(0.0, 1.0))
 }
@@ -188,6 +189,15 @@ pub struct Grid2 {
     /// the per-candidate torque lookup is then an index computation, not a search
     /// (`UniformAxis::segment`).
     pub x_uniform: Option<UniformAxis>,
+    /// The least and greatest value of each speed column over the torque axis: the map at a
+    /// speed between two columns lies within their ranges, up to the interpolation's roundings
+    /// (the CPU lanes bound the machine's efficiency with it: `cpu::simd`).
+    pub column_range: Vec<(f64, f64)>,
+    /// A line below each speed column, (a, b) with a + b x below the column's value at every
+    /// torque point x (the least-squares slope, lowered to touch the column, then by 1e-9 of
+    /// its magnitudes): below the map's torque interpolation too, and so below the map at any
+    /// speed between two columns (the CPU lanes bound the engine's fuel with it: `cpu::simd`).
+    pub column_floor: Vec<(f64, f64)>,
 }
 
 impl Grid2 {
@@ -213,7 +223,28 @@ impl Grid2 {
             ));
         }
         let x_uniform = UniformAxis::of(&x);
-        Ok(Grid2 { x, y, z, x_uniform })
+        let column_range = (0..y.len())
+            .map(|j| {
+                let column = z.iter().skip(j).step_by(y.len());
+                column.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+                    (lo.min(v), hi.max(v))
+                })
+            })
+            .collect();
+        let column_floor = (0..y.len())
+            .map(|j| {
+                let column: Vec<f64> = z.iter().skip(j).step_by(y.len()).copied().collect();
+                line_below(&x, &column)
+            })
+            .collect();
+        Ok(Grid2 {
+            x,
+            y,
+            z,
+            x_uniform,
+            column_range,
+            column_floor,
+        })
     }
 
     /// Bilinear interpolation at (torque x, speed y), each coordinate clamped to its axis.
@@ -237,6 +268,24 @@ impl Grid2 {
         let hi = z1[0] + ty * (z1[1] - z1[0]);
         lo + tx * (hi - lo)
     }
+}
+
+/// (a, b) with a + b x_i below z_i at every point (`Grid2::column_floor`): the least-squares
+/// slope, the intercept lowered until the line touches the points, then by 1e-9 of the points'
+/// magnitudes (far above the roundings of evaluating the line or interpolating the points).
+fn line_below(x: &[f64], z: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let (mx, mz) = (x.iter().sum::<f64>() / n, z.iter().sum::<f64>() / n);
+    let sxx: f64 = x.iter().map(|xi| (xi - mx) * (xi - mx)).sum();
+    let sxz: f64 = x.iter().zip(z).map(|(xi, zi)| (xi - mx) * (zi - mz)).sum();
+    let b = if sxx > 0.0 { sxz / sxx } else { 0.0 };
+    let touch = x
+        .iter()
+        .zip(z)
+        .map(|(xi, zi)| zi - b * xi)
+        .fold(f64::INFINITY, f64::min);
+    let size = z.iter().chain(x).fold(0.0f64, |m, v| m.max(v.abs())) * (1.0 + b.abs());
+    (touch - 1e-9 * size, b)
 }
 
 /// The engine maps of MODEL.md (4.17).
@@ -770,6 +819,29 @@ mod tests {
             assert_eq!(i, want_i, "x = {x}");
             assert!((t - want_t).abs() < 1e-15, "x = {x}");
             x += 0.125;
+        }
+        // Axes of every length from 2 to 40 (uneven spacing), probed below, above, at and between
+        // every knot, and at NaN: the index of the definition and its fraction, exactly.
+        for n in 2..=40usize {
+            let axis: Vec<f64> = (0..n).map(|k| (k * k) as f64 * 0.5 + k as f64).collect();
+            let mut probes = vec![axis[0] - 1.0, axis[n - 1] + 1.0, f64::NAN];
+            for k in 0..n {
+                probes.push(axis[k]);
+                if k + 1 < n {
+                    probes.push(0.5 * (axis[k] + axis[k + 1]));
+                }
+            }
+            for x in probes {
+                let want_i = (0..n - 1).rev().find(|&k| axis[k] <= x).unwrap_or(0);
+                let want_t =
+                    ((x - axis[want_i]) / (axis[want_i + 1] - axis[want_i])).clamp(0.0, 1.0);
+                let (i, t) = segment(&axis, x);
+                assert_eq!(i, want_i, "n = {n}, x = {x}");
+                assert!(
+                    t == want_t || (t.is_nan() && want_t.is_nan()),
+                    "n = {n}, x = {x}"
+                );
+            }
         }
     }
 

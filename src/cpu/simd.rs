@@ -185,6 +185,8 @@ trait Lanes {
     unsafe fn sqrt(a: Self::V) -> Self::V;
     /// `f64::max(a, b)` where b is not NaN (a NaN a gives b).
     unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
+    /// `f64::min(a, b)` where b is not NaN (a NaN a gives b).
+    unsafe fn min(a: Self::V, b: Self::V) -> Self::V;
     /// |a|, the sign bit cleared (f64::abs).
     unsafe fn abs(a: Self::V) -> Self::V;
     /// -a, the sign bit flipped.
@@ -275,6 +277,10 @@ impl Lanes for Avx2 {
     #[inline(always)]
     unsafe fn max(a: __m256d, b: __m256d) -> __m256d {
         _mm256_max_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn min(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_min_pd(a, b)
     }
     #[inline(always)]
     unsafe fn abs(a: __m256d) -> __m256d {
@@ -405,6 +411,10 @@ impl Lanes for Avx512 {
     #[inline(always)]
     unsafe fn max(a: __m512d, b: __m512d) -> __m512d {
         _mm512_max_pd(a, b)
+    }
+    #[inline(always)]
+    unsafe fn min(a: __m512d, b: __m512d) -> __m512d {
+        _mm512_min_pd(a, b)
     }
     #[inline(always)]
     unsafe fn abs(a: __m512d) -> __m512d {
@@ -619,6 +629,40 @@ struct StepLanes<'a, S: Lanes> {
     /// A lower bound on the priced electricity from the terminal power (see `PricedBound`);
     /// None where it does not hold.
     priced_bound: Option<PricedBound<S>>,
+    /// The machine's efficiency at the step's speed as bounds (see `EfficiencyBound`); None
+    /// where they do not hold.
+    eta_bound: Option<EfficiencyBound<S>>,
+}
+
+/// Bounds on the machine's efficiency at the step's speed, for a lower bound on its electric
+/// power before the efficiency map is read. The efficiency interpolated at this speed lies
+/// between the least and greatest value of the map's two speed columns around it
+/// (`Grid2::column_range`; convex combinations), up to about seven roundings; with all of them
+/// positive and finite, eta_hi =
+/// their greatest (1 + 1e-12) is above every efficiency computed at this speed. Then the
+/// electric power (4.21, 4.22) of a mechanical power P_m is at least P_m / eta_hi (motoring,
+/// P_m > 0) or P_m eta_hi (else), and so is its rounding: the terminal power with this in place
+/// of the machine's is at most the one computed from the map, and the cut (`StepLanes::cut`)
+/// can be decided from it before the map.
+struct EfficiencyBound<S: Lanes> {
+    inv_hi: S::V,
+    hi: S::V,
+}
+
+impl<S: Lanes> EfficiencyBound<S> {
+    #[inline(always)]
+    unsafe fn new(map: &Grid2, speed_segment: (usize, f64)) -> Option<Self> {
+        let j = speed_segment.0;
+        let (a, b) = (*map.column_range.get(j)?, *map.column_range.get(j + 1)?);
+        let hi = a.1.max(b.1) * (1.0 + 1e-12);
+        if !(a.0.min(b.0) > 0.0 && hi.is_finite()) {
+            return None;
+        }
+        Some(EfficiencyBound {
+            inv_hi: S::splat(1.0 / hi),
+            hi: S::splat(hi),
+        })
+    }
 }
 
 /// A lower bound on the priced electricity s Voc_p I / LHV of (4.26) from the terminal power P
@@ -696,7 +740,10 @@ impl<S: Lanes> VoltageMargin<S> {
         let v = |w: f64| w / n_series;
         let holds =
             v(in_lo) >= v_min && v(in_hi) <= v_max && v(out_lo) < v_min && v(out_hi) > v_max;
-        holds.then(|| VoltageMargin {
+        if !holds {
+            return None;
+        }
+        Some(VoltageMargin {
             in_lo: S::splat(in_lo),
             in_hi: S::splat(in_hi),
             out_lo: S::splat(out_lo),
@@ -742,7 +789,10 @@ impl<S: Lanes> SocMargin<S> {
             && next(in_hi) <= big_m
             && next(out_hi) > big_m
             && dt.is_finite();
-        holds.then(|| SocMargin {
+        if !holds {
+            return None;
+        }
+        Some(SocMargin {
             in_lo: S::splat(in_lo),
             in_hi: S::splat(in_hi),
             out_lo: S::splat(out_lo),
@@ -758,6 +808,50 @@ struct EngineLanes<'a, S: Lanes> {
     t_max: S::V,
     t_motoring: S::V,
     fuel_map: MapLanes<'a, S>,
+    /// A lower bound on the fuel map at the gear's speed (see `FuelFloor`).
+    fuel_floor: Option<FuelFloor<S>>,
+}
+
+/// The lines below the fuel map's two speed columns around the gear's speed
+/// (`Grid2::column_floor`), and the torque axis' ends. At a torque t clamped to the axis, as
+/// the map clamps it, the map at this speed is a convex combination of values of the two
+/// columns, each at least its line, so it is at least the lesser of the two lines at t (the
+/// lines keep a margin of 1e-9 of the map's magnitudes for every rounding on either side).
+struct FuelFloor<S: Lanes> {
+    a0: S::V,
+    b0: S::V,
+    a1: S::V,
+    b1: S::V,
+    x_first: S::V,
+    x_last: S::V,
+}
+
+impl<S: Lanes> FuelFloor<S> {
+    #[inline(always)]
+    unsafe fn new(map: &Grid2, speed_segment: (usize, f64)) -> Option<Self> {
+        let j = speed_segment.0;
+        let (a, b) = (*map.column_floor.get(j)?, *map.column_floor.get(j + 1)?);
+        if !(a.0.is_finite() && a.1.is_finite() && b.0.is_finite() && b.1.is_finite()) {
+            return None;
+        }
+        Some(FuelFloor {
+            a0: S::splat(a.0),
+            b0: S::splat(a.1),
+            a1: S::splat(b.0),
+            b1: S::splat(b.1),
+            x_first: S::splat(map.x[0]),
+            x_last: S::splat(map.x[map.x.len() - 1]),
+        })
+    }
+
+    /// At most the map at each lane's torque.
+    #[inline(always)]
+    unsafe fn below(&self, t: S::V) -> S::V {
+        let t = S::min(S::max(t, self.x_first), self.x_last);
+        let lo = S::add(self.a0, S::mul(self.b0, t));
+        let hi = S::add(self.a1, S::mul(self.b1, t));
+        S::min(lo, hi)
+    }
 }
 
 impl<'a, S: Lanes> StepLanes<'a, S> {
@@ -804,7 +898,57 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             s: S::splat(sc.s),
             lhv: S::splat(p.fuel_lhv_j_per_g),
             priced_bound: PricedBound::new(sc, p.fuel_lhv_j_per_g),
+            eta_bound: EfficiencyBound::new(&pt.machine.efficiency, sc.mg.efficiency_speed),
         }
+    }
+
+    /// The lanes of `ok` whose SoC after the step, x = I dt, passes the window (4.25): at or
+    /// above the floor or not falling, at or below the ceiling or not rising. (The helpers of
+    /// `eval` are functions, not closures: a closure would be compiled without the features of
+    /// S, and the lane operations in it called out of line.)
+    #[inline(always)]
+    unsafe fn soc_window(&self, ok: S::M, x: S::V) -> S::M {
+        let soc_next = S::sub(self.soc, S::div(x, self.soc_per_a));
+        let above_min = S::or(S::ge(soc_next, self.soc_min), S::ge(soc_next, self.soc));
+        let below_max = S::or(S::le(soc_next, self.soc_max), S::le(soc_next, self.soc));
+        S::and(ok, S::and(above_min, below_max))
+    }
+
+    /// The lanes of `ok` whose cell voltage (E - G I) / n_s = w / n_s is within its window.
+    #[inline(always)]
+    unsafe fn voltage_window(&self, ok: S::M, w: S::V) -> S::M {
+        let v_cell = S::div(w, self.n_series);
+        S::and(
+            S::and(ok, S::ge(v_cell, self.v_min)),
+            S::le(v_cell, self.v_max),
+        )
+    }
+
+    /// The cut before the pack: the lanes of `ok` left whose lower bound on H, fuel + c P +
+    /// penalty (`PricedBound`, with P a terminal power at most the lane's), is not above the
+    /// bound by more than 1e-9 of the magnitudes. A lane left out has its computed H above the
+    /// bound, and the cut at the end of `eval` leaves it out too, so the lanes collected are the
+    /// same. The roundings of fuel + priced electricity scale with fuel + c |P_lane|, and
+    /// c |P_lane| <= c |P| + c (P_lane - P), the second part being what the bound gives away
+    /// (c P is increasing in P); NaN is never above.
+    #[inline(always)]
+    unsafe fn cut(
+        &self,
+        ok: S::M,
+        pb: &PricedBound<S>,
+        mdot: S::V,
+        p: S::V,
+        (penalty, bound): (S::V, S::V),
+    ) -> S::M {
+        let c = S::select(S::lt(p, S::zero()), pb.c_chg, pb.c_dis);
+        let priced = S::mul(c, p);
+        let lower = S::add(S::add(mdot, priced), penalty);
+        let scale = S::add(
+            S::add(S::add(mdot, S::abs(priced)), S::abs(penalty)),
+            S::abs(bound),
+        );
+        let tolerance = S::mul(S::splat(1e-9), scale);
+        S::andnot(S::gt(lower, S::add(bound, tolerance)), ok)
     }
 
     /// A vector of candidates of wheel torque `t_wh` and splits `u` (`engine`: the engaged
@@ -836,40 +980,63 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             // Rejected before the machine's power, every lane.
             return None;
         }
+        let bounds = cut.zip(self.priced_bound.as_ref());
+        // Engine fuel (4.17): below zero torque the fuel is cut, feasible down to the motoring
+        // torque; else the map, never below 0. Decoupled: no fuel.
+        let mut mdot = zero;
+        let mut not_motoring = S::all_set();
+        if let Some(g) = engine {
+            not_motoring = S::nlt(t_ice, zero);
+            let dragged = S::ge(t_ice, g.t_motoring);
+            ok = S::and(ok, S::or(not_motoring, dragged));
+        }
+        if let (Some((cut, pb)), Some(eta)) = (bounds, &self.eta_bound) {
+            // The cut on a terminal power from the efficiency's bound (`EfficiencyBound`) and,
+            // engaged, the fuel's floor (`FuelFloor`), before both maps.
+            let p_mech = S::mul(t_mg, self.w_mg);
+            let motoring = S::gt(p_mech, zero);
+            let p_mg = S::mul(p_mech, S::select(motoring, eta.inv_hi, eta.hi));
+            let fuel = match engine {
+                Some(g) => match &g.fuel_floor {
+                    Some(floor) => S::select(not_motoring, S::max(floor.below(t_ice), zero), zero),
+                    None => zero,
+                },
+                None => zero,
+            };
+            ok = self.cut(ok, pb, fuel, S::add(p_mg, self.p_aux), cut);
+            if S::bits(ok) == 0 {
+                return None;
+            }
+        }
+        if let Some(g) = engine {
+            let fuel = S::max(g.fuel_map.bilinear(t_ice), zero);
+            mdot = S::select(not_motoring, fuel, zero);
+        }
+        if let (Some((cut, pb)), Some(eta)) = (bounds, &self.eta_bound) {
+            // The same with the fuel itself, before the machine's map.
+            let p_mech = S::mul(t_mg, self.w_mg);
+            let motoring = S::gt(p_mech, zero);
+            let p_mg = S::mul(p_mech, S::select(motoring, eta.inv_hi, eta.hi));
+            ok = self.cut(ok, pb, mdot, S::add(p_mg, self.p_aux), cut);
+            if S::bits(ok) == 0 {
+                return None;
+            }
+        }
         // The machine's electric power and the terminal power (4.21 to 4.23).
         let eta = self
             .eta_map
             .bilinear(if self.eta_of_abs { S::abs(t_mg) } else { t_mg });
         let p_mg = electric_power::<S>(t_mg, self.w_mg, eta);
         let p_batt = S::add(p_mg, self.p_aux);
-        // Engine fuel (4.17): below zero torque the fuel is cut, feasible down to the motoring
-        // torque; else the map, never below 0. Decoupled: no fuel.
-        let mut mdot = zero;
-        if let Some(g) = engine {
-            let not_motoring = S::nlt(t_ice, zero);
-            let dragged = S::ge(t_ice, g.t_motoring);
-            ok = S::and(ok, S::or(not_motoring, dragged));
-            let fuel = S::max(g.fuel_map.bilinear(t_ice), zero);
-            mdot = S::select(not_motoring, fuel, zero);
-        }
-        let charging = S::lt(p_batt, zero);
-        if let (Some((penalty, bound)), Some(pb)) = (cut, &self.priced_bound) {
-            // The cut before the pack: a lane whose lower bound on H, fuel + c P + penalty (see
-            // `PricedBound`), is above the bound by more than 1e-9 of the magnitudes has its
-            // computed H above the bound too, and the cut below leaves it out; a block of such
-            // lanes (or infeasible ones) is done without its current. NaN is never above.
-            let priced = S::mul(S::select(charging, pb.c_chg, pb.c_dis), p_batt);
-            let lower = S::add(S::add(mdot, priced), penalty);
-            let scale = S::add(
-                S::add(S::add(mdot, S::abs(priced)), S::abs(penalty)),
-                S::abs(bound),
-            );
-            let tolerance = S::mul(S::splat(1e-9), scale);
-            ok = S::andnot(S::gt(lower, S::add(bound, tolerance)), ok);
+        if let Some((cut, pb)) = bounds {
+            // The cut on the terminal power itself: a block of lanes above the bound (or
+            // infeasible) is done without the pack's current.
+            ok = self.cut(ok, pb, mdot, p_batt, cut);
             if S::bits(ok) == 0 {
                 return None;
             }
         }
+        let charging = S::lt(p_batt, zero);
         // Battery (4.24): the branch of the power's sign, the segment holding |P| (the first knot
         // above it), the current on that segment's line.
         let sc = self.sc;
@@ -901,15 +1068,6 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         ok = S::and(ok, S::le(i, self.i_dis_max));
         ok = S::and(ok, S::le(S::neg(i), self.i_chg_max));
         let x = S::mul(i, self.dt);
-        let exact = |ok: S::M| {
-            // SAFETY: the features of S are present (this function's contract).
-            unsafe {
-                let soc_next = S::sub(self.soc, S::div(x, self.soc_per_a));
-                let above_min = S::or(S::ge(soc_next, self.soc_min), S::ge(soc_next, self.soc));
-                let below_max = S::or(S::le(soc_next, self.soc_max), S::le(soc_next, self.soc));
-                S::and(ok, S::and(above_min, below_max))
-            }
-        };
         ok = match &self.soc_margin {
             Some(m) => {
                 let inside = S::and(S::le(x, m.in_lo), S::ge(x, m.in_hi));
@@ -918,22 +1076,12 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
                     // Every lane still feasible is decided by the margin (see `SocMargin`).
                     S::and(ok, inside)
                 } else {
-                    exact(ok)
+                    self.soc_window(ok, x)
                 }
             }
-            None => exact(ok),
+            None => self.soc_window(ok, x),
         };
         let w = S::sub(e, S::mul(g, i));
-        let exact = |ok: S::M| {
-            // SAFETY: the features of S are present (this function's contract).
-            unsafe {
-                let v_cell = S::div(w, self.n_series);
-                S::and(
-                    S::and(ok, S::ge(v_cell, self.v_min)),
-                    S::le(v_cell, self.v_max),
-                )
-            }
-        };
         ok = match &self.v_margin {
             Some(m) => {
                 let inside = S::and(S::ge(w, m.in_lo), S::le(w, m.in_hi));
@@ -942,10 +1090,10 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
                     // Every lane still feasible is decided by the margin (see `VoltageMargin`).
                     S::and(ok, inside)
                 } else {
-                    exact(ok)
+                    self.voltage_window(ok, w)
                 }
             }
-            None => exact(ok),
+            None => self.voltage_window(ok, w),
         };
         // Fuel and priced electricity (4.26 and MODEL.md "Energy management").
         let p_i = S::mul(self.voc_p, i);
@@ -1285,17 +1433,23 @@ unsafe fn collect_step<S: Lanes>(
     // gears (within the table's length; beyond it, per gear).
     let u_min = S::splat(pt.u_min);
     let u_span = S::splat(1.0 - pt.u_min);
-    let split = |j0: usize| {
-        // SAFETY: the features of S are present (this function's contract).
-        unsafe { S::add(u_min, S::div(S::mul(u_span, S::indices(j0)), span)) }
-    };
+    // A function, not a closure (see `StepLanes::soc_window`).
+    #[inline(always)]
+    unsafe fn split<S: Lanes>(u_min: S::V, u_span: S::V, span: S::V, j0: usize) -> S::V {
+        S::add(u_min, S::div(S::mul(u_span, S::indices(j0)), span))
+    }
     let tabled = n <= U_TABLE;
     // U_TABLE is a multiple of every N, so a vector at j0 < n <= U_TABLE fits.
     let mut u_table = [0.0; U_TABLE];
     if tabled {
         for j0 in (0..n).step_by(S::N) {
             // SAFETY: j0 + N <= U_TABLE (above).
-            unsafe { S::store(u_table.as_mut_ptr().add(j0), split(j0)) };
+            unsafe {
+                S::store(
+                    u_table.as_mut_ptr().add(j0),
+                    split::<S>(u_min, u_span, span, j0),
+                )
+            };
         }
     }
     // The gear of the last engaged choice first: its bound is most often the tightest, and
@@ -1318,16 +1472,21 @@ unsafe fn collect_step<S: Lanes>(
             t_max: S::splat(g.engine.full_load_nm),
             t_motoring: S::splat(g.engine.motoring_nm),
             fuel_map: MapLanes::new(&pt.engine.fuel_gps, fuel_x, g.engine.fuel_speed),
+            fuel_floor: FuelFloor::new(&pt.engine.fuel_gps, g.engine.fuel_speed),
         };
         for j0 in (0..n).step_by(S::N) {
             let u = if tabled {
                 // SAFETY: j0 + N <= U_TABLE (above).
                 unsafe { S::load(u_table.as_ptr().add(j0)) }
             } else {
-                split(j0)
+                split::<S>(u_min, u_span, span, j0)
             };
             applied |= cut && bound < f64::INFINITY;
-            let lanes_cut = cut.then(|| (S::splat(penalty), S::splat(bound)));
+            let lanes_cut = if cut {
+                Some((S::splat(penalty), S::splat(bound)))
+            } else {
+                None
+            };
             if let Some(ev) = lanes.eval(t_wh, u, Some(&engine), lanes_cut) {
                 collect(f, &ev, penalty, 1 + k * n + j0, S::N.min(n - j0));
             }
