@@ -260,9 +260,23 @@ pub fn step_consts(
         Mode::Traction => 1 + pt.gear_ratios.len() as u32 * n_split,
         Mode::Braking => n_split,
     };
-    let mut gears = [GearConsts::default(); MAX_GEARS];
+    let mut sc = StepConsts {
+        mode,
+        w_wh,
+        f_res_n,
+        t_wh_ev,
+        voc_p: 0.0,
+        dis: battery::Branch::default(),
+        chg: battery::Branch::default(),
+        p_aux_batt_w: battery::terminal_power_w(0.0, p.aux_power_w, p.dcdc_efficiency),
+        s: 0.0,
+        n_candidates,
+        mg: MachineAtSpeed::new(&pt.machine, w_wh * p.rear_final_drive),
+        gears: [GearConsts::default(); MAX_GEARS],
+    };
+    // Filled in place (the table is large and mostly unused).
     if mode == Mode::Traction {
-        for (k, g) in gears.iter_mut().enumerate().take(pt.gear_ratios.len()) {
+        for (k, g) in sc.gears.iter_mut().enumerate().take(pt.gear_ratios.len()) {
             g.ratio = pt.gear_ratios[k] * p.front_final_drive;
             let m_app = vc.m_app_ev_kg
                 + vehicle::reflected_mass_kg(p.engine_inertia_kgm2, g.ratio, p.wheel_radius_m);
@@ -280,20 +294,6 @@ pub fn step_consts(
             }
         }
     }
-    let mut sc = StepConsts {
-        mode,
-        w_wh,
-        f_res_n,
-        t_wh_ev,
-        voc_p: 0.0,
-        dis: battery::Branch::default(),
-        chg: battery::Branch::default(),
-        p_aux_batt_w: battery::terminal_power_w(0.0, p.aux_power_w, p.dcdc_efficiency),
-        s: 0.0,
-        n_candidates,
-        mg: MachineAtSpeed::new(&pt.machine, w_wh * p.rear_final_drive),
-        gears,
-    };
     sc.set_state(pt, p, vc, st);
     sc
 }
@@ -304,7 +304,9 @@ impl StepConsts {
     /// the DP builds them once per step and sets these at each grid point.
     #[inline(always)]
     pub fn set_state(&mut self, pt: &Powertrain, p: &Params, vc: &VariantConsts, st: &State) {
-        let (voc_p, dis, chg) = battery::pack_branches(&pt.cell, st.soc, p.n_series, p.n_parallel);
+        let (dis, chg) = (&mut self.dis, &mut self.chg);
+        let voc_p =
+            battery::pack_branches_into(&pt.cell, st.soc, p.n_series, p.n_parallel, dis, chg);
         // Adaptive ECMS: s_i = max(0, s0 + kp (SoC_ref - SoC_i)), SoC_ref linear in distance
         // (constant when start == end). The floor keeps electricity from being priced below
         // nothing: a negative s would make regeneration a cost and favour the friction brakes
@@ -316,8 +318,6 @@ impl StepConsts {
         };
         let soc_ref = p.soc_ref_start + (p.soc_ref_end - p.soc_ref_start) * frac;
         self.voc_p = voc_p;
-        self.dis = dis;
-        self.chg = chg;
         self.s = (p.s + p.kp * (soc_ref - st.soc)).max(0.0);
     }
 }
@@ -729,7 +729,29 @@ fn rejected(mut c: Candidate) -> Candidate {
 /// Severity factor sigma(c, T) = Gamma_nom / Gamma(c, T) (MODEL.md "Aging"), with the nominal
 /// rate term computed once per variant.
 pub fn severity(p: &Params, vc: &VariantConsts, c_rate: f64) -> f64 {
-    (aging::rate_term(c_rate, p.cell_temp_k) / vc.rate_nom).powf(1.0 / aging::Z)
+    // The last few computed on this thread are kept: a step prices its winner in the search and
+    // again when it is evaluated whole (`chosen`), and pow and exp are most of the cost.
+    let key = [c_rate, p.cell_temp_k, vc.rate_nom].map(f64::to_bits);
+    let kept = SEVERITIES.get();
+    if let Some(&(_, sigma)) = kept.iter().find(|(k, _)| *k == key) {
+        return sigma;
+    }
+    let sigma = (aging::rate_term(c_rate, p.cell_temp_k) / vc.rate_nom).powf(1.0 / aging::Z);
+    let mut next = [(key, sigma); SEVERITIES_KEPT];
+    next[1..].copy_from_slice(&kept[..SEVERITIES_KEPT - 1]);
+    SEVERITIES.set(next);
+    sigma
+}
+
+/// How many severities `severity` keeps.
+const SEVERITIES_KEPT: usize = 4;
+
+thread_local! {
+    /// The last severities computed on this thread, newest first: (the bits of C-rate,
+    /// temperature and nominal rate term; sigma). An unused entry's keys are all-ones NaNs, and
+    /// a call with them would get NaN, as computing it would give.
+    static SEVERITIES: std::cell::Cell<[([u64; 3], f64); SEVERITIES_KEPT]> =
+        const { std::cell::Cell::new([([u64::MAX; 3], f64::NAN); SEVERITIES_KEPT]) };
 }
 
 struct BatteryPoint {

@@ -131,13 +131,26 @@ pub fn branch_resistance_ohm(b: &Branch, voc_p: f64, s: usize, i_a: f64) -> f64 
 /// The pack at `soc`: its open-circuit voltage Voc_p = n_s Voc and its (discharge, charge)
 /// branches ([`pack_branch`]).
 pub fn pack_branches(cell: &CellTable, soc: f64, n_s: f64, n_p: f64) -> (f64, Branch, Branch) {
+    let (mut dis, mut chg) = (Branch::default(), Branch::default());
+    let voc_p = pack_branches_into(cell, soc, n_s, n_p, &mut dis, &mut chg);
+    (voc_p, dis, chg)
+}
+
+/// [`pack_branches`] written into `dis` and `chg` (a step's constants hold them: no copies),
+/// returning Voc_p.
+pub fn pack_branches_into(
+    cell: &CellTable,
+    soc: f64,
+    n_s: f64,
+    n_p: f64,
+    dis: &mut Branch,
+    chg: &mut Branch,
+) -> f64 {
     let voc_p = pack_voc_v(n_s, cell.ocv_v.eval(soc));
     let (r_ch, r_dis) = cell.resistances_at(soc);
-    (
-        voc_p,
-        pack_branch(cell, voc_p, &r_dis, n_s, n_p, false),
-        pack_branch(cell, voc_p, &r_ch, n_s, n_p, true),
-    )
+    *dis = pack_branch(cell, voc_p, &r_dis, n_s, n_p, false);
+    *chg = pack_branch(cell, voc_p, &r_ch, n_s, n_p, true);
+    voc_p
 }
 
 /// One branch of the pack of open-circuit voltage `voc_p` from the cell table's column currents
