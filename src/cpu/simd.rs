@@ -1166,9 +1166,10 @@ impl Feasible {
 thread_local! {
     /// The feasible candidates of the step being searched (kept between steps for its capacity).
     static FEASIBLE: Cell<Vec<Feasible>> = const { Cell::new(Vec::new()) };
-    /// The gear of the last engaged candidate chosen on this thread (a variant's steps run in
-    /// order on one thread): `collect_step` searches it first. Only the speed depends on it.
-    static LAST_GEAR: Cell<usize> = const { Cell::new(0) };
+    /// The gear and split of the last engaged candidate chosen on this thread (a variant's
+    /// steps run in order on one thread): `collect_step` searches that gear first, and in it the
+    /// block of lanes holding that split. Only the speed depends on it.
+    static LAST_CHOICE: Cell<(usize, usize)> = const { Cell::new((0, 0)) };
 }
 
 /// The search's choice among the feasible candidates (in any order): the first in index order
@@ -1335,7 +1336,8 @@ unsafe fn search_lanes<S: Lanes>(
     };
     FEASIBLE.set(f);
     if let Some(index) = best.filter(|&i| i > 0 && sc.mode != Mode::Braking) {
-        LAST_GEAR.set((index as usize - 1) / pt.n_split);
+        let engaged = index as usize - 1;
+        LAST_CHOICE.set((engaged / pt.n_split, engaged % pt.n_split));
     }
     best
 }
@@ -1455,7 +1457,8 @@ unsafe fn collect_step<S: Lanes>(
     // The gear of the last engaged choice first: its bound is most often the tightest, and
     // the choice does not depend on the order (`choose`).
     let n_gears = pt.gear_ratios.len();
-    let first = LAST_GEAR.get().min(n_gears.saturating_sub(1));
+    let (hint_gear, hint_split) = LAST_CHOICE.get();
+    let first = hint_gear.min(n_gears.saturating_sub(1));
     let order = std::iter::once(first).chain((0..n_gears).filter(move |&k| k != first));
     for k in order {
         let g = &sc.gears[k];
@@ -1474,7 +1477,14 @@ unsafe fn collect_step<S: Lanes>(
             fuel_map: MapLanes::new(&pt.engine.fuel_gps, fuel_x, g.engine.fuel_speed),
             fuel_floor: FuelFloor::new(&pt.engine.fuel_gps, g.engine.fuel_speed),
         };
-        for j0 in (0..n).step_by(S::N) {
+        // In the first gear, the block of the last split chosen first, then the bound from it.
+        let hint = if k == first {
+            hint_split.min(n - 1) / S::N * S::N
+        } else {
+            usize::MAX
+        };
+        let blocks = (0..n).step_by(S::N).filter(move |&j0| j0 != hint);
+        for j0 in (hint < n).then_some(hint).into_iter().chain(blocks) {
             let u = if tabled {
                 // SAFETY: j0 + N <= U_TABLE (above).
                 unsafe { S::load(u_table.as_ptr().add(j0)) }
@@ -1489,6 +1499,9 @@ unsafe fn collect_step<S: Lanes>(
             };
             if let Some(ev) = lanes.eval(t_wh, u, Some(&engine), lanes_cut) {
                 collect(f, &ev, penalty, 1 + k * n + j0, S::N.min(n - j0));
+            }
+            if j0 == hint {
+                tighten(&mut f[from..], &mut bound, &mut cut);
             }
         }
         tighten(&mut f[from..], &mut bound, &mut cut);
