@@ -51,6 +51,76 @@ pub fn segment(axis: &[f64], x: f64) -> (usize, f64) {
     (lo, t.clamp(0.0, 1.0))
 }
 
+/// Where `segment` starts on an axis: the axis' span cut into even buckets, each holding the
+/// segment of its start. A lookup takes its bucket's index and moves from there to where the
+/// points say (`AxisGuide::segment`): the same (i, t) as `segment` to the bit, in one or two
+/// comparisons where a bucket holds at most one knot, instead of a search of log2(n) steps.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct AxisGuide {
+    x0: f64,
+    /// Buckets per unit of x.
+    inv_width: f64,
+    /// The segment of each bucket's start.
+    start: Vec<u32>,
+}
+
+impl AxisGuide {
+    /// Four buckets per segment of the axis (its narrowest segment sets the bucket width, up to
+    /// 4096 buckets). An axis of fewer than 2 points has no buckets (`segment` then searches).
+    pub fn of(axis: &[f64]) -> AxisGuide {
+        let n = axis.len();
+        if n < 2 {
+            return AxisGuide::default();
+        }
+        let span = axis[n - 1] - axis[0];
+        let narrowest = axis
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::INFINITY, f64::min);
+        let buckets = ((span / narrowest).ceil() * 4.0).clamp(1.0, 4096.0) as usize;
+        let inv_width = buckets as f64 / span;
+        let start = (0..buckets)
+            .map(|b| segment(axis, axis[0] + b as f64 / inv_width).0 as u32)
+            .collect();
+        AxisGuide {
+            x0: axis[0],
+            inv_width,
+            start,
+        }
+    }
+
+    /// `segment(axis, x)` for the axis this guide was made of (with another axis, or none, it
+    /// is still `segment`, only slower: the moves below find the index from any start).
+    // `!(u > 0.0)` and `!(axis[lo] <= x)`: a NaN x starts at 0 and stays there, as in `segment`.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    #[inline]
+    pub fn segment(&self, axis: &[f64], x: f64) -> (usize, f64) {
+        let n = axis.len();
+        if n < 2 || self.start.is_empty() {
+            return segment(axis, x);
+        }
+        let u = (x - self.x0) * self.inv_width;
+        let bucket = if !(u > 0.0) {
+            0
+        } else {
+            // Saturating: beyond the buckets, the last.
+            (u as u32 as usize).min(self.start.len() - 1)
+        };
+        // As in `segment`: lo is the last index of [0, n - 2] with axis[lo] <= x, or 0 where
+        // there is none (the points at or below x are a prefix). Each loop ends where its side
+        // holds.
+        let mut lo = (self.start[bucket] as usize).min(n - 2);
+        while lo > 0 && !(axis[lo] <= x) {
+            lo -= 1;
+        }
+        while lo + 2 < n && axis[lo + 1] <= x {
+            lo += 1;
+        }
+        let t = (x - axis[lo]) / (axis[lo + 1] - axis[lo]);
+        (lo, t.clamp(0.0, 1.0))
+    }
+}
+
 /// 1 / spacing of an axis whose points lie within 1e-9 of its span of an even spacing; None for
 /// other axes (and axes of fewer than 2 points).
 pub fn uniform_inv_step(axis: &[f64]) -> Option<f64> {
@@ -152,6 +222,8 @@ fn check_axis(name: &str, axis: &[f64]) -> std::result::Result<(), String> {
 pub struct Curve1 {
     pub x: Vec<f64>,
     pub y: Vec<f64>,
+    /// Where the lookups on the x axis start (`AxisGuide`).
+    pub x_guide: AxisGuide,
 }
 
 impl Curve1 {
@@ -168,12 +240,19 @@ impl Curve1 {
         if let Some((i, v)) = y.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(format!("curve value {i} is not finite ({v})"));
         }
-        Ok(Curve1 { x, y })
+        let x_guide = AxisGuide::of(&x);
+        Ok(Curve1 { x, y, x_guide })
+    }
+
+    /// The segment of x on the x axis (`segment`).
+    #[inline]
+    pub fn segment(&self, x: f64) -> (usize, f64) {
+        self.x_guide.segment(&self.x, x)
     }
 
     /// Linear interpolation, clamped to the end values outside the x axis.
     pub fn eval(&self, x: f64) -> f64 {
-        let (i, t) = segment(&self.x, x);
+        let (i, t) = self.segment(x);
         self.y[i] + t * (self.y[i + 1] - self.y[i])
     }
 }
@@ -189,6 +268,8 @@ pub struct Grid2 {
     /// the per-candidate torque lookup is then an index computation, not a search
     /// (`UniformAxis::segment`).
     pub x_uniform: Option<UniformAxis>,
+    /// Where the lookups on the speed axis start (`AxisGuide`).
+    pub y_guide: AxisGuide,
     /// The least and greatest value of each speed column over the torque axis: the map at a
     /// speed between two columns lies within their ranges, up to the interpolation's roundings
     /// (the CPU lanes bound the machine's efficiency with it: `cpu::simd`).
@@ -223,6 +304,7 @@ impl Grid2 {
             ));
         }
         let x_uniform = UniformAxis::of(&x);
+        let y_guide = AxisGuide::of(&y);
         let column_range = (0..y.len())
             .map(|j| {
                 let column = z.iter().skip(j).step_by(y.len());
@@ -242,6 +324,7 @@ impl Grid2 {
             y,
             z,
             x_uniform,
+            y_guide,
             column_range,
             column_floor,
         })
@@ -249,7 +332,13 @@ impl Grid2 {
 
     /// Bilinear interpolation at (torque x, speed y), each coordinate clamped to its axis.
     pub fn eval(&self, x: f64, y: f64) -> f64 {
-        self.eval_at_speed(x, segment(&self.y, y))
+        self.eval_at_speed(x, self.speed_segment(y))
+    }
+
+    /// The segment of speed y on the speed axis (`segment`).
+    #[inline]
+    pub fn speed_segment(&self, y: f64) -> (usize, f64) {
+        self.y_guide.segment(&self.y, y)
     }
 
     /// `eval` with the speed axis already located (`segment(&self.y, y)`): a step shares one
@@ -314,7 +403,7 @@ impl MachineMaps {
     /// motoring and generating), else over signed T. The result feeds P_mg = T ω / η when motoring
     /// (4.21) and P_mg = T ω η when generating (4.22).
     pub fn efficiency_at(&self, t_nm: f64, w_rad_s: f64) -> f64 {
-        self.efficiency_at_speed(t_nm, segment(&self.efficiency.y, w_rad_s))
+        self.efficiency_at_speed(t_nm, self.efficiency.speed_segment(w_rad_s))
     }
 
     /// `efficiency_at` with the speed axis already located (`segment(&efficiency.y, w)`).
@@ -357,7 +446,7 @@ impl CellTable {
     /// The resistance of every column at `soc`, (charge, discharge); entries past
     /// `current_a.len()` are 0. The SoC segment is found once for all columns.
     pub fn resistances_at(&self, soc: f64) -> ([f64; MAX_CELL_CURRENTS], [f64; MAX_CELL_CURRENTS]) {
-        let (i, t) = segment(&self.ocv_v.x, soc);
+        let (i, t) = self.ocv_v.segment(soc);
         let mut r_ch = [0.0; MAX_CELL_CURRENTS];
         let mut r_dis = [0.0; MAX_CELL_CURRENTS];
         for k in 0..self.current_a.len() {
@@ -841,6 +930,53 @@ mod tests {
                     t == want_t || (t.is_nan() && want_t.is_nan()),
                     "n = {n}, x = {x}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn a_guided_segment_is_segment_to_the_bit() {
+        // Axes even to rounding (rpm to rad/s, as the shipped maps' speed axes), uneven ones
+        // (the shipped SoC axis and full-load speeds, a quadratic one), a 2-point axis; each with
+        // its own guide, and the uneven one with another axis' guide (still right, only slower).
+        let rpm = |points: &[f64]| -> Vec<f64> {
+            points
+                .iter()
+                .map(|r| r * std::f64::consts::PI / 30.0)
+                .collect()
+        };
+        let even: Vec<f64> = (0..27).map(|k| 800.0 + 200.0 * k as f64).collect();
+        let soc = [
+            0.0, 0.01, 0.02, 0.03, 0.05, 0.075, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5,
+            0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.925, 0.95, 0.965, 0.98, 0.99, 1.0,
+        ];
+        let full_load = [
+            800.0, 1000.0, 1250.0, 1500.0, 1850.0, 3000.0, 4000.0, 5000.0, 5500.0,
+        ];
+        let quadratic: Vec<f64> = (0..40).map(|k| (k * k) as f64 + 0.5 * k as f64).collect();
+        let axes = [
+            rpm(&even),
+            soc.to_vec(),
+            rpm(&full_load),
+            quadratic.clone(),
+            vec![-1.0, 2.0],
+        ];
+        let mut cases: Vec<(Vec<f64>, AxisGuide)> =
+            axes.iter().map(|a| (a.clone(), AxisGuide::of(a))).collect();
+        cases.push((quadratic, AxisGuide::of(&soc)));
+        for (axis, guide) in cases {
+            let n = axis.len();
+            let mut probes = vec![axis[0] - 1.0, axis[n - 1] + 1.0, f64::NAN, -1e300, 1e300];
+            for k in 0..n {
+                probes.extend([axis[k], axis[k] - 1e-12, axis[k] + 1e-12]);
+                if k + 1 < n {
+                    probes.push(0.3 * axis[k] + 0.7 * axis[k + 1]);
+                }
+            }
+            for x in probes {
+                let (want, got) = (segment(&axis, x), guide.segment(&axis, x));
+                assert_eq!(want.0, got.0, "x = {x} on {axis:?}");
+                assert_eq!(want.1.to_bits(), got.1.to_bits(), "x = {x} on {axis:?}");
             }
         }
     }

@@ -1,6 +1,6 @@
 //! The engine (MODEL.md "Engine", "Kinematics"; excerpt 4.8, 4.17).
 
-use crate::maps::{segment, EngineMaps};
+use crate::maps::EngineMaps;
 
 /// What the engine maps give at one speed (the splits of one gear share the engine's speed):
 /// the twin of the kernel's `EngineAtSpeed` (shaders/shared/engine.wgsl), the same members.
@@ -17,7 +17,7 @@ impl EngineAtSpeed {
         EngineAtSpeed {
             full_load_nm: maps.full_load.eval(w_rad_s),
             motoring_nm: maps.motoring.eval(w_rad_s),
-            fuel_speed: segment(&maps.fuel_gps.y, w_rad_s),
+            fuel_speed: maps.fuel_gps.speed_segment(w_rad_s),
         }
     }
 }

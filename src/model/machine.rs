@@ -1,6 +1,6 @@
 //! The electric machine (MODEL.md "Electric machine"; excerpt 4.18 to 4.22).
 
-use crate::maps::{segment, MachineMaps};
+use crate::maps::MachineMaps;
 
 /// What the machine maps give at one speed (every candidate of a step runs the machine at the
 /// same speed, so both paths look these up once per step): the twin of the kernel's
@@ -19,7 +19,7 @@ impl MachineAtSpeed {
         MachineAtSpeed {
             w_rad_s,
             torque_max_nm: maps.torque_curve.eval(w_rad_s),
-            efficiency_speed: segment(&maps.efficiency.y, w_rad_s),
+            efficiency_speed: maps.efficiency.speed_segment(w_rad_s),
         }
     }
 
