@@ -1342,10 +1342,12 @@ unsafe fn search_lanes<S: Lanes>(
     best
 }
 
-/// The feasible candidates of a traction or braking step into `f` (braking: in index order;
-/// traction: index 0, then the gears from the last one chosen, each in index order); with `cut`,
-/// of a traction step only those whose lower bound is not above the H of one found before (the
-/// least lower bound of index 0 and of each gear is priced as it comes). What is left out cannot
+/// The feasible candidates of a traction or braking step into `f` (braking: its blocks from the
+/// most recovery down; traction: index 0, then the gears from the last one chosen, in it the
+/// block of the last split chosen first); with `cut`, only those whose lower bound is not above
+/// the H of one found before (the least lower bound of index 0, of the first block of the last
+/// chosen gear and of each gear, or of a braking step's first two blocks, is priced as it
+/// comes). What is left out cannot
 /// be `choose`'s choice, which is the first of least H (its H is above a candidate's H), unless
 /// an H is NaN: a NaN met while pricing here ends the cut, and the caller collects again without
 /// it when `choose` meets one. Returns whether a cut was applied.
@@ -1370,44 +1372,8 @@ unsafe fn collect_step<S: Lanes>(
     let n = pt.n_split;
     let span = S::splat((n as u32 - 1) as f64);
     let lanes = StepLanes::<S>::new(pt, p, vc, sc, inp.dt_s, st, eta_x);
-    if sc.mode == Mode::Braking {
-        // Recovery shares u_j = j / (n - 1) of the braking torque (`ecms::control`); no engine,
-        // no fuel, no start.
-        let t_wh = S::splat(sc.t_wh_ev);
-        if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
-            // Every candidate fails the machine check of `ecms::drive`.
-            return false;
-        }
-        for j0 in (0..n).step_by(S::N) {
-            let u = S::div(S::indices(j0), span);
-            if let Some(ev) = lanes.eval(t_wh, u, None, None) {
-                collect(f, &ev, 0.0, j0, S::N.min(n - j0));
-            }
-        }
-        return false;
-    }
-    // Index 0, pure electric, as the scalar loop evaluates it.
-    let c = ecms::evaluate(pt, p, vc, sc, inp, st, 0, false, f64::NEG_INFINITY);
-    if c.feasible {
-        f.push(Feasible {
-            index: 0,
-            energy: c.mdot_gps + sc.s * c.p_i_w / p.fuel_lhv_j_per_g,
-            penalty: 0.0,
-            i_abs: c.i_a.abs(),
-            priced: None,
-        });
-    }
-    if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
-        // Every engaged candidate fails the machine check of `ecms::drive`.
-        return false;
-    }
-    // Every candidate below is engaged: the start penalty is the same for all (`ecms::priced`).
-    let penalty = if !st.engine_on {
-        p.start_penalty_g / inp.dt_s
-    } else {
-        0.0
-    };
-    // The least H found so far (of the least lower bound of index 0 and of each gear).
+    // The least H found so far (of the least lower bound of index 0 and of each gear, or of
+    // the first blocks of a braking step).
     let mut cut = cut;
     let mut bound = f64::INFINITY;
     let mut applied = false;
@@ -1429,6 +1395,55 @@ unsafe fn collect_step<S: Lanes>(
                 *bound = bound.min(h);
             }
         }
+    };
+    if sc.mode == Mode::Braking {
+        // Recovery shares u_j = j / (n - 1) of the braking torque (`ecms::control`); no engine,
+        // no fuel, no start.
+        let t_wh = S::splat(sc.t_wh_ev);
+        if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
+            // Every candidate fails the machine check of `ecms::drive`.
+            return false;
+        }
+        // From the most recovery down (it most often wins); the bound from the first two blocks.
+        let last = (n - 1) / S::N * S::N;
+        for j0 in (0..n).step_by(S::N).rev() {
+            let u = S::div(S::indices(j0), span);
+            applied |= cut && bound < f64::INFINITY;
+            let lanes_cut = if cut {
+                Some((S::zero(), S::splat(bound)))
+            } else {
+                None
+            };
+            let from = f.len();
+            if let Some(ev) = lanes.eval(t_wh, u, None, lanes_cut) {
+                collect(f, &ev, 0.0, j0, S::N.min(n - j0));
+            }
+            if j0 + S::N >= last {
+                tighten(&mut f[from..], &mut bound, &mut cut);
+            }
+        }
+        return applied;
+    }
+    // Index 0, pure electric, as the scalar loop evaluates it.
+    let c = ecms::evaluate(pt, p, vc, sc, inp, st, 0, false, f64::NEG_INFINITY);
+    if c.feasible {
+        f.push(Feasible {
+            index: 0,
+            energy: c.mdot_gps + sc.s * c.p_i_w / p.fuel_lhv_j_per_g,
+            penalty: 0.0,
+            i_abs: c.i_a.abs(),
+            priced: None,
+        });
+    }
+    if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
+        // Every engaged candidate fails the machine check of `ecms::drive`.
+        return false;
+    }
+    // Every candidate below is engaged: the start penalty is the same for all (`ecms::priced`).
+    let penalty = if !st.engine_on {
+        p.start_penalty_g / inp.dt_s
+    } else {
+        0.0
     };
     tighten(f, &mut bound, &mut cut);
     // The split grid of `ecms::control`, u_j = u_min + (1 - u_min) j / (n - 1), once for all
