@@ -652,12 +652,7 @@ struct EfficiencyBound<S: Lanes> {
 impl<S: Lanes> EfficiencyBound<S> {
     #[inline(always)]
     unsafe fn new(map: &Grid2, speed_segment: (usize, f64)) -> Option<Self> {
-        let j = speed_segment.0;
-        let (a, b) = (*map.column_range.get(j)?, *map.column_range.get(j + 1)?);
-        let hi = a.1.max(b.1) * (1.0 + 1e-12);
-        if !(a.0.min(b.0) > 0.0 && hi.is_finite()) {
-            return None;
-        }
+        let hi = efficiency_ceiling(map, speed_segment)?;
         Some(EfficiencyBound {
             inv_hi: S::splat(1.0 / hi),
             hi: S::splat(hi),
@@ -685,31 +680,39 @@ struct PricedBound<S: Lanes> {
 impl<S: Lanes> PricedBound<S> {
     #[inline(always)]
     unsafe fn new(sc: &StepConsts, lhv: f64) -> Option<Self> {
-        // The least and greatest E of a branch's segments, where every segment has G >= 0 and
-        // E > 0, all finite.
-        let e_range = |b: &battery::Branch| {
-            let mut range = (f64::INFINITY, 0.0f64);
-            for s in 0..=b.n_knots {
-                let (e, g) = (b.e_v[s], b.g_ohm[s]);
-                if !(e > 0.0 && e.is_finite() && g >= 0.0 && g.is_finite()) {
-                    return None;
-                }
-                range = (range.0.min(e), range.1.max(e));
-            }
-            (range.1 <= 2.0 * range.0).then_some(range)
-        };
-        let (_, dis_max) = e_range(&sc.dis)?;
-        let (chg_min, _) = e_range(&sc.chg)?;
-        let finite_positive = |x: f64| x > 0.0 && x.is_finite();
-        if !(sc.s >= 0.0 && sc.s.is_finite() && finite_positive(sc.voc_p) && finite_positive(lhv)) {
-            return None;
-        }
-        let price = sc.s * sc.voc_p / lhv;
+        let (c_dis, c_chg) = priced_coefficients(sc, lhv)?;
         Some(PricedBound {
-            c_dis: S::splat(price / dis_max),
-            c_chg: S::splat(price / chg_min),
+            c_dis: S::splat(c_dis),
+            c_chg: S::splat(c_chg),
         })
     }
+}
+
+/// `PricedBound`'s c of the discharge and of the charge branch, where the bound holds. Both
+/// branches have E = Voc_p on their first segment, so with E_max <= 2 E_min on each the two c
+/// are within a factor of 4 of each other (what the cut's tolerance needs, `StepLanes::cut`).
+fn priced_coefficients(sc: &StepConsts, lhv: f64) -> Option<(f64, f64)> {
+    // The least and greatest E of a branch's segments, where every segment has G >= 0 and
+    // E > 0, all finite.
+    let e_range = |b: &battery::Branch| {
+        let mut range = (f64::INFINITY, 0.0f64);
+        for s in 0..=b.n_knots {
+            let (e, g) = (b.e_v[s], b.g_ohm[s]);
+            if !(e > 0.0 && e.is_finite() && g >= 0.0 && g.is_finite()) {
+                return None;
+            }
+            range = (range.0.min(e), range.1.max(e));
+        }
+        (range.1 <= 2.0 * range.0).then_some(range)
+    };
+    let (_, dis_max) = e_range(&sc.dis)?;
+    let (chg_min, _) = e_range(&sc.chg)?;
+    let finite_positive = |x: f64| x > 0.0 && x.is_finite();
+    if !(sc.s >= 0.0 && sc.s.is_finite() && finite_positive(sc.voc_p) && finite_positive(lhv)) {
+        return None;
+    }
+    let price = sc.s * sc.voc_p / lhv;
+    Some((price / dis_max, price / chg_min))
 }
 
 /// The cell voltage window v_min <= (E - G I) / n_s <= v_max (MODEL.md "Battery") as bounds on
@@ -799,6 +802,14 @@ impl<S: Lanes> SocMargin<S> {
             out_hi: S::splat(out_hi),
         })
     }
+}
+
+/// `EfficiencyBound`'s eta_hi, where the bound holds.
+fn efficiency_ceiling(map: &Grid2, speed_segment: (usize, f64)) -> Option<f64> {
+    let j = speed_segment.0;
+    let (a, b) = (*map.column_range.get(j)?, *map.column_range.get(j + 1)?);
+    let hi = a.1.max(b.1) * (1.0 + 1e-12);
+    (a.0.min(b.0) > 0.0 && hi.is_finite()).then_some(hi)
 }
 
 /// An engaged gear's engine, as vectors.
@@ -1522,4 +1533,101 @@ unsafe fn collect_step<S: Lanes>(
         tighten(&mut f[from..], &mut bound, &mut cut);
     }
     applied
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cycle::Cycle;
+    use crate::design::Design;
+    use std::path::Path;
+
+    /// `FuelFloor::below` of one torque, in scalars.
+    fn fuel_floor(map: &Grid2, speed_segment: (usize, f64), t: f64) -> f64 {
+        let j = speed_segment.0;
+        let (a, b) = (map.column_floor[j], map.column_floor[j + 1]);
+        let t = t.max(map.x[0]).min(map.x[map.x.len() - 1]);
+        (a.0 + a.1 * t).min(b.0 + b.1 * t)
+    }
+
+    /// The lower bounds the cuts decide on lie below what they bound, for every feasible
+    /// candidate of every moving step of WLTC class 3b (random variants, one from SoC_min, each
+    /// run on its own decisions): the efficiency's ceiling gives a machine power at most the
+    /// map's (exactly), the fuel's floor lines a fuel at most the map's, and fuel + c P + penalty
+    /// (`PricedBound`) is at most H to 1e-12 (the cut allows 1e-9). The bounds are not loose
+    /// ones either: the priced bound comes within 1 % of H on most candidates.
+    #[test]
+    fn the_cuts_bounds_are_below_every_feasible_candidate() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let d = Design::load(&root.join("designs/renegade_4xe.toml")).expect("base design");
+        let cycle = Cycle::load(&root.join("cycles/wltc_class3b.csv")).expect("WLTC");
+        let pt = &d.powertrain;
+        let (mut checked, mut close, mut floors) = (0usize, 0usize, 0usize);
+        for (n, v) in crate::gpu::sample::random_variants(&d.base, 3, 5)
+            .iter()
+            .enumerate()
+        {
+            let mut p = v.params;
+            if n == 0 {
+                p.soc_initial = p.soc_min;
+            }
+            let vc = VariantConsts::new(&p, cycle.distance_m());
+            let mut st = State::initial(&p);
+            let mut acc = ecms::Accum::default();
+            for inp in cycle.step_inputs() {
+                let sc = ecms::step_consts(pt, &p, &vc, &inp, &st);
+                if sc.mode != Mode::Standstill {
+                    let (c_dis, c_chg) =
+                        priced_coefficients(&sc, p.fuel_lhv_j_per_g).expect("the bound holds");
+                    let hi = efficiency_ceiling(&pt.machine.efficiency, sc.mg.efficiency_speed)
+                        .expect("the ceiling holds");
+                    let priced = |power: f64| power * if power < 0.0 { c_chg } else { c_dis };
+                    for index in 0..sc.n_candidates {
+                        let c = ecms::evaluate(
+                            pt,
+                            &p,
+                            &vc,
+                            &sc,
+                            &inp,
+                            &st,
+                            index,
+                            false,
+                            f64::INFINITY,
+                        );
+                        if !c.feasible {
+                            continue;
+                        }
+                        let start = c.gear > 0 && !st.engine_on;
+                        let penalty = if start {
+                            p.start_penalty_g / inp.dt_s
+                        } else {
+                            0.0
+                        };
+                        let lower = c.mdot_gps + priced(c.p_batt_w) + penalty;
+                        let scale = c.mdot_gps + priced(c.p_batt_w).abs() + penalty + c.h.abs();
+                        assert!(lower <= c.h + 1e-12 * scale, "{index}: {lower} > H {}", c.h);
+                        close += (lower >= c.h - 0.01 * c.h.abs()) as usize;
+                        let p_mech = c.t_mg * sc.mg.w_rad_s;
+                        let p_mg = p_mech * if p_mech > 0.0 { 1.0 / hi } else { hi };
+                        assert!(p_mg <= c.p_mg_w, "{index}: {p_mg} > {}", c.p_mg_w);
+                        if c.gear > 0 && c.t_ice > 0.0 {
+                            let g = &sc.gears[c.gear as usize - 1];
+                            let map = &pt.engine.fuel_gps;
+                            let floor = fuel_floor(map, g.engine.fuel_speed, c.t_ice).max(0.0);
+                            assert!(floor <= c.mdot_gps, "{index}: {floor} > {}", c.mdot_gps);
+                            floors += 1;
+                        }
+                        checked += 1;
+                    }
+                }
+                let (best, unmet) = ecms::decide(pt, &p, &vc, &inp, &st);
+                ecms::apply(&best, unmet, &p, &inp, &mut st, &mut acc);
+            }
+        }
+        assert!(
+            checked > 100_000 && floors > 50_000,
+            "{checked} candidates, {floors} floors"
+        );
+        assert!(close > checked / 2, "{close} of {checked} within 1 % of H");
+    }
 }
