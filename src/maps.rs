@@ -275,7 +275,7 @@ pub struct Grid2 {
     /// (the CPU lanes bound the machine's efficiency with it: `cpu::simd`).
     pub column_range: Vec<(f64, f64)>,
     /// A line below each speed column, (a, b) with a + b x below the column's value at every
-    /// torque point x (the least-squares slope, lowered to touch the column, then by 1e-9 of
+    /// torque point x (the least-squares slope, lowered to touch the column, then by 1e-8 of
     /// its magnitudes): below the map's torque interpolation too, and so below the map at any
     /// speed between two columns (the CPU lanes bound the engine's fuel with it: `cpu::simd`).
     pub column_floor: Vec<(f64, f64)>,
@@ -360,8 +360,11 @@ impl Grid2 {
 }
 
 /// (a, b) with a + b x_i below z_i at every point (`Grid2::column_floor`): the least-squares
-/// slope, the intercept lowered until the line touches the points, then by 1e-9 of the points'
-/// magnitudes (far above the roundings of evaluating the line or interpolating the points).
+/// slope, the intercept lowered until the line touches the points, then by 1e-8 of the points'
+/// magnitudes (max |x|, |z| times 1 + |b|). That is far above the roundings of evaluating the
+/// line or interpolating the points, and above what the lanes' even torque axis may move a
+/// point (`UniformAxis` takes an axis within 1e-9 of its span of even spacing as even: b times
+/// 1e-9 of the span is at most 2e-9 of the magnitudes).
 fn line_below(x: &[f64], z: &[f64]) -> (f64, f64) {
     let n = x.len() as f64;
     let (mx, mz) = (x.iter().sum::<f64>() / n, z.iter().sum::<f64>() / n);
@@ -374,7 +377,7 @@ fn line_below(x: &[f64], z: &[f64]) -> (f64, f64) {
         .map(|(xi, zi)| zi - b * xi)
         .fold(f64::INFINITY, f64::min);
     let size = z.iter().chain(x).fold(0.0f64, |m, v| m.max(v.abs())) * (1.0 + b.abs());
-    (touch - 1e-9 * size, b)
+    (touch - 1e-8 * size, b)
 }
 
 /// The engine maps of MODEL.md (4.17).
@@ -929,6 +932,53 @@ mod tests {
                 assert!(
                     t == want_t || (t.is_nan() && want_t.is_nan()),
                     "n = {n}, x = {x}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn column_floors_and_ranges_bound_every_column() {
+        // A convex, a concave and a wavy column over an uneven torque axis, and the shipped
+        // fuel map: each floor line is below every point of its column, and touches one to
+        // within its margin (1e-8 of the magnitudes); each range holds the column's values.
+        let x = vec![-20.0, 0.0, 15.0, 40.0, 80.0, 150.0];
+        let y = vec![100.0, 200.0, 300.0];
+        let column = |j: usize, t: f64| match j {
+            0 => 0.2 + 1e-4 * t * t,
+            1 => 5.0 - (t - 60.0).abs() * 0.01,
+            _ => 1.0 + 0.3 * (t * 0.1).sin(),
+        };
+        let z: Vec<f64> = x
+            .iter()
+            .flat_map(|&t| (0..y.len()).map(move |j| column(j, t)))
+            .collect();
+        let synthetic = Grid2::new(x, y, z).unwrap();
+        let maps = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("designs/maps");
+        let shipped = load_engine(
+            &maps.join("engine_fuel_gps.csv"),
+            &maps.join("engine_full_load.csv"),
+            &maps.join("engine_motoring.csv"),
+        )
+        .expect("the shipped engine maps load");
+        let grids = [synthetic, shipped.fuel_gps];
+        for g in &grids {
+            let ny = g.y.len();
+            for j in 0..ny {
+                let (a, b) = g.column_floor[j];
+                let (lo, hi) = g.column_range[j];
+                let mut gap = f64::INFINITY;
+                let mut size = 0.0f64;
+                for (i, &t) in g.x.iter().enumerate() {
+                    let v = g.z[i * ny + j];
+                    assert!(a + b * t <= v, "column {j}, point {i}");
+                    assert!(lo <= v && v <= hi, "column {j}, point {i}");
+                    gap = gap.min(v - (a + b * t));
+                    size = size.max(v.abs()).max(t.abs());
+                }
+                assert!(
+                    gap <= 2e-8 * size * (1.0 + b.abs()),
+                    "column {j}: gap {gap}"
                 );
             }
         }

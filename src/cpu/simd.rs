@@ -827,7 +827,8 @@ struct EngineLanes<'a, S: Lanes> {
 /// (`Grid2::column_floor`), and the torque axis' ends. At a torque t clamped to the axis, as
 /// the map clamps it, the map at this speed is a convex combination of values of the two
 /// columns, each at least its line, so it is at least the lesser of the two lines at t (the
-/// lines keep a margin of 1e-9 of the map's magnitudes for every rounding on either side).
+/// lines keep a margin of 1e-8 of the map's magnitudes for every rounding on either side, and
+/// for the even axis the lanes take, `maps::line_below`).
 struct FuelFloor<S: Lanes> {
     a0: S::V,
     b0: S::V,
