@@ -384,12 +384,12 @@ pub fn pack_tables(pt: &Powertrain) -> PackedTables {
         ..Default::default()
     };
     let mut grid = |g: &crate::maps::Grid2| GpuGrid2 {
-        x_off: push(&g.x),
-        nx: g.x.len() as u32,
-        y_off: push(&g.y),
-        ny: g.y.len() as u32,
-        z_off: push(&g.z),
-        x_inv_step: g.x_uniform.map_or(0.0, |a| a.inv_step) as f32,
+        x_off: push(g.x()),
+        nx: g.x().len() as u32,
+        y_off: push(g.y()),
+        ny: g.y().len() as u32,
+        z_off: push(g.z()),
+        x_inv_step: g.x_uniform().map_or(0.0, |a| a.inv_step) as f32,
         ..Default::default()
     };
     let fuel_gps = grid(&pt.engine.fuel_gps);

@@ -212,12 +212,12 @@ pub fn engine_maps() -> EngineMaps {
 pub fn min_bsfc_g_per_kwh(maps: &EngineMaps) -> (f64, f64, f64) {
     let g = &maps.fuel_gps;
     let mut best = (f64::INFINITY, 0.0, 0.0);
-    for (i, &t) in g.x.iter().enumerate() {
-        for (j, &w) in g.y.iter().enumerate() {
+    for (i, &t) in g.x().iter().enumerate() {
+        for (j, &w) in g.y().iter().enumerate() {
             if t <= 0.0 || w <= 0.0 || t > maps.full_load.eval(w) + 1e-9 {
                 continue;
             }
-            let bsfc = g.z[i * g.y.len() + j] / (t * w) * 3.6e6;
+            let bsfc = g.z()[i * g.y().len() + j] / (t * w) * 3.6e6;
             if bsfc < best.0 {
                 best = (bsfc, t, w);
             }
@@ -374,12 +374,12 @@ pub fn machine_maps() -> MachineMaps {
 pub fn peak_efficiency(maps: &MachineMaps) -> (f64, f64, f64) {
     let g = &maps.efficiency;
     let mut best = (0.0, 0.0, 0.0);
-    for (i, &t) in g.x.iter().enumerate() {
-        for (j, &w) in g.y.iter().enumerate() {
+    for (i, &t) in g.x().iter().enumerate() {
+        for (j, &w) in g.y().iter().enumerate() {
             if t == 0.0 || w <= 0.0 || t.abs() > maps.torque_curve.eval(w) + 1e-9 {
                 continue;
             }
-            let eta = g.z[i * g.y.len() + j];
+            let eta = g.z()[i * g.y().len() + j];
             if eta > best.0 {
                 best = (eta, t, w);
             }
@@ -452,14 +452,14 @@ pub fn write_grid_csv(
 ) -> Result<()> {
     let mut s = comment_block(comments);
     s.push_str("torque_nm\\speed_rpm");
-    for &w in &grid.y {
+    for &w in grid.y() {
         let _ = write!(s, ",{}", num(rpm(w), 3));
     }
     s.push('\n');
-    for (i, &t) in grid.x.iter().enumerate() {
+    for (i, &t) in grid.x().iter().enumerate() {
         s.push_str(&num(t, 3));
-        for j in 0..grid.y.len() {
-            let _ = write!(s, ",{}", num(grid.z[i * grid.y.len() + j], decimals));
+        for j in 0..grid.y().len() {
+            let _ = write!(s, ",{}", num(grid.z()[i * grid.y().len() + j], decimals));
         }
         s.push('\n');
     }
@@ -721,15 +721,15 @@ mod tests {
         assert!(idle > 0.05 && idle < 0.2, "idle fuel {idle} g/s");
         // Fuel rises with torque at every speed and with speed at every torque.
         let g = &e.fuel_gps;
-        let ny = g.y.len();
-        for i in 0..g.x.len() {
+        let ny = g.y().len();
+        for i in 0..g.x().len() {
             for j in 0..ny {
-                assert!(g.z[i * ny + j] > 0.0);
+                assert!(g.z()[i * ny + j] > 0.0);
                 if i > 0 {
-                    assert!(g.z[i * ny + j] > g.z[(i - 1) * ny + j]);
+                    assert!(g.z()[i * ny + j] > g.z()[(i - 1) * ny + j]);
                 }
                 if j > 0 {
-                    assert!(g.z[i * ny + j] > g.z[i * ny + j - 1]);
+                    assert!(g.z()[i * ny + j] > g.z()[i * ny + j - 1]);
                 }
             }
         }
@@ -823,14 +823,17 @@ mod tests {
                 assert!((p_mech * eta).abs() < p_mech.abs());
             }
         };
-        for &t in &g.x {
-            for &w in &g.y {
+        for &t in g.x() {
+            for &w in g.y() {
                 check(t, w);
             }
         }
-        for k in 0..g.x.len() - 1 {
-            for l in 0..g.y.len() - 1 {
-                check(0.5 * (g.x[k] + g.x[k + 1]), 0.5 * (g.y[l] + g.y[l + 1]));
+        for k in 0..g.x().len() - 1 {
+            for l in 0..g.y().len() - 1 {
+                check(
+                    0.5 * (g.x()[k] + g.x()[k + 1]),
+                    0.5 * (g.y()[l] + g.y()[l + 1]),
+                );
             }
         }
         // And the loaded shipped map (rounded to 4 decimals) keeps the sense.
@@ -839,14 +842,14 @@ mod tests {
             &shipped("mg_torque_curve.csv"),
         )
         .unwrap();
-        assert!(shipped.efficiency.z.iter().all(|&e| e > 0.0 && e < 1.0));
+        assert!(shipped.efficiency.z().iter().all(|&e| e > 0.0 && e < 1.0));
         // Generating is never better than motoring at the same |T|, ω: (P - L)/P <= P/(P + L).
-        let ny = g.y.len();
-        let nx = g.x.len();
+        let ny = g.y().len();
+        let nx = g.x().len();
         for i in 0..nx / 2 {
             for j in 0..ny {
-                assert_eq!(g.x[i], -g.x[nx - 1 - i]);
-                assert!(g.z[i * ny + j] <= g.z[(nx - 1 - i) * ny + j]);
+                assert_eq!(g.x()[i], -g.x()[nx - 1 - i]);
+                assert!(g.z()[i * ny + j] <= g.z()[(nx - 1 - i) * ny + j]);
             }
         }
     }
@@ -855,18 +858,21 @@ mod tests {
     fn machine_zero_row_and_column_rule() {
         let m = machine_maps();
         let g = &m.efficiency;
-        let ny = g.y.len();
-        let row = |t: f64| g.x.iter().position(|&x| x == t).unwrap();
+        let ny = g.y().len();
+        let row = |t: f64| g.x().iter().position(|&x| x == t).unwrap();
         let (r0, rm, rp) = (row(0.0), row(-10.0), row(10.0));
         for j in 0..ny {
             // T = 0: the lower of the ±10 N·m rows (the generating one).
-            assert_eq!(g.z[r0 * ny + j], g.z[rm * ny + j].min(g.z[rp * ny + j]));
-            assert_eq!(g.z[r0 * ny + j], g.z[rm * ny + j]);
+            assert_eq!(
+                g.z()[r0 * ny + j],
+                g.z()[rm * ny + j].min(g.z()[rp * ny + j])
+            );
+            assert_eq!(g.z()[r0 * ny + j], g.z()[rm * ny + j]);
         }
-        for i in 0..g.x.len() {
+        for i in 0..g.x().len() {
             // ω = 0 column = the 500 rpm column.
-            assert_eq!(g.y[0], 0.0);
-            assert_eq!(g.z[i * ny], g.z[i * ny + 1]);
+            assert_eq!(g.y()[0], 0.0);
+            assert_eq!(g.z()[i * ny], g.z()[i * ny + 1]);
         }
     }
 
@@ -1035,12 +1041,12 @@ mod tests {
                 assert!((x - y).abs() <= tol * (1.0 + y.abs()), "{x} vs {y}");
             }
         };
-        close(&e.fuel_gps.x, &ge.fuel_gps.x, 1e-12);
-        close(&e.fuel_gps.y, &ge.fuel_gps.y, 1e-9);
-        close(&e.fuel_gps.z, &ge.fuel_gps.z, 5e-6);
+        close(e.fuel_gps.x(), ge.fuel_gps.x(), 1e-12);
+        close(e.fuel_gps.y(), ge.fuel_gps.y(), 1e-9);
+        close(e.fuel_gps.z(), ge.fuel_gps.z(), 5e-6);
         close(&e.full_load.y, &ge.full_load.y, 5e-3);
         close(&e.motoring.y, &ge.motoring.y, 5e-4);
-        close(&m.efficiency.z, &gm.efficiency.z, 5e-5);
+        close(m.efficiency.z(), gm.efficiency.z(), 5e-5);
         close(&m.torque_curve.x, &gm.torque_curve.x, 1e-6);
         close(&m.torque_curve.y, &gm.torque_curve.y, 5e-4);
         close(&c.ocv_v.x, &gc.ocv_v.x, 1e-12);
@@ -1086,11 +1092,11 @@ mod tests {
         .unwrap();
         let c = load_cell_table(&shipped("cell_anr26650m1.csv")).unwrap();
         // Speeds arrive in rad/s: the engine grid runs 800..6000 rpm = 83.78..628.32 rad/s.
-        assert!((e.fuel_gps.y[0] - rad_s(800.0)).abs() < 1e-9);
-        assert!((e.fuel_gps.y[e.fuel_gps.y.len() - 1] - rad_s(6000.0)).abs() < 1e-9);
-        assert!((m.efficiency.y[m.efficiency.y.len() - 1] - rad_s(14000.0)).abs() < 1e-9);
+        assert!((e.fuel_gps.y()[0] - rad_s(800.0)).abs() < 1e-9);
+        assert!((e.fuel_gps.y()[e.fuel_gps.y().len() - 1] - rad_s(6000.0)).abs() < 1e-9);
+        assert!((m.efficiency.y()[m.efficiency.y().len() - 1] - rad_s(14000.0)).abs() < 1e-9);
         // The signed machine map starts below zero: efficiency_at reads signed torque.
-        assert!(m.efficiency.x[0] < 0.0);
+        assert!(m.efficiency.x()[0] < 0.0);
         let (bsfc, _, _) = min_bsfc_g_per_kwh(&e);
         assert!((230.0..=250.0).contains(&bsfc));
         let (eta, _, _) = peak_efficiency(&m);

@@ -260,25 +260,28 @@ impl Curve1 {
 /// A bilinear grid over (torque, speed): `z[i * y.len() + j]` is the value at (x[i], y[j]), x is
 /// torque (N·m) and y is speed (rad/s). Clamped at the edges (no extrapolation).
 #[derive(Clone, Debug, PartialEq)]
+///
+/// The points are read through `x()`, `y()` and `z()`: what `new` derives from them (the even
+/// axis, the speed guide, the columns' ranges and floor lines) stays theirs.
 pub struct Grid2 {
-    pub x: Vec<f64>,
-    pub y: Vec<f64>,
-    pub z: Vec<f64>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
     /// The torque axis when its points are evenly spaced (within 1e-9 of its span), else None:
     /// the per-candidate torque lookup is then an index computation, not a search
     /// (`UniformAxis::segment`).
-    pub x_uniform: Option<UniformAxis>,
+    x_uniform: Option<UniformAxis>,
     /// Where the lookups on the speed axis start (`AxisGuide`).
-    pub y_guide: AxisGuide,
+    y_guide: AxisGuide,
     /// The least and greatest value of each speed column over the torque axis: the map at a
     /// speed between two columns lies within their ranges, up to the interpolation's roundings
     /// (the CPU lanes bound the machine's efficiency with it: `cpu::simd`).
-    pub column_range: Vec<(f64, f64)>,
+    column_range: Vec<(f64, f64)>,
     /// A line below each speed column, (a, b) with a + b x below the column's value at every
     /// torque point x (the least-squares slope, lowered to touch the column, then by 1e-8 of
     /// its magnitudes): below the map's torque interpolation too, and so below the map at any
     /// speed between two columns (the CPU lanes bound the engine's fuel with it: `cpu::simd`).
-    pub column_floor: Vec<(f64, f64)>,
+    column_floor: Vec<(f64, f64)>,
 }
 
 impl Grid2 {
@@ -328,6 +331,36 @@ impl Grid2 {
             column_range,
             column_floor,
         })
+    }
+
+    /// The torque axis (N·m).
+    pub fn x(&self) -> &[f64] {
+        &self.x
+    }
+
+    /// The speed axis (rad/s).
+    pub fn y(&self) -> &[f64] {
+        &self.y
+    }
+
+    /// The values, `z[i * y.len() + j]` at (x[i], y[j]).
+    pub fn z(&self) -> &[f64] {
+        &self.z
+    }
+
+    /// See the field.
+    pub fn x_uniform(&self) -> Option<UniformAxis> {
+        self.x_uniform
+    }
+
+    /// See the field.
+    pub fn column_range(&self) -> &[(f64, f64)] {
+        &self.column_range
+    }
+
+    /// See the field.
+    pub fn column_floor(&self) -> &[(f64, f64)] {
+        &self.column_floor
     }
 
     /// Bilinear interpolation at (torque x, speed y), each coordinate clamped to its axis.

@@ -56,10 +56,10 @@ fn hand_wheel_torque(pt: &Powertrain, p: &Params, inp: &StepInput, gear: u32) ->
 fn hand_eta_mg(pt: &Powertrain, t: f64, w: f64) -> f64 {
     let g = &pt.machine.efficiency;
     assert!(
-        g.x[0] < 0.0,
+        g.x()[0] < 0.0,
         "the shipped machine map has a signed torque axis"
     );
-    bilinear(&g.x, &g.y, &g.z, t, w)
+    bilinear(g.x(), g.y(), g.z(), t, w)
 }
 
 /// Severity factor sigma(c, T) = Gamma(c_nom, T_nom) / Gamma(c, T), by hand.
@@ -206,7 +206,7 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
             assert!(
                 c.w_ice >= p.idle_speed_rad_s - 1e-9 && c.w_ice <= p.engine_max_speed_rad_s + 1e-9
             );
-            let mdot = bilinear(&g.x, &g.y, &g.z, c.t_ice, c.w_ice).max(0.0);
+            let mdot = bilinear(g.x(), g.y(), g.z(), c.t_ice, c.w_ice).max(0.0);
             assert!(
                 close(c.mdot_gps, mdot, 1e-9, 1e-12),
                 "{at}: mdot {} vs map {mdot}",
@@ -1308,6 +1308,9 @@ fn vector_search_decides_as_the_scalar_loop() {
             let want = ecms::decide_scalar(pt, &p, &vc, inp, &st);
             assert_eq!(got, want, "variant {n} on {} step {k}", c.name);
             for &w in &widths {
+                // From a hint of the search's start other than the last choice (out of range,
+                // too, on some steps): the decision must not depend on it.
+                simd::set_hint(k % 7, (k * 13) % 45);
                 let at = ecms::decide_with(pt, &p, &vc, inp, &st, w);
                 assert_eq!(at, want, "{w:?}: variant {n} on {} step {k}", c.name);
             }
@@ -1318,6 +1321,22 @@ fn vector_search_decides_as_the_scalar_loop() {
             moved += (got.0.index != 0) as usize;
             ecms::apply(&got.0, got.1, &p, inp, &mut st, &mut acc);
         }
+    }
+    // Every H +inf: a nominal rate term that underflows (outside what designs allow) makes the
+    // severity infinite, and the scalar loop's strict `<` keeps no candidate.
+    let mut p = vars[0].params;
+    p.t_nom_k = 0.15;
+    p.alpha_g_per_ah = 1.0;
+    let vc = VariantConsts::new(&p, cycles[0].distance_m());
+    let mut st = State::initial(&p);
+    let mut acc = Accum::default();
+    for (k, inp) in cycles[0].step_inputs().iter().take(400).enumerate() {
+        let want = ecms::decide_scalar(pt, &p, &vc, inp, &st);
+        for &w in &widths {
+            let at = ecms::decide_with(pt, &p, &vc, inp, &st, w);
+            assert_eq!(at, want, "{w:?}: infinite H, step {k}");
+        }
+        ecms::apply(&want.0, want.1, &p, inp, &mut st, &mut acc);
     }
     println!("{steps_seen} steps, {floored} past the SoC floor, {unmet_seen} unmet");
     assert!(steps_seen > 18 * 700, "{steps_seen}");

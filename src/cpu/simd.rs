@@ -8,10 +8,11 @@
 //! `ecms::drive` and `ecms::complete` compute for its candidate, with the same operations in the
 //! same order (IEEE add, subtract, multiply, divide and square root, which round the same in a
 //! vector lane as in a scalar register; no fused multiply-add), with selects where the scalar
-//! code branches or returns early: a lane's H is bit for bit the scalar one. The lanes are then
-//! read in index order, with the aging term (a pow and an exp, scalar) priced only when the lower
-//! bound can still beat the best H so far, as `ecms::evaluate` prices it, and the strict `<`
-//! keeps ties at the lower index. So the decision is the scalar search's, always, and the chosen
+//! code branches or returns early: a lane's H is bit for bit the scalar one. The feasible lanes
+//! are collected (in an order that favours a tight bound early, see `collect_step`), and `choose`
+//! takes the first in index order of least H, which is what the scalar loop's strict `<` keeps,
+//! with the aging term (a pow and an exp, scalar) priced only for candidates whose lower bound
+//! can still reach the least H. So the decision is the scalar search's, always, and the chosen
 //! candidate is evaluated again by the scalar code (`ecms::decide`): results are the same to the
 //! byte, at either width. The tests `vector_search_decides_as_the_scalar_loop` (tests/physics.rs,
 //! every width this CPU has) and `decide_matches_a_full_search` hold it to that.
@@ -22,9 +23,11 @@
 //! machine's torque limit (the checks `ecms::drive` makes first).
 //!
 //! Divisions whose outcome a margin decides are skipped (the cell voltage and SoC windows,
-//! `VoltageMargin` and `SocMargin`: the division runs where a lane is near a limit), and a
-//! traction step stores only the lanes whose lower bound is not above an H already priced
-//! (`collect_step`).
+//! `VoltageMargin` and `SocMargin`: the division runs where a lane is near a limit). A step
+//! stores only the lanes whose lower bound is not above an H already priced (`collect_step`),
+//! and a vector of lanes whose lower bounds are all above it stops early: before the fuel map
+//! (`FuelFloor`, `EfficiencyBound`), before the machine's map, and before the pack's current
+//! (`PricedBound`, `StepLanes::cut`).
 //!
 //! The maps' torque axes must be evenly spaced (`maps::UniformAxis`, true of every generated
 //! map); otherwise `search` returns None and the scalar loop runs.
@@ -123,8 +126,8 @@ pub fn search_with(
         return None;
     }
     let (Some(eta_x), Some(fuel_x)) = (
-        pt.machine.efficiency.x_uniform,
-        pt.engine.fuel_gps.x_uniform,
+        pt.machine.efficiency.x_uniform(),
+        pt.engine.fuel_gps.x_uniform(),
     ) else {
         return None;
     };
@@ -146,7 +149,10 @@ pub fn search_with(
 /// j <= ny - 2 (`MapLanes::bilinear`); a branch needs n_knots < MAX_BRANCH_SEGMENTS.
 fn gathers_in_bounds(pt: &Powertrain, sc: &StepConsts) -> bool {
     let map_ok = |g: &crate::maps::Grid2, j: usize| {
-        g.x.len() >= 2 && g.y.len() >= 2 && g.z.len() == g.x.len() * g.y.len() && j + 2 <= g.y.len()
+        g.x().len() >= 2
+            && g.y().len() >= 2
+            && g.z().len() == g.x().len() * g.y().len()
+            && j + 2 <= g.y().len()
     };
     let gears = pt.gear_ratios.len().min(sc.gears.len());
     map_ok(&pt.machine.efficiency, sc.mg.efficiency_speed.0)
@@ -513,14 +519,14 @@ struct MapLanes<'a, S: Lanes> {
 impl<'a, S: Lanes> MapLanes<'a, S> {
     #[inline(always)]
     unsafe fn new(grid: &'a Grid2, axis: UniformAxis, speed_segment: (usize, f64)) -> Self {
-        let n = grid.x.len();
+        let n = grid.x().len();
         MapLanes {
             grid,
             x0: S::splat(axis.x0),
             inv_step: S::splat(axis.inv_step),
             last: S::splat((n - 2) as f64),
             end: S::splat((n - 1) as f64),
-            ny: S::splat(grid.y.len() as f64),
+            ny: S::splat(grid.y().len() as f64),
             j: S::splat(speed_segment.0 as f64),
             ty: S::splat(speed_segment.1),
         }
@@ -542,8 +548,8 @@ impl<'a, S: Lanes> MapLanes<'a, S> {
         // k = i ny + j, exact in f64; 0 <= i <= points - 2 and 0 <= j <= ny - 2, so k + ny + 1 is
         // at most the grid's last index.
         let k = S::trunc(S::add(S::mul(i, self.ny), self.j));
-        let z = self.grid.z.as_ptr();
-        let ny = self.grid.y.len();
+        let z = self.grid.z().as_ptr();
+        let ny = self.grid.y().len();
         // SAFETY: every index k, k + 1, k + ny, k + ny + 1 lies in z (above).
         let (z00, z01, z10, z11) = unsafe {
             (
@@ -671,7 +677,7 @@ impl<S: Lanes> EfficiencyBound<S> {
 /// c = s Voc_p / (LHV E_max) or s Voc_p / (LHV E_min). Requiring E_max <= 2 E_min on each
 /// branch keeps |P| / E within 2 |P| / E_b, so every rounding (of I, of the price, of c and of
 /// the sums) stays below 1e-12 of the magnitudes summed, far inside the 1e-9 the cut allows
-/// (`StepLanes::eval`).
+/// (`StepLanes::cut`).
 struct PricedBound<S: Lanes> {
     c_dis: S::V,
     c_chg: S::V,
@@ -807,9 +813,9 @@ impl<S: Lanes> SocMargin<S> {
 /// `EfficiencyBound`'s eta_hi, where the bound holds.
 fn efficiency_ceiling(map: &Grid2, speed_segment: (usize, f64)) -> Option<f64> {
     let j = speed_segment.0;
-    let (a, b) = (*map.column_range.get(j)?, *map.column_range.get(j + 1)?);
+    let (a, b) = (*map.column_range().get(j)?, *map.column_range().get(j + 1)?);
     let hi = a.1.max(b.1) * (1.0 + 1e-12);
-    (a.0.min(b.0) > 0.0 && hi.is_finite()).then_some(hi)
+    (a.0.min(b.0) > 0.0 && hi.is_finite() && (1.0 / hi).is_finite()).then_some(hi)
 }
 
 /// An engaged gear's engine, as vectors.
@@ -842,7 +848,7 @@ impl<S: Lanes> FuelFloor<S> {
     #[inline(always)]
     unsafe fn new(map: &Grid2, speed_segment: (usize, f64)) -> Option<Self> {
         let j = speed_segment.0;
-        let (a, b) = (*map.column_floor.get(j)?, *map.column_floor.get(j + 1)?);
+        let (a, b) = (*map.column_floor().get(j)?, *map.column_floor().get(j + 1)?);
         if !(a.0.is_finite() && a.1.is_finite() && b.0.is_finite() && b.1.is_finite()) {
             return None;
         }
@@ -851,8 +857,8 @@ impl<S: Lanes> FuelFloor<S> {
             b0: S::splat(a.1),
             a1: S::splat(b.0),
             b1: S::splat(b.1),
-            x_first: S::splat(map.x[0]),
-            x_last: S::splat(map.x[map.x.len() - 1]),
+            x_first: S::splat(map.x()[0]),
+            x_last: S::splat(map.x()[map.x().len() - 1]),
         })
     }
 
@@ -886,7 +892,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         StepLanes {
             sc,
             eta_map: MapLanes::new(&pt.machine.efficiency, eta_x, sc.mg.efficiency_speed),
-            eta_of_abs: pt.machine.efficiency.x[0] >= 0.0,
+            eta_of_abs: pt.machine.efficiency.x()[0] >= 0.0,
             mg_t_max: S::splat(sc.mg.torque_max_nm),
             w_mg: S::splat(sc.mg.w_rad_s),
             p_aux: S::splat(sc.p_aux_batt_w),
@@ -1184,6 +1190,13 @@ thread_local! {
     static LAST_CHOICE: Cell<(usize, usize)> = const { Cell::new((0, 0)) };
 }
 
+/// Sets the search's hint (the gear and split it starts from, `LAST_CHOICE`) on this thread, for
+/// tests that the decision does not depend on it.
+#[doc(hidden)]
+pub fn set_hint(gear: usize, split: usize) {
+    LAST_CHOICE.set((gear, split));
+}
+
 /// The search's choice among the feasible candidates (in any order): the first in index order
 /// of least H, which is what the scalar loop's strict `<` keeps. H is at least its lower bound (the aging
 /// term is >= 0, and the sums keep one order, so in floating point too). So the candidate of
@@ -1225,6 +1238,10 @@ fn choose(p: &Params, vc: &VariantConsts, f: &mut [Feasible]) -> Result<Option<u
             best_h = h;
             best = k;
         }
+    }
+    if best_h == f64::INFINITY {
+        // Every H is +inf (the aging term can overflow): the scalar loop's strict `<` keeps none.
+        return Ok(None);
     }
     Ok(Some(f[best].index))
 }
@@ -1483,10 +1500,11 @@ unsafe fn collect_step<S: Lanes>(
     }
     // The gear of the last engaged choice first: its bound is most often the tightest, and
     // the choice does not depend on the order (`choose`).
-    let n_gears = pt.gear_ratios.len();
+    let n_gears = pt.gear_ratios.len().min(sc.gears.len());
     let (hint_gear, hint_split) = LAST_CHOICE.get();
     let first = hint_gear.min(n_gears.saturating_sub(1));
-    let order = std::iter::once(first).chain((0..n_gears).filter(move |&k| k != first));
+    let gears = (n_gears > 0).then_some(first).into_iter();
+    let order = gears.chain((0..n_gears).filter(move |&k| k != first));
     for k in order {
         let g = &sc.gears[k];
         // `ecms::split` rejects a gear whose wheel torque is not positive, `ecms::drive` one out
@@ -1546,8 +1564,8 @@ mod tests {
     /// `FuelFloor::below` of one torque, in scalars.
     fn fuel_floor(map: &Grid2, speed_segment: (usize, f64), t: f64) -> f64 {
         let j = speed_segment.0;
-        let (a, b) = (map.column_floor[j], map.column_floor[j + 1]);
-        let t = t.max(map.x[0]).min(map.x[map.x.len() - 1]);
+        let (a, b) = (map.column_floor()[j], map.column_floor()[j + 1]);
+        let t = t.max(map.x()[0]).min(map.x()[map.x().len() - 1]);
         (a.0 + a.1 * t).min(b.0 + b.1 * t)
     }
 
