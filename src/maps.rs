@@ -223,7 +223,7 @@ pub struct Curve1 {
     pub x: Vec<f64>,
     pub y: Vec<f64>,
     /// Where the lookups on the x axis start (`AxisGuide`).
-    pub x_guide: AxisGuide,
+    x_guide: AxisGuide,
 }
 
 impl Curve1 {

@@ -25,11 +25,8 @@ pub struct RunArgs {
     /// Drive cycle CSV (repeatable); without it, the design's own cycle.
     #[arg(long = "cycle")]
     pub cycles: Vec<PathBuf>,
-    #[arg(long, value_enum, default_value = "auto")]
-    pub backend: Backend,
-    /// GPU path: steps per dispatch (default: adaptive, about 50 ms per dispatch).
-    #[arg(long = "chunk-steps")]
-    pub chunk_steps: Option<u32>,
+    #[command(flatten)]
+    pub path: PathArgs,
     /// Only the first N variants.
     #[arg(long)]
     pub limit: Option<usize>,
@@ -48,11 +45,8 @@ pub struct SweepArgs {
     /// Drive cycle CSV (repeatable); without it, the design's [[sweep.cycles]] or its cycle.
     #[arg(long = "cycle")]
     pub cycles: Vec<PathBuf>,
-    #[arg(long, value_enum, default_value = "auto")]
-    pub backend: Backend,
-    /// GPU path: steps per dispatch (default: adaptive, about 50 ms per dispatch).
-    #[arg(long = "chunk-steps")]
-    pub chunk_steps: Option<u32>,
+    #[command(flatten)]
+    pub path: PathArgs,
     /// Only the first N variants (a preview).
     #[arg(long)]
     pub limit: Option<usize>,
@@ -60,6 +54,23 @@ pub struct SweepArgs {
     pub study: StudyArgs,
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
+}
+
+/// The simulator's path and its GPU dispatch size, as `run` and `sweep` take them.
+#[derive(clap::Args)]
+pub struct PathArgs {
+    #[arg(long, value_enum, default_value = "auto")]
+    pub backend: Backend,
+    /// GPU path: steps per dispatch (default: adaptive, about 50 ms per dispatch).
+    #[arg(long = "chunk-steps")]
+    pub chunk_steps: Option<u32>,
+}
+
+impl PathArgs {
+    /// The GPU configuration of these flags.
+    fn config(&self) -> GpuConfig {
+        gpu_config(self.chunk_steps)
+    }
 }
 
 #[derive(clap::Args)]
@@ -95,8 +106,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
             design_path,
             &a.proc_args,
             &a.cycles,
-            a.backend,
-            gpu_config(a.chunk_steps),
+            &a.path,
             a.limit,
             &a.study,
             &a.out,
@@ -116,7 +126,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     }
     not_both(&design, "run")?;
     let cycles = cycles_for(&design, &a.cycles)?;
-    let sim = Simulator::for_design(&design, a.backend, gpu_config(a.chunk_steps))?;
+    let sim = Simulator::for_design(&design, a.path.backend, a.path.config())?;
     let out = &a.out;
     let _lock = hevsweep::outdir::open(out)?;
     let t0 = std::time::Instant::now();
@@ -155,8 +165,7 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         &a.design,
         &a.proc_args,
         &a.cycles,
-        a.backend,
-        gpu_config(a.chunk_steps),
+        &a.path,
         a.limit,
         &a.study,
         &a.out,
@@ -165,13 +174,11 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
 
 /// A study (`sweep`, and `run` on a design with a [sweep]): the study runner of
 /// `hevsweep::study` on the chosen simulator.
-#[allow(clippy::too_many_arguments)]
 fn run_study(
     design_path: &Path,
     pa: &ProcArgs,
     cycle_paths: &[PathBuf],
-    backend: Backend,
-    config: GpuConfig,
+    path: &PathArgs,
     limit: Option<usize>,
     a: &StudyArgs,
     out: &Path,
@@ -197,7 +204,7 @@ fn run_study(
     }
     let design = load_design(design_path, pa)?;
     let cycles = study::study_cycles(&design, cycle_paths, &a.weights)?;
-    let sim = Simulator::for_design(&design, backend, config)?;
+    let sim = Simulator::for_design(&design, path.backend, path.config())?;
     opts.device_batch = a.device_batch.unwrap_or(0);
     interrupt::on_signal_say_how_to_resume(out);
     let r = study::run_on(&design, &cycles, &opts, &sim)?;

@@ -1403,28 +1403,7 @@ unsafe fn collect_step<S: Lanes>(
     let lanes = StepLanes::<S>::new(pt, p, vc, sc, inp.dt_s, st, eta_x);
     // The least H found so far (of the least lower bound of index 0 and of each gear, or of
     // the first blocks of a braking step).
-    let mut cut = cut;
-    let mut bound = f64::INFINITY;
-    let mut applied = false;
-    let tighten = |f: &mut [Feasible], bound: &mut f64, cut: &mut bool| {
-        let least = f.iter().map(Feasible::lower).fold(f64::INFINITY, f64::min);
-        if *cut && least < *bound {
-            let c = f
-                .iter_mut()
-                .find(|c| c.lower() == least)
-                .expect("the least is one of them");
-            let h = if p.alpha_g_per_ah > 0.0 {
-                c.full_once(p, vc)
-            } else {
-                c.lower()
-            };
-            if h.is_nan() {
-                (*cut, *bound) = (false, f64::INFINITY);
-            } else {
-                *bound = bound.min(h);
-            }
-        }
-    };
+    let mut cut = Cut::new(cut);
     if sc.mode == Mode::Braking {
         // Recovery shares u_j = j / (n - 1) of the braking torque (`ecms::control`); no engine,
         // no fuel, no start.
@@ -1437,21 +1416,15 @@ unsafe fn collect_step<S: Lanes>(
         let last = (n - 1) / S::N * S::N;
         for j0 in (0..n).step_by(S::N).rev() {
             let u = S::div(S::indices(j0), span);
-            applied |= cut && bound < f64::INFINITY;
-            let lanes_cut = if cut {
-                Some((S::zero(), S::splat(bound)))
-            } else {
-                None
-            };
             let from = f.len();
-            if let Some(ev) = lanes.eval(t_wh, u, None, lanes_cut) {
+            if let Some(ev) = lanes.eval(t_wh, u, None, cut.lanes::<S>(0.0)) {
                 collect(f, &ev, 0.0, j0, S::N.min(n - j0));
             }
             if j0 + S::N >= last {
-                tighten(&mut f[from..], &mut bound, &mut cut);
+                cut.tighten(&mut f[from..], p, vc);
             }
         }
-        return applied;
+        return cut.applied;
     }
     // Index 0, pure electric, as the scalar loop evaluates it.
     let c = ecms::evaluate(pt, p, vc, sc, inp, st, 0, false, f64::NEG_INFINITY);
@@ -1474,7 +1447,7 @@ unsafe fn collect_step<S: Lanes>(
     } else {
         0.0
     };
-    tighten(f, &mut bound, &mut cut);
+    cut.tighten(f, p, vc);
     // The split grid of `ecms::control`, u_j = u_min + (1 - u_min) j / (n - 1), once for all
     // gears (within the table's length; beyond it, per gear).
     let u_min = S::splat(pt.u_min);
@@ -1536,22 +1509,69 @@ unsafe fn collect_step<S: Lanes>(
             } else {
                 split::<S>(u_min, u_span, span, j0)
             };
-            applied |= cut && bound < f64::INFINITY;
-            let lanes_cut = if cut {
-                Some((S::splat(penalty), S::splat(bound)))
-            } else {
-                None
-            };
-            if let Some(ev) = lanes.eval(t_wh, u, Some(&engine), lanes_cut) {
+            if let Some(ev) = lanes.eval(t_wh, u, Some(&engine), cut.lanes::<S>(penalty)) {
                 collect(f, &ev, penalty, 1 + k * n + j0, S::N.min(n - j0));
             }
             if j0 == hint {
-                tighten(&mut f[from..], &mut bound, &mut cut);
+                cut.tighten(&mut f[from..], p, vc);
             }
         }
-        tighten(&mut f[from..], &mut bound, &mut cut);
+        cut.tighten(&mut f[from..], p, vc);
     }
-    applied
+    cut.applied
+}
+
+/// The running bound of a step's collection (`collect_step`): the least H priced so far, whether
+/// the cut is on (a NaN H met while pricing turns it off), and whether it has left any lane out.
+struct Cut {
+    on: bool,
+    bound: f64,
+    applied: bool,
+}
+
+impl Cut {
+    fn new(on: bool) -> Cut {
+        Cut {
+            on,
+            bound: f64::INFINITY,
+            applied: false,
+        }
+    }
+
+    /// The (penalty, bound) vectors of `StepLanes::eval`'s cut for the next block, None with
+    /// the cut off.
+    #[inline(always)]
+    unsafe fn lanes<S: Lanes>(&mut self, penalty: f64) -> Option<(S::V, S::V)> {
+        self.applied |= self.on && self.bound < f64::INFINITY;
+        if self.on {
+            Some((S::splat(penalty), S::splat(self.bound)))
+        } else {
+            None
+        }
+    }
+
+    /// The bound from the candidate of least lower bound among `f` (those just collected),
+    /// priced where it is below the bound.
+    #[inline(always)]
+    fn tighten(&mut self, f: &mut [Feasible], p: &Params, vc: &VariantConsts) {
+        let least = f.iter().map(Feasible::lower).fold(f64::INFINITY, f64::min);
+        if self.on && least < self.bound {
+            let c = f
+                .iter_mut()
+                .find(|c| c.lower() == least)
+                .expect("the least is one of them");
+            let h = if p.alpha_g_per_ah > 0.0 {
+                c.full_once(p, vc)
+            } else {
+                c.lower()
+            };
+            if h.is_nan() {
+                (self.on, self.bound) = (false, f64::INFINITY);
+            } else {
+                self.bound = self.bound.min(h);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
