@@ -10,7 +10,7 @@
 // Candidates (MODEL.md "Energy management", ecms.rs module doc):
 // - traction: index 0 pure electric (engine decoupled and off, u = 1); index 1 + k n_split + j is
 //   gear k + 1 with split u_j = u_min + (1 - u_min) j / (n_split - 1);
-// - braking: index j recovers the share j / (n_split - 1) through the machine;
+// - braking: index j recovers the share 1 - j / (n_split - 1) through the machine (index 0 all);
 // - standstill: one candidate.
 
 // #include "shared/layout.wgsl"
@@ -57,11 +57,34 @@ struct StepConsts {
     dis: Branch,
     chg: Branch,
     p_aux_batt_w: f32,
+    // The machine's drag loss at the step's speed (4.21a), drawn at zero torque.
+    mg_drag_w: f32,
     s: f32,
     n_candidates: u32,
     // The machine maps at this step's machine speed (the same for every candidate), looked up
     // once (model::machine::MachineAtSpeed).
     mg: MachineAtSpeed,
+}
+
+// ecms::s_floor (E.2): the declared floor, in braking steps lifted where the aging price of
+// recovered charge would outweigh what the charge is worth.
+fn s_floor(p: GpuParams, mode: u32, voc_p: f32) -> f32 {
+    if mode != MODE_BRAKING {
+        return p.s_floor;
+    }
+    let lift = p.alpha_g_per_ah * p.sigma_marginal_max * p.fuel_lhv_j_per_g
+        / (3600.0 * p.n_parallel * voc_p) * (1.0 + 1e-6);
+    // A severity that over- or underflows lifts nothing (inf and NaN fail the comparison).
+    if !(abs(lift) <= 3.4e38) {
+        return p.s_floor;
+    }
+    return max(p.s_floor, lift);
+}
+
+// Params::mg_drag_w (4.21a): the machine's loss at zero torque at speed w.
+fn mg_drag_w(p: GpuParams, w_rad_s: f32) -> f32 {
+    let x = abs(w_rad_s / p.mg_max_speed_rad_s);
+    return p.mg_drag_iron_w * x * sqrt(x) + p.mg_drag_mech_w * x * x;
 }
 
 fn step_consts(p: GpuParams, inp: GpuStep, st: State) -> StepConsts {
@@ -97,7 +120,8 @@ fn step_consts(p: GpuParams, inp: GpuStep, st: State) -> StepConsts {
     let voc_p = pack_voc_v(p.n_series, ocv0 + ss.t * (ocv1 - ocv0));
     let dis = pack_branch(voc_p, header.cell_r.r_discharge_off, ss, p.n_series, p.n_parallel, false);
     let chg = pack_branch(voc_p, header.cell_r.r_charge_off, ss, p.n_series, p.n_parallel, true);
-    // Adaptive ECMS: s_i = s0 + kp (SoC_ref - SoC_i), SoC_ref linear in distance.
+    // Adaptive ECMS (E.1): s_i = max(s_floor,i, s0 + kp (SoC_ref - SoC_i)), SoC_ref linear in
+    // distance; the floor (E.2) as ecms::s_floor.
     var frac = 0.0;
     if p.cycle_distance_m > 0.0 {
         frac = min(st.distance_m / p.cycle_distance_m, 1.0);
@@ -112,7 +136,8 @@ fn step_consts(p: GpuParams, inp: GpuStep, st: State) -> StepConsts {
         dis,
         chg,
         terminal_power_w(0.0, p.aux_power_w, p.dcdc_efficiency),
-        max(p.s + p.kp * (soc_ref - soc), 0.0),
+        mg_drag_w(p, w_wh * p.rear_final_drive),
+        max(p.s + p.kp * (soc_ref - soc), s_floor(p, mode, voc_p)),
         n_candidates,
         machine_at_speed(w_wh * p.rear_final_drive),
     );
@@ -157,7 +182,8 @@ fn control(mode: u32, index: u32) -> Control {
         return Control(0u, 0.0);
     }
     if mode == MODE_BRAKING {
-        return Control(0u, f32(index) / span);
+        // From the most recovery down, so that a tie goes to the most recovery.
+        return Control(0u, (span - f32(index)) / span);
     }
     if index == 0u {
         return Control(0u, 1.0);
@@ -398,7 +424,7 @@ fn battery_point(
 ) -> BatteryPoint {
     let w_mg = sc.mg.w_rad_s;
     let eta = efficiency_at_speed(header.mg_efficiency, t_mg, sc.mg.efficiency_speed);
-    let p_mg = electric_power_w(t_mg, w_mg, eta);
+    let p_mg = electric_power_w(t_mg, w_mg, eta, sc.mg_drag_w);
     let p_batt = p_mg + sc.p_aux_batt_w;
     var b = sc.dis;
     if p_batt < 0.0 {

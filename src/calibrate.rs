@@ -77,11 +77,20 @@ pub fn dp_gap(pt: &Powertrain, p: &Params, ecms: &RunEnd, dp: &RunEnd, s_price: 
         p.fuel_lhv_j_per_g,
     );
     let f = dp.acc.fuel_g;
+    // (D.6): the cost (D.1) sums, fuel (and start penalties, in the fuel) plus the aging price.
+    let cost_dp = f + p.alpha_g_per_ah * dp.acc.ah_eff_cell;
+    let cost_ecms = ecms_at_dp + p.alpha_g_per_ah * ecms.acc.ah_eff_cell;
     DpGap {
         fuel_dp_g: f,
         soc_final_dp: b,
         dp_gap_pct: if f > 0.0 {
             100.0 * (ecms_at_dp - f) / f
+        } else {
+            f64::NAN
+        },
+        cost_dp_g: cost_dp,
+        cost_gap_pct: if cost_dp > 0.0 {
+            100.0 * (cost_ecms - cost_dp) / cost_dp
         } else {
             f64::NAN
         },

@@ -300,6 +300,27 @@ pub const COLUMNS: &[Column] = &[
         get: |o| o.distance_km,
         check: Check::Equal,
     },
+    // The performance figures are computed on the host in f64 for either path.
+    Column {
+        name: "t_0_100_s",
+        get: |o| o.t_0_100_s,
+        check: Check::Equal,
+    },
+    Column {
+        name: "ev_top_speed_kmh",
+        get: |o| o.ev_top_speed_kmh,
+        check: Check::Equal,
+    },
+    Column {
+        name: "max_launch_grade_pct",
+        get: |o| o.max_launch_grade_pct,
+        check: Check::Equal,
+    },
+    Column {
+        name: "pack_power_kw_at_soc_min",
+        get: |o| o.pack_power_kw_at_soc_min,
+        check: Check::Equal,
+    },
 ];
 
 /// One column's differences over the variants.
@@ -808,6 +829,10 @@ mod tests {
             pack_kwh: 0.0,
             mass_kg: 0.0,
             distance_km: 0.0,
+            t_0_100_s: 0.0,
+            ev_top_speed_kmh: 0.0,
+            max_launch_grade_pct: 0.0,
+            pack_power_kw_at_soc_min: 0.0,
         };
         let cpu: Vec<Outcome> = (0..100).map(|_| row(100.0)).collect();
         let mut gpu = cpu.clone();

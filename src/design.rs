@@ -40,6 +40,7 @@ pub const SECTIONS: &[&str] = &[
     "auxiliaries",
     "aging",
     "ecms",
+    "performance",
 ];
 
 /// The design-level keys that are not `Params::KEYS`: the shared keys and `ecms.s_price`.

@@ -50,6 +50,12 @@ pub struct DpGap {
     /// The ECMS's fuel corrected to the DP's final SoC at `ecms.s_price`, minus the DP's fuel,
     /// over the DP's fuel (%).
     pub dp_gap_pct: f64,
+    /// The DP's total cost (g): its fuel plus the aging price alpha A_eff, the sum of (D.1).
+    pub cost_dp_g: f64,
+    /// The ECMS's total cost at the DP's final SoC (its corrected fuel plus alpha A_eff), minus
+    /// the DP's, over the DP's (%; (D.6)). The DP minimises this cost, not the fuel alone, so
+    /// with alpha > 0 it is the gap that a DP at least as good as the ECMS keeps >= 0.
+    pub cost_gap_pct: f64,
 }
 
 /// The DP's options (`[controller]` in a design).

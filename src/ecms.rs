@@ -8,8 +8,9 @@
 //! - traction (T_wh > 0 with the engine decoupled): index 0 is pure electric (engine decoupled
 //!   and off, u = 1); index 1 + k n_split + j is gear k with split u_j = u_min + (1 - u_min) j /
 //!   (n_split - 1), engine engaged;
-//! - braking (T_wh <= 0): engine decoupled, index j recovers the share u_j = j / (n_split - 1) of
-//!   the braking torque through the machine, friction brakes take the rest;
+//! - braking (T_wh <= 0): engine decoupled, index j recovers the share u_j = 1 - j / (n_split - 1)
+//!   of the braking torque through the machine (index 0 all of it, so ties go to the most
+//!   recovery), friction brakes take the rest;
 //! - standstill (v = 0): one candidate, engine off, only the auxiliaries draw.
 
 use crate::cycle::StepInput;
@@ -22,7 +23,15 @@ use crate::params::Params;
 /// Per-variant constants, computed once before the step loop.
 #[derive(Clone, Copy, Debug)]
 pub struct VariantConsts {
+    /// Test mass (4.13b).
     pub mass_kg: f64,
+    /// The constant road-load term at the test mass (4.11a).
+    pub f0_n: f64,
+    /// The largest marginal severity of any charge current the pack may take
+    /// (`aging::max_marginal_severity` up to the charge limit): the aging price of one more amp
+    /// of recovered charge is at most alpha times this per cell Ah (the equivalence factor's
+    /// floor in braking, (E.2)).
+    pub sigma_marginal_max: f64,
     /// Apparent mass with the engine decoupled (4.13 without J_ice): m + J_wh/r^2 + J_mg tau_fr^2/r^2.
     pub m_app_ev_kg: f64,
     pub q_pack_ah: f64,
@@ -37,16 +46,22 @@ pub struct VariantConsts {
 impl VariantConsts {
     pub fn new(p: &Params, cycle_distance_m: f64) -> VariantConsts {
         let mass_kg = p.vehicle_mass_kg();
+        let rate_nom = aging::rate_term(p.c_nom, p.t_nom_k);
+        let c_charge_max = p.pack_charge_limit_a() / p.n_parallel / p.cell_capacity_ah;
+        let sigma_marginal_max =
+            aging::max_marginal_severity(c_charge_max, p.cell_temp_k, rate_nom);
         let m_app_ev_kg = mass_kg
             + p.wheel_inertia_kgm2 / (p.wheel_radius_m * p.wheel_radius_m)
             + vehicle::reflected_mass_kg(p.mg_inertia_kgm2, p.rear_final_drive, p.wheel_radius_m);
         VariantConsts {
             mass_kg,
+            f0_n: p.f0_n(),
+            sigma_marginal_max,
             m_app_ev_kg,
             q_pack_ah: p.pack_capacity_ah(),
             i_discharge_max_a: p.pack_discharge_limit_a(),
             i_charge_max_a: p.pack_charge_limit_a(),
-            rate_nom: aging::rate_term(p.c_nom, p.t_nom_k),
+            rate_nom,
             cycle_distance_m,
         }
     }
@@ -199,7 +214,10 @@ pub struct StepConsts {
     pub dis: battery::Branch,
     pub chg: battery::Branch,
     pub p_aux_batt_w: f64,
-    /// Equivalence factor of this step (adaptive form s0 + kp (SoC_ref - SoC), never below 0).
+    /// The machine's drag loss at the step's speed (4.21a), drawn at zero torque.
+    pub mg_drag_w: f64,
+    /// Equivalence factor of this step: the adaptive form s0 + kp (SoC_ref - SoC), never below
+    /// its floor (E.1, E.2).
     pub s: f64,
     pub n_candidates: u32,
     /// The machine maps at the step's machine speed (4.9): one speed per step, shared by all
@@ -238,7 +256,7 @@ pub fn step_consts(
 ) -> StepConsts {
     let w_wh = vehicle::wheel_speed_rad_s(inp.v_mps, p.wheel_radius_m);
     let f_res_n = vehicle::road_load_n(
-        p.f0_n,
+        vc.f0_n,
         p.f1_n_per_mps,
         p.f2_n_per_mps2,
         vc.mass_kg,
@@ -269,6 +287,7 @@ pub fn step_consts(
         dis: battery::Branch::default(),
         chg: battery::Branch::default(),
         p_aux_batt_w: battery::terminal_power_w(0.0, p.aux_power_w, p.dcdc_efficiency),
+        mg_drag_w: p.mg_drag_w(w_wh * p.rear_final_drive),
         s: 0.0,
         n_candidates,
         mg: MachineAtSpeed::new(&pt.machine, w_wh * p.rear_final_drive),
@@ -307,10 +326,8 @@ impl StepConsts {
         let (dis, chg) = (&mut self.dis, &mut self.chg);
         let voc_p =
             battery::pack_branches_into(&pt.cell, st.soc, p.n_series, p.n_parallel, dis, chg);
-        // Adaptive ECMS: s_i = max(0, s0 + kp (SoC_ref - SoC_i)), SoC_ref linear in distance
-        // (constant when start == end). The floor keeps electricity from being priced below
-        // nothing: a negative s would make regeneration a cost and favour the friction brakes
-        // (MODEL.md "Energy management": the charge-depleting mode relies on it).
+        // Adaptive ECMS (E.1): s_i = max(s_floor,i, s0 + kp (SoC_ref - SoC_i)), SoC_ref linear
+        // in distance (constant when start == end).
         let frac = if vc.cycle_distance_m > 0.0 {
             (st.distance_m / vc.cycle_distance_m).min(1.0)
         } else {
@@ -318,7 +335,29 @@ impl StepConsts {
         };
         let soc_ref = p.soc_ref_start + (p.soc_ref_end - p.soc_ref_start) * frac;
         self.voc_p = voc_p;
-        self.s = (p.s + p.kp * (soc_ref - st.soc)).max(0.0);
+        self.s = (p.s + p.kp * (soc_ref - st.soc)).max(s_floor(p, vc, self.mode, voc_p));
+    }
+}
+
+/// The floor of the equivalence factor at a step of kind `mode` whose pack OCV is `voc_p` (E.2):
+/// the declared `ecms.s_floor`, and in braking steps lifted where the aging price of charge would
+/// otherwise outweigh what the charge is worth. One more amp of recovered pack current is worth
+/// s Voc_p / Q_lhv (g/s) and its aging costs at most alpha sigma_marginal_max / (3600 n_p);
+/// above alpha sigma_marginal_max Q_lhv / (3600 n_p Voc_p) (times 1 + 1e-6) every amp recovered
+/// lowers H, so braking recovers all that the machine and the pack can take, at any alpha.
+#[inline(always)]
+pub fn s_floor(p: &Params, vc: &VariantConsts, mode: Mode, voc_p: f64) -> f64 {
+    if mode != Mode::Braking {
+        return p.s_floor;
+    }
+    let lift = p.alpha_g_per_ah * vc.sigma_marginal_max * p.fuel_lhv_j_per_g
+        / (3600.0 * p.n_parallel * voc_p)
+        * (1.0 + 1e-6);
+    // A severity that over- or underflows (outside what designs allow) lifts nothing.
+    if lift.is_finite() {
+        p.s_floor.max(lift)
+    } else {
+        p.s_floor
     }
 }
 
@@ -372,7 +411,8 @@ pub fn control(pt: &Powertrain, mode: Mode, index: u32) -> (u32, f64) {
     let span = (n - 1) as f64;
     match mode {
         Mode::Standstill => (0, 0.0),
-        Mode::Braking => (0, index as f64 / span),
+        // From the most recovery down, so that a tie goes to the most recovery.
+        Mode::Braking => (0, (span - index as f64) / span),
         Mode::Traction if index == 0 => (0, 1.0),
         Mode::Traction => {
             let k = (index - 1) / n;
@@ -768,7 +808,7 @@ struct BatteryPoint {
 #[inline(always)]
 fn machine_power(pt: &Powertrain, sc: &StepConsts, t_mg: f64) -> (f64, f64) {
     let eta = pt.machine.efficiency_at_speed(t_mg, sc.mg.efficiency_speed);
-    let p_mg = machine::electric_power_w(t_mg, sc.mg.w_rad_s, eta);
+    let p_mg = machine::electric_power_w(t_mg, sc.mg.w_rad_s, eta, sc.mg_drag_w);
     (p_mg, p_mg + sc.p_aux_batt_w)
 }
 

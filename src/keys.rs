@@ -68,6 +68,11 @@ const UNITS: &[(&str, &str)] = &[
     ("ecms.s", "1"),
     ("ecms.s_price", "1"),
     ("ecms.kp", "1/SoC"),
+    ("ecms.s_floor", "1"),
+    ("performance.soc", "1 (SoC)"),
+    ("performance.tyre_friction", "1"),
+    ("performance.front_load_share", "1"),
+    ("vehicle.rolling_coeff", "1"),
     ("ecms.soc_ref_start", "1 (SoC)"),
     ("ecms.soc_ref_end", "1 (SoC)"),
     ("ecms.n_split", "points"),
@@ -126,14 +131,25 @@ const MEANINGS: &[(&str, &str)] = &[
         "[sweep]: sampling, axes, constraints, calibration, cycles, objectives (docs/SCALING.md)",
     ),
     (
-        "vehicle.glider_mass_kg",
-        "vehicle test mass without the battery pack",
+        "vehicle.mro_less_pack_kg",
+        "mass in running order (kerb mass with a 75 kg driver) without the battery pack",
+    ),
+    (
+        "vehicle.max_laden_mass_kg",
+        "technically permissible maximum laden mass (the test mass takes 15 % of the load it allows)",
     ),
     (
         "vehicle.pack_overhead_frac",
         "pack mass beyond its cells, as a fraction of the cell mass",
     ),
-    ("vehicle.f0_n", "road-load coefficient: constant term"),
+    (
+        "vehicle.rolling_coeff",
+        "rolling-resistance coefficient: the constant road-load term's part proportional to the test mass",
+    ),
+    (
+        "vehicle.f0_rest_n",
+        "the constant road-load term's part that does not depend on mass",
+    ),
     (
         "vehicle.f1_n_per_mps",
         "road-load coefficient: term linear in speed",
@@ -249,6 +265,30 @@ const MEANINGS: &[(&str, &str)] = &[
     (
         "ecms.alpha_g_per_ah",
         "ECMS price of severity-weighted cell throughput",
+    ),
+    (
+        "machine.drag_iron_w",
+        "the machine's open-circuit iron loss at zero torque at its top speed (scales as speed^1.5)",
+    ),
+    (
+        "machine.drag_mech_w",
+        "the machine's bearing and windage loss at its top speed (scales as speed^2)",
+    ),
+    (
+        "performance.soc",
+        "SoC of the pack's power for 0 to 100 km/h and the electric top speed",
+    ),
+    (
+        "performance.tyre_friction",
+        "tyre-road friction coefficient limiting each axle's force (performance figures)",
+    ),
+    (
+        "performance.front_load_share",
+        "front axle's static share of the weight (performance figures)",
+    ),
+    (
+        "ecms.s_floor",
+        "floor of the adaptive equivalence factor (> 0: regeneration always has a value)",
     ),
     (
         "ecms.kp",
@@ -448,7 +488,8 @@ mod tests {
 
     #[test]
     fn units_come_from_the_suffix() {
-        assert_eq!(unit("vehicle.glider_mass_kg"), Some("kg"));
+        assert_eq!(unit("vehicle.mro_less_pack_kg"), Some("kg"));
+        assert_eq!(unit("vehicle.f0_rest_n"), Some("N"));
         assert_eq!(unit("vehicle.f2_n_per_mps2"), Some("N/(m/s)^2"));
         assert_eq!(unit("engine.idle_speed_rpm"), Some("rpm"));
         assert_eq!(unit("battery.cell_temp_c"), Some("°C"));

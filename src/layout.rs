@@ -158,6 +158,8 @@ macro_rules! gpu_params {
                 $( $field: f32, )*
                 // VariantConsts
                 mass_kg: f32,
+                f0_n: f32,
+                sigma_marginal_max: f32,
                 m_app_ev_kg: f32,
                 q_pack_ah: f32,
                 i_discharge_max_a: f32,
@@ -182,6 +184,8 @@ macro_rules! gpu_params {
                 GpuParams {
                     $( $field: f(p.$field), )*
                     mass_kg: f(vc.mass_kg),
+                    f0_n: f(vc.f0_n),
+                    sigma_marginal_max: f(vc.sigma_marginal_max),
                     m_app_ev_kg: f(vc.m_app_ev_kg),
                     q_pack_ah: f(vc.q_pack_ah),
                     i_discharge_max_a: f(vc.i_discharge_max_a),
@@ -199,7 +203,7 @@ macro_rules! gpu_params {
     };
 }
 crate::params::param_list!(gpu_params);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 224);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 256);
 
 /// Number of `Params` fields at the head of `GpuParams`.
 pub const GPU_PARAMS_FIELDS: usize = Params::FIELDS.len();
@@ -445,6 +449,8 @@ mod tests {
         assert_eq!(Params::KEYS.len(), GPU_PARAMS_FIELDS);
         let vc = VariantConsts {
             mass_kg: 0.0,
+            f0_n: 0.0,
+            sigma_marginal_max: 0.0,
             m_app_ev_kg: 0.0,
             q_pack_ah: 0.0,
             i_discharge_max_a: 0.0,
@@ -469,6 +475,8 @@ mod tests {
     fn consts_follow_the_fields() {
         let vc = VariantConsts {
             mass_kg: 1.0,
+            f0_n: 8.0,
+            sigma_marginal_max: 9.0,
             m_app_ev_kg: 2.0,
             q_pack_ah: 3.0,
             i_discharge_max_a: 4.0,
@@ -479,8 +487,8 @@ mod tests {
         let g = GpuParams::new(&Params::zero(), &vc);
         let slots: &[f32] = bytemuck::cast_slice(std::slice::from_ref(&g));
         assert_eq!(
-            &slots[GPU_PARAMS_FIELDS..GPU_PARAMS_FIELDS + 7],
-            &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+            &slots[GPU_PARAMS_FIELDS..GPU_PARAMS_FIELDS + 9],
+            &[1.0, 8.0, 9.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
         );
     }
 

@@ -44,6 +44,7 @@ pub mod model;
 pub mod outdir;
 pub mod params;
 pub mod pareto;
+pub mod performance;
 pub mod plot;
 pub mod procedure;
 pub mod progress;

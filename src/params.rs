@@ -48,9 +48,11 @@ macro_rules! params {
 macro_rules! param_list {
     ($then:ident) => {
         $then! {
-            glider_mass_kg: "vehicle.glider_mass_kg",
+            mro_less_pack_kg: "vehicle.mro_less_pack_kg",
+            max_laden_mass_kg: "vehicle.max_laden_mass_kg",
             pack_overhead_frac: "vehicle.pack_overhead_frac",
-            f0_n: "vehicle.f0_n",
+            rolling_coeff: "vehicle.rolling_coeff",
+            f0_rest_n: "vehicle.f0_rest_n",
             f1_n_per_mps: "vehicle.f1_n_per_mps",
             f2_n_per_mps2: "vehicle.f2_n_per_mps2",
             wheel_radius_m: "vehicle.wheel_radius_m",
@@ -68,6 +70,8 @@ macro_rules! param_list {
             mg_max_speed_rad_s: "machine.max_speed_rpm" * RPM_TO_RAD_S,
             rear_final_drive: "machine.rear_final_drive_ratio",
             rear_efficiency: "machine.rear_efficiency",
+            mg_drag_iron_w: "machine.drag_iron_w",
+            mg_drag_mech_w: "machine.drag_mech_w",
             n_series: "battery.n_series",
             n_parallel: "battery.n_parallel",
             cell_capacity_ah: "battery.cell_capacity_ah",
@@ -91,6 +95,10 @@ macro_rules! param_list {
             kp: "ecms.kp",
             soc_ref_start: "ecms.soc_ref_start",
             soc_ref_end: "ecms.soc_ref_end",
+            s_floor: "ecms.s_floor",
+            perf_soc: "performance.soc",
+            perf_tyre_friction: "performance.tyre_friction",
+            perf_front_load_share: "performance.front_load_share",
         }
     };
 }
@@ -102,12 +110,45 @@ param_list!(params);
 pub const RPM_TO_RAD_S: f64 = std::f64::consts::PI / 30.0;
 pub const KELVIN_OFFSET: f64 = 273.15;
 
+/// The mass the regulation adds to the mass in running order for the test mass (kg; EU 2017/1151
+/// Annex XXI 3.2.25).
+pub const TEST_MASS_ADDED_KG: f64 = 25.0;
+/// The share of the maximum vehicle load in the test mass of a category M vehicle (EU 2017/1151
+/// Annex XXI 3.2.28: 15 %).
+pub const TEST_LOAD_SHARE: f64 = 0.15;
+
 impl Params {
-    /// Vehicle test mass including the pack (MODEL.md "Road and wheel"):
-    /// m_veh = m_glider + n_s n_p m_cell (1 + pack_overhead).
+    /// Pack mass (kg): n_s n_p m_cell (1 + pack_overhead).
+    pub fn pack_mass_kg(&self) -> f64 {
+        self.n_series * self.n_parallel * self.cell_mass_kg * (1.0 + self.pack_overhead_frac)
+    }
+
+    /// Mass in running order with the pack (kg): the design's mass without its pack plus the
+    /// variant's pack (4.13a).
+    pub fn mass_in_running_order_kg(&self) -> f64 {
+        self.mro_less_pack_kg + self.pack_mass_kg()
+    }
+
+    /// Vehicle test mass by the regulation's rule (4.13b): TM = MRO + 25 kg + 15 % of the maximum
+    /// vehicle load, the load being the maximum laden mass less MRO and 25 kg (EU 2017/1151 Annex
+    /// XXI 3.2.25 to 3.2.28, category M1). A heavier pack raises TM by 0.85 kg per kg.
     pub fn vehicle_mass_kg(&self) -> f64 {
-        self.glider_mass_kg
-            + self.n_series * self.n_parallel * self.cell_mass_kg * (1.0 + self.pack_overhead_frac)
+        let mro = self.mass_in_running_order_kg();
+        mro + TEST_MASS_ADDED_KG
+            + TEST_LOAD_SHARE * (self.max_laden_mass_kg - mro - TEST_MASS_ADDED_KG)
+    }
+
+    /// The constant road-load term at the variant's test mass (4.11a): F0 = c_rr m g + F0,rest.
+    pub fn f0_n(&self) -> f64 {
+        self.rolling_coeff * self.vehicle_mass_kg() * self.gravity_mps2 + self.f0_rest_n
+    }
+
+    /// The machine's loss at zero torque at speed `w_rad_s` (W, (4.21a)): the open-circuit iron
+    /// loss of its magnets and the bearing and windage loss, declared at the maximum speed and
+    /// scaled as omega^1.5 and omega^2 (the map generator's loss model, `mapgen::machine_loss_w`).
+    pub fn mg_drag_w(&self, w_rad_s: f64) -> f64 {
+        let x = (w_rad_s / self.mg_max_speed_rad_s).abs();
+        self.mg_drag_iron_w * x * x.sqrt() + self.mg_drag_mech_w * x * x
     }
 
     /// Pack capacity Q_p = n_p Q_cell (Ah).
@@ -133,10 +174,16 @@ impl Params {
     pub fn warnings(&self) -> Vec<String> {
         use crate::model::aging::{FIT_C_RATE, FIT_TEMP_C};
         let mut w = Vec::new();
-        if !(300.0..=10_000.0).contains(&self.glider_mass_kg) {
+        if !(300.0..=10_000.0).contains(&self.mro_less_pack_kg) {
             w.push(format!(
-                "vehicle.glider_mass_kg = {} is outside 300 to 10000 kg: not a car",
-                self.glider_mass_kg
+                "vehicle.mro_less_pack_kg = {} is outside 300 to 10000 kg: not a car",
+                self.mro_less_pack_kg
+            ));
+        }
+        if self.s_floor > self.s {
+            w.push(format!(
+                "ecms.s = {} is below ecms.s_floor = {}: the equivalence factor runs at the floor (docs/MODEL.md (E.1))",
+                self.s, self.s_floor
             ));
         }
         let t = self.cell_temp_k - KELVIN_OFFSET;
@@ -158,7 +205,8 @@ impl Params {
     /// Checks every field's range; the error names the design-file key.
     pub fn validate(&self) -> std::result::Result<(), String> {
         let positive = [
-            "vehicle.glider_mass_kg",
+            "vehicle.mro_less_pack_kg",
+            "vehicle.max_laden_mass_kg",
             "vehicle.wheel_radius_m",
             "vehicle.gravity_mps2",
             "engine.idle_speed_rpm",
@@ -179,22 +227,30 @@ impl Params {
             // s prices battery energy in fuel: at s <= 0 discharging earns fuel credit and the
             // ECMS drains the pack for nothing.
             "ecms.s",
+            // The floor of the adaptive price: electricity priced at or below nothing makes
+            // regeneration worthless (MODEL.md "Energy management").
+            "ecms.s_floor",
+            "performance.tyre_friction",
         ];
         let non_negative = [
             "vehicle.pack_overhead_frac",
-            "vehicle.f0_n",
+            "vehicle.rolling_coeff",
+            "vehicle.f0_rest_n",
             "vehicle.f1_n_per_mps",
             "vehicle.f2_n_per_mps2",
             "vehicle.wheel_inertia_kgm2",
             "engine.inertia_kgm2",
             "engine.start_penalty_g",
             "machine.inertia_kgm2",
+            "machine.drag_iron_w",
+            "machine.drag_mech_w",
             "auxiliaries.power_w",
             "battery.cell_v_min",
             "ecms.alpha_g_per_ah",
             "ecms.kp",
         ];
         let fractions = [
+            "performance.front_load_share",
             "gearbox.front_efficiency",
             "machine.rear_efficiency",
             "auxiliaries.dcdc_efficiency",
@@ -205,6 +261,7 @@ impl Params {
             "battery.soc_initial",
             "ecms.soc_ref_start",
             "ecms.soc_ref_end",
+            "performance.soc",
         ];
         for key in Self::KEYS {
             let v = self.get(key).unwrap_or(f64::NAN);
@@ -268,6 +325,13 @@ impl Params {
         }
         if !(self.t_nom_k > 200.0 && self.t_nom_k < 400.0) {
             return Err("aging.t_nom_c must be between -73 and 126 °C".into());
+        }
+        if self.max_laden_mass_kg < self.mass_in_running_order_kg() + TEST_MASS_ADDED_KG {
+            return Err(format!(
+                "vehicle.max_laden_mass_kg ({}) must be at least the mass in running order with the pack plus 25 kg ({:.1} kg)",
+                self.max_laden_mass_kg,
+                self.mass_in_running_order_kg() + TEST_MASS_ADDED_KG
+            ));
         }
         if self.eol_loss_pct >= 100.0 {
             return Err("aging.eol_loss_pct must be below 100".into());

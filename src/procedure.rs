@@ -393,8 +393,11 @@ pub struct PhaseRecord {
     pub fuel_g: f64,
     /// Pack terminal energy drawn (J, > 0 discharging): dE_REESS of the phase.
     pub batt_j: f64,
-    /// Positive wheel energy (J): the phase's share of the cycle energy demand.
+    /// Positive wheel energy of the run (J).
     pub wheel_pos_j: f64,
+    /// The phase's cycle energy demand as the regulation defines it (J, `cycle_energy_j`): the
+    /// target trace at the variant's road load and test mass, whatever the run did.
+    pub e_cycle_j: f64,
     pub ah_eff_cell: f64,
     pub soc_end: f64,
     /// Distance into the phase of its first fuel-burning step (m), +inf when none.
@@ -515,6 +518,7 @@ pub fn run(
             }
             let d = ph.distance_m();
             for (&v, e) in active.iter().zip(&ends) {
+                let e_cycle_j = cycle_energy_j(ph, &runs[v].params);
                 soc[v] = e.state.soc;
                 runs[v].cd.push(PhaseRecord {
                     cycle: k,
@@ -523,6 +527,7 @@ pub fn run(
                     fuel_g: e.acc.fuel_g,
                     batt_j: e.acc.batt_j,
                     wheel_pos_j: e.acc.wheel_pos_j,
+                    e_cycle_j,
                     ah_eff_cell: e.acc.ah_eff_cell,
                     soc_end: e.state.soc,
                     fire_m: e.acc.fire_m,
@@ -536,7 +541,7 @@ pub fn run(
             let (de, ec) =
                 r.cd.iter()
                     .filter(|x| x.cycle == k)
-                    .fold((0.0, 0.0), |(a, b), x| (a + x.batt_j, b + x.wheel_pos_j));
+                    .fold((0.0, 0.0), |(a, b), x| (a + x.batt_j, b + x.e_cycle_j));
             if reec(de, ec) < REEC_BREAK_OFF {
                 r.confirmation = Some(k);
                 false
@@ -546,6 +551,37 @@ pub fn run(
         });
     }
     Ok(runs)
+}
+
+/// The rotational-mass allowance k_r of the regulation's cycle energy: the inertia term is
+/// (1 + k_r) TM a (EU 2017/1151 Annex XXI Sub-Annex 7 paragraph 5).
+pub const CYCLE_ENERGY_KR: f64 = 0.03;
+
+/// The cycle energy demand of a trace (J) as the regulation defines it for REEC (EU 2017/1151
+/// Annex XXI Sub-Annex 7 paragraph 5; (W.1) of docs/MODEL.md): the sum over the trace's steps of
+/// F_i d_i where F_i > 0, with F_i = f0 + f1 v + f2 v^2 + (1 + k_r) TM a, v the step's mean
+/// speed, a its acceleration, d_i = v dt, and f0 the variant's at its test mass TM (4.11a,
+/// 4.13b). It is a property of the target trace and the road load, not of the run: a run that
+/// brakes on friction or cannot follow the trace has the same E_cycle.
+pub fn cycle_energy_j(cycle: &Cycle, p: &Params) -> f64 {
+    let tm = p.vehicle_mass_kg();
+    let f0 = p.f0_n();
+    cycle
+        .step_inputs()
+        .iter()
+        .map(|s| {
+            let v = s.v_mps;
+            let f = f0
+                + p.f1_n_per_mps * v
+                + p.f2_n_per_mps2 * v * v
+                + (1.0 + CYCLE_ENERGY_KR) * tm * s.a_mps2;
+            if f > 0.0 && v > 0.0 {
+                f * v * s.dt_s
+            } else {
+                0.0
+            }
+        })
+        .sum()
 }
 
 /// REEC = |dE_REESS| / E_cycle; 0 for a cycle without energy demand.

@@ -44,6 +44,11 @@ pub struct Outcome {
     pub pack_kwh: f64,
     pub mass_kg: f64,
     pub distance_km: f64,
+    /// The variant's performance figures (`crate::performance`, docs/MODEL.md (P.1) to (P.5)).
+    pub t_0_100_s: f64,
+    pub ev_top_speed_kmh: f64,
+    pub max_launch_grade_pct: f64,
+    pub pack_power_kw_at_soc_min: f64,
 }
 
 pub fn outcome(
@@ -60,6 +65,7 @@ pub fn outcome(
     // Per-distance figures of a cycle that covers no distance are undefined: NaN, not 0.
     let per_100km = |x: f64| if km > 0.0 { x / km * 100.0 } else { f64::NAN };
     let gamma_nom = aging::gamma_ah(p.c_nom, p.t_nom_k, p.eol_loss_pct);
+    let perf = crate::performance::performance(pt, p);
     // N_eol = Gamma_nom / A_eff (repetitions of this cycle); infinite when the cell never moved.
     let cycles_to_eol = if a.ah_eff_cell > 0.0 {
         gamma_nom / a.ah_eff_cell
@@ -102,6 +108,10 @@ pub fn outcome(
         pack_kwh: battery::pack_kwh(&pt.cell, p.n_series, p.n_parallel, p.cell_capacity_ah),
         mass_kg: p.vehicle_mass_kg(),
         distance_km: km,
+        t_0_100_s: perf.t_0_100_s,
+        ev_top_speed_kmh: perf.ev_top_speed_kmh,
+        max_launch_grade_pct: perf.max_launch_grade_pct,
+        pack_power_kw_at_soc_min: perf.pack_power_kw_at_soc_min,
     }
 }
 

@@ -10,8 +10,9 @@
 //! "battery.n_series" = [96, 108, 120]                          # a list
 //! "machine.rear_final_drive_ratio" = { start = 9.0, stop = 13.0, count = 5 }
 //! "ecms.s" = { start = 2.0, stop = 3.5, step = 0.25 }
-//! [sweep.constraints]      # variants that fail one are dropped before they run
-//! pack_voltage_min_v = 300.0
+//! [sweep.constraints]      # the design-time ones drop variants before they run; limits on
+//! pack_voltage_min_v = 300.0  # any other results column (COLUMN_min / COLUMN_max) keep the
+//! t_0_100_s_max = 9.0      # rows that fail them off the front
 //! [sweep.calibrate]        # only with s = "calibrate"
 //! tolerance_delta_soc = 0.01
 //! [[sweep.cycles]]         # optional: several cycles with weights (distance shares)
@@ -36,6 +37,7 @@
 
 use std::path::{Path, PathBuf};
 
+use serde::{Deserialize, Serialize};
 use toml::{Table, Value};
 
 use crate::error::{Error, Result};
@@ -172,6 +174,47 @@ impl Constraints {
     }
 }
 
+/// A limit on a results.csv column, `[sweep.constraints] COLUMN_min` or `COLUMN_max` for any
+/// column that is not one of [`Constraints::NAMES`]: checked on the rows after they ran. A row
+/// that fails one (NaN fails every limit) stays in results.csv and is off the front.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResultLimit {
+    pub column: String,
+    pub limit: f64,
+    /// True for a lower limit (`_min`: value >= limit), false for an upper one.
+    pub min: bool,
+}
+
+impl ResultLimit {
+    /// Whether a row's value meets the limit.
+    pub fn holds(&self, value: f64) -> bool {
+        if self.min {
+            value >= self.limit
+        } else {
+            value <= self.limit
+        }
+    }
+
+    /// The design key it was declared by (`sweep.constraints.COLUMN_min`).
+    pub fn key(&self) -> String {
+        format!(
+            "sweep.constraints.{}_{}",
+            self.column,
+            if self.min { "min" } else { "max" }
+        )
+    }
+
+    /// "column >= limit" or "column <= limit".
+    pub fn spec(&self) -> String {
+        format!(
+            "{} {} {}",
+            self.column,
+            if self.min { ">=" } else { "<=" },
+            self.limit
+        )
+    }
+}
+
 /// Per-variant calibration of the equivalence factor (`s = "calibrate"` in `[sweep]`): s is
 /// searched in [s_low, s_high] until |delta_soc| <= tolerance_delta_soc, and the design's
 /// `ecms.s` is ignored. See `study::calibrate`.
@@ -214,6 +257,8 @@ pub struct SweepSpec {
     pub axes: Vec<Axis>,
     pub sampling: Sampling,
     pub constraints: Constraints,
+    /// `[sweep.constraints]` on result columns, in the order written.
+    pub result_limits: Vec<ResultLimit>,
     pub calibrate: Option<Calibrate>,
     /// `[[sweep.cycles]]`; empty when absent (the design's own cycle then).
     pub cycles: Vec<CycleSpec>,
@@ -460,7 +505,7 @@ fn parse_sweep(path: &Path, base: &Params, t: &Table) -> std::result::Result<Swe
                 .into(),
         );
     }
-    let constraints = parse_constraints(t.get("constraints"))?;
+    let (constraints, result_limits) = parse_constraints(t.get("constraints"))?;
     let cycles = parse_cycles(t.get("cycles"), &folder_of(path))?;
     let objectives = match t.get("pareto") {
         None => None,
@@ -494,6 +539,7 @@ fn parse_sweep(path: &Path, base: &Params, t: &Table) -> std::result::Result<Swe
         axes,
         sampling,
         constraints,
+        result_limits,
         calibrate,
         cycles,
         objectives,
@@ -698,26 +744,61 @@ fn parse_range(
     })
 }
 
-fn parse_constraints(v: Option<&Value>) -> std::result::Result<Constraints, String> {
+/// `[sweep.constraints]`: the design-time limits, and the limits on result columns (any other
+/// `COLUMN_min` / `COLUMN_max`; their columns are checked against the study's results.csv
+/// header before it runs).
+fn parse_constraints(
+    v: Option<&Value>,
+) -> std::result::Result<(Constraints, Vec<ResultLimit>), String> {
     let mut c = Constraints::default();
-    let Some(v) = v else { return Ok(c) };
+    let mut results = Vec::new();
+    let Some(v) = v else {
+        return Ok((c, results));
+    };
     let Some(t) = v.as_table() else {
         return Err("sweep.constraints must be a table".into());
     };
     for (key, value) in t {
-        let Some(slot) = c.slot(key) else {
-            return Err(format!(
-                "unknown key sweep.constraints.{key} (accepted: {})",
-                Constraints::NAMES.join(", ")
-            ));
-        };
-        match as_f64(value) {
-            Some(x) if x.is_finite() => *slot = Some(x),
+        let x = match as_f64(value) {
+            Some(x) if x.is_finite() => x,
             _ => {
                 return Err(format!(
                     "sweep.constraints.{key} must be a number, got {value}"
                 ))
             }
+        };
+        if let Some(slot) = c.slot(key) {
+            *slot = Some(x);
+            continue;
+        }
+        let limit = if let Some(col) = key.strip_suffix("_min") {
+            (col, true)
+        } else if let Some(col) = key.strip_suffix("_max") {
+            (col, false)
+        } else {
+            return Err(format!(
+                "unknown key sweep.constraints.{key} (accepted: {}, or a results column with _min or _max, e.g. eaer_km_min)",
+                Constraints::NAMES.join(", ")
+            ));
+        };
+        if limit.0.is_empty() {
+            return Err(format!("sweep.constraints.{key} names no column"));
+        }
+        results.push(ResultLimit {
+            column: limit.0.to_string(),
+            limit: x,
+            min: limit.1,
+        });
+    }
+    for r in &results {
+        if let Some(o) = results
+            .iter()
+            .find(|o| o.column == r.column && o.min != r.min && r.min && r.limit > o.limit)
+        {
+            return Err(format!(
+                "sweep.constraints: the {} minimum {} is above its maximum {}",
+                r.column, r.limit, o.limit
+            ));
         }
     }
     let pairs = [
@@ -734,7 +815,7 @@ fn parse_constraints(v: Option<&Value>) -> std::result::Result<Constraints, Stri
             }
         }
     }
-    Ok(c)
+    Ok((c, results))
 }
 
 fn parse_calibrate(v: &Value) -> std::result::Result<Calibrate, String> {

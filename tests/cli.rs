@@ -167,7 +167,8 @@ fn run_base_design_writes_results_equal_to_the_library() {
     );
     assert_eq!(row[col(&got.0, "cycle")], "wltc_class3b");
     assert_eq!(num("variant"), 0.0);
-    assert_eq!(num("mass_kg"), 1940.0);
+    // The test mass of (4.13b): MRO 1845 kg + 25 kg + 15 % of (2300 - 1870) kg.
+    assert_eq!(num("mass_kg"), 1934.5);
 
     let d = base_design();
     let want = library_rows(&d, &[wltc3b()]);
@@ -1225,7 +1226,7 @@ fn doubtful_cycles_and_masses_are_flagged_and_undefined_figures_are_nan() {
     write(
         &design,
         &format!(
-            "base = \"{}\"\n[vehicle]\nglider_mass_kg = 1.0\n",
+            "base = \"{}\"\n[vehicle]\nmro_less_pack_kg = 1.0\n",
             base_design_path().display()
         ),
     );
@@ -1255,7 +1256,7 @@ fn doubtful_cycles_and_masses_are_flagged_and_undefined_figures_are_nan() {
             assert!(err.contains(w), "no '{w}' in: {err}");
         }
         assert!(
-            err.contains("vehicle.glider_mass_kg = 1"),
+            err.contains("vehicle.mro_less_pack_kg = 1"),
             "the 1 kg glider is flagged: {err}"
         );
     }

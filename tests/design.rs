@@ -116,11 +116,11 @@ fn the_relocated_base_design_loads_and_equals_the_shipped_one() {
 
 #[test]
 fn rejects_broken_toml() {
-    // The toml parser names the line: [battery] is line 42 of the file, n_parallel line 45.
+    // The toml parser names the line: [battery] is line 46 of the file, n_parallel line 49.
     let t = edit(&base_text(), "[battery]", "[battery");
-    rejects(&t, &["not valid TOML", "line 42"]);
+    rejects(&t, &["not valid TOML", "line 46"]);
     let t = edit(&base_text(), "n_parallel = 12 ", "n_parallel = = 12 ");
-    rejects(&t, &["not valid TOML", "line 45"]);
+    rejects(&t, &["not valid TOML", "line 49"]);
 }
 
 #[test]
@@ -188,10 +188,10 @@ fn rejects_out_of_range_values() {
     rejects(&t, &["gearbox.front_efficiency"]);
     let t = edit(
         &base_text(),
-        "glider_mass_kg = 1788.8 ",
-        "glider_mass_kg = -1788.8 ",
+        "mro_less_pack_kg = 1693.8 ",
+        "mro_less_pack_kg = -1693.8 ",
     );
-    rejects(&t, &["vehicle.glider_mass_kg", "> 0"]);
+    rejects(&t, &["vehicle.mro_less_pack_kg", "> 0"]);
     let t = edit(
         &base_text(),
         "cell_mass_kg = 0.070 ",
@@ -365,7 +365,7 @@ fn rejects_a_missing_design_file() {
 fn explicit_variants_load_in_order_with_overrides_applied() {
     let t = format!(
         "{}\n\
-         [[variants]]\nname = \"np6\"\nbattery.n_parallel = 6\nvehicle.glider_mass_kg = 1864.4\n\n\
+         [[variants]]\nname = \"np6\"\nbattery.n_parallel = 6\nvehicle.mro_less_pack_kg = 1864.4\n\n\
          [[variants]]\nname = \"adaptive\"\necms.s = 3.0\necms.kp = 2\n\n\
          [[variants]]\n[variants.battery]\ncell_temp_c = 35.0\n[variants.engine]\nidle_speed_rpm = 900\n",
         base_text()
@@ -379,7 +379,7 @@ fn explicit_variants_load_in_order_with_overrides_applied() {
     let overrides: [&[(&str, f64)]; 3] = [
         &[
             ("battery.n_parallel", 6.0),
-            ("vehicle.glider_mass_kg", 1864.4),
+            ("vehicle.mro_less_pack_kg", 1864.4),
         ],
         &[("ecms.s", 3.0), ("ecms.kp", 2.0)],
         &[
@@ -406,7 +406,8 @@ fn explicit_variants_load_in_order_with_overrides_applied() {
     assert!((d.variants[2].params.cell_temp_k - 308.15).abs() < 1e-12);
     assert!((d.variants[2].params.idle_speed_rad_s - 94.24778).abs() < 1e-5);
     assert_eq!(d.variants[0].params.n_parallel, 6.0);
-    assert!((d.variants[0].params.vehicle_mass_kg() - 1940.0).abs() < 1e-9);
+    // MRO 1864.4 + 720 x 0.070 x 1.5 = 1940 kg; TM = 1940 + 25 + 0.15 (2300 - 1965) (4.13b).
+    assert!((d.variants[0].params.vehicle_mass_kg() - 2015.25).abs() < 1e-9);
 }
 
 /// Physically meaningless values are refused, naming the key: an equivalence factor s <= 0
@@ -415,7 +416,7 @@ fn explicit_variants_load_in_order_with_overrides_applied() {
 fn rejects_a_non_positive_s_and_an_initial_soc_outside_the_window() {
     let t = base_text();
     for s in ["0.0", "-1.0"] {
-        let bad = t.replacen("\ns = 2.725 ", &format!("\ns = {s} "), 1);
+        let bad = t.replacen("\ns = 2.746 ", &format!("\ns = {s} "), 1);
         assert_ne!(bad, t);
         rejects(&bad, &["ecms.s must be > 0"]);
     }
@@ -451,7 +452,7 @@ fn a_design_with_a_base_holds_only_its_differences() {
     assert_eq!(d.name, "mine");
     assert_eq!(d.base.n_parallel, 10.0);
     assert_eq!(d.base.n_series, base.base.n_series);
-    assert_eq!(d.base.glider_mass_kg, base.base.glider_mass_kg);
+    assert_eq!(d.base.mro_less_pack_kg, base.base.mro_less_pack_kg);
     assert_eq!(d.powertrain.gear_ratios, base.powertrain.gear_ratios);
     assert_eq!(d.cycle.as_deref(), Some(study.join("own/hw.csv").as_path()));
     let spec = hevsweep::sweep::SweepSpec::from_design(&d)

@@ -10,6 +10,7 @@ use common::*;
 use hevsweep::cpu::{self, TraceStep};
 use hevsweep::cycle::{Cycle, StepInput};
 use hevsweep::design::Powertrain;
+use hevsweep::ecms::{self, State, VariantConsts};
 use hevsweep::model::aging;
 use hevsweep::params::Params;
 use hevsweep::results::Outcome;
@@ -26,9 +27,12 @@ fn simulate_cpu(d: &hevsweep::design::Design, cycle: &Cycle) -> Vec<Outcome> {
 // Independent hand formulas
 // ------------------------------------------------------------------------------------------------
 
-/// m_veh = m_glider + n_s n_p m_cell (1 + overhead) (MODEL.md "Road and wheel").
+/// The test mass (4.13a, 4.13b): MRO = m_less_pack + n_s n_p m_cell (1 + overhead), then
+/// TM = MRO + 25 + 0.15 (max laden - MRO - 25) (EU 2017/1151 Annex XXI 3.2.25).
 fn hand_mass(p: &Params) -> f64 {
-    p.glider_mass_kg + p.n_series * p.n_parallel * p.cell_mass_kg * (1.0 + p.pack_overhead_frac)
+    let mro = p.mro_less_pack_kg
+        + p.n_series * p.n_parallel * p.cell_mass_kg * (1.0 + p.pack_overhead_frac);
+    mro + 25.0 + 0.15 * (p.max_laden_mass_kg - mro - 25.0)
 }
 
 /// T_wh(k) = (F_res + m_app(k) a) r (4.11, 4.13, 4.14); gear 0 = engine decoupled.
@@ -36,7 +40,10 @@ fn hand_wheel_torque(pt: &Powertrain, p: &Params, inp: &StepInput, gear: u32) ->
     let r = p.wheel_radius_m;
     let v = inp.v_mps;
     let coast = if v > 0.0 {
-        p.f0_n + p.f1_n_per_mps * v + p.f2_n_per_mps2 * v * v
+        p.rolling_coeff * hand_mass(p) * p.gravity_mps2
+            + p.f0_rest_n
+            + p.f1_n_per_mps * v
+            + p.f2_n_per_mps2 * v * v
     } else {
         0.0
     };
@@ -239,7 +246,11 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
             "{at}: MG limits"
         );
         let p_mech = c.t_mg * c.w_mg;
-        let p_mg = if p_mech > 0.0 {
+        let p_mg = if c.t_mg == 0.0 {
+            // (4.21a): the drag loss, iron as speed^1.5 and bearings as speed^2.
+            let x = c.w_mg / p.mg_max_speed_rad_s;
+            p.mg_drag_iron_w * x.powf(1.5) + p.mg_drag_mech_w * x * x
+        } else if p_mech > 0.0 {
             p_mech / hand_eta_mg(pt, c.t_mg, c.w_mg)
         } else {
             p_mech * hand_eta_mg(pt, c.t_mg, c.w_mg)
@@ -288,8 +299,21 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
         );
         if !s.unmet {
             // docs/MODEL.md: the end SoC is inside the window, or moves towards it (after an
-            // unmet step left it outside).
-            let low_ok = c.soc_next >= p.soc_min - 1e-12 || c.soc_next >= soc;
+            // unmet step left it outside), or the floor gave way: no candidate of the step was
+            // feasible above SoC_min ("The floor gives way before the trace does").
+            let floored = || {
+                let vc = VariantConsts::new(p, 0.0);
+                let st = State {
+                    soc,
+                    engine_on: i > 0 && rows[i - 1].choice.gear > 0,
+                    distance_m: 0.0,
+                };
+                let sc = ecms::step_consts(pt, p, &vc, inp, &st);
+                (0..sc.n_candidates).all(|j| {
+                    !ecms::evaluate(pt, p, &vc, &sc, inp, &st, j, false, f64::INFINITY).feasible
+                })
+            };
+            let low_ok = c.soc_next >= p.soc_min - 1e-12 || c.soc_next >= soc || floored();
             let high_ok = c.soc_next <= p.soc_max + 1e-12 || c.soc_next <= soc;
             assert!(
                 low_ok && high_ok,
@@ -492,7 +516,12 @@ fn constant_speed_pure_electric_matches_hand_bev_computation() {
     // 50 km/h = 13.888889 m/s for 300 steps of 1 s (a = 0), s = 0.1: electricity costs a tenth of
     // its fuel equivalent, so pure electric (index 0, gear 0, u = 1) is the cheapest candidate.
     let v = 50.0 / 3.6;
-    let d = design_with(&[("ecms.s", 0.1)]);
+    // F0 held at the 171.3 N these figures were worked with: c_rr = 171.3 / (1934.5 x 9.81).
+    let d = design_with(&[
+        ("ecms.s", 0.1),
+        ("ecms.s_floor", 0.1),
+        ("vehicle.rolling_coeff", 171.3 / (1934.5 * 9.81)),
+    ]);
     let pt = &d.powertrain;
     let p = d.variants[0].params;
     let cycle = constant(v, 300);
@@ -573,15 +602,19 @@ fn constant_speed_pure_electric_matches_hand_bev_computation() {
 // 4. C-rate falls as 1/n_p; Q_p = n_p Q_cell; R_p = (n_s/n_p) R
 // ------------------------------------------------------------------------------------------------
 
-/// n_p with the vehicle mass held at 1940 kg: glider = 1940 - 120 n_p x 0.070 x 1.5 = 1940 - 12.6 n_p.
+/// n_p with the test mass held at 1934.5 kg: the mass in running order held at 1845 kg, the
+/// mass without the pack 1845 - 120 n_p x 0.070 x 1.5 = 1845 - 12.6 n_p (4.13a, 4.13b).
 fn np_variant(n_p: f64, s: f64) -> Params {
     let base = base_design().base;
     params_with(
         &base,
         &[
             ("battery.n_parallel", n_p),
-            ("vehicle.glider_mass_kg", 1940.0 - 12.6 * n_p),
+            ("vehicle.mro_less_pack_kg", 1845.0 - 12.6 * n_p),
             ("ecms.s", s),
+            ("ecms.s_floor", s.min(base.s_floor)),
+            // F0 held at the 171.3 N the hand figures below were worked with.
+            ("vehicle.rolling_coeff", 171.3 / (1934.5 * 9.81)),
         ],
     )
 }
@@ -595,7 +628,7 @@ fn c_rate_scales_as_one_over_np_at_fixed_demand() {
     let mut first = Vec::new();
     for n_p in [6.0, 12.0, 24.0] {
         let p = np_variant(n_p, 0.1);
-        assert_rel("m_veh held", p.vehicle_mass_kg(), 1940.0, 1e-12);
+        assert_rel("m_veh held", p.vehicle_mass_kg(), 1934.5, 1e-12);
         assert_eq!(p.pack_capacity_ah(), n_p * 2.3, "Q_p = n_p Q_cell");
         let (rows, _) = cpu::trace_variant(pt, &p, &cycle);
         let c = rows[0].choice;
@@ -690,9 +723,10 @@ fn wang_throughput_and_life_match_a_hand_sum() {
     let cycle = constant(v, 300);
     let distance_km = v * 300.0 / 1000.0; // 8.333 km
     for sets in [
-        vec![("ecms.s", 0.1)],
+        vec![("ecms.s", 0.1), ("ecms.s_floor", 0.1)],
         vec![
             ("ecms.s", 0.1),
+            ("ecms.s_floor", 0.1),
             ("battery.cell_temp_c", 35.0),
             ("aging.c_nom", 2.0),
         ],
@@ -738,7 +772,7 @@ fn wang_throughput_and_life_match_a_hand_sum() {
     }
     // The base case in numbers: sigma(2.08 C, 25 °C) = 0.813 (Gamma grows from 1 C to 2 C because
     // B falls faster than the activation energy does), so A_eff < A.
-    let d = design_with(&[("ecms.s", 0.1)]);
+    let d = design_with(&[("ecms.s", 0.1), ("ecms.s_floor", 0.1)]);
     let o = one(&d, &cycle);
     assert!(
         o.ah_eff_cell < o.ah_cell && o.ah_eff_cell > 0.75 * o.ah_cell,
@@ -757,8 +791,12 @@ fn pack_mass_is_added_to_the_vehicle() {
     // n_p = 12 vs 24 at the same glider: the difference is 120 x 12 x 0.070 kg x 1.5 = 151.2 kg;
     // the base is 1788.8 + 151.2 = 1940 kg.
     let d = design_with_variants(&[
-        vec![("ecms.s", 0.1)],
-        vec![("ecms.s", 0.1), ("battery.n_parallel", 24.0)],
+        vec![("ecms.s", 0.1), ("ecms.s_floor", 0.1)],
+        vec![
+            ("ecms.s", 0.1),
+            ("ecms.s_floor", 0.1),
+            ("battery.n_parallel", 24.0),
+        ],
     ]);
     // 50 km/h on a 5 % grade.
     let text = "time_s,speed_kmh,grade\n".to_string()
@@ -767,16 +805,18 @@ fn pack_mass_is_added_to_the_vehicle() {
             .collect::<String>();
     let cycle = Cycle::parse("grade5.csv", &text).unwrap();
     let o = simulate_cpu(&d, &cycle);
-    assert_rel("m(12)", o[0].mass_kg, 1940.0, 1e-12);
+    assert_rel("m(12)", o[0].mass_kg, 1934.5, 1e-12);
+    // 151.2 kg more pack is 0.85 x 151.2 = 128.52 kg more test mass (4.13b).
     assert_rel(
         "m(24) - m(12)",
         o[1].mass_kg - o[0].mass_kg,
-        120.0 * 12.0 * 0.070 * 1.5,
+        0.85 * 120.0 * 12.0 * 0.070 * 1.5,
         1e-9,
     );
-    assert!((o[1].mass_kg - o[0].mass_kg - 151.2).abs() < 1e-9);
-    // The extra mass climbs: dT_wh = 151.2 x 9.81 x sin(atan 0.05) x 0.336 = 151.2 x 9.81 x
-    // 0.0499376 x 0.336 = 24.8879 N m, both pure electric.
+    assert!((o[1].mass_kg - o[0].mass_kg - 128.52).abs() < 1e-9);
+    // The extra mass climbs and rolls: dT_wh = 128.52 x 9.81 x (sin(atan 0.05) + 0.009) x 0.336
+    // = 128.52 x 9.81 x (0.0499376 + 0.009) x 0.336 = 21.1547 + 3.8126 = 24.9673 N m, both pure
+    // electric (4.11, 4.11a).
     let t: Vec<f64> = d
         .variants
         .iter()
@@ -786,7 +826,7 @@ fn pack_mass_is_added_to_the_vehicle() {
             rows[0].choice.t_wh
         })
         .collect();
-    assert!((t[1] - t[0] - 24.8879).abs() < 1e-4, "{}", t[1] - t[0]);
+    assert!((t[1] - t[0] - 24.9673).abs() < 1e-4, "{}", t[1] - t[0]);
     assert!(
         o[1].elec_kwh > o[0].elec_kwh,
         "the heavier car uses more energy"
@@ -839,42 +879,48 @@ fn runs_are_bit_identical_and_batch_order_independent() {
 
 #[test]
 fn free_recovery_ties_break_to_index_zero() {
-    // s = 0 and alpha = 0: every braking candidate (recovery share u_j = j/40) has H = 0 g/s, so
-    // the lower index wins: index 0, u = 0, all friction, no regeneration. Free electricity drains
-    // the pack; once at SoC_min the u = 0 candidate (the auxiliaries discharge the pack) is
-    // infeasible, so the check covers the braking steps where the auxiliary draw alone keeps
-    // the SoC in the window (computed by hand with (4.24), (4.25)). Start full to have many.
-    // A design refuses s <= 0 (a study would drain the pack for nothing); the model itself is
+    // s = 0 (and its floor 0) and alpha = 0: every braking candidate has H = 0 g/s, so the
+    // lower index wins: index 0, u = 1, the most recovery (docs/MODEL.md "Step kinds"). Checked
+    // on the braking steps where index 0 is feasible (near full or at the current limit a
+    // smaller share is the first feasible one). A design refuses s <= 0; the model itself is
     // driven at s = 0 here, set past the check.
-    let d = design_with(&[("ecms.alpha_g_per_ah", 0.0), ("battery.soc_initial", 0.95)]);
+    let d = design_with(&[("ecms.alpha_g_per_ah", 0.0), ("battery.soc_initial", 0.5)]);
     let pt = &d.powertrain;
     let mut p = d.variants[0].params;
     p.s = 0.0;
+    p.s_floor = 0.0;
     let cycle = wltc3b();
     let (rows, end) = cpu::trace_variant(pt, &p, &cycle);
+    let vc = VariantConsts::new(&p, cycle.distance_m());
     let mut braking = 0;
     for (s, inp) in rows.iter().zip(cycle.step_inputs()) {
         let c = &s.choice;
-        let i_aux = hand_pack_current(pt, 120.0, 12.0, s.soc_before, 300.0 / 0.95);
-        let aux_ok = s.soc_before - i_aux * inp.dt_s / (3600.0 * 27.6) >= p.soc_min;
-        if inp.v_mps > 0.0 && hand_wheel_torque(pt, &p, &inp, 0) < 0.0 && aux_ok {
+        if !(inp.v_mps > 0.0 && hand_wheel_torque(pt, &p, &inp, 0) < 0.0) {
+            continue;
+        }
+        let st = State {
+            soc: s.soc_before,
+            engine_on: false,
+            distance_m: 0.0,
+        };
+        let sc = ecms::step_consts(pt, &p, &vc, &inp, &st);
+        let first = (0..sc.n_candidates).find(|&j| {
+            ecms::evaluate(pt, &p, &vc, &sc, &inp, &st, j, false, f64::INFINITY).feasible
+        });
+        if first == Some(0) {
             braking += 1;
-            assert_eq!(
-                (c.index, c.gear, c.u, c.t_mg),
-                (0, 0, 0.0, 0.0),
-                "t = {}",
-                s.t_s
-            );
+            assert_eq!((c.index, c.gear, c.u), (0, 0, 1.0), "t = {}", s.t_s);
             assert!(
-                close(c.e_brake_j, -c.e_wheel_j, 1e-12, 1e-9),
-                "t = {}: all friction",
+                c.e_brake_j.abs() <= 1e-9 * c.e_wheel_j.abs(),
+                "t = {}: no friction",
                 s.t_s
             );
         }
     }
     // WLTC class 3b decelerates on several hundred steps.
     assert!(braking > 300, "{braking}");
-    assert_eq!(end.acc.regen_j, 0.0);
+    assert!(end.acc.regen_j > 0.0);
+    assert!(end.acc.brake_j < 0.05 * -end.acc.wheel_neg_j);
     // Not vacuous: with electricity priced (s = 2.5), braking recovers through the machine.
     let priced = params_with(&d.base, &[("ecms.s", 2.5)]);
     let (rows, end) = cpu::trace_variant(pt, &priced, &cycle);
@@ -1096,7 +1142,11 @@ fn charge_sustaining_fuel_consumption_is_in_the_physical_range() {
 fn electric_range_is_in_the_physical_range() {
     // From SoC_max with s = 0.1 (electricity nearly free): consumption from the WLTC class 3b run,
     // range = pack_kwh (SoC_max - SoC_min) / (kWh/100 km) x 100.
-    let d = design_with(&[("ecms.s", 0.1), ("battery.soc_initial", 0.95)]);
+    let d = design_with(&[
+        ("ecms.s", 0.1),
+        ("ecms.s_floor", 0.1),
+        ("battery.soc_initial", 0.95),
+    ]);
     let o = one(&d, &wltc3b());
     // pack_kwh: 120 x 12 x 2.3 Ah x mean OCV (trapezoid over the table) = 3312 Ah x 3.2467 V = 10.75 kWh.
     assert!((o.pack_kwh - 10.753).abs() < 0.01, "{}", o.pack_kwh);
@@ -1190,7 +1240,8 @@ fn decide_matches_a_full_search() {
             // A pack current limit of 20 A and three times the glider mass: the engine alone
             // cannot follow the accelerations, so that the fallback is exercised too.
             p.pack_max_current_a = 20.0;
-            p.glider_mass_kg *= 3.0;
+            p.mro_less_pack_kg *= 3.0;
+            p.max_laden_mass_kg *= 3.0;
         }
         let vc = VariantConsts::new(&p, c.distance_m());
         let mut st = State::initial(&p);

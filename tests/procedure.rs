@@ -114,7 +114,7 @@ fn bad_phase_columns_are_refused_with_the_line() {
 fn the_first_fuel_burning_step_is_accumulated() {
     let d = base_design();
     // Free electricity, a gentle cruise: all electric, no fuel, fire_m stays infinite.
-    let p = params_with(&d.base, &[("ecms.s", 1e-6)]);
+    let p = params_with(&d.base, &[("ecms.s", 1e-6), ("ecms.s_floor", 1e-6)]);
     let e = cpu::run_batch(&d.powertrain, &[p], &constant(8.0, 60)).remove(0);
     assert_eq!(e.acc.fuel_g, 0.0);
     assert!(e.acc.fire_m.is_infinite());
@@ -271,6 +271,7 @@ fn daily_use_life_hand_worked() {
             fuel_g: 0.0,
             batt_j: 1.0,
             wheel_pos_j: 1.0,
+            e_cycle_j: 1.0,
             ah_eff_cell: 0.2,
             soc_end: 0.5,
             fire_m: f64::INFINITY,
@@ -452,7 +453,7 @@ fn bad_keys_in_the_new_sections_are_rejected_naming_file_and_key() {
             "use.days_per_year",
         ),
         (
-            vec![("s_price = 2.725", "s_price = 0.0")],
+            vec![("s_price = 2.746", "s_price = 0.0")],
             "",
             "ecms.s_price",
         ),
@@ -487,7 +488,7 @@ fn bad_keys_in_the_new_sections_are_rejected_naming_file_and_key() {
     assert_eq!(d.settings.procedure.kind, Kind::Single);
     assert_eq!(d.settings.charger.power_kw, 3.7);
     assert_eq!(d.settings.usage.as_ref().unwrap().daily_km.len(), 4);
-    assert_eq!(d.s_price, 2.725);
+    assert_eq!(d.s_price, 2.746);
     let ps = Design::load(&root().join("designs/pack_sizing.toml")).unwrap();
     assert_eq!(ps.settings.procedure.kind, Kind::Wltp);
 }

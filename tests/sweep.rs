@@ -168,7 +168,7 @@ fn all_listed_axes_work() {
 "ecms.alpha_g_per_ah" = [0.0, 5.0]
 "battery.soc_initial" = [0.4, 0.6]
 "battery.cell_temp_c" = [10.0, 40.0]
-"vehicle.glider_mass_kg" = [1700.0, 1900.0]
+"vehicle.mro_less_pack_kg" = [1700.0, 1900.0]
 "#,
     );
     assert_eq!(s.len(), 512);
@@ -184,7 +184,7 @@ fn all_listed_axes_work() {
     );
     assert_eq!((p.s, p.alpha_g_per_ah, p.soc_initial), (2.8, 5.0, 0.6));
     assert!((p.cell_temp_k - 313.15).abs() < 1e-9, "°C converted to K");
-    assert_eq!(p.glider_mass_kg, 1900.0);
+    assert_eq!(p.mro_less_pack_kg, 1900.0);
     assert_eq!(p.get("battery.cell_temp_c"), Some(40.0));
 }
 
@@ -345,11 +345,11 @@ fn pack_sizing_design_enumerates_its_grid() {
             *dropped.entry(w).or_insert(0) += 1;
         }
     }
-    // 138 s and 144 s exceed 450 V: 2 x 11 x 7 x 15; 96 s x 8 p is 5.73 kWh; above 2011 cells
-    // (n_s n_p of 114x18, 120x17-18, 126x16-18, 132x16-18: 9 pairs) the mass exceeds 2000 kg.
+    // 138 s and 144 s exceed 450 V: 2 x 11 x 7 x 15; 96 s x 8 p is 5.73 kWh; above about 2170
+    // cells (n_s n_p of 126x18, 132x17-18: 3 pairs) the test mass (4.13b) exceeds 2000 kg.
     assert_eq!(dropped["pack_voltage_max_v"], 2310);
     assert_eq!(dropped["pack_kwh_min"], 105);
-    assert_eq!(dropped["mass_kg_max"], 9 * 105);
+    assert_eq!(dropped["mass_kg_max"], 3 * 105);
     assert_eq!(dropped.len(), 3);
     // The base design is one of the variants: 120 s, 12 p, 11:1 and s = 2.4 + 1/14 x k.
     let p = s.params(4 * 1155 + 4 * 105 + 3 * 15);
@@ -375,7 +375,7 @@ seed = {seed}
 "battery.n_series" = {{ start = 96, stop = 144, step = 6 }}
 "battery.n_parallel" = [8, 10, 12]
 "ecms.s" = {{ start = 2.0, stop = 3.0, count = 2 }}
-"vehicle.glider_mass_kg" = {{ start = 1700.0, stop = 1900.0, count = 5 }}
+"vehicle.mro_less_pack_kg" = {{ start = 1700.0, stop = 1900.0, count = 5 }}
 "#
     ))
 }
@@ -404,7 +404,7 @@ fn random_sampling_is_reproducible_and_index_stable() {
         assert!((96.0..=144.0).contains(&pa.n_series));
         assert!([8.0, 10.0, 12.0].contains(&pa.n_parallel));
         assert!((2.0..=3.0).contains(&pa.s));
-        assert!((1700.0..=1900.0).contains(&pa.glider_mass_kg));
+        assert!((1700.0..=1900.0).contains(&pa.mro_less_pack_kg));
     }
     assert!(differ > 190, "another seed draws other points ({differ})");
     // Continuous axes are not stuck on the range's grid points.
@@ -1031,9 +1031,10 @@ fn reports_are_written_and_consistent() {
 
 #[test]
 fn unmet_steps_keep_a_variant_off_the_front() {
-    // A 40 t glider cannot follow the WLTC's launches: unmet steps, so it is excluded.
+    // Rolling resistance of twice the weight cannot be overcome on the WLTC's launches: unmet
+    // steps, so those variants are excluded.
     let design = design_with(
-        "[sweep]\n[sweep.axes]\n\"vehicle.glider_mass_kg\" = [1788.8, 40000.0]\n\"ecms.s\" = [2.0, 3.0]\n",
+        "[sweep]\n[sweep.axes]\n\"vehicle.rolling_coeff\" = [0.009, 2.0]\n\"ecms.s\" = [2.0, 3.0]\n",
     );
     let out = tmp("unmet");
     let mut sim = cpu_sim(&design);
@@ -1055,6 +1056,79 @@ fn unmet_steps_keep_a_variant_off_the_front() {
     assert_eq!(r.summary.counts.with_unmet_steps, 2);
     assert_eq!(r.summary.counts.run, 4);
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn constraints_on_result_columns_keep_failing_rows_off_the_front() {
+    // Two pack sizes over a short trace: the 3-string pack gives less power at soc_min than a
+    // 44 kW limit allows (its resistance is four times the 12-string one's at the same current
+    // limit), the 12-string one more; and a second limit that every row meets.
+    let text = "[sweep]\n[sweep.axes]\n\"battery.n_parallel\" = [3, 12]\n\"ecms.s\" = [2.0, 3.0]\n\
+                [sweep.constraints]\npack_power_kw_at_soc_min_min = 44.0\nt_0_100_s_max = 60.0\n";
+    let design = design_with(text);
+    let spec = design.sweep_spec.as_ref().unwrap();
+    assert_eq!(spec.result_limits.len(), 2);
+    let out = tmp("result_limits");
+    let mut sim = cpu_sim(&design);
+    let cycles = vec![StudyCycle {
+        cycle: wltc_cut(120, "cut120"),
+        weight: 1.0,
+    }];
+    let r = study::run_study(&design, &cycles, &opts(&out, 4), &mut sim).unwrap();
+    let t = study::Table::read(&out.join("results.csv")).unwrap();
+    let p = study::Table::read(&out.join("pareto.csv")).unwrap();
+    let power = t.numbers(t.col("pack_power_kw_at_soc_min").unwrap());
+    let np = t.numbers(t.col("n_parallel").unwrap());
+    assert_eq!(t.rows.len(), 4, "every variant ran and is in results.csv");
+    for k in 0..4 {
+        assert_eq!(power[k] >= 44.0, np[k] == 12.0, "row {k}: {} kW", power[k]);
+        if power[k] < 44.0 {
+            assert!(
+                !p.rows.contains(&t.rows[k]),
+                "row {k} fails the limit but is on the front"
+            );
+        }
+    }
+    assert!(!p.rows.is_empty());
+    assert_eq!(r.summary.counts.failed_result_constraint, 2);
+    assert_eq!(r.summary.counts.with_unmet_steps, 0);
+    assert!(
+        r.text.contains("pack_power_kw_at_soc_min >= 44: 2"),
+        "{}",
+        r.text
+    );
+    let json = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(json.contains("\"result_constraints\""), "{json}");
+    std::fs::remove_dir_all(&out).unwrap();
+
+    // A limit on a column the study does not write is refused before anything runs.
+    let design = design_with(
+        "[sweep]\n[sweep.axes]\n\"ecms.s\" = [2.0, 3.0]\n[sweep.constraints]\neaer_km_min = 40.0\n",
+    );
+    let out = tmp("result_limits_bad");
+    let mut calls = 0;
+    let mut counting = |ps: &[Params], c: &Cycle| {
+        calls += 1;
+        Ok(cpu::run_batch(&design.powertrain, ps, c))
+    };
+    let e = study::run_study(&design, &cycles, &opts(&out, 4), &mut counting)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("sweep.constraints.eaer_km_min") && e.contains("sweep_test.toml"),
+        "{e}"
+    );
+    assert_eq!(calls, 0);
+    let _ = std::fs::remove_dir_all(&out);
+    // A minimum above its maximum, and a key with no column, are clear errors at load.
+    let e = spec_err("[sweep]\n[sweep.axes]\n\"ecms.s\" = [2.0]\n[sweep.constraints]\nfuel_g_min = 5.0\nfuel_g_max = 4.0\n");
+    assert!(e.contains("fuel_g minimum 5 is above its maximum 4"), "{e}");
+    let e =
+        spec_err("[sweep]\n[sweep.axes]\n\"ecms.s\" = [2.0]\n[sweep.constraints]\nfuel_g = 5.0\n");
+    assert!(
+        e.contains("unknown key sweep.constraints.fuel_g") && e.contains("_min or _max"),
+        "{e}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1120,8 +1194,8 @@ fn bad_sweep_specs_are_clear_errors() {
             vec!["sweep.samples", "random"],
         ),
         (
-            format!("{}[sweep.constraints]\nvoltage_max = 400\n", axes("\"ecms.s\" = [2.0]")),
-            vec!["sweep.constraints.voltage_max", "pack_voltage_max_v"],
+            format!("{}[sweep.constraints]\nvoltage = 400\n", axes("\"ecms.s\" = [2.0]")),
+            vec!["sweep.constraints.voltage", "pack_voltage_max_v"],
         ),
         (
             format!("[sweep]\nmode = 1\n{}", &axes("\"ecms.s\" = [2.0]")[8..]),
@@ -1198,7 +1272,7 @@ fn every_swept_parameter_has_a_column() {
         r#"
 [sweep]
 [sweep.axes]
-"vehicle.glider_mass_kg" = [1700.0, 1800.0]
+"vehicle.mro_less_pack_kg" = [1700.0, 1800.0]
 "battery.n_parallel" = [10, 14]
 "engine.idle_speed_rpm" = [750.0, 850.0]
 "#,
@@ -1211,13 +1285,13 @@ fn every_swept_parameter_has_a_column() {
     let n = h.len();
     assert_eq!(
         &h[n - 2..],
-        &["vehicle.glider_mass_kg", "engine.idle_speed_rpm"],
+        &["vehicle.mro_less_pack_kg", "engine.idle_speed_rpm"],
         "{h:?}"
     );
     assert_eq!(h.iter().filter(|c| c.contains("n_parallel")).count(), 1);
     assert_eq!(t.rows.len(), 8);
     let (g, np, idle) = (
-        t.col("vehicle.glider_mass_kg").unwrap(),
+        t.col("vehicle.mro_less_pack_kg").unwrap(),
         t.col("n_parallel").unwrap(),
         t.col("engine.idle_speed_rpm").unwrap(),
     );
@@ -1233,10 +1307,11 @@ fn every_swept_parameter_has_a_column() {
             "row {i}"
         );
     }
-    // The mass column follows the glider mass: 100 kg more, 100 kg more test mass.
+    // The mass column follows the mass in running order: 100 kg more, 85 kg more test mass
+    // (15 % of the load the maximum laden mass allows goes with it).
     let m = t.col("mass_kg").unwrap();
     let dm: f64 = t.rows[4][m].parse::<f64>().unwrap() - t.rows[0][m].parse::<f64>().unwrap();
-    assert!((dm - 100.0).abs() < 1e-9, "{dm}");
+    assert!((dm - 85.0).abs() < 1e-9, "{dm}");
     // Shards and merge keep the columns.
     let mut dirs = Vec::new();
     for k in 0..2 {

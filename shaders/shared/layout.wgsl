@@ -68,9 +68,11 @@ struct GpuStep {
 
 // Rust twin: layout::GpuParams. Every Params field in Params order, then the VariantConsts.
 struct GpuParams {
-    glider_mass_kg: f32,
+    mro_less_pack_kg: f32,
+    max_laden_mass_kg: f32,
     pack_overhead_frac: f32,
-    f0_n: f32,
+    rolling_coeff: f32,
+    f0_rest_n: f32,
     f1_n_per_mps: f32,
     f2_n_per_mps2: f32,
     wheel_radius_m: f32,
@@ -88,6 +90,8 @@ struct GpuParams {
     mg_max_speed_rad_s: f32,
     rear_final_drive: f32,
     rear_efficiency: f32,
+    mg_drag_iron_w: f32,
+    mg_drag_mech_w: f32,
     n_series: f32,
     n_parallel: f32,
     cell_capacity_ah: f32,
@@ -111,8 +115,14 @@ struct GpuParams {
     kp: f32,
     soc_ref_start: f32,
     soc_ref_end: f32,
+    s_floor: f32,
+    perf_soc: f32,
+    perf_tyre_friction: f32,
+    perf_front_load_share: f32,
     // VariantConsts
     mass_kg: f32,
+    f0_n: f32,
+    sigma_marginal_max: f32,
     m_app_ev_kg: f32,
     q_pack_ah: f32,
     i_discharge_max_a: f32,
@@ -124,8 +134,6 @@ struct GpuParams {
     soc_min_lo: u32,
     soc_max_hi: i32,
     soc_max_lo: u32,
-    _pad0: f32,
-    _pad1: f32,
 }
 
 // Rust twin: layout::GpuState. What carries over between dispatches (ecms::State); the SoC as

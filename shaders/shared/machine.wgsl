@@ -2,7 +2,11 @@
 // 4.18 to 4.22).
 
 // Terminal power (W, > 0 draws): motoring T omega / eta (4.21), generating T omega eta (4.22).
-fn electric_power_w(t_nm: f32, w_rad_s: f32, efficiency: f32) -> f32 {
+fn electric_power_w(t_nm: f32, w_rad_s: f32, efficiency: f32, drag_w: f32) -> f32 {
+    // Zero torque (4.21a): the drag loss.
+    if !(abs(t_nm) > 0.0) {
+        return drag_w;
+    }
     let p_mech = t_nm * w_rad_s;
     if p_mech > 0.0 {
         return p_mech / efficiency;

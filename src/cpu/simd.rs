@@ -585,15 +585,22 @@ unsafe fn shaft_torque<S: Lanes>(t: S::V, ratio: f64, efficiency: f64) -> S::V {
 }
 
 /// `machine::electric_power_w` of a vector of torques at the step's speed: P = T omega / eta when
-/// the mechanical power is > 0 (4.21), else T omega eta (4.22); only the forms some lane takes.
+/// the mechanical power is > 0 (4.21), else T omega eta (4.22); only the forms some lane takes;
+/// the drag loss where the torque is 0 (4.21a).
 #[inline(always)]
-unsafe fn electric_power<S: Lanes>(t_mg: S::V, w_mg: S::V, eta: S::V) -> S::V {
+unsafe fn electric_power<S: Lanes>(t_mg: S::V, w_mg: S::V, eta: S::V, drag: S::V) -> S::V {
     let p_mech = S::mul(t_mg, w_mg);
     let motoring = S::gt(p_mech, S::zero());
-    match S::bits(motoring) {
+    let p = match S::bits(motoring) {
         m if m == S::ALL => S::div(p_mech, eta),
         0 => S::mul(p_mech, eta),
         _ => S::select(motoring, S::div(p_mech, eta), S::mul(p_mech, eta)),
+    };
+    let torque = S::gt(S::abs(t_mg), S::zero());
+    if S::bits(torque) == S::ALL {
+        p
+    } else {
+        S::select(torque, p, drag)
     }
 }
 
@@ -606,6 +613,8 @@ struct StepLanes<'a, S: Lanes> {
     mg_t_max: S::V,
     w_mg: S::V,
     p_aux: S::V,
+    /// The machine's drag loss at the step's speed (4.21a).
+    mg_drag: S::V,
     rear_final_drive: f64,
     rear_efficiency: f64,
     /// E and G of both branches in one table, the charge branch's segments after the
@@ -896,6 +905,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             mg_t_max: S::splat(sc.mg.torque_max_nm),
             w_mg: S::splat(sc.mg.w_rad_s),
             p_aux: S::splat(sc.p_aux_batt_w),
+            mg_drag: S::splat(sc.mg_drag_w),
             rear_final_drive: p.rear_final_drive,
             rear_efficiency: p.rear_efficiency,
             e_all,
@@ -1044,7 +1054,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         let eta = self
             .eta_map
             .bilinear(if self.eta_of_abs { S::abs(t_mg) } else { t_mg });
-        let p_mg = electric_power::<S>(t_mg, self.w_mg, eta);
+        let p_mg = electric_power::<S>(t_mg, self.w_mg, eta, self.mg_drag);
         let p_batt = S::add(p_mg, self.p_aux);
         if let Some((cut, pb)) = bounds {
             // The cut on the terminal power itself: a block of lanes above the bound (or
@@ -1405,22 +1415,22 @@ unsafe fn collect_step<S: Lanes>(
     // the first blocks of a braking step).
     let mut cut = Cut::new(cut);
     if sc.mode == Mode::Braking {
-        // Recovery shares u_j = j / (n - 1) of the braking torque (`ecms::control`); no engine,
-        // no fuel, no start.
+        // Recovery shares u_j = 1 - j / (n - 1) of the braking torque (`ecms::control`); no
+        // engine, no fuel, no start.
         let t_wh = S::splat(sc.t_wh_ev);
         if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
             // Every candidate fails the machine check of `ecms::drive`.
             return false;
         }
-        // From the most recovery down (it most often wins); the bound from the first two blocks.
-        let last = (n - 1) / S::N * S::N;
-        for j0 in (0..n).step_by(S::N).rev() {
-            let u = S::div(S::indices(j0), span);
+        // From the most recovery down (index order: it most often wins); the bound from the
+        // first two blocks.
+        for j0 in (0..n).step_by(S::N) {
+            let u = S::div(S::sub(span, S::indices(j0)), span);
             let from = f.len();
             if let Some(ev) = lanes.eval(t_wh, u, None, cut.lanes::<S>(0.0)) {
                 collect(f, &ev, 0.0, j0, S::N.min(n - j0));
             }
-            if j0 + S::N >= last {
+            if j0 <= S::N {
                 cut.tighten(&mut f[from..], p, vc);
             }
         }

@@ -31,8 +31,15 @@ impl MachineAtSpeed {
 }
 
 /// Electric power at the machine terminals (W, > 0 draws from the battery):
-/// motoring P = T omega / eta (4.21), generating P = T omega eta (4.22); zero torque draws nothing.
-pub fn electric_power_w(t_nm: f64, w_rad_s: f64, efficiency: f64) -> f64 {
+/// motoring P = T omega / eta (4.21), generating P = T omega eta (4.22); at zero torque the
+/// machine still spins with the wheels, and the inverter holding it there draws its drag loss
+/// `drag_w` (4.21a).
+pub fn electric_power_w(t_nm: f64, w_rad_s: f64, efficiency: f64, drag_w: f64) -> f64 {
+    // `!(|T| > 0)`: zero, and NaN as the vector lanes decide it (cpu::simd::electric_power).
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    if !(t_nm.abs() > 0.0) {
+        return drag_w;
+    }
     let p_mech = t_nm * w_rad_s;
     if p_mech > 0.0 {
         p_mech / efficiency
@@ -49,8 +56,10 @@ mod tests {
     fn power_by_hand() {
         // 100 N m at 200 rad/s = 20 kW mechanical; at eta 0.9: 22.22 kW drawn when motoring,
         // 18 kW returned when generating.
-        assert!((electric_power_w(100.0, 200.0, 0.9) - 20000.0 / 0.9).abs() < 1e-9);
-        assert!((electric_power_w(-100.0, 200.0, 0.9) + 18000.0).abs() < 1e-9);
-        assert_eq!(electric_power_w(0.0, 200.0, 0.9), 0.0);
+        assert!((electric_power_w(100.0, 200.0, 0.9, 50.0) - 20000.0 / 0.9).abs() < 1e-9);
+        assert!((electric_power_w(-100.0, 200.0, 0.9, 50.0) + 18000.0).abs() < 1e-9);
+        // Zero torque: the drag loss alone (4.21a), whatever the map's efficiency there.
+        assert_eq!(electric_power_w(0.0, 200.0, 0.9, 50.0), 50.0);
+        assert_eq!(electric_power_w(0.0, 0.0, 0.9, 0.0), 0.0);
     }
 }

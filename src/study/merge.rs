@@ -163,6 +163,7 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
         calibrate: first.calibrate,
         fingerprint: first.fingerprint.clone(),
         swept: first.swept.clone(),
+        result_constraints: first.result_constraints.clone(),
         merged_from: parts.iter().map(|p| p.2.display().to_string()).collect(),
         ..Summary::default()
     };

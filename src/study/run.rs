@@ -131,6 +131,8 @@ pub fn run_study_with_dp(
     let t_enum = t0.elapsed().as_secs_f64();
 
     let study_fp = study_fingerprint(design, cycles, opts.limit, &objectives);
+    let result_limits = spec.map(|s| s.result_limits.clone()).unwrap_or_default();
+    check_result_limits(design, &set, &result_limits)?;
     let batches: Vec<&[usize]> = kept.chunks(opts.batch_size).collect();
     let header = || header_line(design, &axis_columns(&set));
     let mut ck = match Checkpoint::open(opts, &study_fp, &range, batches.len(), &header)? {
@@ -189,6 +191,7 @@ pub fn run_study_with_dp(
         adapter: ck.state.adapters.join(", "),
         fingerprint: study_fp,
         swept: swept_columns(&set),
+        result_constraints: result_limits,
         timings: Timings {
             enumerate_s: t_enum,
             simulate_s: sim_s,
@@ -268,6 +271,35 @@ fn check_controller_and_procedure(
             return Err(Error::input(
                 &design.path,
                 "[sweep.calibrate] and procedure wltp: the procedure calibrates s itself (procedure.s_low, procedure.s_high, procedure.cs_tolerance_delta_soc); remove [sweep.calibrate]",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Every `[sweep.constraints]` limit on a result column names a column of this study's
+/// results.csv (checked before anything runs).
+fn check_result_limits(
+    design: &Design,
+    set: &VariantSet,
+    limits: &[sweep::ResultLimit],
+) -> Result<()> {
+    if limits.is_empty() {
+        return Ok(());
+    }
+    let header = header_line(design, &axis_columns(set))?;
+    let header = String::from_utf8_lossy(&header);
+    let columns: Vec<&str> = header.trim_end().split(',').collect();
+    for r in limits {
+        if !columns.contains(&r.column.as_str()) {
+            return Err(Error::input(
+                &design.path,
+                format!(
+                    "{}: {} is not a column of this study's results.csv (its columns: {})",
+                    r.key(),
+                    r.column,
+                    columns.join(", ")
+                ),
             ));
         }
     }

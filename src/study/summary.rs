@@ -27,6 +27,12 @@ pub struct Counts {
     pub with_unmet_steps: usize,
     /// Variants whose calibration did not reach the tolerance (0 without calibration).
     pub not_calibrated: usize,
+    /// Variants that ran but fail a `[sweep.constraints]` limit on a result column (off the
+    /// front), in all and per limit.
+    #[serde(default)]
+    pub failed_result_constraint: usize,
+    #[serde(default)]
+    pub failed: BTreeMap<String, usize>,
     pub on_front: usize,
 }
 
@@ -85,6 +91,9 @@ pub struct Summary {
     /// The results.csv columns of the swept parameters (shown with the front on stdout).
     #[serde(default)]
     pub swept: Vec<String>,
+    /// The `[sweep.constraints]` limits on result columns the front respects.
+    #[serde(default)]
+    pub result_constraints: Vec<crate::sweep::ResultLimit>,
     /// FNV-1a of each output file written with this summary (results.csv, pareto.csv, the
     /// plots): `merge` checks them, so that a file left by another run is not taken for this one's.
     #[serde(default)]
@@ -131,9 +140,38 @@ pub(super) fn finish(
     let cal_col = table.col_or_err("calibrated", &results_path)?;
     // Off the front: rows with unmet steps, and rows whose calibration of s failed (their SoC
     // change is not the one the study compares at).
-    let (cands, excluded): (Vec<usize>, Vec<usize>) = primary
+    let (cands, mut excluded): (Vec<usize>, Vec<usize>) = primary
         .iter()
         .partition(|&&k| unmet[k] == 0.0 && table.rows[k].get(cal_col) != Some("false"));
+    // Off the front too: rows that fail a limit on a result column (`[sweep.constraints]`).
+    let mut failed: BTreeMap<String, usize> = BTreeMap::new();
+    let mut limit_values = Vec::with_capacity(summary.result_constraints.len());
+    for r in &summary.result_constraints {
+        let col = table.col(&r.column).ok_or_else(|| {
+            Error::input(
+                &results_path,
+                format!("{}: column {} is not in results.csv", r.key(), r.column),
+            )
+        })?;
+        limit_values.push(table.numbers(col));
+    }
+    let cands: Vec<usize> = cands
+        .into_iter()
+        .filter(|&k| {
+            let fail = summary
+                .result_constraints
+                .iter()
+                .zip(&limit_values)
+                .find(|(r, v)| !r.holds(v[k]));
+            if let Some((r, _)) = fail {
+                *failed.entry(r.spec()).or_default() += 1;
+                excluded.push(k);
+            }
+            fail.is_none()
+        })
+        .collect();
+    summary.counts.failed_result_constraint = failed.values().sum();
+    summary.counts.failed = failed;
     let mut values: Vec<Vec<f64>> = Vec::with_capacity(objectives.len());
     for o in objectives {
         let col = table.col(&o.column).ok_or_else(|| {
@@ -212,7 +250,7 @@ pub(super) fn finish(
     let ncol = table.col_or_err("name", &results_path)?;
     summary.counts.run = primary.len();
     summary.counts.rows = table.rows.len();
-    summary.counts.with_unmet_steps = excluded.len();
+    summary.counts.with_unmet_steps = excluded.len() - summary.counts.failed_result_constraint;
     summary.counts.not_calibrated = primary
         .iter()
         .filter(|&&k| table.rows[k].get(cal_col) == Some("false"))
@@ -267,7 +305,7 @@ pub fn summary_text(
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "{}: {} variant(s) enumerated, {} dropped by constraints{}, {} run, {} with unmet steps{}, {} on the front",
+        "{}: {} variant(s) enumerated, {} dropped by constraints{}, {} run, {} with unmet steps{}{}, {} on the front",
         summary.design,
         c.enumerated,
         c.dropped_by_constraint,
@@ -289,6 +327,20 @@ pub fn summary_text(
             format!(", {} not calibrated", c.not_calibrated)
         } else {
             String::new()
+        },
+        if summary.result_constraints.is_empty() {
+            String::new()
+        } else {
+            format!(
+                ", {} off the front by result constraints ({})",
+                c.failed_result_constraint,
+                summary
+                    .result_constraints
+                    .iter()
+                    .map(|r| format!("{}: {}", r.spec(), c.failed.get(&r.spec()).unwrap_or(&0)))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
         },
         c.on_front
     );
