@@ -189,6 +189,7 @@ fn dp_forward(
     var st = State(Fixed(s0.soc_hi, s0.soc_lo), s0.engine_on != 0u, s0.distance_m);
     var acc = GpuAccum();
     acc.fire_m = NO_FIRE_M;
+    acc.soc_lowest = NO_FIRE_M;
     for (var k = 0u; k < chunk.step_count; k++) {
         let i = chunk.step_begin + k;
         let inp = steps[i];

@@ -571,11 +571,25 @@ fn apply(
     (*acc).ah_cell += ah;
     (*acc).ah_eff_cell += c.sigma * ah;
     (*acc).peak_c_rate = max((*acc).peak_c_rate, c.c_rate);
-    (*acc).unmet_steps += u32(unmet);
+    // Below SoC_min by more than the floor rule's tolerance (ecms::SOC_FLOOR_TOLERANCE = 2^-8,
+    // hi 2^16 exactly), moving down, or out of [0, 1]: unmet; the SoC stays in [0, 1].
+    let floor = fixed_add(c.soc_next, Fixed(65536, 0u));
+    let sunk = !fixed_ge(floor, Fixed(p.soc_min_hi, p.soc_min_lo)) && !fixed_ge(c.soc_next, (*st).soc);
+    var soc = c.soc_next;
+    let low = !fixed_ge(soc, Fixed(0, 0u));
+    let high = !fixed_ge(Fixed(16777216, 0u), soc);
+    if low {
+        soc = Fixed(0, 0u);
+    }
+    if high {
+        soc = Fixed(16777216, 0u);
+    }
+    (*acc).unmet_steps += u32(unmet || sunk || low || high);
     if c.mdot_gps > 0.0 {
         (*acc).fire_m = min((*acc).fire_m, inp.distance_m);
     }
-    (*st).soc = c.soc_next;
+    (*acc).soc_lowest = min((*acc).soc_lowest, fixed_to_f32(soc));
+    (*st).soc = soc;
     (*st).engine_on = c.gear > 0u;
     (*st).distance_m = inp.distance_end_m;
 }
@@ -597,6 +611,7 @@ fn ecms_step(
     var st = State(Fixed(s0.soc_hi, s0.soc_lo), s0.engine_on != 0u, s0.distance_m);
     var acc = GpuAccum();
     acc.fire_m = NO_FIRE_M;
+    acc.soc_lowest = NO_FIRE_M;
     for (var k = 0u; k < chunk.step_count; k++) {
         let i = chunk.step_begin + k;
         let inp = steps[i];

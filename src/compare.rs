@@ -13,7 +13,7 @@
 //! Tolerances (per column, see `COLUMNS`):
 //! - fuel_g, elec_kwh (and their per-100 km forms): <= 0.5 % for at least 99 % of the variants,
 //!   median <= 0.05 %; floors 1 g, 0.01 kWh, 0.01 L/100 km, 0.05 kWh/100 km;
-//! - soc_final, delta_soc: <= 0.002 absolute, every variant;
+//! - soc_final, delta_soc, soc_lowest: <= 0.002 absolute, every variant;
 //! - cycles_to_eol, km_to_eol: <= 1 %, every variant; floors 1 cycle, 1 km;
 //! - unmet_steps and every input column (sizes, ratios, s, alpha, SoC_0, temperature, pack
 //!   energy, mass, distance): equal (they also prove the rows line up);
@@ -182,6 +182,11 @@ pub const COLUMNS: &[Column] = &[
     Column {
         name: "delta_soc",
         get: |o| o.delta_soc,
+        check: Check::Abs { tol: 0.002 },
+    },
+    Column {
+        name: "soc_lowest",
+        get: |o| o.soc_lowest,
         check: Check::Abs { tol: 0.002 },
     },
     Column {
@@ -794,6 +799,7 @@ mod tests {
             elec_kwh_per_100km: 0.0,
             soc_final: 0.0,
             delta_soc: 0.0,
+            soc_lowest: 0.0,
             wheel_pos_kwh: 0.0,
             wheel_neg_kwh: 0.0,
             regen_kwh: 0.0,

@@ -84,6 +84,10 @@ pub struct Design {
     pub s_price: f64,
 }
 
+/// The declared prices of battery energy (`ecms.s_price`) a design may give: an engine of 12.5 %
+/// to 100 % efficiency behind the battery.
+pub const S_PRICE_RANGE: (f64, f64) = (1.0, 8.0);
+
 /// How many `base` designs deep a design may go.
 const MAX_BASE_DEPTH: usize = 8;
 
@@ -202,8 +206,58 @@ fn resolve_base(path: &Path, mut table: Table, depth: usize) -> Result<Table> {
     let mut under = parse_toml(&base_path, &text)?;
     under = resolve_base(&base_path, under, depth + 1)?;
     anchor_paths(&mut under, base_path.parent().unwrap_or(Path::new(".")));
+    // A design's own [sweep] replaces its base's, unless it says `extends = true`.
+    let extends = take_extends(path, &mut table)?;
+    if table.contains_key("sweep") && !extends {
+        under.remove("sweep");
+    }
+    warn_inherited_axes(path, &under, &table);
     overlay(&mut under, table);
     Ok(under)
+}
+
+/// Removes `[sweep] extends` from a design's table: whether its sweep adds to its base's
+/// (`true`) or replaces it (`false`, the default).
+fn take_extends(path: &Path, table: &mut Table) -> Result<bool> {
+    let Some(sweep) = table.get_mut("sweep").and_then(Value::as_table_mut) else {
+        return Ok(false);
+    };
+    match sweep.remove("extends") {
+        None => Ok(false),
+        Some(Value::Boolean(b)) => Ok(b),
+        Some(_) => Err(Error::input(
+            path,
+            "sweep.extends must be true (this [sweep] adds to its base's) or false (it replaces it, the default)",
+        )),
+    }
+}
+
+/// The swept keys a design inherits from its base's `[sweep.axes]` that it also sets itself: its
+/// own value would be overridden by the base's axis without a word, so it is said on stderr.
+fn warn_inherited_axes(path: &Path, under: &Table, over: &Table) {
+    let axes = |t: &Table| -> Vec<String> {
+        t.get("sweep")
+            .and_then(|s| s.get("axes"))
+            .and_then(Value::as_table)
+            .map(|a| a.keys().cloned().collect())
+            .unwrap_or_default()
+    };
+    let own = axes(over);
+    for key in axes(under) {
+        if own.contains(&key) {
+            continue;
+        }
+        let set_here = key
+            .split_once('.')
+            .and_then(|(sec, k)| over.get(sec).and_then(|t| t.get(k)))
+            .is_some();
+        if set_here {
+            eprintln!(
+                "warning: {}: {key} is set here, but the base design's [sweep.axes] sweeps it (this design inherits the base's [sweep]): the axis overrides the value; give this design its own [sweep], or remove the key",
+                path.display()
+            );
+        }
+    }
 }
 
 impl Design {
@@ -217,7 +271,10 @@ impl Design {
     pub fn parse(path: &Path, text: &str) -> Result<Design> {
         let err = |msg: String| Error::input(path, msg);
         let table = parse_toml(path, text)?;
-        let table = resolve_base(path, table, 0)?;
+        let mut table = resolve_base(path, table, 0)?;
+        // `extends` of a design without a base (or left by a base's own base) has nothing to
+        // add to: it is read and dropped.
+        take_extends(path, &mut table)?;
         let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
 
         for (key, value) in &table {
@@ -276,6 +333,12 @@ impl Design {
                 let x = number(v, "ecms.s_price").map_err(err)?;
                 if !(x > 0.0 && x.is_finite()) {
                     return Err(err(format!("ecms.s_price must be > 0, got {x}")));
+                }
+                let (lo, hi) = S_PRICE_RANGE;
+                if !(lo..=hi).contains(&x) {
+                    return Err(err(format!(
+                        "ecms.s_price = {x} is outside {lo} to {hi}: an equivalence factor is fuel energy per battery energy, about 1 / (engine efficiency x drive efficiency), 2 to 4 for a petrol hybrid; a price outside that range turns every SoC correction (fuel_corr_g, the CS correction) into nonsense"
+                    )));
                 }
                 x
             }
@@ -449,7 +512,9 @@ fn number(v: &Value, key: &str) -> std::result::Result<f64, String> {
     match v {
         Value::Integer(i) => Ok(*i as f64),
         Value::Float(f) if !integer_only => Ok(*f),
-        Value::Float(_) => Err(format!("{key} must be a whole number, got {v}")),
+        Value::Float(_) => Err(format!(
+            "{key} must be a whole number written as an integer (12, not 12.0 or 1e9), at most 1000000 (the largest pack taken), got {v}"
+        )),
         _ => Err(format!("{key} must be a number, got {v}")),
     }
 }

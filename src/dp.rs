@@ -219,6 +219,49 @@ pub fn grid(p: &Params, opts: &DpOptions, target: f64) -> Grid {
     }
 }
 
+/// Grid points times steps from which one variant's DP shows its own progress (where
+/// `progress::allow_within` turned it on): about a second of work.
+const DP_PROGRESS_FROM: usize = 2_000_000;
+
+/// The coarsest grid spacing the DP is taken at without a warning: a second's largest SoC move
+/// (about 1e-3, `TARGET_HEADROOM`'s ten steps). The grid-convergence study (docs/VALIDATION.md)
+/// finds 2.5e-4 within 0.02 % of the finest grid; a grid coarser than one step's move cannot
+/// resolve the choices its optimum is made of.
+pub const COARSE_SPACING: f64 = 1e-3;
+
+/// A warning when the DP grid of variant `p` is too coarse for its optimum to be converged
+/// (spacing over [`COARSE_SPACING`]); None when it is fine.
+pub fn coarse_grid_warning(p: &Params, opts: &DpOptions) -> Option<String> {
+    let g = grid(p, opts, opts.target(p));
+    (g.step > COARSE_SPACING).then(|| {
+        format!(
+            "the DP's SoC grid of {} points spaces them {:.3e} apart, coarser than {COARSE_SPACING:e} (a second's largest SoC move): its optimum is not converged (docs/VALIDATION.md: 3201 points on the base window are within 0.02 % of the finest grid), so its fuel and dp_gap_pct are not a benchmark; raise --soc-points or narrow --soc-grid",
+            g.n, g.step
+        )
+    })
+}
+
+/// The runs of `ends` (of the variants `ps`) that end below their terminal target
+/// ([`DpOptions::target`]) by more than the floor rule's tolerance
+/// (`ecms::SOC_FLOOR_TOLERANCE`): the target could not be reached on this cycle. Each such run
+/// gets one more unmet step (its row is then off the front and counted with unmet steps);
+/// returns (index, end SoC, target) of each.
+pub fn flag_missed_targets(
+    ps: &[Params],
+    ends: &mut [RunEnd],
+    opts: &DpOptions,
+) -> Vec<(usize, f64, f64)> {
+    let mut missed = Vec::new();
+    for (k, (p, e)) in ps.iter().zip(ends.iter_mut()).enumerate() {
+        let target = opts.target(p);
+        if e.state.soc < target - ecms::SOC_FLOOR_TOLERANCE {
+            e.acc.unmet_steps += 1;
+            missed.push((k, e.state.soc, target));
+        }
+    }
+    missed
+}
+
 /// Engine layers of a variant's tables: the engine state matters only through the start penalty.
 pub fn layers(p: &Params) -> usize {
     if p.start_penalty_g > 0.0 {
@@ -405,7 +448,15 @@ pub fn solve_variant(
         dist.push(d);
         d += inp.v_mps * inp.dt_s;
     }
+    // A long variant (the base design's WLTC at 3201 points takes seconds) shows its passes.
+    let mut bar = if k_steps * width >= DP_PROGRESS_FROM {
+        crate::progress::within("dp variant", "steps", 2 * k_steps as u64)
+    } else {
+        crate::progress::Progress::new("", "", 0, 0, true)
+    };
+    bar.stage("backward pass");
     for k in (0..k_steps).rev() {
+        bar.inc(1);
         let (head, tail) = j.split_at_mut((k + 1) * width);
         let (phead, ptail) = psi.split_at_mut((k + 1) * width);
         let next = NextTables {
@@ -444,6 +495,7 @@ pub fn solve_variant(
     }
 
     // The forward pass.
+    bar.stage("forward pass");
     let mut st = State::initial(p);
     let mut acc = Accum::default();
     let mut decisions = Vec::with_capacity(k_steps);
@@ -467,7 +519,9 @@ pub fn solve_variant(
             .encode(),
         );
         ecms::apply(&c, unmet, p, inp, &mut st, &mut acc);
+        bar.inc(1);
     }
+    bar.finish();
     (RunEnd { acc, state: st }, decisions)
 }
 

@@ -151,10 +151,18 @@ macro_rules! accum_list {
             /// fuel (m); +inf when no step does. The charge-depleting test's all-electric range
             /// is read from it.
             fire_m: min,
+            /// The lowest SoC at the end of a step (+inf when no step ran; the results row
+            /// takes the initial SoC too).
+            soc_lowest: min,
         }
     };
 }
 pub(crate) use accum_list;
+
+/// How far below SoC_min a step may end, moving down, and still be met: the floor rule's
+/// tolerance (docs/MODEL.md "SoC window"). 2^-8, exact in f64 and in the kernels' fixed point,
+/// so that both paths draw the line at the same SoC.
+pub const SOC_FLOOR_TOLERANCE: f64 = 1.0 / 256.0;
 
 macro_rules! accum_struct {
     ($( $(#[$doc:meta])* $field:ident : $kind:ident, )*) => {
@@ -1100,11 +1108,17 @@ pub fn apply(
     acc.ah_cell += ah;
     acc.ah_eff_cell += c.sigma * ah;
     acc.peak_c_rate = acc.peak_c_rate.max(c.c_rate);
-    acc.unmet_steps += unmet as u32;
+    // A step that takes the SoC below SoC_min by more than the floor rule's tolerance, or out
+    // of [0, 1], is unmet; the SoC stays in [0, 1].
+    let sunk = c.soc_next < p.soc_min - SOC_FLOOR_TOLERANCE && c.soc_next < st.soc;
+    let outside = !(0.0..=1.0).contains(&c.soc_next);
+    acc.unmet_steps += (unmet || sunk || outside) as u32;
     if c.mdot_gps > 0.0 {
         acc.fire_m = acc.fire_m.min(st.distance_m);
     }
-    st.soc = c.soc_next;
+    let soc = c.soc_next.clamp(0.0, 1.0);
+    acc.soc_lowest = acc.soc_lowest.min(soc);
+    st.soc = soc;
     st.engine_on = c.gear > 0;
     st.distance_m += inp.v_mps * dt;
 }

@@ -14,6 +14,18 @@ pub const MAX_RECORD_BYTES: u64 = 64 << 20;
 
 /// The bytes of `path`, at most `max` of them; the error is the reason, without the content.
 pub fn read_capped(path: &Path, max: u64) -> std::result::Result<Vec<u8>, String> {
+    // Inputs are regular files: checked before the open, which on a FIFO would wait for a
+    // writer forever, and a device has no end to cap.
+    let m = std::fs::metadata(path).map_err(|e| e.to_string())?;
+    if m.is_dir() {
+        return Err("is a folder, not a file".into());
+    }
+    if !m.is_file() {
+        return Err(format!(
+            "is {}, not a regular file: inputs are read from regular files only (a device or a stream has no size to hold to the limit of {max} bytes)",
+            crate::report::kind_of(&m.file_type())
+        ));
+    }
     let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
     if let Ok(m) = f.metadata() {
         if m.is_dir() {
@@ -73,6 +85,7 @@ mod tests {
     fn a_stream_is_cut_at_the_cap() {
         let e = read_capped(Path::new("/dev/zero"), 1000).unwrap_err();
         assert!(e.contains("limit of 1000 bytes"), "{e}");
+        assert!(e.contains("character device"), "{e}");
     }
 
     #[test]

@@ -123,7 +123,7 @@ const MEANINGS: &[(&str, &str)] = &[
     ),
     (
         "sweep",
-        "[sweep]: sampling, axes, constraints, calibration, cycles, objectives (docs/SCALING.md)",
+        "[sweep]: sampling, axes, constraints, calibration, cycles, objectives (docs/SCALING.md); with a base design it replaces the base's [sweep] unless it sets extends = true",
     ),
     (
         "vehicle.glider_mass_kg",

@@ -40,6 +40,7 @@ pub mod keys;
 pub mod layout;
 pub mod mapgen;
 pub mod maps;
+pub mod memory;
 pub mod model;
 pub mod outdir;
 pub mod params;

@@ -439,7 +439,8 @@ fn comment_block(comments: &[String]) -> String {
 }
 
 fn write_text(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).map_err(|e| Error::output(path, e.to_string()))
+    // Atomic, and never over a device node or a FIFO (report::replaceable).
+    crate::report::write_atomic(path, |w| std::io::Write::write_all(w, text.as_bytes()))
 }
 
 /// Writes a grid as `torque_nm\speed_rpm,<speeds rpm>` then one row per torque; speeds and

@@ -810,7 +810,8 @@ fn cell_currents(path: &Path, header: &Row) -> Result<Vec<f64>> {
 }
 
 /// Loads a cell table: header `soc,ocv_v` then the resistance columns ([`cell_currents`]), SoC
-/// strictly increasing from 0 to 1 inclusive, OCV > 0, resistances > 0, and on every row a
+/// strictly increasing from 0 to 1 inclusive, OCV > 0 and never falling with the SoC,
+/// resistances > 0, and on every row a
 /// voltage drop R I that grows with the current, with a discharge power I (OCV - R I) that
 /// grows too (so that the pack current of a power is unique, 4.24).
 pub fn load_cell_table(path: &Path) -> Result<CellTable> {
@@ -889,6 +890,17 @@ pub fn load_cell_table(path: &Path) -> Result<CellTable> {
         return Err(Error::input(
             path,
             format!("line {line}: the SoC axis must cover [0, 1] exactly: it runs from {first} to {last}"),
+        ));
+    }
+    // The open-circuit voltage of a cell rises with its charge: a falling OCV would make
+    // charging lower the voltage and the energy terms change sign (MODEL.md "Battery").
+    if let Some(k) = (1..ocv.len()).find(|&k| ocv[k] < ocv[k - 1]) {
+        return Err(Error::input(
+            path,
+            format!(
+                "line {}, column 2: OCV {} V at SoC {} is below {} V at SoC {} (line {}): the open-circuit voltage must not fall as the SoC rises",
+                soc[k].1, ocv[k], soc[k].0, ocv[k - 1], soc[k - 1].0, soc[k - 1].1
+            ),
         ));
     }
     let x: Vec<f64> = soc.iter().map(|(v, _, _)| *v).collect();

@@ -70,6 +70,33 @@ impl Lock {
         ))
     }
 
+    /// The lock of a folder that is only read (a merge's shard folders): [`Lock::acquire`],
+    /// except where the folder cannot be written (read-only storage, another user's folder).
+    /// Then its lock file, if there is one, is locked through a read-only handle (a writer
+    /// still holding it is noticed), and nothing is created or removed there; without a lock
+    /// file no hevsweep process writes there.
+    pub fn for_reading(dir: &Path) -> Result<Option<Lock>> {
+        match Lock::acquire(dir) {
+            Ok(l) => Ok(Some(l)),
+            Err(Error::Output { .. }) if !writable(dir) => {
+                let path = dir.join(LOCK);
+                let Ok(file) = File::open(&path) else {
+                    return Ok(None);
+                };
+                if !try_lock(&file).map_err(|e| Error::input(&path, e.to_string()))? {
+                    return Err(Error::Usage(format!(
+                        "{} is in use by another hevsweep process: wait for it to finish",
+                        dir.display()
+                    )));
+                }
+                // Held until the merge ends; the file is not ours to remove.
+                std::mem::forget(file);
+                Ok(None)
+            }
+            Err(e) => Err(e),
+        }
+    }
+
     /// The folder's lock file.
     pub fn path(&self) -> &Path {
         &self.path
@@ -173,9 +200,48 @@ pub fn remove_stale_temp_files(dir: &Path) -> Result<usize> {
     Ok(n)
 }
 
+/// Whether this process may create files in `dir`.
+#[cfg(unix)]
+fn writable(dir: &Path) -> bool {
+    use std::os::unix::ffi::OsStrExt;
+    let Ok(c) = std::ffi::CString::new(dir.as_os_str().as_bytes()) else {
+        return false;
+    };
+    // SAFETY: access(2) on a NUL-terminated path this function owns.
+    unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) == 0 }
+}
+
+#[cfg(not(unix))]
+fn writable(dir: &Path) -> bool {
+    std::fs::metadata(dir).is_ok_and(|m| !m.permissions().readonly())
+}
+
+/// `dir` as an output folder: a folder, or nothing yet (then created with its parents); a
+/// dangling symbolic link or a file there is refused with what it is.
+pub fn ensure_folder(dir: &Path) -> Result<()> {
+    if let Ok(m) = std::fs::symlink_metadata(dir) {
+        if m.file_type().is_symlink() && std::fs::metadata(dir).is_err() {
+            let to = std::fs::read_link(dir)
+                .map(|t| t.display().to_string())
+                .unwrap_or_else(|_| "?".into());
+            return Err(Error::output(
+                dir,
+                format!("is a symbolic link to {to}, which does not exist: create the folder it names, or choose another output folder"),
+            ));
+        }
+        if !std::fs::metadata(dir).is_ok_and(|m| m.is_dir()) {
+            return Err(Error::output(
+                dir,
+                "exists and is not a folder: an output folder is a folder (choose another --out)",
+            ));
+        }
+    }
+    crate::report::ensure_dir(dir)
+}
+
 /// Creates `dir` (and its parents), takes its lock and removes stale temporary files.
 pub fn open(dir: &Path) -> Result<Lock> {
-    crate::report::ensure_dir(dir)?;
+    ensure_folder(dir)?;
     let lock = Lock::acquire(dir)?;
     remove_stale_temp_files(dir)?;
     Ok(lock)

@@ -239,7 +239,9 @@ impl Params {
         for key in ["battery.n_series", "battery.n_parallel"] {
             let v = self.get(key).unwrap_or(f64::NAN);
             if v < 1.0 || v.fract() != 0.0 || v > 1.0e6 {
-                return Err(format!("{key} must be a whole number >= 1, got {v}"));
+                return Err(format!(
+                    "{key} must be a whole number >= 1 and at most 1000000 (the largest pack taken), got {v}"
+                ));
             }
         }
         if self.soc_min >= self.soc_max {
@@ -271,6 +273,14 @@ impl Params {
         }
         if self.eol_loss_pct >= 100.0 {
             return Err("aging.eol_loss_pct must be below 100".into());
+        }
+        // A wheel outside any road vehicle's makes every torque and speed meaningless (a radius
+        // of 1e-300 m gives infinite wheel speeds and NaN energies).
+        if !(0.1..=1.5).contains(&self.wheel_radius_m) {
+            return Err(format!(
+                "vehicle.wheel_radius_m must be between 0.1 and 1.5 m (a road vehicle's wheel), got {}",
+                self.wheel_radius_m
+            ));
         }
         Ok(())
     }

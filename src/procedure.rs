@@ -662,7 +662,8 @@ pub fn figures(
 
     // CD phases up to the end of the transition cycle.
     let cd = run.cd_phases();
-    let r_cdc_m: f64 = cd.iter().map(|r| r.distance_m).sum();
+    // + 0.0: an empty sum is -0.0, and no distance is 0.
+    let r_cdc_m: f64 = cd.iter().map(|r| r.distance_m).sum::<f64>() + 0.0;
     let mut aer_m = 0.0;
     for r in &run.cd {
         if r.fire_m.is_finite() {

@@ -7,6 +7,21 @@ use std::time::{Duration, Instant};
 /// Seconds between two plain progress lines when stderr is not a terminal.
 const DEFAULT_EVERY_S: f64 = 10.0;
 
+/// Whether a long single run shows progress of its own ([`within`]).
+static WITHIN: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Lets a long run of one variant (a DP's passes) show its own progress: for the commands that
+/// run single variants with no progress of their own (`run` of a design's list, `trace`).
+pub fn allow_within(on: bool) {
+    WITHIN.store(on, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// The progress of one long variant (hidden unless [`allow_within`] turned it on).
+pub fn within(label: &str, unit: &str, total: u64) -> Progress {
+    let on = WITHIN.load(std::sync::atomic::Ordering::Relaxed);
+    Progress::new(label, unit, total, 0, !on)
+}
+
 pub struct Progress {
     bar: Option<indicatif::ProgressBar>,
     plain: Option<Plain>,

@@ -30,6 +30,8 @@ pub struct Outcome {
     pub elec_kwh_per_100km: f64,
     pub soc_final: f64,
     pub delta_soc: f64,
+    /// The lowest SoC of the run (its start included).
+    pub soc_lowest: f64,
     pub wheel_pos_kwh: f64,
     pub wheel_neg_kwh: f64,
     pub regen_kwh: f64,
@@ -84,6 +86,7 @@ pub fn outcome(
         elec_kwh_per_100km: per_100km(a.batt_j / J_PER_KWH),
         soc_final: end.state.soc,
         delta_soc: end.state.soc - p.soc_initial,
+        soc_lowest: a.soc_lowest.min(p.soc_initial),
         wheel_pos_kwh: a.wheel_pos_j / J_PER_KWH,
         wheel_neg_kwh: a.wheel_neg_j / J_PER_KWH,
         regen_kwh: a.regen_j / J_PER_KWH,
@@ -172,7 +175,8 @@ impl TraceRow {
             p_mg_w: c.p_mg_w,
             p_batt_w: c.p_batt_w,
             i_a: c.i_a,
-            soc: c.soc_next,
+            // As the run holds it (ecms::apply): inside [0, 1].
+            soc: c.soc_next.clamp(0.0, 1.0),
             mdot_gps: c.mdot_gps,
             c_rate: c.c_rate,
             sigma: c.sigma,

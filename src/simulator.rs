@@ -217,7 +217,23 @@ impl Simulator {
     ) -> Result<Run> {
         let dp_opts = &self.controller.dp;
         let record = opts.record;
-        let (ends, decisions) = match (&self.engine, kind) {
+        if kind == Controller::Dp {
+            // The cost-to-go and level-set tables of one variant (f64 each, per grid point,
+            // engine layer and step), checked before they are allocated.
+            let nodes = dp_opts.soc_points.max(3) as f64 * 2.0 * (c.steps() + 1) as f64;
+            crate::memory::check(
+                &format!(
+                    "the DP's tables ({} SoC points over {} steps)",
+                    dp_opts.soc_points,
+                    c.steps()
+                ),
+                nodes,
+                16.0,
+                "grid point and step",
+            )
+            .map_err(|e| Error::Usage(format!("{}: {e}", c.name)))?;
+        }
+        let (mut ends, decisions) = match (&self.engine, kind) {
             (Engine::Cpu, Controller::Dp) if record => {
                 let (e, d) = gpu::dp::cpu_decisions(pt, ps, c, dp_opts);
                 (e, Some(d))
@@ -237,6 +253,9 @@ impl Simulator {
                 (out.ends, out.decisions)
             }
         };
+        if kind == Controller::Dp {
+            warn_missed_targets(&dp::flag_missed_targets(ps, &mut ends, dp_opts));
+        }
         Ok(Run { ends, decisions })
     }
 
@@ -306,5 +325,16 @@ impl Simulator {
         let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
         let run = self.run(pt, &params, cycle, RunOptions::default())?;
         Ok(results::outcomes(pt, vars, cycle, &run.ends))
+    }
+}
+
+/// The warning of DP runs whose terminal target could not be reached
+/// ([`dp::flag_missed_targets`]).
+pub fn warn_missed_targets(missed: &[(usize, f64, f64)]) {
+    if let Some(&(_, soc, target)) = missed.first() {
+        eprintln!(
+            "warning: the DP could not meet its terminal condition SoC_end >= {target} in {} run(s) (the first ends at {soc:.4}): the target is out of reach on this cycle; each such run counts one unmet step",
+            missed.len()
+        );
     }
 }

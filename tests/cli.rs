@@ -675,8 +675,15 @@ fn sweep_shards_merge_and_run_through_the_cli() {
         &std::fs::read_to_string(Path::new(&whole_out).join("summary.json")).unwrap(),
     )
     .unwrap();
-    assert_eq!(summary["counts"]["enumerated"], 150);
-    assert!(summary["counts"]["dropped_by_constraint"].as_u64().unwrap() > 0);
+    // --limit 150 counts the variants that run: the prefix enumerated holds 150 that pass the
+    // constraints, and the ones dropped among them.
+    let dropped = summary["counts"]["dropped_by_constraint"].as_u64().unwrap();
+    assert!(dropped > 0);
+    assert_eq!(
+        summary["counts"]["enumerated"].as_u64().unwrap(),
+        150 + dropped
+    );
+    assert_eq!(rows.len(), 150);
     assert_eq!(
         summary["counts"]["run"].as_u64().unwrap() as usize,
         rows.len()

@@ -1190,8 +1190,8 @@ fn a_bad_combination_names_its_variant_index() {
 
 /// results.csv has one column per swept parameter: the axes with an `Outcome` column of their own
 /// (n_parallel here) use it, the others get a column named by their key, in the key's unit
-/// (rpm for the idle speed), with the variant's value; shards of such a study still merge to the
-/// unsharded bytes.
+/// (rpm for the idle speed), with the variant's value, before the `notes` column; shards of such
+/// a study still merge to the unsharded bytes.
 #[test]
 fn every_swept_parameter_has_a_column() {
     let design = design_with(
@@ -1209,9 +1209,10 @@ fn every_swept_parameter_has_a_column() {
     let t = study::Table::read(&out.join("results.csv")).unwrap();
     let h: Vec<&str> = t.header.iter().collect();
     let n = h.len();
+    // The axis columns, then the notes (why a number is NaN or inf) last.
     assert_eq!(
-        &h[n - 2..],
-        &["vehicle.glider_mass_kg", "engine.idle_speed_rpm"],
+        &h[n - 3..],
+        &["vehicle.glider_mass_kg", "engine.idle_speed_rpm", "notes"],
         "{h:?}"
     );
     assert_eq!(h.iter().filter(|c| c.contains("n_parallel")).count(), 1);

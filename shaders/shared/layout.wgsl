@@ -137,7 +137,8 @@ struct GpuState {
     distance_m: f32,
 }
 
-// Rust twin: layout::GpuAccum. One chunk's partial sums (ecms::Accum), started from zero.
+// Rust twin: layout::GpuAccum. One chunk's partial sums (ecms::Accum), started from zero (a
+// `min` quantity from NO_FIRE_M).
 struct GpuAccum {
     fuel_g: f32,
     batt_j: f32,
@@ -153,9 +154,10 @@ struct GpuAccum {
     engine_starts: u32,
     // Distance at the start of the chunk's first fuel-burning step; NO_FIRE_M when none.
     fire_m: f32,
+    // The lowest SoC at a step's end; NO_FIRE_M when the chunk ran no step.
+    soc_lowest: f32,
     _pad0: u32,
     _pad1: u32,
-    _pad2: u32,
 }
 
 // GpuAccum::fire_m of a chunk that burnt no fuel (layout::NO_FIRE_M).

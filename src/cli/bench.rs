@@ -89,6 +89,27 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     let design = load_design(&a.design, &a.proc_args)?;
     let given: Vec<PathBuf> = a.cycle.iter().cloned().collect();
     let base_cycle = cycles_for(&design, &given)?.remove(0);
+    // The largest case's size, checked before any of it is allocated.
+    use hevsweep::memory;
+    let n_max = a.variants.iter().copied().max().unwrap_or(1);
+    let rep_max = a.cycle_repeat.iter().copied().max().unwrap_or(1);
+    memory::check(
+        &format!("--variants {n_max}"),
+        n_max as f64,
+        memory::BYTES_PER_VARIANT,
+        "variant",
+    )
+    .map_err(anyhow::Error::msg)?;
+    memory::check(
+        &format!(
+            "--cycle-repeat {rep_max} ({} steps each)",
+            base_cycle.steps()
+        ),
+        rep_max as f64 * base_cycle.steps() as f64,
+        memory::BYTES_PER_STEP,
+        "step",
+    )
+    .map_err(anyhow::Error::msg)?;
     let proc = wltp(&design).then_some(&design.settings.procedure);
     not_both(&design, "bench")?;
     let (gpu, setup_s) = if use_gpu {

@@ -79,9 +79,14 @@ pub struct StudyArgs {
     /// same study is left as it is).
     #[arg(long)]
     pub resume: bool,
-    /// Replace the outputs of a finished run in --out, or discard an unfinished one.
+    /// Replace the outputs of a finished run in --out (an interrupted one only with
+    /// --discard-unfinished).
     #[arg(long)]
     pub force: bool,
+    /// With --force: discard an interrupted run's recorded batches in --out (--force alone
+    /// refuses to).
+    #[arg(long = "discard-unfinished", requires = "force")]
+    pub discard_unfinished: bool,
     /// Variants per batch: the unit of resume (default 512).
     #[arg(long = "batch-size")]
     pub batch_size: Option<usize>,
@@ -260,6 +265,11 @@ pub fn load_design(path: &Path, pa: &ProcArgs) -> Result<Design> {
         .settings
         .check(&design.base)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    if design.controller.kind != Controller::Ecms {
+        if let Some(w) = hevsweep::dp::coarse_grid_warning(&design.base, &design.controller.dp) {
+            eprintln!("warning: {}: {w}", path.display());
+        }
+    }
     Ok(design)
 }
 

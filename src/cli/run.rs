@@ -87,7 +87,14 @@ pub struct TraceArgs {
     pub backend: Backend,
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace an existing file that is not an earlier trace (never an input, a design file, a
+    /// study's run files or anything but a regular file).
+    #[arg(long)]
+    pub force: bool,
 }
+
+/// The start of a trace's header line (`open_for_file` keeps an earlier trace replaceable).
+const TRACE_HEADER: &str = "t_s,dt_s,v_mps,a_mps2,";
 
 /// `hevsweep run`: every variant over each cycle (a design with a [sweep] runs as a study).
 pub fn run(a: &RunArgs) -> Result<()> {
@@ -128,7 +135,9 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let cycles = cycles_for(&design, &a.cycles)?;
     let sim = Simulator::for_design(&design, a.path.backend, a.path.config())?;
     let out = &a.out;
-    let _lock = hevsweep::outdir::open(out)?;
+    let _lock = study::open_for_rows(out, a.study.force, a.study.discard_unfinished)?;
+    // A long variant (a DP) shows its own progress; the procedure's calls show theirs.
+    hevsweep::progress::allow_within(!a.study.quiet);
     let t0 = std::time::Instant::now();
     if wltp(&design) {
         if cycles.len() != 1 {
@@ -138,7 +147,27 @@ pub fn run(a: &RunArgs) -> Result<()> {
             );
         }
         let mut segment = sim.segment(&design.powertrain);
-        let rows = study::design_rows(&design, &cycles[0], &mut segment)?;
+        let mut bar = hevsweep::progress::Progress::staged(
+            "run",
+            "wltp procedure",
+            "variants",
+            design.variants.len() as u64,
+            0,
+            a.study.quiet,
+        );
+        let mut calls = 0usize;
+        let mut staged = |ps: &[hevsweep::params::Params], c: &Cycle| {
+            calls += 1;
+            bar.stage(&format!(
+                "wltp procedure, simulator call {calls} ({} variant(s) on {})",
+                ps.len(),
+                c.name
+            ));
+            segment(ps, c)
+        };
+        let rows = study::design_rows(&design, &cycles[0], &mut staged)?;
+        bar.inc(design.variants.len() as u64);
+        bar.finish();
         let wall = t0.elapsed().as_secs_f64();
         let path = out.join("results.csv");
         study::write_rows(&path, &design, &rows)?;
@@ -190,6 +219,7 @@ fn run_study(
     opts.limit = limit;
     opts.resume = a.resume;
     opts.force = a.force;
+    opts.discard_unfinished = a.discard_unfinished;
     if let Some(b) = a.batch_size {
         opts.batch_size = b;
     }
@@ -203,6 +233,21 @@ fn run_study(
         bail!("--device-batch must be >= 1");
     }
     let design = load_design(design_path, pa)?;
+    if let Some(spec) = &design.sweep_spec {
+        // What the study sweeps, said before it runs (a base design's axes included).
+        let axes: Vec<String> = spec
+            .axes
+            .iter()
+            .map(|x| format!("{} ({} values)", x.key, x.values.len()))
+            .collect();
+        eprintln!(
+            "{}: sweeps {} axis(es): {}; {} variant(s)",
+            design_path.display(),
+            axes.len(),
+            axes.join(", "),
+            spec.len()
+        );
+    }
     let cycles = study::study_cycles(&design, cycle_paths, &a.weights)?;
     let sim = Simulator::for_design(&design, path.backend, path.config())?;
     opts.device_batch = a.device_batch.unwrap_or(0);
@@ -232,7 +277,9 @@ mod interrupt {
 
     /// The command line as typed, with --resume (and without --force).
     fn resume_command() -> String {
-        let mut args: Vec<String> = std::env::args().filter(|a| a != "--force").collect();
+        let mut args: Vec<String> = std::env::args()
+            .filter(|a| a != "--force" && a != "--discard-unfinished")
+            .collect();
         if !args.iter().any(|a| a == "--resume") {
             args.push("--resume".into());
         }
@@ -310,6 +357,13 @@ fn print_summary(design: &Design, rows: &[Outcome], wall_s: f64) {
     if unmet > 0 {
         println!("note: {unmet} step(s) could not follow the trace (unmet_steps column)");
     }
+    // Why a number is NaN or infinite, row by row.
+    for r in rows.iter().take(20) {
+        let notes = study::row_notes(&(r.clone(), study::Extra::default())).unwrap_or_default();
+        if !notes.is_empty() {
+            println!("note: {} on {}: {notes}", r.name, r.cycle);
+        }
+    }
 }
 
 /// `hevsweep trace`: one variant, step by step.
@@ -329,6 +383,14 @@ pub fn trace(a: &TraceArgs) -> Result<()> {
     }
     let mut v = checked_variant(&set, variant, design_path)?;
     not_both(&design, "trace")?;
+    // The output checked (and its folder locked) before anything runs.
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        report::ensure_dir(parent)?;
+    }
+    let mut inputs: Vec<&Path> = vec![design_path.as_path()];
+    inputs.extend(a.cycle.as_deref());
+    inputs.extend(design.cycle.as_deref());
+    let _lock = study::open_for_file(out, &inputs, TRACE_HEADER, a.force)?;
     let sim = Simulator::for_design(&design, a.backend, GpuConfig::default())?;
     let mut cycle = cycle;
     if wltp(&design) {
@@ -351,6 +413,7 @@ pub fn trace(a: &TraceArgs) -> Result<()> {
         );
         cycle = cycle.repeat(n);
     }
+    hevsweep::progress::allow_within(true);
     let (steps, end) = sim.trace(&design.powertrain, &v.params, &cycle)?;
     let rows: Vec<TraceRow> = steps.iter().map(TraceRow::new).collect();
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {

@@ -19,16 +19,44 @@ pub struct MergeArgs {
     pub dirs: Vec<PathBuf>,
     #[arg(long)]
     pub out: PathBuf,
-    /// Write into a folder that is not empty (replacing its outputs).
+    /// Write into a folder that is not empty (replacing its outputs; an interrupted sweep
+    /// there only with --discard-unfinished).
     #[arg(long)]
     pub force: bool,
+    /// With --force: also replace an interrupted sweep in --out.
+    #[arg(long = "discard-unfinished", requires = "force")]
+    pub discard_unfinished: bool,
 }
 
 #[derive(clap::Args)]
 pub struct CyclesArgs {
-    #[arg(default_value = "cycles")]
-    pub dir: PathBuf,
+    /// The folder of cycle CSVs (default: ./cycles, else the cycles built into hevsweep).
+    pub dir: Option<PathBuf>,
 }
+
+/// The shipped cycles, built into the binary: `hevsweep cycles` lists them where there is no
+/// ./cycles (an installed binary, run outside the repository).
+const SHIPPED_CYCLES: [(&str, &str); 7] = [
+    ("hwfet.csv", include_str!("../../cycles/hwfet.csv")),
+    ("nedc.csv", include_str!("../../cycles/nedc.csv")),
+    ("udds.csv", include_str!("../../cycles/udds.csv")),
+    (
+        "wltc_class1.csv",
+        include_str!("../../cycles/wltc_class1.csv"),
+    ),
+    (
+        "wltc_class2.csv",
+        include_str!("../../cycles/wltc_class2.csv"),
+    ),
+    (
+        "wltc_class3a.csv",
+        include_str!("../../cycles/wltc_class3a.csv"),
+    ),
+    (
+        "wltc_class3b.csv",
+        include_str!("../../cycles/wltc_class3b.csv"),
+    ),
+];
 
 #[derive(clap::Args)]
 pub struct AgingArgs {
@@ -103,6 +131,22 @@ pub struct GenMapsArgs {
 /// `hevsweep gen-maps`: the shipped maps, refusing to overwrite any without `force`.
 pub fn gen_maps(a: &GenMapsArgs) -> Result<()> {
     let (out, force, cell_data) = (&a.out, a.force, &a.cell_data);
+    // The folder locked while the maps are written; a study's folder is not a maps folder.
+    let _lock = hevsweep::outdir::open(out)?;
+    let study: Vec<&str> = [hevsweep::study::SUMMARY, hevsweep::study::PROGRESS]
+        .into_iter()
+        .filter(|f| out.join(f).exists())
+        .collect();
+    if !study.is_empty() && !force {
+        bail!(
+            "{} holds a study ({}): maps are not written into a study's folder without --force; give another --out",
+            out.display(),
+            study.join(", ")
+        );
+    }
+    for f in mapgen::FILE_NAMES {
+        report::replaceable(&out.join(f))?;
+    }
     if !force {
         let there: Vec<String> = mapgen::FILE_NAMES
             .iter()
@@ -135,11 +179,24 @@ pub fn gen_maps(a: &GenMapsArgs) -> Result<()> {
 
 /// `hevsweep cycles`.
 pub fn list_cycles(a: &CyclesArgs) -> Result<()> {
-    let dir = &a.dir;
-    let list = cycle::load_dir(dir)?;
-    if list.is_empty() {
-        bail!("{}: no .csv cycles found", dir.display());
-    }
+    let here = PathBuf::from("cycles");
+    let list = match &a.dir {
+        Some(dir) => {
+            let list = cycle::load_dir(dir)?;
+            if list.is_empty() {
+                bail!("{}: no .csv cycles found", dir.display());
+            }
+            list
+        }
+        None if here.is_dir() => cycle::load_dir(&here)?,
+        None => {
+            eprintln!("no ./cycles folder here: the cycles built into hevsweep (give a folder to list another)");
+            SHIPPED_CYCLES
+                .iter()
+                .map(|(name, text)| cycle::Cycle::parse(name, text))
+                .collect::<hevsweep::Result<Vec<_>>>()?
+        }
+    };
     println!(
         "{:<16} {:>10} {:>13} {:>15}",
         "cycle", "duration_s", "distance_km", "max_speed_kmh"
@@ -213,6 +270,9 @@ pub fn aging(a: &AgingArgs) -> Result<()> {
     Ok(())
 }
 
+/// The most steps of a `cell` run (one second each: 116 days at the lowest C-rate taken).
+const CELL_MAX_STEPS: usize = 10_000_000;
+
 /// Steps between the rows `cell` prints (the JSON holds every step).
 const CELL_PRINT_EVERY: usize = 60;
 
@@ -221,6 +281,17 @@ pub fn cell(a: &CellArgs) -> Result<()> {
     let (path, c_rate, charge, json) = (&a.design, a.c_rate, a.charge, a.json);
     if !(c_rate.is_finite() && c_rate > 0.0) {
         bail!("--c-rate must be a number > 0, got {c_rate}");
+    }
+    // The run's steps, bounded before it starts: at most the whole charge at this current, one
+    // step per second (with the JSON's three arrays of them in memory).
+    let steps = 3600.0 / c_rate;
+    if steps > CELL_MAX_STEPS as f64 {
+        bail!(
+            "--c-rate {c_rate}: a run would take up to about {steps:.3e} one-second steps (the whole charge at {c_rate} C), more than the cap of {CELL_MAX_STEPS} (about {}, {:.1} days of constant current); give a C-rate of at least {:.2e}",
+            hevsweep::memory::human(steps * 24.0),
+            steps / 86_400.0,
+            3600.0 / CELL_MAX_STEPS as f64
+        );
     }
     let design = Design::load(path)?;
     let p = design.variants[0].params;
@@ -296,7 +367,7 @@ pub fn uf(a: &UfArgs) -> Result<()> {
 
 /// `hevsweep merge`.
 pub fn merge(a: &MergeArgs) -> Result<()> {
-    let r = hevsweep::study::merge_into(&a.dirs, &a.out, a.force)?;
+    let r = hevsweep::study::merge_with(&a.dirs, &a.out, a.force, a.discard_unfinished)?;
     print!("{}", r.text);
     Ok(())
 }

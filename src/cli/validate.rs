@@ -54,7 +54,33 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
     }
     let design = load_design(design_path, &a.proc_args)?;
     not_both(&design, "validate")?;
-    let cycles: Vec<Cycle> = cycles_for(&design, &a.cycles)?
+    let given = cycles_for(&design, &a.cycles)?;
+    // The sizes, checked before the repeated cycles, the variants or their recorded decisions
+    // are allocated.
+    {
+        use hevsweep::memory;
+        let steps = given.iter().map(|c| c.steps()).max().unwrap_or(1) as f64;
+        memory::check(
+            &format!("--repeat {repeat} ({steps} steps per copy)"),
+            repeat as f64 * steps,
+            memory::BYTES_PER_STEP,
+            "step",
+        )
+        .map_err(anyhow::Error::msg)?;
+        if let Some(n) = a.random {
+            let n = a.limit.unwrap_or(n).min(n) as f64;
+            let per_variant = memory::BYTES_PER_VARIANT
+                + 2.0 * repeat as f64 * steps * memory::BYTES_PER_DECISION;
+            memory::check(
+                &format!("--random {n} over {} steps", repeat as f64 * steps),
+                n,
+                per_variant,
+                "variant (its recorded decisions on both paths included)",
+            )
+            .map_err(anyhow::Error::msg)?;
+        }
+    }
+    let cycles: Vec<Cycle> = given
         .into_iter()
         .map(|c| if repeat > 1 { c.repeat(repeat) } else { c })
         .collect();

@@ -29,8 +29,10 @@ pub(super) fn fnv(text: &str) -> String {
     format!("{h:016x}")
 }
 
-/// The fingerprint of a study: its design (parameters, sweep, maps, procedure), cycles and
-/// weights, `limit` and objectives; the same for every shard of it.
+/// The fingerprint of a study: its design (parameters, sweep, maps, procedure and its d_n,
+/// controller with the DP's grid and target), cycles and weights, `limit`, objectives and the
+/// code version; the same for every shard of it. Every option that changes a row is in it, so
+/// that no resume, "already finished" or merge can mix rows of two studies.
 pub(super) fn study_fingerprint(
     design: &Design,
     cycles: &[StudyCycle],
@@ -42,6 +44,11 @@ pub(super) fn study_fingerprint(
         design.name, design.base, design.sweep, design.variants, design.powertrain, limit,
     );
     s.push_str(&format!("{:?}|{}|", design.settings, design.s_price));
+    s.push_str(&format!(
+        "{}|{:?}|",
+        env!("CARGO_PKG_VERSION"),
+        ControllerInfo::of(design)
+    ));
     for o in objectives {
         s.push_str(&o.spec());
     }
@@ -62,6 +69,9 @@ pub(super) fn run_fingerprint(study: &str, opts: &StudyOptions) -> String {
 
 /// FNV-1a of a file's bytes, as hex.
 pub(super) fn file_hash(path: &Path) -> Result<String> {
+    if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        return Err(Error::input(path, "is missing or not a regular file"));
+    }
     let bytes = std::fs::read(path).map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in bytes {
@@ -141,19 +151,9 @@ pub(super) fn finished_same(
     shard: Shard,
     range: &std::ops::Range<usize>,
 ) -> Option<Summary> {
-    let bytes =
-        crate::input::read_capped(&dir.join(SUMMARY), crate::input::MAX_RECORD_BYTES).ok()?;
-    let s: Summary = serde_json::from_slice(&bytes).ok()?;
-    let intact = OUTPUTS.iter().all(|f| {
-        s.files
-            .get(*f)
-            .is_some_and(|h| file_hash(&dir.join(f)).ok().as_deref() == Some(h))
-    });
-    (s.fingerprint == fp
-        && s.shard == shard.to_string()
-        && s.range == [range.start, range.end]
-        && intact)
-        .then_some(s)
+    intact_summary(dir).filter(|s| {
+        s.fingerprint == fp && s.shard == shard.to_string() && s.range == [range.start, range.end]
+    })
 }
 
 pub(super) fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
@@ -200,6 +200,7 @@ impl Checkpoint {
         let partial = opts.out.join(PARTIAL);
         let progress_path = opts.out.join(PROGRESS);
         let fp = run_fingerprint(study_fp, opts);
+        complete_cleanup(&opts.out)?;
 
         let finished: Vec<&str> = OUTPUTS
             .iter()
@@ -230,8 +231,14 @@ impl Checkpoint {
         )));
         }
         if opts.force {
-            // Start over: nothing of an earlier run stays beside this one's files.
-            for f in OUTPUTS.iter().chain([&SUMMARY, &PARTIAL, &PROGRESS]) {
+            refuse_unfinished(&opts.out, opts.discard_unfinished, "--force")?;
+            // Start over: nothing of an earlier run stays beside this one's files (summary.json
+            // first, so that a kill here never leaves a summary beside files it does not record).
+            for f in [&SUMMARY]
+                .into_iter()
+                .chain(OUTPUTS.iter())
+                .chain([&PARTIAL, &PROGRESS])
+            {
                 let path = opts.out.join(f);
                 if path.exists() {
                     std::fs::remove_file(&path).map_err(io_err(&path))?;
@@ -242,7 +249,7 @@ impl Checkpoint {
         let mut state = if progress_path.exists() {
             if !opts.resume {
                 return Err(Error::Usage(format!(
-                "{} holds an unfinished run ({PROGRESS}): add --resume to continue it, or --force to start over (or choose another output folder)",
+                "{} holds an unfinished run ({PROGRESS}): add --resume to continue it, or --force --discard-unfinished to start over (or choose another output folder)",
                 opts.out.display()
             )));
             }
@@ -256,17 +263,29 @@ impl Checkpoint {
             {
                 return Err(Error::input(
                 &progress_path,
-                "belongs to a different study (design, cycles, shard, limit, objectives or batch size changed): continue it with its own command, or start over with --force, or use another output folder",
+                "belongs to a different study (design, cycles, controller, procedure, shard, limit, objectives, batch size or hevsweep version changed): continue it with its own command, or start over with --force --discard-unfinished, or use another output folder",
             ));
             }
+            // Before anything is simulated: the recorded rows have this run's columns and
+            // every checksum holds.
+            if partial.exists() {
+                check_recorded(&partial, &pr, &header()?)?;
+            }
             let len = std::fs::metadata(&partial)
-                .map_err(|e| Error::input(&partial, format!("cannot resume: {e}")))?
+                .map_err(|e| {
+                    Error::input(
+                        &partial,
+                        format!(
+                            "cannot resume: {e}: the recorded batches are gone; start over with --force --discard-unfinished (or use another output folder)"
+                        ),
+                    )
+                })?
                 .len();
             if len < pr.partial_bytes {
                 return Err(Error::input(
                 &partial,
                 format!(
-                    "is shorter ({len} bytes) than its progress record ({} bytes): start over with --force",
+                    "is shorter ({len} bytes) than its progress record ({} bytes): start over with --force --discard-unfinished",
                     pr.partial_bytes
                 ),
             ));
@@ -357,9 +376,13 @@ impl Checkpoint {
         Ok(table)
     }
 
-    /// Removes the run files once the finished outputs are written.
+    /// Removes the run files once the finished outputs and summary.json are written:
+    /// progress.json first (a folder with an intact summary.json and no progress record is
+    /// finished, whatever partial file is left), then the partial file. A kill between the
+    /// two, or before either, leaves a folder that [`complete_cleanup`] finishes.
     pub(super) fn remove(self) -> Result<()> {
-        for f in [&self.partial, &self.progress_path] {
+        for f in [&self.progress_path, &self.partial] {
+            report::fault_point(&format!("remove {}", f.display()));
             std::fs::remove_file(f).map_err(io_err(f))?;
         }
         Ok(())
@@ -369,4 +392,256 @@ impl Checkpoint {
 pub(super) fn write_progress(path: &Path, pr: &Progress) -> Result<()> {
     let text = serde_json::to_string_pretty(pr).map_err(|e| Error::output(path, e.to_string()))?;
     report::write_atomic(path, |w| w.write_all(text.as_bytes()))
+}
+
+/// The summary.json of `dir` when it records every output with the hash it has now (a finished
+/// study's, whatever run files are beside it).
+pub(super) fn intact_summary(dir: &Path) -> Option<Summary> {
+    let bytes =
+        crate::input::read_capped(&dir.join(SUMMARY), crate::input::MAX_RECORD_BYTES).ok()?;
+    let s: Summary = serde_json::from_slice(&bytes).ok()?;
+    OUTPUTS
+        .iter()
+        .all(|f| {
+            s.files
+                .get(*f)
+                .is_some_and(|h| file_hash(&dir.join(f)).ok().as_deref() == Some(h))
+        })
+        .then_some(s)
+}
+
+/// The progress record of `dir`, if it has one that reads.
+fn read_progress(dir: &Path) -> Option<Progress> {
+    let bytes =
+        crate::input::read_capped(&dir.join(PROGRESS), crate::input::MAX_RECORD_BYTES).ok()?;
+    serde_json::from_slice(&bytes).ok()
+}
+
+/// Whether `dir` holds a finished study whose final clean-up was cut short: an intact
+/// summary.json beside a progress record of every batch (the run files are then leftovers).
+pub(super) fn cleanup_pending(dir: &Path) -> bool {
+    intact_summary(dir).is_some()
+        && read_progress(dir).is_some_and(|p| p.batches_done == p.batches_total)
+}
+
+/// Finishes the clean-up a killed run left (call it holding the folder's lock): the run files
+/// beside a finished study's intact outputs go, progress.json first (`Checkpoint::remove`'s
+/// order).
+pub(super) fn complete_cleanup(dir: &Path) -> Result<()> {
+    let progress = dir.join(PROGRESS);
+    let partial = dir.join(PARTIAL);
+    if progress.exists() {
+        if !cleanup_pending(dir) {
+            return Ok(());
+        }
+        std::fs::remove_file(&progress).map_err(io_err(&progress))?;
+    }
+    if partial.exists() && intact_summary(dir).is_some() {
+        std::fs::remove_file(&partial).map_err(io_err(&partial))?;
+    }
+    Ok(())
+}
+
+/// Refuses to discard an interrupted run in `dir` (its progress record and recorded batches)
+/// unless `discard` says so: `flag` replaces a folder, and an interrupted run is not replaced
+/// by mistake.
+pub(super) fn refuse_unfinished(dir: &Path, discard: bool, flag: &str) -> Result<()> {
+    let progress = dir.join(PROGRESS);
+    if discard || !progress.exists() || cleanup_pending(dir) {
+        return Ok(());
+    }
+    let how_far = read_progress(dir)
+        .map(|p| format!("{} of {} batches recorded", p.batches_done, p.batches_total))
+        .unwrap_or_else(|| "its progress record does not read".into());
+    Err(Error::Usage(format!(
+        "{} holds an interrupted sweep ({PROGRESS}: {how_far}): {flag} would discard it; continue it with sweep --resume, or add --discard-unfinished to drop its batches, or choose another output folder",
+        dir.display()
+    )))
+}
+
+/// The recorded part of a partial file checked against this run before a resume simulates
+/// anything: its header is `header` (this run's columns) with the checksum column, it holds the
+/// recorded number of rows, and every row's checksum holds.
+fn check_recorded(partial: &Path, pr: &Progress, header: &[u8]) -> Result<()> {
+    use std::io::Read;
+    let mut bytes = Vec::new();
+    std::fs::File::open(partial)
+        .map_err(io_err(partial))?
+        .take(pr.partial_bytes)
+        .read_to_end(&mut bytes)
+        .map_err(io_err(partial))?;
+    let mut want = header.to_vec();
+    while want.last() == Some(&b'\n') {
+        want.pop();
+    }
+    want.extend_from_slice(format!(",{CHECKSUM_COL}\n").as_bytes());
+    if !bytes.starts_with(&want) {
+        let cols = |b: &[u8]| {
+            let line = b.split(|&c| c == b'\n').next().unwrap_or(b"");
+            line.split(|&c| c == b',').count()
+        };
+        return Err(Error::input(
+            partial,
+            format!(
+                "its columns ({} of them) are not this run's ({}): it was recorded by another command (another controller or procedure?); continue it with its own command, or start over with --force --discard-unfinished",
+                cols(&bytes),
+                cols(&want)
+            ),
+        ));
+    }
+    let mut r = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_reader(&bytes[..]);
+    let mut n = 0usize;
+    for (k, rec) in r.records().enumerate() {
+        let ok = rec.ok().is_some_and(|row| {
+            let w = row.len();
+            w >= 1 && row.get(w - 1) == Some(row_checksum(row.iter().take(w - 1)).as_str())
+        });
+        if !ok {
+            return Err(Error::input(
+                partial,
+                format!(
+                    "data row {} (line {}) fails its checksum: the file was changed after this run wrote it; restore it, or start over with --force --discard-unfinished",
+                    k + 1,
+                    k + 2
+                ),
+            ));
+        }
+        n += 1;
+    }
+    if n != pr.rows {
+        return Err(Error::input(
+            partial,
+            format!(
+                "holds {n} recorded rows where {PROGRESS} records {}: start over with --force --discard-unfinished",
+                pr.rows
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The files of a study in its folder: the outputs, summary.json and the run files.
+pub const STUDY_FILES: [&str; 7] = [
+    OUTPUTS[0], OUTPUTS[1], OUTPUTS[2], OUTPUTS[3], SUMMARY, PARTIAL, PROGRESS,
+];
+
+/// Opens `dir` for a command that writes plain rows there (`run` of a design without a
+/// `[sweep]`): its lock, after refusing a folder that holds a study (a finished one without
+/// `force`, an interrupted one without `discard_unfinished` too). With them the study's files
+/// go first, summary.json first, so that no summary is left beside rows it does not record.
+pub fn open_for_rows(
+    dir: &Path,
+    force: bool,
+    discard_unfinished: bool,
+) -> Result<crate::outdir::Lock> {
+    let lock = crate::outdir::open(dir)?;
+    complete_cleanup(dir)?;
+    let there: Vec<&str> = [SUMMARY, PROGRESS, PARTIAL]
+        .into_iter()
+        .filter(|f| dir.join(f).exists())
+        .collect();
+    if there.is_empty() {
+        return Ok(lock);
+    }
+    refuse_unfinished(dir, discard_unfinished, "run --force")?;
+    if !force {
+        return Err(Error::Usage(format!(
+            "{} holds a study ({}): run would replace its results.csv; add --force to replace the study, or choose another output folder",
+            dir.display(),
+            there.join(", ")
+        )));
+    }
+    for f in [&SUMMARY]
+        .into_iter()
+        .chain(OUTPUTS.iter())
+        .chain([&PARTIAL, &PROGRESS])
+    {
+        let path = dir.join(f);
+        if path.exists() {
+            std::fs::remove_file(&path).map_err(io_err(&path))?;
+        }
+    }
+    Ok(lock)
+}
+
+/// Opens the folder of a single output file (`trace --out FILE`) for writing `file`: the
+/// folder's lock (a sweep running there is refused), and refusals of what `file` must not
+/// replace: never an input of the command (`inputs`), a file that reads as a design (TOML), a
+/// study's run files, or anything but a regular file; without `force`, no study's output and
+/// no existing file whose first line does not start with `header` (an earlier output of the
+/// same kind).
+pub fn open_for_file(
+    file: &Path,
+    inputs: &[&Path],
+    header: &str,
+    force: bool,
+) -> Result<crate::outdir::Lock> {
+    let dir = match file.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let lock = crate::outdir::open(&dir)?;
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let study_here = dir.join(SUMMARY).exists() || dir.join(PROGRESS).exists();
+    if study_here && STUDY_FILES.contains(&name.as_str()) {
+        let finished = !dir.join(PROGRESS).exists();
+        if !finished || !force || name == PARTIAL || name == PROGRESS {
+            return Err(Error::output(
+                file,
+                format!(
+                    "belongs to the {} study in {}: it is not replaced{}; choose another output file",
+                    if finished { "finished" } else { "interrupted" },
+                    dir.display(),
+                    if finished && name != PARTIAL && name != PROGRESS { " without --force" } else { "" }
+                ),
+            ));
+        }
+    }
+    if std::fs::symlink_metadata(file).is_err() {
+        return Ok(lock);
+    }
+    report::replaceable(file)?;
+    let canon = file.canonicalize().ok();
+    if inputs
+        .iter()
+        .any(|i| i.canonicalize().ok().is_some_and(|c| Some(c) == canon))
+    {
+        return Err(Error::output(
+            file,
+            "is an input of this command: it is never replaced by its output; choose another output file",
+        ));
+    }
+    let head = crate::input::read_capped(file, crate::input::MAX_DESIGN_BYTES)
+        .ok()
+        .and_then(|b| String::from_utf8(b).ok());
+    if head
+        .as_deref()
+        .is_some_and(|t| t.parse::<toml::Table>().is_ok_and(|t| !t.is_empty()))
+    {
+        return Err(Error::output(
+            file,
+            "reads as a design file (TOML): it is never replaced by an output; choose another output file",
+        ));
+    }
+    let first_line = std::fs::File::open(file).ok().and_then(|f| {
+        use std::io::{BufRead, Read};
+        let mut line = String::new();
+        std::io::BufReader::new(f)
+            .take(1 << 16)
+            .read_line(&mut line)
+            .ok()
+            .map(|_| line.trim_end().to_string())
+    });
+    if !force && !first_line.is_some_and(|l| l.starts_with(header)) {
+        return Err(Error::output(
+            file,
+            "exists and is not an earlier output of this command: add --force to replace it, or choose another output file",
+        ));
+    }
+    Ok(lock)
 }

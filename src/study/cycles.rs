@@ -92,7 +92,7 @@ pub fn repetition_shares(weights: &[f64], distances_km: &[f64]) -> Vec<f64> {
 /// - aging: the effective throughput per km is sum_c w_c A_eff,c / d_c, so
 ///   km_to_eol = 1 / sum_c (w_c / km_to_eol_c) (weighted harmonic mean) and
 ///   cycles_to_eol = km_to_eol / D = 1 / sum_c (x_c / cycles_to_eol_c);
-/// - distance_km = D; peak_c_rate the largest; unmet_steps and engine_starts the totals over one
+/// - distance_km = D; peak_c_rate the largest, soc_lowest the lowest; unmet_steps and engine_starts the totals over one
 ///   pass of every cycle (so that any unmet step keeps the variant off the front);
 /// - s: sum_c w_c s_c (the calibrated values differ per cycle); soc_final = soc_initial + delta_soc.
 pub fn weighted_outcome(rows: &[Outcome], weights: &[f64]) -> Outcome {
@@ -118,6 +118,10 @@ pub fn weighted_outcome(rows: &[Outcome], weights: &[f64]) -> Outcome {
     o.elec_kwh_per_100km = by_w(&|r| r.elec_kwh_per_100km);
     o.delta_soc = by_x(&|r| r.delta_soc);
     o.soc_final = o.soc_initial + o.delta_soc;
+    o.soc_lowest = rows
+        .iter()
+        .map(|r| r.soc_lowest)
+        .fold(f64::INFINITY, f64::min);
     o.wheel_pos_kwh = by_x(&|r| r.wheel_pos_kwh);
     o.wheel_neg_kwh = by_x(&|r| r.wheel_neg_kwh);
     o.regen_kwh = by_x(&|r| r.regen_kwh);

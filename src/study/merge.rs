@@ -9,8 +9,20 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<StudyReport> {
     merge_into(dirs, out, false)
 }
 
-/// [`merge`]; `force`: write into a non-empty `out` (never into one of the shard folders).
+/// [`merge`]; `force`: write into a non-empty `out` (never into one of the shard folders, nor
+/// over an interrupted sweep: [`merge_with`]).
 pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyReport> {
+    merge_with(dirs, out, force, false)
+}
+
+/// [`merge_into`]; `discard_unfinished`: with `force`, also replace an interrupted sweep in `out`
+/// (its progress record and recorded batches), which `force` alone refuses.
+pub fn merge_with(
+    dirs: &[PathBuf],
+    out: &Path,
+    force: bool,
+    discard_unfinished: bool,
+) -> Result<StudyReport> {
     let t0 = Instant::now();
     if dirs.is_empty() {
         return Err(Error::Usage("merge needs at least one shard folder".into()));
@@ -34,6 +46,9 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
                 out.display()
             )));
         }
+        if used {
+            refuse_unfinished(out, discard_unfinished, "merge --force")?;
+        }
     }
     // Each shard folder locked while it is read, so that a run still writing there is noticed.
     let mut locks = Vec::with_capacity(dirs.len());
@@ -45,9 +60,11 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
         // A folder given twice is locked once (the coverage check reports the overlap).
         let canon = d.canonicalize().unwrap_or_else(|_| d.clone());
         if !locks.iter().any(|(c, _)| *c == canon) {
-            locks.push((canon, crate::outdir::Lock::acquire(d)?));
+            locks.push((canon, crate::outdir::Lock::for_reading(d)?));
         }
-        if d.join(PROGRESS).exists() {
+        // A finished shard whose final clean-up was cut short (an intact summary.json beside a
+        // complete progress record) is finished: its run files are ignored, not removed.
+        if d.join(PROGRESS).exists() && !cleanup_pending(d) {
             return Err(Error::input(
                 d.join(PROGRESS),
                 format!(
@@ -97,14 +114,19 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
             && s.cycles == first.cycles
             && s.objectives == first.objectives
             && s.calibrate == first.calibrate
+            && s.controller == first.controller
+            && s.procedure == first.procedure
+            && s.version == first.version
     };
     for (s, t, d) in &parts[1..] {
         if !same(s) {
             return Err(Error::input(
                 d.join("summary.json"),
                 format!(
-                    "comes from a different study than {} (its fingerprint differs: design, sampling, variant count, cycles, objectives or calibration)",
-                    first_dir.display()
+                    "comes from a different study than {} (its fingerprint differs: design, sampling, variant count, cycles, objectives, calibration, controller {} against {}, procedure or version)",
+                    first_dir.display(),
+                    controller_text(&s.controller),
+                    controller_text(&first.controller)
                 ),
             ));
         }
@@ -161,6 +183,9 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
         cycles: first.cycles.clone(),
         objectives: first.objectives.clone(),
         calibrate: first.calibrate,
+        controller: first.controller.clone(),
+        procedure: first.procedure.clone(),
+        version: first.version.clone(),
         fingerprint: first.fingerprint.clone(),
         swept: first.swept.clone(),
         merged_from: parts.iter().map(|p| p.2.display().to_string()).collect(),
@@ -196,7 +221,11 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
         summary.timings.variant_cycles_per_s = runs / summary.timings.simulate_s;
     }
     let _lock = crate::outdir::open(out)?;
-    for f in OUTPUTS.iter().chain([&SUMMARY, &PARTIAL, &PROGRESS]) {
+    for f in [&SUMMARY]
+        .into_iter()
+        .chain(OUTPUTS.iter())
+        .chain([&PARTIAL, &PROGRESS])
+    {
         let path = out.join(f);
         if path.exists() {
             std::fs::remove_file(&path).map_err(io_err(&path))?;
@@ -205,4 +234,13 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
     let table = Table { header, rows };
     let text = finish(out, table, &objectives, &mut summary, Instant::now(), t0)?;
     Ok(StudyReport { summary, text })
+}
+
+/// A controller as a message names it: "ecms", "dp (51 SoC points)".
+fn controller_text(c: &ControllerInfo) -> String {
+    match c.soc_points {
+        Some(n) => format!("{} ({n} SoC points)", c.kind),
+        None if c.kind.is_empty() => "unrecorded".into(),
+        None => c.kind.clone(),
+    }
 }

@@ -57,7 +57,7 @@ mod table;
 
 pub use crate::calibrate::*;
 use checkpoint::*;
-pub use checkpoint::{OUTPUTS, SUMMARY};
+pub use checkpoint::{open_for_file, open_for_rows, OUTPUTS, STUDY_FILES, SUMMARY};
 pub use cycles::*;
 pub use merge::*;
 pub use run::*;
@@ -67,8 +67,8 @@ pub use table::*;
 
 /// The cycle name of the weighted combination rows.
 pub const WEIGHTED: &str = "weighted";
-const PARTIAL: &str = "results.partial.csv";
-const PROGRESS: &str = "progress.json";
+pub const PARTIAL: &str = "results.partial.csv";
+pub const PROGRESS: &str = "progress.json";
 
 /// The simulator a study calls: every variant of the slice over one cycle, results in order.
 pub type Simulate<'a> = dyn FnMut(&[Params], &Cycle) -> Result<Vec<RunEnd>> + 'a;

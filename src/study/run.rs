@@ -9,7 +9,8 @@ use super::*;
 pub struct StudyOptions {
     pub out: PathBuf,
     pub shard: Shard,
-    /// Only the first `limit` variants of the design (before sharding).
+    /// Only the first `limit` variants of the design that pass its constraints (before
+    /// sharding: the shortest prefix of the design's variants holding that many).
     pub limit: Option<usize>,
     /// Continue an interrupted run in `out`.
     pub resume: bool,
@@ -19,8 +20,10 @@ pub struct StudyOptions {
     /// together up to this many variants, then recorded one by one. At most `batch_size` per
     /// call when smaller.
     pub device_batch: usize,
-    /// Replace a finished study (or discard an unfinished run) in `out` instead of refusing.
+    /// Replace a finished study in `out` instead of refusing.
     pub force: bool,
+    /// With `force`: also discard an interrupted run's recorded batches (else refused).
+    pub discard_unfinished: bool,
     /// No progress bar (it is also off when stderr is not a terminal).
     pub quiet: bool,
     /// Recorded in summary.json.
@@ -40,6 +43,7 @@ impl StudyOptions {
             batch_size: 512,
             device_batch: 0,
             force: false,
+            discard_unfinished: false,
             quiet: false,
             backend: "cpu".into(),
             adapter: String::new(),
@@ -122,12 +126,31 @@ pub fn run_study_with_dp(
     check_controller_and_procedure(design, spec, cycles)?;
     let objectives = objectives_of(opts, spec)?;
     let cal = spec.and_then(|s| s.calibrate);
-    let total = set.len().min(opts.limit.unwrap_or(usize::MAX));
+    let total = match opts.limit {
+        Some(n) => limited_total(&set, design, n),
+        None => set.len(),
+    };
     let range = shard_range(design, &set, opts, total);
     if range.len() > MAX_RUN_VARIANTS {
         return Err(too_many(design, opts.shard, range.len(), cycles.len()));
     }
     let (kept, dropped) = enumerate(design, &set, range.clone(), opts.quiet)?;
+    if kept.is_empty() && opts.shard.count == 1 {
+        // Nothing would run: no folder is left looking finished.
+        return Err(Error::input(
+            &design.path,
+            format!(
+                "nothing to run: every one of the {} variant(s){} fails a constraint ({}); loosen [sweep.constraints]",
+                range.len(),
+                if opts.limit.is_some() { " looked at for --limit" } else { "" },
+                dropped
+                    .iter()
+                    .map(|(k, v)| format!("{k}: {v}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        ));
+    }
     let t_enum = t0.elapsed().as_secs_f64();
 
     let study_fp = study_fingerprint(design, cycles, opts.limit, &objectives);
@@ -178,7 +201,10 @@ pub fn run_study_with_dp(
             })
             .collect(),
         objectives: objectives.iter().map(|o| o.spec()).collect(),
-        calibrate: cal.is_some(),
+        calibrate: cal.is_some() || design.settings.procedure.kind == Kind::Wltp,
+        controller: ControllerInfo::of(design),
+        procedure: ProcedureInfo::of(design),
+        version: env!("CARGO_PKG_VERSION").into(),
         counts: Counts {
             enumerated: range.len(),
             dropped_by_constraint: dropped.values().sum(),
@@ -205,6 +231,29 @@ pub fn run_study_with_dp(
     let text = finish(&opts.out, table, &objectives, &mut summary, t_rep, t0)?;
     ck.remove()?;
     Ok(StudyReport { summary, text })
+}
+
+/// The variants a study with `--limit n` takes: the shortest prefix of the design's variants
+/// that holds `n` passing its constraints (all of them when fewer pass), so that the limit
+/// counts variants run, not variants enumerated.
+fn limited_total(set: &VariantSet, design: &Design, n: usize) -> usize {
+    let Some(spec) = set.sweep() else {
+        return set.len().min(n);
+    };
+    let mut kept = 0;
+    for i in 0..set.len() {
+        if spec
+            .constraints
+            .check(&design.powertrain, &set.params(i))
+            .is_none()
+        {
+            kept += 1;
+            if kept == n {
+                return i + 1;
+            }
+        }
+    }
+    set.len()
 }
 
 /// The options' own limits, and the cycles' names and weights.
@@ -395,13 +444,27 @@ fn simulate_batches(
             e += 1;
         }
         let idx: Vec<usize> = batches[b..e].concat();
+        // Each simulator call of the group (a calibration makes many, the procedure one per
+        // cycle driven) names itself in the progress, so that a long group shows it goes on.
+        let mut calls = 0usize;
+        let n_batches = batches.len();
+        let mut staged = |ps: &[Params], c: &Cycle| {
+            calls += 1;
+            bar.stage(&format!(
+                "batch {}/{n_batches}, simulator call {calls} ({} variant(s) on {})",
+                b + 1,
+                ps.len(),
+                c.name
+            ));
+            simulate(ps, c)
+        };
         let rows = simulate_batch(
             design,
             set,
             &idx,
             cycles,
             cal,
-            simulate,
+            &mut staged,
             dp_simulate.as_deref_mut(),
         )?;
         if rows.len() != idx.len() * per_variant {
@@ -501,7 +564,15 @@ pub(super) fn simulate_batch(
         let dp_ends = if design.controller.kind == crate::dp::Controller::Both {
             let ends = match dp_simulate.as_deref_mut() {
                 Some(f) => f(&params, c)?,
-                None => crate::dp::run_batch(pt, &params, c, &design.controller.dp),
+                None => {
+                    let mut ends = crate::dp::run_batch(pt, &params, c, &design.controller.dp);
+                    crate::simulator::warn_missed_targets(&crate::dp::flag_missed_targets(
+                        &params,
+                        &mut ends,
+                        &design.controller.dp,
+                    ));
+                    ends
+                }
             };
             check_len(&ends, params.len())?;
             Some(ends)

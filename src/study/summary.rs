@@ -52,6 +52,63 @@ pub struct Best {
     pub value: Option<f64>,
 }
 
+/// The energy manager of a study's rows, as summary.json records it: the kind, and for the DP
+/// (`dp` or `both`) its grid and terminal condition (None: the variant's window, its initial SoC).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct ControllerInfo {
+    /// "ecms", "dp" or "both".
+    pub kind: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soc_points: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soc_grid: Option<[f64; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soc_target: Option<f64>,
+}
+
+impl ControllerInfo {
+    /// The design's controller (the DP's options only where a DP runs).
+    pub fn of(design: &Design) -> ControllerInfo {
+        use crate::dp::Controller;
+        let c = &design.controller;
+        let kind = match c.kind {
+            Controller::Ecms => "ecms",
+            Controller::Dp => "dp",
+            Controller::Both => "both",
+        };
+        let dp = c.kind != Controller::Ecms;
+        ControllerInfo {
+            kind: kind.into(),
+            soc_points: dp.then_some(c.dp.soc_points),
+            soc_grid: c.dp.soc_range.filter(|_| dp).map(|(a, b)| [a, b]),
+            soc_target: c.dp.soc_target.filter(|_| dp),
+        }
+    }
+}
+
+/// The procedure of a study's rows: "single", or "wltp" with its d_n.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct ProcedureInfo {
+    pub kind: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dn_km: Option<f64>,
+    /// The charge-sustaining level the WLTP procedure calibrates s at.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub soc_cs: Option<f64>,
+}
+
+impl ProcedureInfo {
+    pub fn of(design: &Design) -> ProcedureInfo {
+        let p = &design.settings.procedure;
+        let wltp = p.kind == Kind::Wltp;
+        ProcedureInfo {
+            kind: if wltp { "wltp" } else { "single" }.into(),
+            dn_km: wltp.then_some(p.dn_km),
+            soc_cs: wltp.then_some(p.soc_cs),
+        }
+    }
+}
+
 /// summary.json.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Summary {
@@ -70,7 +127,18 @@ pub struct Summary {
     pub range: [usize; 2],
     pub cycles: Vec<CycleInfo>,
     pub objectives: Vec<String>,
+    /// Whether s was calibrated per variant: by `[sweep.calibrate]`, or by the WLTP procedure's
+    /// charge-sustaining test.
     pub calibrate: bool,
+    /// The energy manager (with the DP's grid and target).
+    #[serde(default)]
+    pub controller: ControllerInfo,
+    /// The procedure (with the WLTP's d_n); its cycle is `cycles`' one, driven repeatedly.
+    #[serde(default)]
+    pub procedure: ProcedureInfo,
+    /// The hevsweep version that wrote the rows.
+    #[serde(default)]
+    pub version: String,
     pub counts: Counts,
     pub backend: String,
     pub adapter: String,
@@ -118,6 +186,10 @@ pub(super) fn finish(
         ));
     }
     table.rows.sort_by_key(|r| key(r).unwrap_or(usize::MAX));
+    // From here on a kill leaves the run files beside some of the outputs: resume writes them
+    // all again, and a summary.json is written only after every output it records.
+    report::arm_fault_points();
+    report::fault_point("before results.csv");
     table.write(&results_path, None)?;
 
     // The rows that stand for a variant: its weighted row with several cycles, else its row.
@@ -247,11 +319,21 @@ pub(super) fn finish(
         .collect::<Result<_>>()?;
     let json = serde_json::to_string_pretty(&*summary)
         .map_err(|e| Error::output(out.join("summary.json"), e.to_string()))?;
+    report::fault_point("before summary.json");
     report::write_atomic(&out.join("summary.json"), |w| {
         w.write_all(json.as_bytes())?;
         w.write_all(b"\n")
     })?;
     Ok(summary_text(summary, &table, &front, objectives))
+}
+
+/// The digits after the point of a front-table number: 1 from 100 up, else 3.
+fn base_digits(x: f64) -> usize {
+    if x.abs() >= 100.0 {
+        1
+    } else {
+        3
+    }
 }
 
 /// The short stdout report: counts, then the front's rows (at most 20, best first objective
@@ -375,12 +457,35 @@ pub fn summary_text(
         let _ = write!(t, "{:>w$} ", n, w = width(n));
     }
     t.push('\n');
-    for &r in order.iter().take(20) {
-        for (n, k) in &cols {
+    let shown_rows: Vec<usize> = order.iter().take(20).copied().collect();
+    // Per column, the extra digits that keep different values of the shown rows apart (two
+    // variants at 957.62 and 957.58 are not both "957.6").
+    let extra: Vec<usize> = cols
+        .iter()
+        .map(|(_, k)| {
+            let vals: Vec<f64> = shown_rows
+                .iter()
+                .filter_map(|&r| table.rows[r].get(*k).and_then(|v| v.parse::<f64>().ok()))
+                .filter(|x| x.is_finite())
+                .collect();
+            let distinct = |f: &dyn Fn(f64) -> String| {
+                let mut a: Vec<String> = vals.iter().map(|&x| f(x)).collect();
+                a.sort();
+                a.dedup();
+                a.len()
+            };
+            let want = distinct(&|x| format!("{x:e}"));
+            (0..=6)
+                .find(|&e| distinct(&|x| format!("{x:.p$}", p = base_digits(x) + e)) >= want)
+                .unwrap_or(6)
+        })
+        .collect();
+    for &r in &shown_rows {
+        for (c, (n, k)) in cols.iter().enumerate() {
             let raw = table.rows[r].get(*k).unwrap_or("");
             let shown = match raw.parse::<f64>() {
                 Ok(x) if n != "variant" && x.is_finite() && x.fract() != 0.0 => {
-                    let digits = if x.abs() >= 100.0 { 1 } else { 3 };
+                    let digits = base_digits(x) + extra[c];
                     format!("{x:.digits$}")
                 }
                 // Whole numbers as integers ("96", not "96.0").

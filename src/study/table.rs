@@ -149,37 +149,109 @@ impl Table {
 }
 
 pub(super) fn csv_bytes(rows: &[(Outcome, Extra)], header: bool) -> Result<Vec<u8>> {
-    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
     let mut out = Vec::new();
     for (k, r) in rows.iter().enumerate() {
-        let mut w = csv::WriterBuilder::new()
-            .has_headers(header && k == 0)
-            .from_writer(Vec::new());
-        match (&r.1.wltp, &r.1.dp) {
-            (Some(f), Some(g)) => w.serialize((&r.0, &r.1, f, g)).map_err(fmt)?,
-            (Some(f), None) => w.serialize((&r.0, &r.1, f)).map_err(fmt)?,
-            (None, Some(g)) => w.serialize((&r.0, &r.1, g)).map_err(fmt)?,
-            (None, None) => w.serialize((&r.0, &r.1)).map_err(fmt)?,
+        let mut bytes = row_bytes(r, header && k == 0)?;
+        // The axis columns, then the notes, go at the end of the row's (last) line.
+        bytes.pop();
+        for v in &r.1.axes {
+            bytes.extend_from_slice(format!(",{v}").as_bytes());
         }
-        let mut bytes = w
-            .into_inner()
-            .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))?;
-        if !r.1.axes.is_empty() {
-            // The axis columns go at the end of the row's (last) line.
-            bytes.pop();
-            for v in &r.1.axes {
-                bytes.extend_from_slice(format!(",{v}").as_bytes());
-            }
-            bytes.push(b'\n');
+        let notes = row_notes(r)?;
+        bytes.push(b',');
+        if notes.contains([',', '"', '\n']) {
+            bytes.extend_from_slice(format!("\"{}\"", notes.replace('"', "\"\"")).as_bytes());
+        } else {
+            bytes.extend_from_slice(notes.as_bytes());
         }
+        bytes.push(b'\n');
         out.extend(bytes);
     }
     Ok(out)
 }
 
+/// The columns of the row types (`Outcome`, `Extra`, the procedure's figures, the DP's), as
+/// CSV: the values' line, after the header's with `header`.
+fn row_bytes(r: &(Outcome, Extra), header: bool) -> Result<Vec<u8>> {
+    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
+    let mut w = csv::WriterBuilder::new()
+        .has_headers(header)
+        .from_writer(Vec::new());
+    match (&r.1.wltp, &r.1.dp) {
+        (Some(f), Some(g)) => w.serialize((&r.0, &r.1, f, g)).map_err(fmt)?,
+        (Some(f), None) => w.serialize((&r.0, &r.1, f)).map_err(fmt)?,
+        (None, Some(g)) => w.serialize((&r.0, &r.1, g)).map_err(fmt)?,
+        (None, None) => w.serialize((&r.0, &r.1)).map_err(fmt)?,
+    }
+    w.into_inner()
+        .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))
+}
+
+/// The `notes` column: why each NaN or infinite number of a row is so, one clause per reason
+/// ("eaer_km NaN: ...; cycles_to_eol inf, km_to_eol inf: ..."); empty when every number is
+/// finite.
+pub fn row_notes(r: &(Outcome, Extra)) -> Result<String> {
+    let bytes = row_bytes(r, true)?;
+    let mut rd = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_reader(&bytes[..]);
+    let names = rd
+        .headers()
+        .map_err(|e| Error::Usage(format!("cannot read a results row back: {e}")))?
+        .clone();
+    let Some(Ok(values)) = rd.records().next() else {
+        return Ok(String::new());
+    };
+    let (o, x) = r;
+    let mut reasons: Vec<(&'static str, Vec<String>)> = Vec::new();
+    for (name, v) in names.iter().zip(values.iter()) {
+        let Ok(num) = v.parse::<f64>() else { continue };
+        if num.is_finite() {
+            continue;
+        }
+        let why = not_finite_reason(name, num, o, x);
+        let item = format!("{name} {v}");
+        match reasons.iter_mut().find(|(w, _)| *w == why) {
+            Some((_, items)) => items.push(item),
+            None => reasons.push((why, vec![item])),
+        }
+    }
+    Ok(reasons
+        .iter()
+        .map(|(why, items)| format!("{}: {why}", items.join(" and ")))
+        .collect::<Vec<_>>()
+        .join("; "))
+}
+
+/// Why column `name` of a row is `v` (NaN or infinite).
+fn not_finite_reason(name: &str, v: f64, o: &Outcome, x: &Extra) -> &'static str {
+    let positive = |x: f64| x > 0.0;
+    let no_distance = !positive(o.distance_km);
+    let f = x.wltp.as_ref();
+    match name {
+        "cycles_to_eol" | "km_to_eol" if v.is_infinite() => {
+            "the cells moved no charge on the cycle, so cycling does not age them"
+        }
+        "years_to_eol" | "km_to_eol_use" if v.is_infinite() => {
+            "the daily use ages the cells neither by cycling nor by calendar"
+        }
+        "eaer_km" if f.is_some_and(|f| !positive(f.r_cdc_km)) => {
+            "the charge-depleting test covered no distance"
+        }
+        "eaer_km" if f.is_some_and(|f| !positive(f.co2_cs_g_per_km)) => {
+            "the charge-sustaining test burnt no fuel, so the CO2 ratio that defines EAER is undefined"
+        }
+        "dp_gap_pct" if x.dp.is_some_and(|g| g.fuel_dp_g == 0.0) => {
+            "the DP burnt no fuel, so a gap relative to its fuel is undefined"
+        }
+        _ if no_distance => "the cycle covers no distance, so per-distance figures are undefined",
+        _ => "the model gave no defined value for this variant (an extreme parameter in the design?)",
+    }
+}
+
 /// The header line of results.csv (with its line end): the columns of the row types (`Outcome`,
 /// `Extra`, and the procedure's figures or the DP's columns where the design has them), then the
-/// axis columns.
+/// axis columns and `notes` ([`row_notes`]).
 pub(super) fn header_line(design: &Design, axis_cols: &[String]) -> Result<Vec<u8>> {
     let wltp = design.settings.procedure.kind == Kind::Wltp;
     let extra = Extra {
@@ -197,6 +269,7 @@ pub(super) fn header_line(design: &Design, axis_cols: &[String]) -> Result<Vec<u
         line.push(b',');
         line.extend_from_slice(c.as_bytes());
     }
+    line.extend_from_slice(b",notes");
     line.push(b'\n');
     Ok(line)
 }
