@@ -71,15 +71,21 @@ impl Lock {
     }
 
     /// The lock of a folder that is only read (a merge's shard folders): [`Lock::acquire`],
-    /// except where the folder cannot be written (read-only storage, another user's folder).
-    /// Then its lock file, if there is one, is locked through a read-only handle (a writer
-    /// still holding it is noticed), and nothing is created or removed there; without a lock
-    /// file no hevsweep process writes there.
+    /// except where no file can be created in the folder (read-only storage, another user's
+    /// folder). Then its lock file, if there is one, is locked through a read-only handle (a
+    /// writer still holding it is noticed), and nothing is created or removed there; without a
+    /// lock file no hevsweep process writes there.
     pub fn for_reading(dir: &Path) -> Result<Option<Lock>> {
-        match Lock::acquire(dir) {
-            Ok(l) => Ok(Some(l)),
-            Err(Error::Output { .. }) if !writable(dir) => {
-                let path = dir.join(LOCK);
+        let path = dir.join(LOCK);
+        let probe = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path);
+        match probe {
+            Ok(_) => Lock::acquire(dir).map(Some),
+            Err(e) if cannot_create(&e) => {
                 let Ok(file) = File::open(&path) else {
                     return Ok(None);
                 };
@@ -89,11 +95,11 @@ impl Lock {
                         dir.display()
                     )));
                 }
-                // Held until the merge ends; the file is not ours to remove.
+                // Held until the process ends (a merge is short); the file is not ours.
                 std::mem::forget(file);
                 Ok(None)
             }
-            Err(e) => Err(e),
+            Err(e) => Err(Error::output(&path, e.to_string())),
         }
     }
 
@@ -200,20 +206,14 @@ pub fn remove_stale_temp_files(dir: &Path) -> Result<usize> {
     Ok(n)
 }
 
-/// Whether this process may create files in `dir`.
-#[cfg(unix)]
-fn writable(dir: &Path) -> bool {
-    use std::os::unix::ffi::OsStrExt;
-    let Ok(c) = std::ffi::CString::new(dir.as_os_str().as_bytes()) else {
-        return false;
-    };
-    // SAFETY: access(2) on a NUL-terminated path this function owns.
-    unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) == 0 }
-}
-
-#[cfg(not(unix))]
-fn writable(dir: &Path) -> bool {
-    std::fs::metadata(dir).is_ok_and(|m| !m.permissions().readonly())
+/// Whether an error creating a file says the folder cannot be written (read-only storage, or no
+/// permission), as opposed to a folder that is missing.
+fn cannot_create(e: &std::io::Error) -> bool {
+    #[cfg(unix)]
+    if e.raw_os_error() == Some(libc::EROFS) {
+        return true;
+    }
+    e.kind() == std::io::ErrorKind::PermissionDenied
 }
 
 /// `dir` as an output folder: a folder, or nothing yet (then created with its parents); a
@@ -267,6 +267,24 @@ mod tests {
             "the lock file goes with the lock"
         );
         let _b = Lock::acquire(d.path()).unwrap();
+    }
+
+    /// A folder where nothing can be created (sysfs refuses even root) is read without a lock
+    /// file written there; a writable one gets the ordinary lock.
+    #[test]
+    fn a_read_only_folder_is_read_without_writing_a_lock() {
+        let sys = Path::new("/sys");
+        if sys.is_dir() && std::fs::File::create(sys.join(LOCK)).is_err() {
+            assert!(Lock::for_reading(sys).unwrap().is_none());
+            assert!(!sys.join(LOCK).exists());
+        } else {
+            eprintln!("no read-only folder at /sys here: that half is not exercised");
+        }
+        let d = tempfile::tempdir().unwrap();
+        let l = Lock::for_reading(d.path()).unwrap();
+        assert!(l.is_some() && d.path().join(LOCK).exists());
+        let e = Lock::acquire(d.path()).unwrap_err().to_string();
+        assert!(e.contains("in use"), "{e}");
     }
 
     #[test]

@@ -474,10 +474,12 @@ pub fn summary_text(
                 a.dedup();
                 a.len()
             };
-            let want = distinct(&|x| format!("{x:e}"));
-            (0..=6)
+            // Values apart in their first six significant digits are kept apart (a calibrated s
+            // that differs in the ninth is not).
+            let want = distinct(&|x| format!("{x:.5e}"));
+            (0..=3)
                 .find(|&e| distinct(&|x| format!("{x:.p$}", p = base_digits(x) + e)) >= want)
-                .unwrap_or(6)
+                .unwrap_or(3)
         })
         .collect();
     for &r in &shown_rows {
