@@ -220,8 +220,8 @@ pub fn grid(p: &Params, opts: &DpOptions, target: f64) -> Grid {
 }
 
 /// Grid points times steps from which one variant's DP shows its own progress (where
-/// `progress::allow_within` turned it on): about a second of work.
-const DP_PROGRESS_FROM: usize = 2_000_000;
+/// `progress::allow_within` turned it on): a few seconds of work on two cores.
+const DP_PROGRESS_FROM: usize = 500_000;
 
 /// The coarsest grid spacing the DP is taken at without a warning: a second's largest SoC move
 /// (about 1e-3, `TARGET_HEADROOM`'s ten steps). The grid-convergence study (docs/VALIDATION.md)

@@ -107,6 +107,8 @@ impl Progress {
                 .with_style(style)
                 .with_position(done)
                 .with_message(stage.to_string());
+            // The spinner and the elapsed time move during a long call as well.
+            bar.enable_steady_tick(Duration::from_millis(250));
             return Progress {
                 bar: Some(bar),
                 plain: None,

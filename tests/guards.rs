@@ -62,10 +62,10 @@ const FOUR: &str = r#"
 fn run_in(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
     let mut c = Command::new(BIN);
     c.args(args).current_dir(dir);
+    c.env("HEVSWEEP_PROGRESS_S", "3600");
     for (k, v) in env {
         c.env(k, v);
     }
-    c.env("HEVSWEEP_PROGRESS_S", "3600");
     c.output().expect("run hevsweep")
 }
 
@@ -1217,6 +1217,98 @@ fn limit_counts_the_variants_that_pass_the_constraints() {
     );
     fails(&o, &["nothing to run", "pack_voltage_max_v"]);
     assert!(!d.join("n/summary.json").exists() && !d.join("n/results.csv").exists());
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// A long DP variant shows its passes, and a study names each simulator call of a batch (a
+/// calibration's, the DP's beside the ECMS), so that minutes of one call are not silent.
+#[test]
+fn progress_goes_on_within_a_long_variant_and_a_long_batch() {
+    let d = scratch("progress");
+    design_file(&d, "p", FOUR);
+    std::fs::write(
+        d.join("p.toml"),
+        std::fs::read_to_string(d.join("p.toml"))
+            .unwrap()
+            .replace("cut.csv", "long.csv"),
+    )
+    .unwrap();
+    let c = wltc3b();
+    let mut long = String::from("time_s,speed_mps\n");
+    for k in 0..=600 {
+        long.push_str(&format!("{},{}\n", c.time_s[k], c.speed_mps[k]));
+    }
+    std::fs::write(d.join("long.csv"), long).unwrap();
+    std::fs::write(
+        d.join("plain.toml"),
+        format!(
+            "base = \"{}\"\ncycle = \"long.csv\"\n",
+            base_design_path().display()
+        ),
+    )
+    .unwrap();
+    let lines = |o: &Output, prefix: &str| -> Vec<String> {
+        String::from_utf8_lossy(&o.stderr)
+            .lines()
+            .filter(|l| l.starts_with(prefix))
+            .map(str::to_string)
+            .collect()
+    };
+    let dp = [
+        "run",
+        "plain.toml",
+        "--backend",
+        "cpu",
+        "--controller",
+        "dp",
+        "--soc-points",
+        "1601",
+    ];
+    let o = run_in(
+        &d,
+        &[&dp[..], &["--out", "o"]].concat(),
+        &[("HEVSWEEP_PROGRESS_S", "0")],
+    );
+    ok(&o);
+    let l = lines(&o, "dp variant:");
+    assert!(
+        l.iter().any(|x| x.starts_with("dp variant: backward pass")),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        l.last().is_some_and(|x| x.contains("1200/1200 steps")),
+        "{}",
+        text(&o)
+    );
+    let o = run_in(
+        &d,
+        &[&dp[..], &["--out", "q", "--quiet"]].concat(),
+        &[("HEVSWEEP_PROGRESS_S", "0")],
+    );
+    ok(&o);
+    assert!(lines(&o, "dp variant:").is_empty());
+    let o = run_in(
+        &d,
+        &[
+            "sweep",
+            "p.toml",
+            "--backend",
+            "cpu",
+            "--out",
+            "s",
+            "--batch-size",
+            "4",
+        ],
+        &[("HEVSWEEP_PROGRESS_S", "0")],
+    );
+    ok(&o);
+    let l = lines(&o, "simulate:");
+    assert!(
+        l.iter()
+            .any(|x| x.contains("batch 1/1, simulator call 1 (4 variant(s) on long)")),
+        "{l:?}"
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 

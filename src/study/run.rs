@@ -426,6 +426,12 @@ fn simulate_batches(
         done_variants as u64,
         opts.quiet,
     );
+    // A long variant (a DP) shows its own progress lines between the study's, where they are
+    // lines (off a terminal; a terminal has the study's bar alone).
+    {
+        use std::io::IsTerminal;
+        crate::progress::allow_within(!opts.quiet && !std::io::stderr().is_terminal());
+    }
     let mut runs = 0usize;
     // Rows per variant: one per cycle and a weighted one with several cycles; the procedure's one.
     let per_variant = if design.settings.procedure.kind == Kind::Wltp {
@@ -446,18 +452,29 @@ fn simulate_batches(
         let idx: Vec<usize> = batches[b..e].concat();
         // Each simulator call of the group (a calibration makes many, the procedure one per
         // cycle driven) names itself in the progress, so that a long group shows it goes on.
-        let mut calls = 0usize;
         let n_batches = batches.len();
-        let mut staged = |ps: &[Params], c: &Cycle| {
-            calls += 1;
-            bar.stage(&format!(
-                "batch {}/{n_batches}, simulator call {calls} ({} variant(s) on {})",
+        let calls = std::cell::Cell::new(0usize);
+        let stage = std::cell::RefCell::new(&mut bar);
+        let say = |what: &str, ps: &[Params], c: &Cycle| {
+            calls.set(calls.get() + 1);
+            stage.borrow_mut().stage(&format!(
+                "batch {}/{n_batches}, simulator call {} ({what}{} variant(s) on {})",
                 b + 1,
+                calls.get(),
                 ps.len(),
                 c.name
             ));
+        };
+        let mut staged = |ps: &[Params], c: &Cycle| {
+            say("", ps, c);
             simulate(ps, c)
         };
+        let mut dp_staged = dp_simulate.as_deref_mut().map(|f| {
+            move |ps: &[Params], c: &Cycle| {
+                say("the DP of ", ps, c);
+                f(ps, c)
+            }
+        });
         let rows = simulate_batch(
             design,
             set,
@@ -465,8 +482,11 @@ fn simulate_batches(
             cycles,
             cal,
             &mut staged,
-            dp_simulate.as_deref_mut(),
+            dp_staged.as_mut().map(|f| f as &mut Simulate),
         )?;
+        drop(dp_staged);
+        drop(staged);
+        drop(stage);
         if rows.len() != idx.len() * per_variant {
             return Err(Error::Usage(format!(
                 "the simulation returned {} rows for {} variants",
