@@ -484,9 +484,6 @@ fn simulate_batches(
             &mut staged,
             dp_staged.as_mut().map(|f| f as &mut Simulate),
         )?;
-        drop(dp_staged);
-        drop(staged);
-        drop(stage);
         if rows.len() != idx.len() * per_variant {
             return Err(Error::Usage(format!(
                 "the simulation returned {} rows for {} variants",
