@@ -140,6 +140,10 @@ expect "gen-maps into a study" fail "holds a study" -- "$h" gen-maps --out f --c
 expect "sweep --force over an interrupted sweep" fail "interrupted sweep|--discard-unfinished" -- sweep study.toml --out d --force
 expect "merge --force over an interrupted sweep" fail "interrupted sweep" -- "$h" merge f --out d --force
 check "interrupted sweep kept" test -e d/progress.json
+cp -r f f2
+expect "run --force replaces the study" 0 "" -- "$h" run plain.toml --backend cpu --out f2 --force
+check "no summary left beside plain rows" test ! -e f2/summary.json -a -e f2/results.csv
+expect "trace into a busy folder" fail "in use" -- sh -c "exec 9>e/.hevsweep.lock; flock -n 9 && '$h' trace plain.toml --backend cpu --out e/t.csv"
 ln -s "$tmp/nowhere" dangling
 expect "dangling --out" fail "symbolic link|does not exist" -- sweep study.toml --out dangling
 # A kill at every point of the final write: resume finishes it to the same bytes.
