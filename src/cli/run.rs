@@ -93,6 +93,9 @@ pub struct TraceArgs {
     pub force: bool,
 }
 
+/// What one step of a trace holds in memory (its record, its row, the replayed candidate).
+const TRACE_BYTES_PER_STEP: f64 = 1024.0;
+
 /// The start of a trace's header line (`open_for_file` keeps an earlier trace replaceable).
 const TRACE_HEADER: &str = "t_s,dt_s,v_mps,a_mps2,";
 
@@ -413,6 +416,14 @@ pub fn trace(a: &TraceArgs) -> Result<()> {
         );
         cycle = cycle.repeat(n);
     }
+    // Every step's record and its row are held in memory before the file is written.
+    hevsweep::memory::check(
+        &format!("the trace of {} steps", cycle.steps()),
+        cycle.steps() as f64,
+        TRACE_BYTES_PER_STEP,
+        "step",
+    )
+    .map_err(anyhow::Error::msg)?;
     hevsweep::progress::allow_within(true);
     let (steps, end) = sim.trace(&design.powertrain, &v.params, &cycle)?;
     let rows: Vec<TraceRow> = steps.iter().map(TraceRow::new).collect();
