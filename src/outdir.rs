@@ -70,6 +70,39 @@ impl Lock {
         ))
     }
 
+    /// The lock of a folder that is only read (a merge's shard folders): [`Lock::acquire`],
+    /// except where no file can be created in the folder (read-only storage, another user's
+    /// folder). Then its lock file, if there is one, is locked through a read-only handle (a
+    /// writer still holding it is noticed), and nothing is created or removed there; without a
+    /// lock file no hevsweep process writes there.
+    pub fn for_reading(dir: &Path) -> Result<Option<Lock>> {
+        let path = dir.join(LOCK);
+        let probe = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path);
+        match probe {
+            Ok(_) => Lock::acquire(dir).map(Some),
+            Err(e) if cannot_create(&e) => {
+                let Ok(file) = File::open(&path) else {
+                    return Ok(None);
+                };
+                if !try_lock(&file).map_err(|e| Error::input(&path, e.to_string()))? {
+                    return Err(Error::Usage(format!(
+                        "{} is in use by another hevsweep process: wait for it to finish",
+                        dir.display()
+                    )));
+                }
+                // Held until the process ends (a merge is short); the file is not ours.
+                std::mem::forget(file);
+                Ok(None)
+            }
+            Err(e) => Err(Error::output(&path, e.to_string())),
+        }
+    }
+
     /// The folder's lock file.
     pub fn path(&self) -> &Path {
         &self.path
@@ -173,9 +206,42 @@ pub fn remove_stale_temp_files(dir: &Path) -> Result<usize> {
     Ok(n)
 }
 
+/// Whether an error creating a file says the folder cannot be written (read-only storage, or no
+/// permission), as opposed to a folder that is missing.
+fn cannot_create(e: &std::io::Error) -> bool {
+    #[cfg(unix)]
+    if e.raw_os_error() == Some(libc::EROFS) {
+        return true;
+    }
+    e.kind() == std::io::ErrorKind::PermissionDenied
+}
+
+/// `dir` as an output folder: a folder, or nothing yet (then created with its parents); a
+/// dangling symbolic link or a file there is refused with what it is.
+pub fn ensure_folder(dir: &Path) -> Result<()> {
+    if let Ok(m) = std::fs::symlink_metadata(dir) {
+        if m.file_type().is_symlink() && std::fs::metadata(dir).is_err() {
+            let to = std::fs::read_link(dir)
+                .map(|t| t.display().to_string())
+                .unwrap_or_else(|_| "?".into());
+            return Err(Error::output(
+                dir,
+                format!("is a symbolic link to {to}, which does not exist: create the folder it names, or choose another output folder"),
+            ));
+        }
+        if !std::fs::metadata(dir).is_ok_and(|m| m.is_dir()) {
+            return Err(Error::output(
+                dir,
+                "exists and is not a folder: an output folder is a folder (choose another --out)",
+            ));
+        }
+    }
+    crate::report::ensure_dir(dir)
+}
+
 /// Creates `dir` (and its parents), takes its lock and removes stale temporary files.
 pub fn open(dir: &Path) -> Result<Lock> {
-    crate::report::ensure_dir(dir)?;
+    ensure_folder(dir)?;
     let lock = Lock::acquire(dir)?;
     remove_stale_temp_files(dir)?;
     Ok(lock)
@@ -201,6 +267,24 @@ mod tests {
             "the lock file goes with the lock"
         );
         let _b = Lock::acquire(d.path()).unwrap();
+    }
+
+    /// A folder where nothing can be created (sysfs refuses even root) is read without a lock
+    /// file written there; a writable one gets the ordinary lock.
+    #[test]
+    fn a_read_only_folder_is_read_without_writing_a_lock() {
+        let sys = Path::new("/sys");
+        if sys.is_dir() && std::fs::File::create(sys.join(LOCK)).is_err() {
+            assert!(Lock::for_reading(sys).unwrap().is_none());
+            assert!(!sys.join(LOCK).exists());
+        } else {
+            eprintln!("no read-only folder at /sys here: that half is not exercised");
+        }
+        let d = tempfile::tempdir().unwrap();
+        let l = Lock::for_reading(d.path()).unwrap();
+        assert!(l.is_some() && d.path().join(LOCK).exists());
+        let e = Lock::acquire(d.path()).unwrap_err().to_string();
+        assert!(e.contains("in use"), "{e}");
     }
 
     #[test]
