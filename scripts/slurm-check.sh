@@ -205,7 +205,7 @@ compare_with_unsharded() {
     rm -rf "$u"
     (cd "$work" && hevsweep sweep designs/pack_sizing_cs.toml --backend cpu --quiet "$@" \
         --out "$u" >/dev/null)
-    for f in results.csv pareto.csv pareto.svg pareto.png; do
+    for f in results.csv pareto.csv pareto.svg pareto.png report.html; do
         if cmp "$u/$f" "$work/runs/pack_sizing/merged/$f"; then
             say "$f: identical ($(wc -c <"$u/$f") bytes)"
         else

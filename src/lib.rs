@@ -26,6 +26,7 @@
 pub mod bench;
 pub mod calibrate;
 pub mod cellfit;
+pub mod columns;
 pub mod compare;
 pub mod cpu;
 pub mod csvtext;

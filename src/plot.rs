@@ -38,6 +38,57 @@ pub struct Chart {
     pub join_front: bool,
     /// Legend text of the front (e.g. "Pareto front (fuel min, cycles max)").
     pub front_label: String,
+    /// A third quantity as the front points' colour, with its scale beside the plot.
+    pub color: Option<ColorScale>,
+}
+
+/// The colour of each front point (viridis, low to high), and the scale's label.
+#[derive(Clone, Debug, Default)]
+pub struct ColorScale {
+    pub label: String,
+    /// One value per front point, in the order of `Chart::front`.
+    pub front: Vec<f64>,
+}
+
+/// Viridis at 0, 1/8, ..., 1 (matplotlib's), interpolated linearly between.
+const VIRIDIS: [(u8, u8, u8); 9] = [
+    (68, 1, 84),
+    (71, 44, 122),
+    (59, 81, 139),
+    (44, 113, 142),
+    (33, 144, 141),
+    (39, 173, 129),
+    (92, 200, 99),
+    (170, 220, 50),
+    (253, 231, 37),
+];
+
+/// The colour scale's colour at `t` in [0, 1] (clamped; NaN is the low end).
+fn viridis(t: f64) -> Rgba {
+    let t = if t.is_nan() { 0.0 } else { t.clamp(0.0, 1.0) };
+    let x = t * (VIRIDIS.len() - 1) as f64;
+    let k = (x.floor() as usize).min(VIRIDIS.len() - 2);
+    let f = x - k as f64;
+    let (a, b) = (VIRIDIS[k], VIRIDIS[k + 1]);
+    let mix = |p: u8, q: u8| (p as f64 + (q as f64 - p as f64) * f).round() as u8;
+    Rgba(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2), 255)
+}
+
+/// The scale's range over the finite values (a degenerate range gets a width of its own).
+fn color_range(values: &[f64]) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.iter().filter(|v| v.is_finite()) {
+        lo = lo.min(*v);
+        hi = hi.max(*v);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    if hi - lo <= 1e-12 * lo.abs().max(1.0) {
+        let w = (lo.abs() * 0.05).max(1e-3);
+        return (lo - w, hi + w);
+    }
+    (lo, hi)
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,6 +99,11 @@ const GRID: Rgba = Rgba(222, 222, 222, 255);
 const CLOUD: Rgba = Rgba(76, 120, 168, 110);
 const FRONT: Rgba = Rgba(214, 60, 50, 255);
 const EXCLUDED: Rgba = Rgba(150, 150, 150, 200);
+/// The cloud beside a coloured front: grey, so that colour means the front.
+const CLOUD_GREY: Rgba = Rgba(120, 120, 120, 90);
+const FRONT_OUTLINE: Rgba = Rgba(90, 20, 15, 255);
+/// Room right of the plot for the colour scale.
+const SCALE_ROOM: f64 = 190.0;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Anchor {
@@ -164,6 +220,22 @@ fn scene(chart: &Chart) -> Vec<Shape> {
     let cloud = finite(&chart.cloud);
     let excluded = finite(&chart.excluded);
     let front = finite(&chart.front);
+    // The colour value of each finite front point.
+    let front_c: Vec<f64> = match &chart.color {
+        Some(c) => chart
+            .front
+            .iter()
+            .zip(c.front.iter().chain(std::iter::repeat(&f64::NAN)))
+            .filter(|((x, y), _)| x.is_finite() && y.is_finite())
+            .map(|(_, v)| *v)
+            .collect(),
+        None => Vec::new(),
+    };
+    let right = if chart.color.is_some() {
+        RIGHT - SCALE_ROOM
+    } else {
+        RIGHT
+    };
     let hidden = (chart.cloud.len() - cloud.len()) + (chart.excluded.len() - excluded.len());
     let all = cloud.iter().chain(&excluded).chain(&front);
     let (mut x0, mut x1, mut y0, mut y1) = (
@@ -180,7 +252,7 @@ fn scene(chart: &Chart) -> Vec<Shape> {
     }
     let (x0, x1) = padded(x0, x1);
     let (y0, y1) = padded(y0, y1);
-    let sx = |x: f64| LEFT + (x - x0) / (x1 - x0) * (RIGHT - LEFT);
+    let sx = |x: f64| LEFT + (x - x0) / (x1 - x0) * (right - LEFT);
     let sy = |y: f64| BOTTOM - (y - y0) / (y1 - y0) * (BOTTOM - TOP);
     let to_px = |pts: &[(f64, f64)]| -> Vec<(f64, f64)> {
         pts.iter().map(|(x, y)| (sx(*x), sy(*y))).collect()
@@ -234,7 +306,7 @@ fn scene(chart: &Chart) -> Vec<Shape> {
     for v in &yt {
         let y = sy(*v);
         s.push(Shape::Line {
-            pts: vec![(LEFT, y), (RIGHT, y)],
+            pts: vec![(LEFT, y), (right, y)],
             color: GRID,
             width: 1.0,
         });
@@ -264,7 +336,11 @@ fn scene(chart: &Chart) -> Vec<Shape> {
     s.push(Shape::Dots {
         pts: to_px(&cloud),
         r: 3.0,
-        color: CLOUD,
+        color: if chart.color.is_some() {
+            CLOUD_GREY
+        } else {
+            CLOUD
+        },
         outline: None,
         svg_stride: stride,
     });
@@ -277,25 +353,92 @@ fn scene(chart: &Chart) -> Vec<Shape> {
             width: 2.5,
         });
     }
-    s.push(Shape::Dots {
-        pts: to_px(&front),
-        r: 5.0,
-        color: FRONT,
-        outline: Some(Rgba(90, 20, 15, 255)),
-        svg_stride: 1,
-    });
+    match &chart.color {
+        None => s.push(Shape::Dots {
+            pts: to_px(&front),
+            r: 5.0,
+            color: FRONT,
+            outline: Some(FRONT_OUTLINE),
+            svg_stride: 1,
+        }),
+        Some(scale) => {
+            // Each front point in its colour; the scale's bar and ticks right of the plot.
+            let (c0, c1) = color_range(&front_c);
+            let t = |v: f64| (v - c0) / (c1 - c0);
+            let mut order: Vec<usize> = (0..front.len()).collect();
+            // High values first, so that the low (dark) ones are drawn on top.
+            order.sort_by(|&a, &b| front_c[b].total_cmp(&front_c[a]));
+            for k in order {
+                s.push(Shape::Dots {
+                    pts: to_px(&front[k..k + 1]),
+                    r: 6.0,
+                    color: viridis(t(front_c[k])),
+                    outline: Some(BLACK),
+                    svg_stride: 1,
+                });
+            }
+            let (bx, bw) = (right + 40.0, 24.0);
+            let slices = 120;
+            let h = (BOTTOM - TOP) / slices as f64;
+            for j in 0..slices {
+                s.push(Shape::Rect {
+                    x: bx,
+                    y: BOTTOM - (j + 1) as f64 * h,
+                    w: bw,
+                    h: h + 0.6,
+                    fill: Some(viridis((j as f64 + 0.5) / slices as f64)),
+                    stroke: None,
+                });
+            }
+            s.push(Shape::Rect {
+                x: bx,
+                y: TOP,
+                w: bw,
+                h: BOTTOM - TOP,
+                fill: None,
+                stroke: Some(BLACK),
+            });
+            let (ct, cstep) = nice_ticks(c0, c1, 6);
+            let cmax = c0.abs().max(c1.abs());
+            for v in &ct {
+                let y = BOTTOM - t(*v) * (BOTTOM - TOP);
+                s.push(Shape::Line {
+                    pts: vec![(bx + bw, y), (bx + bw + 7.0, y)],
+                    color: BLACK,
+                    width: 1.5,
+                });
+                s.push(text(
+                    bx + bw + 11.0,
+                    y,
+                    &tick_label(*v, cstep, cmax),
+                    RasterHeight::Size20,
+                    Anchor::Start,
+                ));
+            }
+            s.push(Shape::Text {
+                x: WIDTH as f64 - 18.0,
+                y: (TOP + BOTTOM) / 2.0,
+                text: scale.label.clone(),
+                size: RasterHeight::Size20,
+                bold: false,
+                anchor: Anchor::Middle,
+                vertical: true,
+                color: BLACK,
+            });
+        }
+    }
 
     // Frame, labels, title.
     s.push(Shape::Rect {
         x: LEFT,
         y: TOP,
-        w: RIGHT - LEFT,
+        w: right - LEFT,
         h: BOTTOM - TOP,
         fill: None,
         stroke: Some(BLACK),
     });
     s.push(text(
-        (LEFT + RIGHT) / 2.0,
+        (LEFT + right) / 2.0,
         BOTTOM + 62.0,
         &chart.x_label,
         RasterHeight::Size24,
@@ -338,7 +481,11 @@ fn scene(chart: &Chart) -> Vec<Shape> {
         cloud_label.push_str(&format!(", every {stride}th in SVG"));
     }
     items.push((0, cloud_label));
-    items.push((1, format!("{} ({})", chart.front_label, front.len())));
+    let front_label = match &chart.color {
+        Some(_) => format!("{}, coloured ({})", chart.front_label, front.len()),
+        None => format!("{} ({})", chart.front_label, front.len()),
+    };
+    items.push((1, front_label));
     if !excluded.is_empty() {
         items.push((2, format!("unmet steps, not on front ({})", excluded.len())));
     }
@@ -357,7 +504,11 @@ fn scene(chart: &Chart) -> Vec<Shape> {
             0 => s.push(Shape::Dots {
                 pts: vec![m],
                 r: 5.0,
-                color: Rgba(76, 120, 168, 255),
+                color: if chart.color.is_some() {
+                    Rgba(150, 150, 150, 255)
+                } else {
+                    Rgba(76, 120, 168, 255)
+                },
                 outline: None,
                 svg_stride: 1,
             }),
@@ -369,11 +520,15 @@ fn scene(chart: &Chart) -> Vec<Shape> {
                         width: 2.5,
                     });
                 }
+                let (color, outline) = match chart.color {
+                    Some(_) => (viridis(0.5), BLACK),
+                    None => (FRONT, FRONT_OUTLINE),
+                };
                 s.push(Shape::Dots {
                     pts: vec![m],
                     r: 5.0,
-                    color: FRONT,
-                    outline: Some(Rgba(90, 20, 15, 255)),
+                    color,
+                    outline: Some(outline),
                     svg_stride: 1,
                 });
             }
@@ -721,6 +876,7 @@ mod tests {
             front: vec![(1.0, 2.0)],
             join_front: true,
             front_label: "front".into(),
+            color: None,
         };
         let s = svg(&chart);
         assert!(s.starts_with("<svg") && s.contains("x (g)") && s.contains("not finite"));
@@ -728,5 +884,77 @@ mod tests {
         assert_eq!(&p[1..4], b"PNG");
         // An empty chart still renders.
         assert!(png(&Chart::default()).is_ok());
+    }
+
+    #[test]
+    fn a_third_objective_colours_the_front_with_its_scale() {
+        let chart = Chart {
+            title: "t".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            cloud: vec![(1.0, 1.0), (2.0, 2.0), (3.0, 3.0), (2.5, 1.5)],
+            // Dominated in x and y alone: only the third value (pack energy) keeps them.
+            front: vec![(1.0, 1.0), (2.0, 2.0), (3.0, 3.0)],
+            front_label: "front over 3 objectives".into(),
+            color: Some(ColorScale {
+                label: "pack energy (kWh) (pack_kwh:min)".into(),
+                front: vec![30.0, 20.0, 10.0],
+            }),
+            ..Chart::default()
+        };
+        let shapes = scene(&chart);
+        let dots: Vec<((f64, f64), Rgba)> = shapes
+            .iter()
+            .filter_map(|sh| match sh {
+                Shape::Dots { pts, r, color, .. } if *r == 6.0 => Some((pts[0], *color)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(dots.len(), 3);
+        // The point of the highest value is the scale's top colour, the lowest its bottom.
+        let at = |x: f64| dots.iter().find(|(p, _)| (p.0 - x).abs() < 1.0).unwrap();
+        let px: Vec<f64> = {
+            let mut v: Vec<f64> = dots.iter().map(|d| d.0 .0).collect();
+            v.sort_by(f64::total_cmp);
+            v
+        };
+        assert_eq!(at(px[0]).1, viridis(1.0), "x = 1 has the most pack energy");
+        assert_eq!(at(px[1]).1, viridis(0.5));
+        assert_eq!(at(px[2]).1, viridis(0.0));
+        // The PNG has those colours at those points, and the bar's ends beside the plot.
+        let pm = Pixmap::decode_png(&png(&chart).unwrap()).unwrap();
+        let pixel = |x: f64, y: f64| {
+            let c = pm.pixel(x.round() as u32, y.round() as u32).unwrap();
+            Rgba(c.red(), c.green(), c.blue(), c.alpha())
+        };
+        for (p, c) in &dots {
+            assert_eq!(pixel(p.0, p.1), *c);
+        }
+        let bar_x = RIGHT - SCALE_ROOM + 52.0;
+        let near = |a: Rgba, b: Rgba| {
+            (a.0 as i32 - b.0 as i32).abs() < 8
+                && (a.1 as i32 - b.1 as i32).abs() < 8
+                && (a.2 as i32 - b.2 as i32).abs() < 8
+        };
+        assert!(near(pixel(bar_x, TOP + 2.0), viridis(1.0)));
+        assert!(near(pixel(bar_x, BOTTOM - 2.0), viridis(0.0)));
+        let svg = svg(&chart);
+        assert!(
+            svg.contains("pack energy (kWh) (pack_kwh:min)"),
+            "the scale's label"
+        );
+        for tick in [">10<", ">20<", ">30<"] {
+            assert!(svg.contains(tick), "tick {tick} of the scale");
+        }
+        // Two objectives: no scale, the front in one colour.
+        let plain = Chart {
+            color: None,
+            ..chart.clone()
+        };
+        assert!(!svg_text_has(&plain, "pack energy"));
+    }
+
+    fn svg_text_has(chart: &Chart, t: &str) -> bool {
+        svg(chart).contains(t)
     }
 }

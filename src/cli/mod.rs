@@ -95,6 +95,10 @@ pub struct StudyArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// The tables' format: results (and a study's pareto) as .csv, .parquet (typed columns,
+    /// in row groups) or both.
+    #[arg(long, value_enum, default_value = "csv")]
+    pub format: hevsweep::columns::Format,
 }
 
 impl StudyArgs {
@@ -137,7 +141,8 @@ pub enum Command {
     /// and candidate evaluations per second, and the GPU/CPU ratio.
     Bench(BenchArgs),
     /// Runs a design's sweep (or its variant list) over weighted cycles in batches, then writes
-    /// results.csv, pareto.csv, pareto.svg, pareto.png and summary.json into --out.
+    /// results.csv, pareto.csv (or .parquet, --format), pareto.svg, pareto.png, report.html and
+    /// summary.json into --out.
     Sweep(SweepArgs),
     /// Joins the output folders of `sweep --shard` runs into one, as an unsharded run writes it.
     Merge(MergeArgs),

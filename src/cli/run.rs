@@ -140,10 +140,11 @@ pub fn run(a: &RunArgs) -> Result<()> {
         let mut segment = sim.segment(&design.powertrain);
         let rows = study::design_rows(&design, &cycles[0], &mut segment)?;
         let wall = t0.elapsed().as_secs_f64();
-        let path = out.join("results.csv");
-        study::write_rows(&path, &design, &rows)?;
+        let written = study::write_rows_as(out, &design, &rows, a.study.format)?;
         print_wltp_summary(&design, &cycles[0], &rows, wall);
-        println!("wrote {}", path.display());
+        for path in written {
+            println!("wrote {}", path.display());
+        }
         return Ok(());
     }
     // Every variant over each cycle on the chosen path and controller.
@@ -152,10 +153,11 @@ pub fn run(a: &RunArgs) -> Result<()> {
         rows.extend(sim.outcomes(&design, c)?);
     }
     let wall = t0.elapsed().as_secs_f64();
-    let path = out.join("results.csv");
-    report::write_csv(&path, &rows)?;
+    let written = study::write_outcomes_as(out, &rows, a.study.format)?;
     print_summary(&design, &rows, wall);
-    println!("wrote {}", path.display());
+    for path in written {
+        println!("wrote {}", path.display());
+    }
     Ok(())
 }
 
@@ -194,6 +196,7 @@ fn run_study(
         opts.batch_size = b;
     }
     opts.quiet = a.quiet;
+    opts.format = a.format;
     if !a.objectives.is_empty() {
         let parsed: std::result::Result<Vec<Objective>, String> =
             a.objectives.iter().map(|o| Objective::parse(o)).collect();

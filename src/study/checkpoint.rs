@@ -71,8 +71,17 @@ pub(super) fn file_hash(path: &Path) -> Result<String> {
     Ok(format!("{h:016x}"))
 }
 
-/// The finished outputs of a study, each recorded with its hash in summary.json.
-pub const OUTPUTS: [&str; 4] = ["results.csv", "pareto.csv", "pareto.svg", "pareto.png"];
+/// The finished outputs a study can have (its tables as CSV, Parquet or both), each one written
+/// recorded with its hash in summary.json.
+pub const OUTPUTS: [&str; 7] = [
+    "results.csv",
+    "pareto.csv",
+    "results.parquet",
+    "pareto.parquet",
+    "pareto.svg",
+    "pareto.png",
+    "report.html",
+];
 /// summary.json, written last.
 pub const SUMMARY: &str = "summary.json";
 
@@ -144,9 +153,9 @@ pub(super) fn finished_same(
     let bytes =
         crate::input::read_capped(&dir.join(SUMMARY), crate::input::MAX_RECORD_BYTES).ok()?;
     let s: Summary = serde_json::from_slice(&bytes).ok()?;
-    let intact = OUTPUTS.iter().all(|f| {
+    let intact = recorded_outputs(dir, &s.files).all(|f| {
         s.files
-            .get(*f)
+            .get(f)
             .is_some_and(|h| file_hash(&dir.join(f)).ok().as_deref() == Some(h))
     });
     (s.fingerprint == fp

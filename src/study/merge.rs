@@ -71,7 +71,7 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
                 "carries no study fingerprint (written by an older hevsweep): rerun the shard",
             ));
         }
-        for f in OUTPUTS {
+        for f in recorded_outputs(d, &s.files) {
             let got = file_hash(&d.join(f))?;
             if s.files.get(f) != Some(&got) {
                 return Err(Error::input(
@@ -83,11 +83,13 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
                 ));
             }
         }
-        let table = Table::read(&d.join("results.csv"))?;
+        let table = read_shard_table(d, &s)?;
         parts.push((s, table, d.clone()));
     }
     parts.sort_by_key(|p| p.0.range[0]);
     let (first, first_table, first_dir) = &parts[0];
+    // The merge writes its tables as the first shard wrote them.
+    let format = Format::of_files(first.files.keys().map(String::as_str)).unwrap_or_default();
     let same = |s: &Summary| {
         s.fingerprint == first.fingerprint
             && s.design == first.design
@@ -203,6 +205,26 @@ pub fn merge_into(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyRepo
         }
     }
     let table = Table { header, rows };
-    let text = finish(out, table, &objectives, &mut summary, Instant::now(), t0)?;
+    let text = finish(
+        out,
+        table,
+        &objectives,
+        &mut summary,
+        Instant::now(),
+        t0,
+        format,
+    )?;
     Ok(StudyReport { summary, text })
+}
+
+/// A shard's results table: its results.csv, or its results.parquet when it wrote only that.
+fn read_shard_table(dir: &Path, s: &Summary) -> Result<Table> {
+    match Format::of_files(s.files.keys().map(String::as_str)) {
+        Some(Format::Parquet) => Table::read_parquet(&dir.join("results.parquet")),
+        Some(_) => Table::read(&dir.join("results.csv")),
+        None => Err(Error::input(
+            dir.join(SUMMARY),
+            "records neither results.csv nor results.parquet: rerun the shard",
+        )),
+    }
 }

@@ -7,6 +7,9 @@
 //!   those, named by its key), sorted by variant index; with several cycles each variant
 //!   also has a row whose cycle is `weighted` (see [`weighted_outcome`]);
 //! - `pareto.csv`: the front's rows (same columns), `pareto.svg` and `pareto.png`;
+//! - with `format` Parquet (or both), `results.parquet` and `pareto.parquet` (the same columns,
+//!   typed: `crate::columns`) instead of (or beside) the two CSV files;
+//! - `report.html`: the front over all results and the front's table, one offline page;
 //! - `summary.json`: counts, backend, timings, the best variant per objective.
 //!
 //! While a run is under way the folder holds `results.partial.csv` (the header, then each
@@ -34,6 +37,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::columns::Format;
 use crate::cycle::Cycle;
 use crate::design::Design;
 use crate::error::{Error, Result};
@@ -49,6 +53,7 @@ use crate::sweep::{self, Calibrate, VariantSet};
 
 mod checkpoint;
 mod cycles;
+mod html;
 mod merge;
 mod run;
 mod shard;

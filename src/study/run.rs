@@ -28,6 +28,8 @@ pub struct StudyOptions {
     pub adapter: String,
     /// Overrides `[sweep.pareto] objectives`.
     pub objectives: Option<Vec<Objective>>,
+    /// The tables' format: results and pareto as CSV, Parquet or both.
+    pub format: crate::columns::Format,
 }
 
 impl StudyOptions {
@@ -44,6 +46,7 @@ impl StudyOptions {
             backend: "cpu".into(),
             adapter: String::new(),
             objectives: None,
+            format: crate::columns::Format::Csv,
         }
     }
 }
@@ -202,7 +205,15 @@ pub fn run_study_with_dp(
         },
         ..Summary::default()
     };
-    let text = finish(&opts.out, table, &objectives, &mut summary, t_rep, t0)?;
+    let text = finish(
+        &opts.out,
+        table,
+        &objectives,
+        &mut summary,
+        t_rep,
+        t0,
+        opts.format,
+    )?;
     ck.remove()?;
     Ok(StudyReport { summary, text })
 }

@@ -98,8 +98,9 @@ pub struct StudyReport {
     pub text: String,
 }
 
-/// Sorts the table by variant, writes results.csv, pareto.csv, the plots and summary.json, and
-/// returns the stdout text. Also fills the summary's counts, best variants and timings.
+/// Sorts the table by variant, writes results and pareto (as `format`: CSV, Parquet or both),
+/// the plots, report.html and summary.json, and returns the stdout text. Also fills the
+/// summary's counts, best variants and timings.
 pub(super) fn finish(
     out: &Path,
     mut table: Table,
@@ -107,6 +108,7 @@ pub(super) fn finish(
     summary: &mut Summary,
     t_rep: Instant,
     t0: Instant,
+    format: crate::columns::Format,
 ) -> Result<String> {
     let results_path = out.join("results.csv");
     let vcol = table.col_or_err("variant", &results_path)?;
@@ -118,7 +120,7 @@ pub(super) fn finish(
         ));
     }
     table.rows.sort_by_key(|r| key(r).unwrap_or(usize::MAX));
-    table.write(&results_path, None)?;
+    table.write_as(out, "results", format, None)?;
 
     // The rows that stand for a variant: its weighted row with several cycles, else its row.
     let ccol = table.col_or_err("cycle", &results_path)?;
@@ -153,7 +155,7 @@ pub(super) fn finish(
         .into_iter()
         .map(|j| cands[j])
         .collect();
-    table.write(&out.join("pareto.csv"), Some(&front))?;
+    table.write_as(out, "pareto", format, Some(&front))?;
 
     // Plots: first objective across, second up.
     let pts = |rows: &[usize]| -> Vec<(f64, f64)> {
@@ -202,11 +204,29 @@ pub(super) fn finish(
         } else {
             format!("front over 3 objectives (+ {})", objectives[2].column)
         },
+        // Three objectives: the third as the front points' colour.
+        color: objectives.get(2).map(|o| plot::ColorScale {
+            label: format!("{} ({})", o.label(), o.spec()),
+            front: front.iter().map(|&k| values[2][k]).collect(),
+        }),
     };
     let svg = plot::svg(&chart);
     report::write_atomic(&out.join("pareto.svg"), |w| w.write_all(svg.as_bytes()))?;
     let png = plot::png(&chart).map_err(|e| Error::output(out.join("pareto.png"), e))?;
     report::write_atomic(&out.join("pareto.png"), |w| w.write_all(&png))?;
+    let view = html::View {
+        table: &table,
+        cloud: &cands,
+        excluded: &excluded,
+        front: &front,
+        objectives,
+        swept: &summary.swept,
+        title: &chart.title,
+        subtitle: &chart.subtitle,
+    };
+    report::write_atomic(&out.join("report.html"), |w| {
+        w.write_all(html::report(&view).as_bytes())
+    })?;
 
     // Counts and the best variant per objective.
     let ncol = table.col_or_err("name", &results_path)?;
@@ -243,6 +263,7 @@ pub(super) fn finish(
     summary.timings.total_s = t0.elapsed().as_secs_f64();
     summary.files = OUTPUTS
         .iter()
+        .filter(|f| out.join(f).exists())
         .map(|f| Ok((f.to_string(), file_hash(&out.join(f))?)))
         .collect::<Result<_>>()?;
     let json = serde_json::to_string_pretty(&*summary)

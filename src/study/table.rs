@@ -2,6 +2,8 @@
 //! CSV form of rows and the header from the row types.
 
 use super::*;
+use crate::columns::{self, Format};
+use std::collections::HashMap;
 
 /// The columns results.csv adds to `Outcome`.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
@@ -106,6 +108,56 @@ impl Table {
         Ok(Table { header, rows })
     }
 
+    /// A table from CSV bytes with a header row.
+    pub fn from_csv(bytes: &[u8]) -> Result<Table> {
+        let bad = |e: csv::Error| Error::Usage(format!("cannot read a results row back: {e}"));
+        let mut r = csv::ReaderBuilder::new().from_reader(bytes);
+        let header = r.headers().map_err(bad)?.clone();
+        let rows = r
+            .records()
+            .collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(bad)?;
+        Ok(Table { header, rows })
+    }
+
+    /// Reads a Parquet results file as the text its CSV has ([`columns::read_records`]).
+    pub fn read_parquet(path: &Path) -> Result<Table> {
+        let (header, rows, _) = columns::read_records(path, &result_kinds())?;
+        Ok(Table { header, rows })
+    }
+
+    /// Writes the table (the rows of `only`, when given) into `dir` as `{stem}.csv`,
+    /// `{stem}.parquet` or both, atomically; returns the files written.
+    pub fn write_as(
+        &self,
+        dir: &Path,
+        stem: &str,
+        format: Format,
+        only: Option<&[usize]>,
+    ) -> Result<Vec<PathBuf>> {
+        let mut written = Vec::new();
+        if format.csv() {
+            let path = dir.join(format!("{stem}.csv"));
+            self.write(&path, only)?;
+            written.push(path);
+        }
+        if format.parquet() {
+            let path = dir.join(format!("{stem}.parquet"));
+            let kinds = columns::kinds_for(&self.header, &result_kinds());
+            match only {
+                Some(idx) => columns::write(
+                    &path,
+                    &self.header,
+                    &kinds,
+                    idx.iter().map(|&k| &self.rows[k]),
+                )?,
+                None => columns::write(&path, &self.header, &kinds, &self.rows)?,
+            }
+            written.push(path);
+        }
+        Ok(written)
+    }
+
     /// Position of a column.
     pub fn col(&self, name: &str) -> Option<usize> {
         self.header.iter().position(|h| h == name)
@@ -207,4 +259,87 @@ pub fn write_rows(path: &Path, design: &Design, rows: &[(Outcome, Extra)]) -> Re
     let mut bytes = header_line(design, &axis_columns(&set))?;
     bytes.extend(csv_bytes(rows, false)?);
     report::write_atomic(path, |w| w.write_all(&bytes))
+}
+
+/// Writes rows into `dir` as results.csv, results.parquet or both; returns the files written.
+pub fn write_rows_as(
+    dir: &Path,
+    design: &Design,
+    rows: &[(Outcome, Extra)],
+    format: Format,
+) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    if format.csv() {
+        let path = dir.join("results.csv");
+        write_rows(&path, design, rows)?;
+        written.push(path);
+    }
+    if format.parquet() {
+        let set = VariantSet::from_design(design)?;
+        let mut bytes = header_line(design, &axis_columns(&set))?;
+        bytes.extend(csv_bytes(rows, false)?);
+        written.extend(Table::from_csv(&bytes)?.write_as(dir, "results", Format::Parquet, None)?);
+    }
+    Ok(written)
+}
+
+/// Writes `Outcome` rows (a run without a study's columns) into `dir` as results.csv,
+/// results.parquet or both; returns the files written.
+pub fn write_outcomes_as(dir: &Path, rows: &[Outcome], format: Format) -> Result<Vec<PathBuf>> {
+    let mut csv_path = Vec::new();
+    if format.csv() {
+        let path = dir.join("results.csv");
+        report::write_csv(&path, rows)?;
+        csv_path.push(path);
+    }
+    if !format.parquet() {
+        return Ok(csv_path);
+    }
+    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
+    let mut w = csv::Writer::from_writer(Vec::new());
+    // The header of no rows is the default row's.
+    if rows.is_empty() {
+        w.serialize(Outcome::default()).map_err(fmt)?;
+    }
+    for r in rows {
+        w.serialize(r).map_err(fmt)?;
+    }
+    let bytes = w
+        .into_inner()
+        .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))?;
+    let mut table = Table::from_csv(&bytes)?;
+    if rows.is_empty() {
+        table.rows.clear();
+    }
+    let mut written = csv_path;
+    written.extend(table.write_as(dir, "results", Format::Parquet, None)?);
+    Ok(written)
+}
+
+/// The type of every results column that a row field writes: `Outcome`'s, the study's
+/// (`Extra`), the WLTP procedure's figures and the DP's columns (a swept parameter's own
+/// column is a Float64, [`columns::Kind::Axis`]).
+pub fn result_kinds() -> HashMap<String, columns::Kind> {
+    let extra = Extra {
+        calibrated: Some(false),
+        calib_iterations: Some(0),
+        ..Extra::default()
+    };
+    columns::kinds_of(&[
+        &Outcome::default(),
+        &extra,
+        &WltpFigures::default(),
+        &crate::dp::DpGap::default(),
+    ])
+}
+
+/// The outputs of a finished study in `dir`: those its summary records and those present.
+pub(super) fn recorded_outputs<'a>(
+    dir: &'a Path,
+    files: &'a BTreeMap<String, String>,
+) -> impl Iterator<Item = &'static str> + 'a {
+    OUTPUTS
+        .iter()
+        .copied()
+        .filter(move |f| files.contains_key(*f) || dir.join(f).exists())
 }
