@@ -400,6 +400,12 @@ fn scene(chart: &Chart) -> Vec<Shape> {
             });
             let (ct, cstep) = nice_ticks(c0, c1, 6);
             let cmax = c0.abs().max(c1.abs());
+            let widest = ct
+                .iter()
+                .map(|v| tick_label(*v, cstep, cmax).chars().count())
+                .max()
+                .unwrap_or(0);
+            let cw = glyph_width(RasterHeight::Size20, false) as f64;
             for v in &ct {
                 let y = BOTTOM - t(*v) * (BOTTOM - TOP);
                 s.push(Shape::Line {
@@ -416,7 +422,7 @@ fn scene(chart: &Chart) -> Vec<Shape> {
                 ));
             }
             s.push(Shape::Text {
-                x: WIDTH as f64 - 18.0,
+                x: (bx + bw + 11.0 + widest as f64 * cw + 22.0).min(WIDTH as f64 - 14.0),
                 y: (TOP + BOTTOM) / 2.0,
                 text: scale.label.clone(),
                 size: RasterHeight::Size20,

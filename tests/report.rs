@@ -337,6 +337,33 @@ fn the_cli_writes_the_format_asked_for() {
         t,
         "the Parquet file reads back as the CSV"
     );
+    // The WLTP procedure's rows: its figures typed too.
+    let w = out.join("wltp");
+    run(&[
+        "run",
+        "designs/renegade_4xe.toml",
+        "--procedure",
+        "wltp",
+        "--backend",
+        "cpu",
+        "--format",
+        "both",
+        "--out",
+        w.to_str().unwrap(),
+    ]);
+    let b = ParquetRecordBatchReaderBuilder::try_new(
+        std::fs::File::open(w.join("results.parquet")).unwrap(),
+    )
+    .unwrap();
+    let ty = |c: &str| b.schema().field_with_name(c).unwrap().data_type().clone();
+    assert_eq!(ty("cd_capped"), DataType::Boolean);
+    assert_eq!(ty("n_cd_cycles"), DataType::Int64);
+    assert_eq!(ty("calibrated"), DataType::Boolean);
+    assert_eq!(ty("years_to_eol"), DataType::Float64);
+    assert_eq!(
+        Table::read_parquet(&w.join("results.parquet")).unwrap(),
+        Table::read(&w.join("results.csv")).unwrap()
+    );
     // `sweep --format parquet`: no CSV tables.
     let s = out.join("sweep");
     run(&[

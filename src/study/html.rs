@@ -73,6 +73,13 @@ fn columns(v: &View) -> Vec<(String, usize, &'static str)> {
             add(p, "param", &mut cols);
         }
     }
+    // A calibrated s is the variant's own.
+    let calibrated = t
+        .col("calibrated")
+        .is_some_and(|k| v.front.iter().any(|&r| t.rows[r].get(k) == Some("true")));
+    if calibrated {
+        add("s", "param", &mut cols);
+    }
     for o in v.objectives {
         add(&o.column, "objective", &mut cols);
     }
@@ -352,7 +359,7 @@ if (ic >= 0) {
     ob[2].label + " (" + ob[2].sense + ")";
 }
 document.getElementById("legend").textContent =
-  "grey dots: variants that count (" + D.cloud_total + (D.cloud.length < D.cloud_total ? ", " + D.cloud.length + " shown" : "") + ")" +
+  "grey dots: the other variants that count (" + D.cloud_total + (D.cloud.length < D.cloud_total ? ", " + D.cloud.length + " shown" : "") + ")" +
   (D.excluded_total ? "; crosses: unmet steps or not calibrated, off the front (" + D.excluded_total + ")" : "") +
   "; large dots: the front (" + D.front.length + ")" + (ic >= 0 ? ", coloured by " + ob[2].label : "") +
   ". Hover a point for its parameters and figures; click it to find its row.";
