@@ -257,6 +257,15 @@ impl ParquetSink {
         self.rows
     }
 
+    /// Rows held in memory for the row group being filled (below `rows_per_group`), and their
+    /// encoded bytes: what the sink holds, however many rows went to the file before.
+    pub fn buffered(&self) -> (usize, usize) {
+        (
+            self.writer.in_progress_rows(),
+            self.writer.in_progress_size(),
+        )
+    }
+
     /// Writes the last row group and the footer, and renames the file into place; returns the
     /// number of row groups.
     pub fn finish(self) -> Result<usize> {

@@ -210,6 +210,7 @@ fn the_writer_puts_batches_into_row_groups_as_they_come() {
     let path = out.join("t.parquet");
     let mut sink = ParquetSink::create(&path, &header, &kinds, 100).unwrap();
     let mut all = Vec::new();
+    let mut max_bytes = 0;
     for b in 0..25 {
         let rows: Vec<csv::StringRecord> = (0..40)
             .map(|k| {
@@ -228,9 +229,17 @@ fn the_writer_puts_batches_into_row_groups_as_they_come() {
         sink.push(&rows).unwrap();
         all.extend(rows);
         assert_eq!(sink.rows(), all.len());
+        // Memory stays flat: only the row group being filled is held.
+        let (held, bytes) = sink.buffered();
+        assert_eq!(held, all.len() % 100, "after {} rows", all.len());
+        max_bytes = max_bytes.max(bytes);
     }
     // Nothing is in place before the footer is written.
     assert!(!path.exists());
+    assert!(
+        max_bytes < 64 * 1024,
+        "{max_bytes} bytes held for under 100 rows"
+    );
     assert_eq!(sink.finish().unwrap(), 10, "1000 rows, 100 to a row group");
     let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).unwrap()).unwrap();
     let rgs: Vec<i64> = b
