@@ -71,8 +71,8 @@ pub(super) fn file_hash(path: &Path) -> Result<String> {
     Ok(format!("{h:016x}"))
 }
 
-/// The finished outputs a study can have (its tables as CSV, Parquet or both), each one written
-/// recorded with its hash in summary.json.
+/// The finished outputs a study can have (its tables as CSV, Parquet or both); those a run
+/// writes are recorded with their hashes in summary.json.
 pub const OUTPUTS: [&str; 7] = [
     "results.csv",
     "pareto.csv",

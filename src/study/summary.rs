@@ -108,7 +108,7 @@ pub(super) fn finish(
     summary: &mut Summary,
     t_rep: Instant,
     t0: Instant,
-    format: crate::columns::Format,
+    format: Format,
 ) -> Result<String> {
     let results_path = out.join("results.csv");
     let vcol = table.col_or_err("variant", &results_path)?;
