@@ -81,8 +81,17 @@ pub(super) fn file_hash(path: &Path) -> Result<String> {
     Ok(format!("{h:016x}"))
 }
 
-/// The finished outputs of a study, each recorded with its hash in summary.json.
-pub const OUTPUTS: [&str; 4] = ["results.csv", "pareto.csv", "pareto.svg", "pareto.png"];
+/// The finished outputs a study can have (its tables as CSV, Parquet or both); those a run
+/// writes are recorded with their hashes in summary.json.
+pub const OUTPUTS: [&str; 7] = [
+    "results.csv",
+    "pareto.csv",
+    "results.parquet",
+    "pareto.parquet",
+    "pareto.svg",
+    "pareto.png",
+    "report.html",
+];
 /// summary.json, written last.
 pub const SUMMARY: &str = "summary.json";
 
@@ -400,14 +409,12 @@ pub(super) fn intact_summary(dir: &Path) -> Option<Summary> {
     let bytes =
         crate::input::read_capped(&dir.join(SUMMARY), crate::input::MAX_RECORD_BYTES).ok()?;
     let s: Summary = serde_json::from_slice(&bytes).ok()?;
-    OUTPUTS
-        .iter()
-        .all(|f| {
-            s.files
-                .get(*f)
-                .is_some_and(|h| file_hash(&dir.join(f)).ok().as_deref() == Some(h))
-        })
-        .then_some(s)
+    let intact = recorded_outputs(dir, &s.files).all(|f| {
+        s.files
+            .get(f)
+            .is_some_and(|h| file_hash(&dir.join(f)).ok().as_deref() == Some(h))
+    });
+    intact.then_some(s)
 }
 
 /// The progress record of `dir`, if it has one that reads.
