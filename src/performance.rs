@@ -17,8 +17,8 @@ use serde::Serialize;
 use crate::model::{battery, engine, vehicle, Powertrain};
 use crate::params::Params;
 
-/// The integration step of 0 to 100 km/h (s).
-pub const DT_S: f64 = 0.005;
+/// The integration step of 0 to 100 km/h (s; classical Runge-Kutta, fourth order).
+pub const DT_S: f64 = 0.05;
 /// The longest 0 to 100 km/h integrated (s): a car slower than that reports +inf.
 pub const T_MAX_S: f64 = 60.0;
 /// 100 km/h in m/s.
@@ -128,7 +128,7 @@ impl Vehicle<'_> {
         } else {
             // Bisection for the torque whose electric power is the limit (P grows with T).
             let (mut lo, mut hi) = (0.0, t_max);
-            for _ in 0..60 {
+            for _ in 0..32 {
                 let mid = 0.5 * (lo + hi);
                 if power(mid) <= self.p_mg_max_w {
                     lo = mid;
@@ -206,8 +206,52 @@ impl Vehicle<'_> {
     }
 }
 
-/// The performance figures of variant `p` (docs/MODEL.md (P.1) to (P.5)).
+/// The performance figures of variant `p` (docs/MODEL.md (P.1) to (P.5)). The last few are
+/// kept per thread, keyed by the variant without the parameters the figures do not read (the
+/// energy manager's, the aging law's): in a grid sweep the variants that differ only there
+/// follow each other.
 pub fn performance(pt: &Powertrain, p: &Params) -> Performance {
+    let key = Params {
+        s: 0.0,
+        alpha_g_per_ah: 0.0,
+        kp: 0.0,
+        soc_ref_start: 0.0,
+        soc_ref_end: 0.0,
+        s_floor: 0.0,
+        soc_initial: 0.0,
+        c_nom: 0.0,
+        t_nom_k: 0.0,
+        eol_loss_pct: 0.0,
+        cell_temp_k: 0.0,
+        ..*p
+    };
+    KEPT.with_borrow_mut(|kept| {
+        // A new design (another powertrain) forgets the figures of the last one.
+        if kept.as_ref().is_none_or(|(q, _)| q != pt) {
+            *kept = Some((pt.clone(), Vec::new()));
+        }
+        let (_, list) = kept.as_mut().expect("set above");
+        if let Some(&(_, perf)) = list.iter().find(|(k, _)| *k == key) {
+            return perf;
+        }
+        let perf = compute(pt, p);
+        list.insert(0, (key, perf));
+        list.truncate(KEPT_ENTRIES);
+        perf
+    })
+}
+
+/// How many results `performance` keeps per thread.
+const KEPT_ENTRIES: usize = 8;
+
+thread_local! {
+    /// The powertrain of the last call on this thread and its last figures, newest first (the
+    /// key of `performance`, the figures).
+    static KEPT: std::cell::RefCell<Option<(Powertrain, Vec<(Params, Performance)>)>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+fn compute(pt: &Powertrain, p: &Params) -> Performance {
     let car = Vehicle::new(pt, p);
     Performance {
         t_0_100_s: t_0_100_s(&car),
@@ -217,17 +261,23 @@ pub fn performance(pt: &Powertrain, p: &Params) -> Performance {
     }
 }
 
-/// (P.3) 0 to 100 km/h: dv/dt = a(v) of (P.2) integrated by the midpoint rule (second order)
-/// in steps of `DT_S`; the crossing of 100 km/h interpolated linearly within its step.
+/// (P.3) 0 to 100 km/h: dv/dt = a(v) of (P.2) integrated by the classical Runge-Kutta rule in
+/// steps of `DT_S`; the crossing of 100 km/h interpolated linearly within its step.
 fn t_0_100_s(car: &Vehicle) -> f64 {
     let (mut t, mut v) = (0.0, 0.0);
+    let a = |v: f64| car.acceleration(v.max(0.0));
     while t < T_MAX_S {
-        let a0 = car.acceleration(v);
-        let a = car.acceleration((v + 0.5 * DT_S * a0).max(0.0));
-        if a <= 0.0 {
+        let k1 = a(v);
+        if k1 <= 0.0 {
             return f64::INFINITY;
         }
-        let v1 = v + a * DT_S;
+        let k2 = a(v + 0.5 * DT_S * k1);
+        let k3 = a(v + 0.5 * DT_S * k2);
+        let k4 = a(v + DT_S * k3);
+        let v1 = v + DT_S / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        if v1 <= v {
+            return f64::INFINITY;
+        }
         if v1 >= V_100_MPS {
             return t + DT_S * (V_100_MPS - v) / (v1 - v);
         }
@@ -239,13 +289,13 @@ fn t_0_100_s(car: &Vehicle) -> f64 {
 
 /// (P.4) The electric top speed: the first speed from standstill at which the machine's largest
 /// wheel force (at the pack's power at `performance.soc`) no longer exceeds the coast-down force,
-/// found on a 0.5 km/h scan and refined by bisection to 1e-6 m/s; the machine's own top speed at
+/// found on a 5 km/h scan and refined by bisection to 1e-6 m/s; the machine's own top speed at
 /// most.
 fn ev_top_speed_mps(car: &Vehicle) -> f64 {
     let p = car.p;
     let v_max = p.mg_max_speed_rad_s / p.rear_final_drive * p.wheel_radius_m;
     let surplus = |v: f64| car.rear_force_n(v) - car.road_n(v);
-    let step = 0.5 / 3.6;
+    let step = 5.0 / 3.6;
     let mut v = step;
     if surplus(v) <= 0.0 {
         return 0.0;
@@ -281,7 +331,7 @@ fn launch_grade_pct(car: &Vehicle) -> f64 {
     if surplus(hi) > 0.0 {
         return 100.0 * hi.tan();
     }
-    for _ in 0..80 {
+    for _ in 0..50 {
         let mid = 0.5 * (lo + hi);
         if surplus(mid) > 0.0 {
             lo = mid;

@@ -488,12 +488,12 @@ fn scene(chart: &Chart) -> Vec<Shape> {
     }
     items.push((0, cloud_label));
     let front_label = match &chart.color {
-        Some(_) => format!("{}, coloured ({})", chart.front_label, front.len()),
+        Some(_) => format!("{}, by colour ({})", chart.front_label, front.len()),
         None => format!("{} ({})", chart.front_label, front.len()),
     };
     items.push((1, front_label));
     if !excluded.is_empty() {
-        items.push((2, format!("unmet steps, not on front ({})", excluded.len())));
+        items.push((2, format!("off the front ({})", excluded.len())));
     }
     if hidden > 0 {
         items.push((3, format!("{hidden} not finite, not shown")));

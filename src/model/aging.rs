@@ -66,10 +66,33 @@ pub fn max_rate_term(c_max: f64, temp_k: f64) -> f64 {
 
 /// The largest marginal severity of a current of C-rate 0 to `c_max` at `temp_k` (the nominal
 /// rate term `rate_nom`): d(c sigma(c)) / dc = sigma(c) (1 + (c / z) (B'(c) / B(c) + k)), with
-/// k = 370.3 / (R T), the aging price of one more amp of a current at c. Evaluated at 4001
+/// k = 370.3 / (R T), the aging price of one more amp of a current at c. Evaluated at 401
 /// C-rates over [0, c_max] and at both sides of every fitted C-rate inside it, plus 1 %: on
-/// each segment of B the expression is smooth, and the margin covers what the sampling misses.
+/// each segment of B the expression is smooth (a line times an exponential, its curvature far
+/// below what 1 % covers at these spacings), and the margin covers what the sampling misses.
+/// The last few results are kept per thread: every variant of a batch asks, and most share
+/// their charge limit and temperature.
 pub fn max_marginal_severity(c_max: f64, temp_k: f64, rate_nom: f64) -> f64 {
+    let key = [c_max, temp_k, rate_nom].map(f64::to_bits);
+    let kept = MARGINALS.get();
+    if let Some(&(_, m)) = kept.iter().find(|(k, _)| *k == key) {
+        return m;
+    }
+    let m = marginal_severity_bound(c_max, temp_k, rate_nom);
+    let mut next = [(key, m); 4];
+    next[1..].copy_from_slice(&kept[..3]);
+    MARGINALS.set(next);
+    m
+}
+
+thread_local! {
+    /// The last bounds `max_marginal_severity` computed on this thread, newest first (an unused
+    /// entry's keys are all-ones NaNs, which no call passes).
+    static MARGINALS: std::cell::Cell<[([u64; 3], f64); 4]> =
+        const { std::cell::Cell::new([([u64::MAX; 3], f64::NAN); 4]) };
+}
+
+fn marginal_severity_bound(c_max: f64, temp_k: f64, rate_nom: f64) -> f64 {
     let c_max = c_max.max(0.0);
     let k = 370.3 / (R_GAS * temp_k);
     let marginal = |c: f64, slope: f64| {
@@ -88,8 +111,8 @@ pub fn max_marginal_severity(c_max: f64, temp_k: f64, rate_nom: f64) -> f64 {
         0.0
     };
     let mut best: f64 = 0.0;
-    for i in 0..=4000 {
-        let c = c_max * i as f64 / 4000.0;
+    for i in 0..=400 {
+        let c = c_max * i as f64 / 400.0;
         best = best.max(marginal(c, slope(c, false)));
     }
     for &c in B_C_RATES.iter().filter(|&&c| c <= c_max) {

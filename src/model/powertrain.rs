@@ -3,7 +3,7 @@
 use crate::maps::{CellTable, EngineMaps, MachineMaps};
 
 /// What every variant of a design shares: maps, gear ratios and the control grid.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Powertrain {
     pub engine: EngineMaps,
     pub machine: MachineMaps,

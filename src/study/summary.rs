@@ -312,7 +312,7 @@ pub(super) fn finish(
         front_label: if objectives.len() == 2 {
             "Pareto front".to_string()
         } else {
-            format!("front over 3 objectives (+ {})", objectives[2].column)
+            format!("front, 3 objectives (+ {})", objectives[2].column)
         },
         // Three objectives: the third as the front points' colour.
         color: objectives.get(2).map(|o| plot::ColorScale {
