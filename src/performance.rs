@@ -123,17 +123,36 @@ impl Vehicle<'_> {
         let power = |t: f64| {
             crate::model::machine::electric_power_w(t, w, m.efficiency_at(t, w), p.mg_drag_w(w))
         };
-        let t = if w <= 0.0 || power(t_max) <= self.p_mg_max_w {
+        let limit = self.p_mg_max_w;
+        let t = if w <= 0.0 || power(t_max) <= limit {
             t_max
         } else {
-            // Bisection for the torque whose electric power is the limit (P grows with T).
-            let (mut lo, mut hi) = (0.0, t_max);
-            for _ in 0..32 {
-                let mid = 0.5 * (lo + hi);
-                if power(mid) <= self.p_mg_max_w {
-                    lo = mid;
+            // The torque whose electric power is the limit (P grows with T): regula falsi with
+            // the Illinois halving, kept on the side within the limit, to 1e-9 of the power.
+            let (mut lo, mut flo) = (0.0, power(0.0) - limit);
+            let (mut hi, mut fhi) = (t_max, power(t_max) - limit);
+            if flo >= 0.0 {
+                return 0.0;
+            }
+            let mut side = 0;
+            for _ in 0..40 {
+                let t = (lo * fhi - hi * flo) / (fhi - flo);
+                let ft = power(t) - limit;
+                if ft <= 0.0 {
+                    (lo, flo) = (t, ft);
+                    if side == -1 {
+                        fhi *= 0.5;
+                    }
+                    side = -1;
                 } else {
-                    hi = mid;
+                    (hi, fhi) = (t, ft);
+                    if side == 1 {
+                        flo *= 0.5;
+                    }
+                    side = 1;
+                }
+                if ft.abs() <= 1e-9 * limit || hi - lo <= 1e-9 * t_max {
+                    break;
                 }
             }
             lo

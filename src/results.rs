@@ -121,9 +121,11 @@ pub fn outcome(
 /// The rows of `vars` from their run ends over `cycle` (variant i: index i, `vars[i]`'s name and
 /// parameters): the one function every path and controller builds results rows with.
 pub fn outcomes(pt: &Powertrain, vars: &[Variant], cycle: &Cycle, ends: &[RunEnd]) -> Vec<Outcome> {
+    use rayon::prelude::*;
     let d = cycle.distance_m();
-    vars.iter()
-        .zip(ends)
+    // In parallel: each row computes its variant's performance figures.
+    vars.par_iter()
+        .zip(ends.par_iter())
         .enumerate()
         .map(|(i, (v, e))| outcome(i, &v.name, &cycle.name, d, pt, &v.params, e))
         .collect()

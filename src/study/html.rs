@@ -360,7 +360,7 @@ if (ic >= 0) {
 }
 document.getElementById("legend").textContent =
   "grey dots: the other variants that count (" + D.cloud_total + (D.cloud.length < D.cloud_total ? ", " + D.cloud.length + " shown" : "") + ")" +
-  (D.excluded_total ? "; crosses: unmet steps or not calibrated, off the front (" + D.excluded_total + ")" : "") +
+  (D.excluded_total ? "; crosses: off the front, with unmet steps, not calibrated or over a limit of [sweep.constraints] (" + D.excluded_total + ")" : "") +
   "; large dots: the front (" + D.front.length + ")" + (ic >= 0 ? ", coloured by " + ob[2].label : "") +
   ". Hover a point for its parameters and figures; click it to find its row.";
 
