@@ -161,7 +161,7 @@ while :; do
     n=$((n + 1))
     [ $n -gt 30 ] && { fail=$((fail + 1)); echo "FAIL: no end to the fault points" >&2; break; }
 done
-check "nine fault points" test "$n" = 10
+check "ten fault points" test "$n" = 11
 
 # --- 3. impossible results -------------------------------------------------------------------
 cat > tiny.toml <<EOF

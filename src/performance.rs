@@ -260,14 +260,16 @@ pub fn performance(pt: &Powertrain, p: &Params) -> Performance {
     })
 }
 
+/// What `performance` keeps per thread: the powertrain of the last call and its last figures.
+type Kept = (Powertrain, Vec<(Params, Performance)>);
+
 /// How many results `performance` keeps per thread.
 const KEPT_ENTRIES: usize = 8;
 
 thread_local! {
     /// The powertrain of the last call on this thread and its last figures, newest first (the
     /// key of `performance`, the figures).
-    static KEPT: std::cell::RefCell<Option<(Powertrain, Vec<(Params, Performance)>)>> =
-        const { std::cell::RefCell::new(None) };
+    static KEPT: std::cell::RefCell<Option<Kept>> = const { std::cell::RefCell::new(None) };
 }
 
 fn compute(pt: &Powertrain, p: &Params) -> Performance {

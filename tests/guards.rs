@@ -694,9 +694,10 @@ fn a_kill_at_every_point_of_the_final_write_leaves_a_folder_resume_and_merge_acc
             &[],
         ));
     }
-    // Before results.csv and inside its write, inside the writes of pareto.csv and the two
-    // plots, before summary.json and inside its write, then before each of the two removals.
-    assert_eq!(points, 9, "fault points");
+    // Before results.csv and inside its write, inside the writes of pareto.csv, the two plots
+    // and report.html, before summary.json and inside its write, then before each of the two
+    // removals.
+    assert_eq!(points, 10, "fault points");
     std::fs::remove_dir_all(&d).unwrap();
 }
 

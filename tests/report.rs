@@ -29,7 +29,7 @@ fn root() -> PathBuf {
 }
 
 /// The base design with a small sweep: 3 x 3 x 2 x 2 = 36 variants, those of 144 cells in series
-/// dropped (pack over 450 V); `vehicle.f0_n` has no column of its own in `Outcome` (an axis
+/// dropped (pack over 450 V); `vehicle.f0_rest_n` has no column of its own in `Outcome` (an axis
 /// column, with a fractional value).
 const SMALL: &str = r#"
 [sweep]
@@ -37,7 +37,7 @@ const SMALL: &str = r#"
 "battery.n_series" = [96, 120, 144]
 "battery.n_parallel" = { start = 8, stop = 16, count = 3 }
 "ecms.s" = [2.0, 3.0]
-"vehicle.f0_n" = [120.0, 150.25]
+"vehicle.f0_rest_n" = [0.0, 30.25]
 [sweep.constraints]
 pack_voltage_max_v = 450.0
 "#;
@@ -134,7 +134,13 @@ fn assert_parquet_is_the_csv(parquet: &Path, csv: &Path) -> usize {
     }
     assert_eq!(ty("calibrated"), DataType::Boolean);
     assert_eq!(ty("calib_iterations"), DataType::Int64);
-    for c in ["fuel_g", "s", "pack_kwh", "fuel_corr_g", "vehicle.f0_n"] {
+    for c in [
+        "fuel_g",
+        "s",
+        "pack_kwh",
+        "fuel_corr_g",
+        "vehicle.f0_rest_n",
+    ] {
         assert_eq!(ty(c), DataType::Float64, "{c}");
     }
     let mut row = 0usize;
