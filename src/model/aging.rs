@@ -37,33 +37,6 @@ pub fn rate_term(c_rate: f64, temp_k: f64) -> f64 {
     b_factor(c_rate) * (-(31700.0 - 370.3 * c_rate) / (R_GAS * temp_k)).exp()
 }
 
-/// The largest rate term over C-rates 0 to `c_max` at `temp_k`, exactly: B is linear on each
-/// segment between the fitted C-rates, so B(c) exp(k c) (k = 370.3 / (R T) > 0) peaks at a
-/// segment end, at `c_max`, or where its derivative b1 + k (b0 + b1 c) vanishes inside a segment.
-pub fn max_rate_term(c_max: f64, temp_k: f64) -> f64 {
-    let c_max = c_max.max(0.0);
-    let k = 370.3 / (R_GAS * temp_k);
-    let mut best = rate_term(0.0, temp_k).max(rate_term(c_max, temp_k));
-    for (i, &c) in B_C_RATES.iter().enumerate() {
-        if c <= c_max {
-            best = best.max(rate_term(c, temp_k));
-        }
-        if i + 1 < B_C_RATES.len() {
-            // B = b0 + b1 c on [c, c_next]: stationary point of (b0 + b1 c) exp(k c).
-            let (c1, v0, v1) = (B_C_RATES[i + 1], B_VALUES[i], B_VALUES[i + 1]);
-            let b1 = (v1 - v0) / (c1 - c);
-            let b0 = v0 - b1 * c;
-            if b1 != 0.0 {
-                let cs = -(b1 + k * b0) / (k * b1);
-                if cs > c && cs < c1 && cs <= c_max {
-                    best = best.max(rate_term(cs, temp_k));
-                }
-            }
-        }
-    }
-    best
-}
-
 /// The largest marginal severity of a current of C-rate 0 to `c_max` at `temp_k` (the nominal
 /// rate term `rate_nom`): d(c sigma(c)) / dc = sigma(c) (1 + (c / z) (B'(c) / B(c) + k)), with
 /// k = 370.3 / (R T), the aging price of one more amp of a current at c. Evaluated at 401
@@ -351,27 +324,6 @@ mod tests {
             assert!((y - cal_alone).abs() < 1e-6 * cal_alone, "{c:?}: {y}");
             assert!(years_to_eol(0.0, 0.0, rate_nom, 20.0, c).is_infinite());
         }
-    }
-
-    #[test]
-    fn max_rate_term_is_the_maximum_of_a_fine_scan() {
-        // A scan of 200,001 C-rates finds no rate term above the closed form, and the closed
-        // form is reached to 1e-9 (it is one of the scanned values or between two close ones).
-        for (c_max, t) in [(0.3, 298.15), (1.0, 298.15), (4.35, 298.15), (12.0, 318.15)] {
-            let m = max_rate_term(c_max, t);
-            let mut scan: f64 = B_C_RATES
-                .iter()
-                .filter(|&&c| c <= c_max)
-                .map(|&c| rate_term(c, t))
-                .fold(0.0, f64::max);
-            for i in 0..=200_000 {
-                scan = scan.max(rate_term(c_max * i as f64 / 200_000.0, t));
-            }
-            assert!(scan <= m * (1.0 + 1e-12), "{c_max} {t}: scan {scan} > {m}");
-            assert!(scan >= m * (1.0 - 1e-9), "{c_max} {t}: scan {scan} < {m}");
-        }
-        // Up to 0.5 C, B is constant and the Arrhenius term grows: the maximum is at c_max.
-        assert_eq!(max_rate_term(0.3, 298.15), rate_term(0.3, 298.15));
     }
 
     #[test]
