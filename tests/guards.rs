@@ -106,10 +106,19 @@ fn summary(dir: &Path) -> serde_json::Value {
 
 /// A sweep of `design` into `out` killed by the fault hook before its final write: every batch
 /// recorded, progress.json still there (an interrupted run to resume).
-fn interrupted(dir: &Path, design: &str, out: &str, extra: &[&str]) {
+/// `sweep DESIGN --backend cpu --quiet --out OUT` and `extra`, in `dir`.
+fn sweep_in(dir: &Path, design: &str, out: &str, extra: &[&str]) -> Output {
+    sweep_env(dir, design, out, extra, &[])
+}
+
+fn sweep_env(dir: &Path, design: &str, out: &str, extra: &[&str], env: &[(&str, &str)]) -> Output {
     let mut args = vec!["sweep", design, "--backend", "cpu", "--quiet", "--out", out];
     args.extend(extra);
-    let o = run_in(dir, &args, &[("HEVSWEEP_FAULT_AT", "1")]);
+    run_in(dir, &args, env)
+}
+
+fn interrupted(dir: &Path, design: &str, out: &str, extra: &[&str]) {
+    let o = sweep_env(dir, design, out, extra, &[("HEVSWEEP_FAULT_AT", "1")]);
     assert_eq!(o.status.code(), Some(99), "{}", text(&o));
     assert!(dir.join(out).join("progress.json").exists());
 }
@@ -148,22 +157,7 @@ fn a_resume_or_merge_never_mixes_controllers_or_dp_grids() {
     fails(&o, &["different study", "controller"]);
     assert_eq!(read(&d.join("ecms/results.partial.csv")), before);
     // Its own command finishes it.
-    let o = run_in(
-        &d,
-        &[
-            "sweep",
-            "mix.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "ecms",
-            "--resume",
-            "--batch-size",
-            "2",
-        ],
-        &[],
-    );
+    let o = sweep_in(&d, "mix.toml", "ecms", &["--resume", "--batch-size", "2"]);
     ok(&o);
     assert_eq!(summary(&d.join("ecms"))["controller"]["kind"], "ecms");
 
@@ -191,23 +185,11 @@ fn a_resume_or_merge_never_mixes_controllers_or_dp_grids() {
 
     // A DP sweep resumed with other SoC points: refused.
     interrupted(&d, "mix.toml", "dp", &dp31);
-    let o = run_in(
+    let o = sweep_in(
         &d,
-        &[
-            "sweep",
-            "mix.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "dp",
-            "--resume",
-            "--controller",
-            "dp",
-            "--soc-points",
-            "51",
-        ],
-        &[],
+        "mix.toml",
+        "dp",
+        &["--resume", "--controller", "dp", "--soc-points", "51"],
     );
     fails(&o, &["different study"]);
     // The design's [controller] soc_points edited between the kill and the resume: refused.
@@ -216,22 +198,7 @@ fn a_resume_or_merge_never_mixes_controllers_or_dp_grids() {
         "mix",
         &format!("{FOUR}\n[controller]\nsoc_points = 51\n"),
     );
-    let o = run_in(
-        &d,
-        &[
-            "sweep",
-            "mix.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "dp",
-            "--resume",
-            "--controller",
-            "dp",
-        ],
-        &[],
-    );
+    let o = sweep_in(&d, "mix.toml", "dp", &["--resume", "--controller", "dp"]);
     fails(&o, &["different study"]);
     design_file(&d, "mix", FOUR);
 
@@ -288,16 +255,11 @@ fn the_procedure_and_its_dn_are_in_the_fingerprint_and_the_summary() {
         "w",
         &["--procedure", "wltp", "--limit", "1"],
     );
-    let o = run_in(
+    let o = sweep_in(
         &d,
+        "proc.toml",
+        "w",
         &[
-            "sweep",
-            "proc.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "w",
             "--resume",
             "--procedure",
             "wltp",
@@ -306,26 +268,13 @@ fn the_procedure_and_its_dn_are_in_the_fingerprint_and_the_summary() {
             "--dn-km",
             "2200",
         ],
-        &[],
     );
     fails(&o, &["different study"]);
-    let o = run_in(
+    let o = sweep_in(
         &d,
-        &[
-            "sweep",
-            "proc.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "w",
-            "--resume",
-            "--procedure",
-            "wltp",
-            "--limit",
-            "1",
-        ],
-        &[],
+        "proc.toml",
+        "w",
+        &["--resume", "--procedure", "wltp", "--limit", "1"],
     );
     ok(&o);
     let s = summary(&d.join("w"));
@@ -345,19 +294,7 @@ fn run_and_trace_never_overwrite_a_study_an_input_or_a_special_file() {
     let d = scratch("writers");
     design_file(&d, "study", FOUR);
     design_file(&d, "plain", "");
-    ok(&run_in(
-        &d,
-        &[
-            "sweep",
-            "study.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "s",
-        ],
-        &[],
-    ));
+    ok(&sweep_in(&d, "study.toml", "s", &[]));
     let results = read(&d.join("s/results.csv"));
 
     // `run` of a design without a sweep into the study's folder.
@@ -495,19 +432,7 @@ fn a_device_node_is_never_replaced_by_an_output() {
 fn gen_maps_refuses_a_study_folder_and_a_dangling_link_is_named() {
     let d = scratch("genmaps");
     design_file(&d, "study", FOUR);
-    ok(&run_in(
-        &d,
-        &[
-            "sweep",
-            "study.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "s",
-        ],
-        &[],
-    ));
+    ok(&sweep_in(&d, "study.toml", "s", &[]));
     let o = run_in(
         &d,
         &[
@@ -523,19 +448,7 @@ fn gen_maps_refuses_a_study_folder_and_a_dangling_link_is_named() {
     assert!(!d.join("s/engine_fuel_gps.csv").exists());
 
     std::os::unix::fs::symlink(d.join("nowhere"), d.join("link")).unwrap();
-    let o = run_in(
-        &d,
-        &[
-            "sweep",
-            "study.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "link",
-        ],
-        &[],
-    );
+    let o = sweep_in(&d, "study.toml", "link", &[]);
     fails(&o, &["symbolic link", "does not exist"]);
     std::fs::remove_dir_all(&d).unwrap();
 }
@@ -547,34 +460,9 @@ fn force_keeps_an_interrupted_sweep_unless_told_to_discard_it() {
     interrupted(&d, "f.toml", "i", &[]);
     let partial = read(&d.join("i/results.partial.csv"));
     // sweep --force and merge --force refuse it.
-    let o = run_in(
-        &d,
-        &[
-            "sweep",
-            "f.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "i",
-            "--force",
-        ],
-        &[],
-    );
+    let o = sweep_in(&d, "f.toml", "i", &["--force"]);
     fails(&o, &["interrupted sweep", "--discard-unfinished"]);
-    ok(&run_in(
-        &d,
-        &[
-            "sweep",
-            "f.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "whole",
-        ],
-        &[],
-    ));
+    ok(&sweep_in(&d, "f.toml", "whole", &[]));
     let o = run_in(&d, &["merge", "whole", "--out", "i", "--force"], &[]);
     fails(&o, &["interrupted sweep", "--discard-unfinished"]);
     let o = run_in(
@@ -1145,19 +1033,7 @@ fn a_designs_sweep_replaces_its_bases_unless_it_extends_it() {
         "base = \"b.toml\"\ncycle = \"cut.csv\"\n[sweep]\n[sweep.axes]\n\"battery.n_parallel\" = [8, 10]\n",
     )
     .unwrap();
-    let o = run_in(
-        &d,
-        &[
-            "sweep",
-            "own.toml",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-            "o",
-        ],
-        &[],
-    );
+    let o = sweep_in(&d, "own.toml", "o", &[]);
     ok(&o);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
