@@ -14,6 +14,7 @@
 
 use serde::Serialize;
 
+use crate::ecms::VariantConsts;
 use crate::model::{battery, engine, vehicle, Powertrain};
 use crate::params::Params;
 
@@ -76,8 +77,11 @@ pub fn pack_power_w(pt: &Powertrain, p: &Params, soc: f64) -> f64 {
 struct Vehicle<'a> {
     pt: &'a Powertrain,
     p: &'a Params,
+    /// Test mass, F0 at it and the apparent mass with the engine decoupled, as the step model
+    /// has them (4.11a, 4.13, 4.13b).
     mass_kg: f64,
     f0_n: f64,
+    m_app_ev_kg: f64,
     /// The machine's electric power available for traction (W): the pack's at `performance.soc`
     /// less the auxiliaries' (4.23).
     p_mg_max_w: f64,
@@ -86,11 +90,13 @@ struct Vehicle<'a> {
 impl Vehicle<'_> {
     fn new<'a>(pt: &'a Powertrain, p: &'a Params) -> Vehicle<'a> {
         let p_aux = battery::terminal_power_w(0.0, p.aux_power_w, p.dcdc_efficiency);
+        let vc = VariantConsts::new(p, 0.0);
         Vehicle {
             pt,
             p,
-            mass_kg: p.vehicle_mass_kg(),
-            f0_n: p.f0_n(),
+            mass_kg: vc.mass_kg,
+            f0_n: vc.f0_n,
+            m_app_ev_kg: vc.m_app_ev_kg,
             p_mg_max_w: (pack_power_w(pt, p, p.perf_soc) - p_aux).max(0.0),
         }
     }
@@ -175,17 +181,9 @@ impl Vehicle<'_> {
         )?;
         let t = self.pt.engine.full_load.eval(w).max(0.0);
         let f = vehicle::wheel_side_torque_nm(t, ratio, p.front_efficiency) / p.wheel_radius_m;
-        let m_app = self.m_app_ev()
+        let m_app = self.m_app_ev_kg
             + vehicle::reflected_mass_kg(p.engine_inertia_kgm2, ratio, p.wheel_radius_m);
         Some((f, m_app))
-    }
-
-    /// The apparent mass with the engine decoupled (4.13 without J_ice).
-    fn m_app_ev(&self) -> f64 {
-        let p = self.p;
-        self.mass_kg
-            + p.wheel_inertia_kgm2 / (p.wheel_radius_m * p.wheel_radius_m)
-            + vehicle::reflected_mass_kg(p.mg_inertia_kgm2, p.rear_final_drive, p.wheel_radius_m)
     }
 
     /// Each axle's friction limit (N) on a slope of angle theta: mu times its share of m g cos.
@@ -204,7 +202,7 @@ impl Vehicle<'_> {
         let (grip_f, grip_r) = self.grip_n(0.0);
         let rear = self.rear_force_n(v).min(grip_r);
         let road = self.road_n(v);
-        let mut best = (rear - road) / self.m_app_ev();
+        let mut best = (rear - road) / self.m_app_ev_kg;
         for k in 0..self.pt.gear_ratios.len() {
             if let Some((f, m_app)) = self.front_force_n(v, k) {
                 best = best.max((f.min(grip_f) + rear - road) / m_app);

@@ -517,8 +517,9 @@ pub fn run(
                 )));
             }
             let d = ph.distance_m();
+            let ph_steps = ph.step_inputs();
             for (&v, e) in active.iter().zip(&ends) {
-                let e_cycle_j = cycle_energy_j(ph, &runs[v].params);
+                let e_cycle_j = steps_energy_j(&ph_steps, &runs[v].params);
                 soc[v] = e.state.soc;
                 runs[v].cd.push(PhaseRecord {
                     cycle: k,
@@ -564,17 +565,28 @@ pub const CYCLE_ENERGY_KR: f64 = 0.03;
 /// 4.13b). It is a property of the target trace and the road load, not of the run: a run that
 /// brakes on friction or cannot follow the trace has the same E_cycle.
 pub fn cycle_energy_j(cycle: &Cycle, p: &Params) -> f64 {
+    steps_energy_j(&cycle.step_inputs(), p)
+}
+
+/// `cycle_energy_j` over a trace's steps (`Cycle::step_inputs`), which the CD test builds once
+/// per phase for every variant. The coast-down part is (4.11)'s on the flat.
+fn steps_energy_j(steps: &[crate::cycle::StepInput], p: &Params) -> f64 {
     let tm = p.vehicle_mass_kg();
     let f0 = p.f0_n();
-    cycle
-        .step_inputs()
+    steps
         .iter()
         .map(|s| {
             let v = s.v_mps;
-            let f = f0
-                + p.f1_n_per_mps * v
-                + p.f2_n_per_mps2 * v * v
-                + (1.0 + CYCLE_ENERGY_KR) * tm * s.a_mps2;
+            let coast = crate::model::vehicle::road_load_n(
+                f0,
+                p.f1_n_per_mps,
+                p.f2_n_per_mps2,
+                tm,
+                p.gravity_mps2,
+                v,
+                0.0,
+            );
+            let f = coast + (1.0 + CYCLE_ENERGY_KR) * tm * s.a_mps2;
             if f > 0.0 && v > 0.0 {
                 f * v * s.dt_s
             } else {

@@ -790,14 +790,12 @@ fn parse_constraints(
             min: limit.1,
         });
     }
-    for r in &results {
-        if let Some(o) = results
-            .iter()
-            .find(|o| o.column == r.column && o.min != r.min && r.min && r.limit > o.limit)
-        {
+    for lo in results.iter().filter(|r| r.min) {
+        let hi = results.iter().find(|o| !o.min && o.column == lo.column);
+        if let Some(hi) = hi.filter(|hi| lo.limit > hi.limit) {
             return Err(format!(
                 "sweep.constraints: the {} minimum {} is above its maximum {}",
-                r.column, r.limit, o.limit
+                lo.column, lo.limit, hi.limit
             ));
         }
     }

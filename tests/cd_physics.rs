@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use hevsweep::cpu::{self, RunEnd, TraceStep};
-use hevsweep::cycle::Cycle;
+use hevsweep::cycle::{Cycle, StepInput};
 use hevsweep::design::{Design, Powertrain};
 use hevsweep::ecms::{self, Mode, State, VariantConsts};
 use hevsweep::maps::{Curve1, Grid2};
@@ -52,6 +52,30 @@ fn cd_trace(d: &Design, run: &WltpRun) -> Vec<(Params, TraceStep)> {
     out
 }
 
+/// A flat 1 s step at mean speed `v_mps` and acceleration `a_mps2`.
+fn step(v_mps: f64, a_mps2: f64) -> StepInput {
+    StepInput {
+        dt_s: 1.0,
+        v_mps,
+        a_mps2,
+        grade: 0.0,
+    }
+}
+
+/// Candidate `j` of a step evaluated whole (no bound, not saturated).
+#[allow(clippy::too_many_arguments)]
+fn candidate(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &ecms::StepConsts,
+    inp: &StepInput,
+    st: &State,
+    j: u32,
+) -> ecms::Candidate {
+    ecms::evaluate(pt, p, vc, sc, inp, st, j, false, f64::INFINITY)
+}
+
 fn state_of(s: &TraceStep) -> State {
     State {
         soc: s.soc_before,
@@ -74,7 +98,7 @@ fn recovery(pt: &Powertrain, trace: &[(Params, TraceStep)]) -> (f64, f64) {
         }
         let at_wheel = |c: &ecms::Candidate| -c.t_rear_del * sc.w_wh * s.input.dt_s;
         let best = (0..sc.n_candidates)
-            .map(|j| ecms::evaluate(pt, q, &vc, &sc, &s.input, &st, j, false, f64::INFINITY))
+            .map(|j| candidate(pt, q, &vc, &sc, &s.input, &st, j))
             .filter(|c| c.feasible)
             .map(|c| at_wheel(&c))
             .fold(0.0, f64::max);
@@ -141,7 +165,7 @@ fn in_the_cd_test_the_engine_runs_only_where_electric_cannot_and_the_soc_stays_i
             continue;
         }
         // Depleting (the price at its floor): pure electric whenever it is feasible.
-        let ev = ecms::evaluate(pt, q, &vc, &sc, &s.input, &st, 0, false, f64::INFINITY);
+        let ev = candidate(pt, q, &vc, &sc, &s.input, &st, 0);
         if s.choice.mdot_gps > 0.0 {
             fired_at_floor += 1;
             assert!(
@@ -176,12 +200,7 @@ fn braking_ties_go_to_the_most_recovery_on_both_searches() {
     p.alpha_g_per_ah = 0.0;
     p.kp = 0.0;
     let vc = VariantConsts::new(&p, 0.0);
-    let inp = hevsweep::cycle::StepInput {
-        dt_s: 1.0,
-        v_mps: 15.0,
-        a_mps2: -0.8,
-        grade: 0.0,
-    };
+    let inp = step(15.0, -0.8);
     let st = State::initial(&p);
     let sc = ecms::step_consts(pt, &p, &vc, &inp, &st);
     assert_eq!(sc.mode, Mode::Braking);
@@ -205,12 +224,7 @@ fn braking_ties_go_to_the_most_recovery_on_both_searches() {
 fn the_price_of_electricity_has_a_positive_floor_lifted_above_the_aging_price() {
     let d = base_design();
     let pt = &d.powertrain;
-    let inp = hevsweep::cycle::StepInput {
-        dt_s: 1.0,
-        v_mps: 15.0,
-        a_mps2: -0.8,
-        grade: 0.0,
-    };
+    let inp = step(15.0, -0.8);
     // Far above the reference with a strong gain: the adaptive form is negative, the floor holds.
     let mut p = params_with(&d.base, &[("ecms.kp", 30.0), ("battery.soc_initial", 0.95)]);
     p.soc_ref_start = 0.25;
@@ -253,7 +267,7 @@ fn the_price_of_electricity_has_a_positive_floor_lifted_above_the_aging_price() 
     // limit of 6 strings refuses the largest shares).
     let st0 = State::initial(&q);
     let first = (0..sc.n_candidates)
-        .find(|&j| ecms::evaluate(pt, &q, &vc, &sc, &inp, &st0, j, false, f64::INFINITY).feasible)
+        .find(|&j| candidate(pt, &q, &vc, &sc, &inp, &st0, j).feasible)
         .unwrap();
     let (c, _) = ecms::decide(pt, &q, &vc, &inp, &st0);
     assert_eq!(c.index, first, "chose u = {}", c.u);
@@ -261,7 +275,7 @@ fn the_price_of_electricity_has_a_positive_floor_lifted_above_the_aging_price() 
     let mut unlifted = q;
     unlifted.alpha_g_per_ah = 0.0;
     let priced = |j: u32| {
-        let c = ecms::evaluate(pt, &unlifted, &vc, &sc, &inp, &st0, j, false, f64::INFINITY);
+        let c = candidate(pt, &unlifted, &vc, &sc, &inp, &st0, j);
         let i_cell = c.i_a.abs() / q.n_parallel;
         let sigma = aging::severity(c.c_rate, q.cell_temp_k, q.c_nom, q.t_nom_k);
         q.s_floor * c.p_i_w / q.fuel_lhv_j_per_g + 300.0 * sigma * i_cell / 3600.0
@@ -271,7 +285,7 @@ fn the_price_of_electricity_has_a_positive_floor_lifted_above_the_aging_price() 
         "at the declared floor friction is cheaper"
     );
     // The lift is a braking step's: in traction the declared floor holds (E.2).
-    let drive = hevsweep::cycle::StepInput { a_mps2: 0.5, ..inp };
+    let drive = StepInput { a_mps2: 0.5, ..inp };
     let st = ecms::step_consts(pt, &q, &vc, &drive, &State::initial(&q));
     assert_eq!(st.mode, Mode::Traction);
     assert_eq!(st.s, q.s_floor.max(q.s + q.kp * (0.25 - 0.6)));
@@ -281,12 +295,7 @@ fn the_price_of_electricity_has_a_positive_floor_lifted_above_the_aging_price() 
 fn at_soc_max_and_the_voltage_limit_braking_takes_the_most_recovery_they_allow() {
     let d = base_design();
     let pt = &d.powertrain;
-    let inp = hevsweep::cycle::StepInput {
-        dt_s: 1.0,
-        v_mps: 20.0,
-        a_mps2: -2.5,
-        grade: 0.0,
-    };
+    let inp = step(20.0, -2.5);
     for soc in [0.95, 0.93] {
         let p = params_with(&d.base, &[("battery.soc_initial", soc)]);
         let vc = VariantConsts::new(&p, 0.0);
@@ -294,9 +303,7 @@ fn at_soc_max_and_the_voltage_limit_braking_takes_the_most_recovery_they_allow()
         let sc = ecms::step_consts(pt, &p, &vc, &inp, &st);
         assert_eq!(sc.mode, Mode::Braking);
         let feasible: Vec<u32> = (0..sc.n_candidates)
-            .filter(|&j| {
-                ecms::evaluate(pt, &p, &vc, &sc, &inp, &st, j, false, f64::INFINITY).feasible
-            })
+            .filter(|&j| candidate(pt, &p, &vc, &sc, &inp, &st, j).feasible)
             .collect();
         // The limit binds: full recovery is refused, some recovery is not.
         assert!(feasible[0] > 0, "SoC {soc}: full recovery feasible");
@@ -394,17 +401,7 @@ fn zero_torque_draws_the_machines_drag_loss() {
     let j0 = (0..n)
         .find(|&j| ecms::control(pt, Mode::Traction, 1 + 4 * n + j).1 == 0.0)
         .unwrap();
-    let mut c = ecms::evaluate(
-        pt,
-        &p,
-        &vc,
-        &sc,
-        &inp,
-        &st,
-        1 + 4 * n + j0,
-        false,
-        f64::INFINITY,
-    );
+    let mut c = candidate(pt, &p, &vc, &sc, &inp, &st, 1 + 4 * n + j0);
     assert!(c.feasible && c.t_mg == 0.0 && c.gear == 5);
     assert!(
         (c.p_mg_w - sc.mg_drag_w).abs() < 1e-9,
@@ -417,16 +414,13 @@ fn zero_torque_draws_the_machines_drag_loss() {
     ecms::energy_terms(&mut c, &p, &sc, 1.0);
     assert!((c.e_mg_loss_j - sc.mg_drag_w).abs() < 1e-9);
     // Braking on friction alone (the last braking index) draws it too; standstill does not.
-    let brake = hevsweep::cycle::StepInput {
-        a_mps2: -1.0,
-        ..inp
-    };
+    let brake = step(inp.v_mps, -1.0);
     let sb = ecms::step_consts(pt, &p, &vc, &brake, &st);
-    let f = ecms::evaluate(pt, &p, &vc, &sb, &brake, &st, n - 1, false, f64::INFINITY);
+    let f = candidate(pt, &p, &vc, &sb, &brake, &st, n - 1);
     assert!(f.u == 0.0 && (f.p_mg_w - sb.mg_drag_w).abs() < 1e-9);
     let stop = constant(0.0, 2).step_inputs()[0];
     let ss = ecms::step_consts(pt, &p, &vc, &stop, &st);
-    let s0 = ecms::evaluate(pt, &p, &vc, &ss, &stop, &st, 0, false, f64::INFINITY);
+    let s0 = candidate(pt, &p, &vc, &ss, &stop, &st, 0);
     assert!((s0.p_batt_w - aux).abs() < 1e-9);
 }
 
@@ -584,12 +578,7 @@ fn a_braking_step_without_braking_torque_and_a_dp_with_nothing_to_gain_tie_to_re
     // share of 0 N m is the same candidate (the machine at zero torque): a tie, index 0.
     let v: f64 = 15.0;
     let a = -(p.f0_n() + p.f2_n_per_mps2 * v * v) / vc.m_app_ev_kg;
-    let inp = hevsweep::cycle::StepInput {
-        dt_s: 1.0,
-        v_mps: v,
-        a_mps2: a,
-        grade: 0.0,
-    };
+    let inp = step(v, a);
     let st = State::initial(&p);
     let sc = ecms::step_consts(pt, &p, &vc, &inp, &st);
     assert_eq!(sc.mode, Mode::Braking);

@@ -6,6 +6,9 @@
 //! prints why and returns (a stated skip), unless HEVSWEEP_REQUIRE_BROWSER=1 (set by .ci/run),
 //! which turns that into a failure.
 
+mod common;
+
+use common::wltc_cut;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -49,17 +52,6 @@ fn design() -> Design {
         &format!("{base}\n{SMALL}"),
     )
     .unwrap()
-}
-
-fn wltc_cut(steps: usize, name: &str) -> Cycle {
-    let c = Cycle::load(&root().join("cycles/wltc_class3b.csv")).unwrap();
-    Cycle {
-        name: name.to_string(),
-        time_s: c.time_s[..=steps].to_vec(),
-        speed_mps: c.speed_mps[..=steps].to_vec(),
-        grade: c.grade[..=steps].to_vec(),
-        phase: Vec::new(),
-    }
 }
 
 /// Two weighted cycles: each variant has two cycle rows and a weighted one.

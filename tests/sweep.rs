@@ -1,6 +1,9 @@
 //! The sweep engine: enumeration, sampling, constraints, fronts, shards, resume, calibration,
 //! weighted cycles and reports. Small studies on short cycles (a cut of the WLTC) keep it fast.
 
+mod common;
+
+use common::wltc_cut;
 use std::path::{Path, PathBuf};
 
 use hevsweep::cpu::{self, RunEnd};
@@ -53,17 +56,6 @@ fn spec_err(extra: &str) -> String {
 }
 
 /// The first `steps` steps of the WLTC class 3b.
-fn wltc_cut(steps: usize, name: &str) -> Cycle {
-    let c = Cycle::load(&root().join("cycles/wltc_class3b.csv")).unwrap();
-    Cycle {
-        name: name.to_string(),
-        time_s: c.time_s[..=steps].to_vec(),
-        speed_mps: c.speed_mps[..=steps].to_vec(),
-        grade: c.grade[..=steps].to_vec(),
-        phase: Vec::new(),
-    }
-}
-
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("hevsweep_sweep_{}_{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -532,6 +524,14 @@ fn front_of_many_points_in_three_objectives() {
 // ---------------------------------------------------------------------------------------------
 // Shards, merge, resume, limit
 // ---------------------------------------------------------------------------------------------
+
+/// The first 120 s of WLTC class 3b: launches enough to show unmet steps and limits.
+fn launch_cycles() -> Vec<StudyCycle> {
+    vec![StudyCycle {
+        cycle: wltc_cut(120, "cut120"),
+        weight: 1.0,
+    }]
+}
 
 fn small_cycles() -> Vec<StudyCycle> {
     vec![StudyCycle {
@@ -1038,10 +1038,7 @@ fn unmet_steps_keep_a_variant_off_the_front() {
     );
     let out = tmp("unmet");
     let mut sim = cpu_sim(&design);
-    let cycles = vec![StudyCycle {
-        cycle: wltc_cut(120, "cut120"),
-        weight: 1.0,
-    }];
+    let cycles = launch_cycles();
     let r = study::run_study(&design, &cycles, &opts(&out, 4), &mut sim).unwrap();
     let t = study::Table::read(&out.join("results.csv")).unwrap();
     let unmet = t.numbers(t.col("unmet_steps").unwrap());
@@ -1070,10 +1067,7 @@ fn constraints_on_result_columns_keep_failing_rows_off_the_front() {
     assert_eq!(spec.result_limits.len(), 2);
     let out = tmp("result_limits");
     let mut sim = cpu_sim(&design);
-    let cycles = vec![StudyCycle {
-        cycle: wltc_cut(120, "cut120"),
-        weight: 1.0,
-    }];
+    let cycles = launch_cycles();
     let r = study::run_study(&design, &cycles, &opts(&out, 4), &mut sim).unwrap();
     let t = study::Table::read(&out.join("results.csv")).unwrap();
     let p = study::Table::read(&out.join("pareto.csv")).unwrap();

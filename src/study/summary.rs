@@ -217,6 +217,8 @@ pub(super) fn finish(
     let (cands, mut excluded): (Vec<usize>, Vec<usize>) = primary
         .iter()
         .partition(|&&k| unmet[k] == 0.0 && table.rows[k].get(cal_col) != Some("false"));
+    // Counted before the rows that fail a result limit join them below.
+    summary.counts.with_unmet_steps = excluded.len();
     // Off the front too: rows that fail a limit on a result column (`[sweep.constraints]`).
     let mut failed: BTreeMap<String, usize> = BTreeMap::new();
     let mut limit_values = Vec::with_capacity(summary.result_constraints.len());
@@ -342,7 +344,6 @@ pub(super) fn finish(
     let ncol = table.col_or_err("name", &results_path)?;
     summary.counts.run = primary.len();
     summary.counts.rows = table.rows.len();
-    summary.counts.with_unmet_steps = excluded.len() - summary.counts.failed_result_constraint;
     summary.counts.not_calibrated = primary
         .iter()
         .filter(|&&k| table.rows[k].get(cal_col) == Some("false"))

@@ -30,6 +30,18 @@ pub fn wltc3b() -> Cycle {
     shipped_cycle("wltc_class3b.csv")
 }
 
+/// The first `steps` steps of WLTC class 3b as a cycle named `name`, without its phases.
+pub fn wltc_cut(steps: usize, name: &str) -> Cycle {
+    let c = wltc3b();
+    Cycle {
+        name: name.to_string(),
+        time_s: c.time_s[..=steps].to_vec(),
+        speed_mps: c.speed_mps[..=steps].to_vec(),
+        grade: c.grade[..=steps].to_vec(),
+        phase: Vec::new(),
+    }
+}
+
 /// A flat constant-speed trace: `steps` steps of 1 s at `v_mps` (so a = 0 on every step).
 pub fn constant(v_mps: f64, steps: usize) -> Cycle {
     Cycle::constant("const", 1.0, steps + 1, v_mps)
