@@ -304,6 +304,24 @@ pub fn write<'a>(
     Ok(())
 }
 
+/// Text rows as one Arrow record batch, each cell read as its column's kind (what a Parquet file
+/// of the rows holds).
+pub fn record_batch<'a>(
+    header: &csv::StringRecord,
+    kinds: &[Kind],
+    rows: impl IntoIterator<Item = &'a csv::StringRecord>,
+) -> Result<RecordBatch> {
+    if kinds.len() != header.len() {
+        return Err(Error::Usage(format!(
+            "{} column kinds for {} columns",
+            kinds.len(),
+            header.len()
+        )));
+    }
+    let rows: Vec<&csv::StringRecord> = rows.into_iter().collect();
+    batch(&schema(header, kinds), kinds, &rows).map_err(Error::Usage)
+}
+
 /// The text of one typed cell as the CSV has it.
 fn text(arr: &dyn Array, kind: Kind, i: usize) -> String {
     if arr.is_null(i) {

@@ -603,3 +603,124 @@ fn parse_variants(v: &Value, base: &Params) -> std::result::Result<Vec<Variant>,
     }
     Ok(out)
 }
+
+/// What a command changes of a design's procedure and energy manager, over its `[procedure]`
+/// and `[controller]`: the CLI's `--procedure`, `--dn-km`, `--controller`, `--soc-points`,
+/// `--soc-grid` and `--soc-target`, and the Python package's keyword arguments of the same names.
+#[derive(Clone, Debug, Default)]
+pub struct RunSettings {
+    pub procedure: Option<crate::procedure::Kind>,
+    pub dn_km: Option<f64>,
+    pub controller: Option<crate::dp::Controller>,
+    pub soc_points: Option<usize>,
+    pub soc_grid: Option<(f64, f64)>,
+    pub soc_target: Option<f64>,
+}
+
+impl Design {
+    /// Applies `s` and checks the combination (the DP is charge-sustaining only, and has no s to
+    /// calibrate); returns the warnings to show (a coarse DP grid).
+    pub fn apply(&mut self, s: &RunSettings) -> Result<Vec<String>> {
+        use crate::dp::Controller;
+        use crate::procedure::Kind as Procedure;
+        if let Some(k) = s.procedure {
+            self.settings.procedure.kind = k;
+        }
+        if let Some(d) = s.dn_km {
+            self.settings.procedure.dn_km = d;
+        }
+        if let Some(c) = s.controller {
+            self.controller.kind = c;
+        }
+        if let Some(n) = s.soc_points {
+            if !(3..=100_001).contains(&n) {
+                return Err(Error::Usage(format!(
+                    "soc_points (--soc-points) must be from 3 to 100001, got {n}"
+                )));
+            }
+            self.controller.dp.soc_points = n;
+        }
+        if let Some((a, b)) = s.soc_grid {
+            if !(0.0 <= a && a < b && b <= 1.0) {
+                return Err(Error::Usage(format!(
+                    "soc_grid (--soc-grid) must be MIN,MAX with 0 <= MIN < MAX <= 1, got {a},{b}"
+                )));
+            }
+            self.controller.dp.soc_range = Some((a, b));
+        }
+        if let Some(t) = s.soc_target {
+            if !(0.0..=1.0).contains(&t) {
+                return Err(Error::Usage(format!(
+                    "soc_target (--soc-target) must be a SoC in [0, 1], got {t}"
+                )));
+            }
+            self.controller.dp.soc_target = Some(t);
+        }
+        let dp = self.controller.kind == Controller::Dp;
+        if dp && self.sweep_spec.as_ref().is_some_and(|s| s.calibrate.is_some()) {
+            return Err(Error::input(
+                &self.path,
+                "[sweep.calibrate] calibrates the ECMS's s; the DP controller has no s to calibrate",
+            ));
+        }
+        if dp && self.settings.procedure.kind == Procedure::Wltp {
+            return Err(Error::input(
+                &self.path,
+                "the DP controller is charge-sustaining only; the WLTP procedure's charge-depleting test needs the ECMS (--controller ecms)",
+            ));
+        }
+        self.settings
+            .check(&self.base)
+            .map_err(|e| Error::input(&self.path, e))?;
+        let mut warnings = Vec::new();
+        if self.controller.kind != Controller::Ecms {
+            if let Some(w) = crate::dp::coarse_grid_warning(&self.base, &self.controller.dp) {
+                warnings.push(format!("{}: {w}", self.path.display()));
+            }
+        }
+        Ok(warnings)
+    }
+}
+
+impl Design {
+    /// The design with these variants in place of its list and its `[sweep]` (each a name and
+    /// its parameters' values over the base design), checked as a `[[variants]]` list is.
+    pub fn with_variants(&self, list: &[(String, Vec<(String, f64)>)]) -> Result<Design> {
+        let err = |msg: String| Error::input(&self.path, msg);
+        if list.is_empty() {
+            return Err(err("variants is empty".into()));
+        }
+        let mut variants = Vec::with_capacity(list.len());
+        for (i, (name, entries)) in list.iter().enumerate() {
+            let mut params = self.base;
+            for (full, x) in entries {
+                if !Params::KEYS.contains(&full.as_str()) {
+                    let why = if SHARED_KEYS.iter().any(|(n, _)| n == full) {
+                        "is shared by all variants and cannot be overridden"
+                    } else {
+                        "is not a parameter"
+                    };
+                    return Err(err(format!("variants[{i}] ({name}): {full} {why}")));
+                }
+                if !x.is_finite() {
+                    return Err(err(format!(
+                        "variants[{i}] ({name}): {full} must be a finite number, got {x}"
+                    )));
+                }
+                params.set(full, *x);
+            }
+            params
+                .validate()
+                .map_err(|e| err(format!("variants[{i}] ({name}): {e}")))?;
+            variants.push(Variant {
+                name: name.clone(),
+                params,
+            });
+        }
+        let mut d = self.clone();
+        d.variants = variants;
+        d.sweep = None;
+        d.sweep_spec = None;
+        Ok(d)
+    }
+}

@@ -56,6 +56,7 @@ pub mod run;
 pub mod simulator;
 pub mod study;
 pub mod sweep;
+pub mod tools;
 
 pub use error::{Error, Result};
 

@@ -133,7 +133,7 @@ pub fn outcomes(pt: &Powertrain, vars: &[Variant], cycle: &Cycle, ends: &[RunEnd
 
 /// One row of a single-variant trace (MODEL.md "What a run reports": t, v, T_wh, gear, u, T_ice,
 /// omega_ice, T_mg, omega_mg, P_batt, I, SoC, mdot_f, c, sigma), with every energy-balance term.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Default, Serialize)]
 pub struct TraceRow {
     pub t_s: f64,
     pub dt_s: f64,

@@ -55,6 +55,8 @@ pub struct Run {
 pub struct Simulator {
     engine: Engine,
     controller: ControllerSettings,
+    /// What the choice of path says ([`Simulator::said`]).
+    said: Vec<String>,
 }
 
 /// The most variants one simulator call of a GPU study takes by default (a kill loses at most
@@ -75,6 +77,7 @@ impl Simulator {
         Simulator {
             engine,
             controller: ControllerSettings::default(),
+            said: Vec::new(),
         }
     }
 
@@ -89,24 +92,25 @@ impl Simulator {
         self
     }
 
-    /// Picks the path and says on stderr which (auto: a hardware GPU when there is one, else the
+    /// Picks the path and records which ([`Simulator::said`]; auto: a hardware GPU when there is one, else the
     /// CPU path, a failed GPU batch rerunning on the CPU path; gpu: any adapter, software ones
     /// included, or an error; cpu: the CPU path). The controller is the ECMS.
     pub fn choose(backend: Backend, config: GpuConfig) -> Result<Simulator> {
+        let mut said = Vec::new();
         let engine = match backend {
             Backend::Cpu => Engine::Cpu,
             Backend::Gpu => {
                 let g = Gpu::open_any(config)
                     .map_err(|e| Error::Usage(format!("--backend gpu: {e}")))?;
-                eprintln!("backend: gpu on {}", g.adapter.describe());
+                said.push(format!("backend: gpu on {}", g.adapter.describe()));
                 Engine::Gpu(g, OnFailure::Error)
             }
             Backend::Auto => match Gpu::open(Want::Hardware, config) {
                 Ok(Some(g)) => {
-                    eprintln!(
+                    said.push(format!(
                         "backend: gpu on {} (auto: a failed batch reruns on the CPU path)",
                         g.adapter.describe()
-                    );
+                    ));
                     Engine::Gpu(g, OnFailure::Cpu)
                 }
                 Ok(None) => {
@@ -120,27 +124,36 @@ impl Simulator {
                             soft.join(", ")
                         )
                     };
-                    eprintln!("backend: {} (auto: {why})", cpu_line());
+                    said.push(format!("backend: {} (auto: {why})", cpu_line()));
                     Engine::Cpu
                 }
                 Err(e) => {
-                    eprintln!("warning: {e}");
-                    eprintln!("backend: {} (auto: the GPU failed to open)", cpu_line());
+                    said.push(format!("warning: {e}"));
+                    said.push(format!("backend: {} (auto: the GPU failed to open)", cpu_line()));
                     Engine::Cpu
                 }
             },
         };
-        Ok(Simulator::new(engine))
+        let mut sim = Simulator::new(engine);
+        sim.said = said;
+        Ok(sim)
     }
 
     /// [`Simulator::choose`] with the design's controller. Both controllers run on either path:
     /// the DP's GPU path is shaders/dp_step.wgsl (`Gpu::run_dp`).
     pub fn for_design(design: &Design, backend: Backend, config: GpuConfig) -> Result<Simulator> {
-        let sim = Simulator::choose(backend, config)?.with_controller(design.controller);
+        let mut sim = Simulator::choose(backend, config)?.with_controller(design.controller);
         if sim.controller.kind != Controller::Ecms && sim.gpu().is_some() {
-            eprintln!("backend: the DP runs on the GPU path (shaders/dp_step.wgsl)");
+            sim.said
+                .push("backend: the DP runs on the GPU path (shaders/dp_step.wgsl)".into());
         }
         Ok(sim)
+    }
+
+    /// What the choice of path says, a line each (the backend line, a GPU that failed to
+    /// open): the library prints nothing, the CLI prints these on stderr.
+    pub fn said(&self) -> &[String] {
+        &self.said
     }
 
     pub fn engine(&self) -> &Engine {
@@ -336,5 +349,102 @@ pub fn warn_missed_targets(missed: &[(usize, f64, f64)]) {
             "warning: the DP could not meet its terminal condition SoC_end >= {target} in {} run(s) (the first ends at {soc:.4}): the target is out of reach on this cycle; each such run counts one unmet step",
             missed.len()
         );
+    }
+}
+
+/// What one step of a trace holds in memory (its record, its row, the replayed candidate).
+const TRACE_BYTES_PER_STEP: f64 = 1024.0;
+
+/// One variant's trace as `hevsweep trace` writes it, with its results row.
+pub struct DesignTrace {
+    pub rows: Vec<results::TraceRow>,
+    pub outcome: Outcome,
+    /// What the trace drives, when it is not the cycle as given (the WLTP charge-depleting test).
+    pub note: Option<String>,
+}
+
+/// Variant `i` of a design (its list or its sweep's variant index), its parameters checked, for
+/// a trace.
+pub fn trace_variant_of(design: &Design, i: usize) -> Result<Variant> {
+    let set = crate::sweep::VariantSet::from_design(design)?;
+    if i >= set.len() {
+        return Err(Error::Usage(format!(
+            "--variant {i}: {} has {} variant(s) (0 to {})",
+            design.path.display(),
+            set.len(),
+            set.len().saturating_sub(1)
+        )));
+    }
+    let params = set.params(i);
+    params
+        .validate()
+        .map_err(|e| Error::input(&design.path, format!("variant {i}: {e}")))?;
+    if design.controller.kind == Controller::Both {
+        return Err(Error::Usage(
+            "trace: --controller both compares the two in a study's results.csv (hevsweep sweep); use --controller ecms or dp here".into(),
+        ));
+    }
+    Ok(Variant {
+        name: set.name(i),
+        params,
+    })
+}
+
+impl Simulator {
+    /// Variant `index` (`v`, from [`trace_variant_of`]) over `cycle`, step by step. Under the
+    /// WLTP procedure the trace is the charge-depleting test, whole: the procedure run for this
+    /// variant gives the calibrated s and the cycles driven, driven back to back from soc_max.
+    pub fn trace_design(
+        &self,
+        design: &Design,
+        index: usize,
+        v: &Variant,
+        cycle: &Cycle,
+    ) -> Result<DesignTrace> {
+        let mut v = v.clone();
+        let mut cycle = cycle.clone();
+        let mut note = None;
+        if design.settings.procedure.kind == crate::procedure::Kind::Wltp {
+            let mut segment = self.segment(&design.powertrain);
+            let run = crate::procedure::run(
+                &[v.params],
+                &cycle,
+                &design.settings.procedure,
+                &mut segment,
+            )?
+            .remove(0);
+            let n = run.cycles_driven().max(1) as usize;
+            v.params = run.params;
+            v.params.soc_initial = v.params.soc_max;
+            note = Some(format!(
+                "trace: the charge-depleting test, {n} cycle(s) from SoC {} with s = {:.4} (calibrated charge-sustaining at SoC {})",
+                v.params.soc_max, v.params.s, design.settings.procedure.soc_cs
+            ));
+            cycle = cycle.repeat(n);
+        }
+        // Every step's record and its row are held in memory.
+        crate::memory::check(
+            &format!("the trace of {} steps", cycle.steps()),
+            cycle.steps() as f64,
+            TRACE_BYTES_PER_STEP,
+            "step",
+        )
+        .map_err(Error::Usage)?;
+        let (steps, end) = self.trace(&design.powertrain, &v.params, &cycle)?;
+        let rows = steps.iter().map(results::TraceRow::new).collect();
+        let outcome = results::outcome(
+            index,
+            &v.name,
+            &cycle.name,
+            cycle.distance_m(),
+            &design.powertrain,
+            &v.params,
+            &end,
+        );
+        Ok(DesignTrace {
+            rows,
+            outcome,
+            note,
+        })
     }
 }

@@ -205,6 +205,13 @@ pub fn cycles_for(design: &Design, given: &[PathBuf]) -> Result<Vec<Cycle>> {
     given.iter().map(|p| Ok(Cycle::load(p)?)).collect()
 }
 
+/// The simulator's choice of path, on stderr.
+pub fn say(sim: &hevsweep::simulator::Simulator) {
+    for line in sim.said() {
+        eprintln!("{line}");
+    }
+}
+
 pub fn gpu_config(chunk_steps: Option<u32>) -> GpuConfig {
     GpuConfig {
         chunk_steps,
@@ -215,65 +222,25 @@ pub fn gpu_config(chunk_steps: Option<u32>) -> GpuConfig {
 /// Loads a design and applies the command's procedure flags.
 pub fn load_design(path: &Path, pa: &ProcArgs) -> Result<Design> {
     let mut design = Design::load(path)?;
-    if let Some(k) = pa.procedure {
-        design.settings.procedure.kind = k;
-    }
-    if let Some(d) = pa.dn_km {
-        design.settings.procedure.dn_km = d;
-    }
-    if let Some(c) = pa.controller {
-        design.controller.kind = c;
-    }
-    if let Some(n) = pa.soc_points {
-        if !(3..=100_001).contains(&n) {
-            bail!("--soc-points must be from 3 to 100001, got {n}");
-        }
-        design.controller.dp.soc_points = n;
-    }
     if !pa.soc_grid.is_empty() && pa.soc_grid.len() != 2 {
         bail!(
             "--soc-grid takes MIN,MAX, got {} value(s)",
             pa.soc_grid.len()
         );
     }
-    if let [a, b] = pa.soc_grid[..] {
-        if !(0.0 <= a && a < b && b <= 1.0) {
-            bail!("--soc-grid must be MIN,MAX with 0 <= MIN < MAX <= 1, got {a},{b}");
-        }
-        design.controller.dp.soc_range = Some((a, b));
-    }
-    if let Some(t) = pa.soc_target {
-        if !(0.0..=1.0).contains(&t) {
-            bail!("--soc-target must be a SoC in [0, 1], got {t}");
-        }
-        design.controller.dp.soc_target = Some(t);
-    }
-    if dp(&design)
-        && design
-            .sweep_spec
-            .as_ref()
-            .is_some_and(|s| s.calibrate.is_some())
-    {
-        bail!(
-            "{}: [sweep.calibrate] calibrates the ECMS's s; the DP controller has no s to calibrate",
-            path.display()
-        );
-    }
-    if dp(&design) && wltp(&design) {
-        bail!(
-            "{}: the DP controller is charge-sustaining only; the WLTP procedure's charge-depleting \
-             test needs the ECMS (--controller ecms)",
-            path.display()
-        );
-    }
-    design
-        .settings
-        .check(&design.base)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    if design.controller.kind != Controller::Ecms {
-        if let Some(w) = hevsweep::dp::coarse_grid_warning(&design.base, &design.controller.dp) {
-            eprintln!("warning: {}: {w}", path.display());
-        }
+    let settings = hevsweep::design::RunSettings {
+        procedure: pa.procedure,
+        dn_km: pa.dn_km,
+        controller: pa.controller,
+        soc_points: pa.soc_points,
+        soc_grid: match pa.soc_grid[..] {
+            [a, b] => Some((a, b)),
+            _ => None,
+        },
+        soc_target: pa.soc_target,
+    };
+    for w in design.apply(&settings)? {
+        eprintln!("warning: {w}");
     }
     Ok(design)
 }

@@ -8,13 +8,13 @@ use hevsweep::cycle::Cycle;
 use hevsweep::design::Design;
 use hevsweep::gpu::GpuConfig;
 use hevsweep::pareto::Objective;
-use hevsweep::procedure;
-use hevsweep::results::{Outcome, TraceRow};
+
+use hevsweep::results::Outcome;
 use hevsweep::simulator::Simulator;
 use hevsweep::{report, study, Backend};
 
 use super::{
-    checked_variant, cycles_for, gpu_config, load_design, not_both, wltp, ProcArgs, StudyArgs,
+    cycles_for, gpu_config, load_design, not_both, wltp, ProcArgs, StudyArgs,
 };
 
 #[derive(clap::Args)]
@@ -93,9 +93,6 @@ pub struct TraceArgs {
     pub force: bool,
 }
 
-/// What one step of a trace holds in memory (its record, its row, the replayed candidate).
-const TRACE_BYTES_PER_STEP: f64 = 1024.0;
-
 /// The start of a trace's header line (`open_for_file` keeps an earlier trace replaceable).
 const TRACE_HEADER: &str = "t_s,dt_s,v_mps,a_mps2,";
 
@@ -137,6 +134,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     not_both(&design, "run")?;
     let cycles = cycles_for(&design, &a.cycles)?;
     let sim = Simulator::for_design(&design, a.path.backend, a.path.config())?;
+    super::say(&sim);
     let out = &a.out;
     let _lock = study::open_for_rows(out, a.study.force, a.study.discard_unfinished)?;
     // A long variant (a DP) shows its own progress; the procedure's calls show theirs.
@@ -256,6 +254,7 @@ fn run_study(
     }
     let cycles = study::study_cycles(&design, cycle_paths, &a.weights)?;
     let sim = Simulator::for_design(&design, path.backend, path.config())?;
+    super::say(&sim);
     opts.device_batch = a.device_batch.unwrap_or(0);
     interrupt::on_signal_say_how_to_resume(out);
     let r = study::run_on(&design, &cycles, &opts, &sim)?;
@@ -378,17 +377,7 @@ pub fn trace(a: &TraceArgs) -> Result<()> {
     let design = load_design(design_path, &a.proc_args)?;
     let given: Vec<PathBuf> = a.cycle.iter().cloned().collect();
     let cycle = cycles_for(&design, &given)?.remove(0);
-    let set = hevsweep::sweep::VariantSet::from_design(&design)?;
-    if variant >= set.len() {
-        bail!(
-            "--variant {variant}: {} has {} variant(s) (0 to {})",
-            design_path.display(),
-            set.len(),
-            set.len().saturating_sub(1)
-        );
-    }
-    let mut v = checked_variant(&set, variant, design_path)?;
-    not_both(&design, "trace")?;
+    let v = hevsweep::simulator::trace_variant_of(&design, variant)?;
     // The output checked (and its folder locked) before anything runs.
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         report::ensure_dir(parent)?;
@@ -398,56 +387,22 @@ pub fn trace(a: &TraceArgs) -> Result<()> {
     inputs.extend(design.cycle.as_deref());
     let _lock = study::open_for_file(out, &inputs, TRACE_HEADER, a.force)?;
     let sim = Simulator::for_design(&design, a.backend, GpuConfig::default())?;
-    let mut cycle = cycle;
-    if wltp(&design) {
-        // The CD test, whole: the procedure run for this variant gives the calibrated s and the
-        // cycles driven; the trace drives them back to back from soc_max.
-        let mut segment = sim.segment(&design.powertrain);
-        let run = procedure::run(
-            &[v.params],
-            &cycle,
-            &design.settings.procedure,
-            &mut segment,
-        )?
-        .remove(0);
-        let n = run.cycles_driven().max(1) as usize;
-        v.params = run.params;
-        v.params.soc_initial = v.params.soc_max;
-        eprintln!(
-            "trace: the charge-depleting test, {n} cycle(s) from SoC {} with s = {:.4} (calibrated charge-sustaining at SoC {})",
-            v.params.soc_max, v.params.s, design.settings.procedure.soc_cs
-        );
-        cycle = cycle.repeat(n);
-    }
-    // Every step's record and its row are held in memory before the file is written.
-    hevsweep::memory::check(
-        &format!("the trace of {} steps", cycle.steps()),
-        cycle.steps() as f64,
-        TRACE_BYTES_PER_STEP,
-        "step",
-    )
-    .map_err(anyhow::Error::msg)?;
+    super::say(&sim);
     hevsweep::progress::allow_within(true);
-    let (steps, end) = sim.trace(&design.powertrain, &v.params, &cycle)?;
-    let rows: Vec<TraceRow> = steps.iter().map(TraceRow::new).collect();
+    let t = sim.trace_design(&design, variant, &v, &cycle)?;
+    if let Some(note) = &t.note {
+        eprintln!("{note}");
+    }
     if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         report::ensure_dir(parent)?;
     }
-    report::write_csv(out, &rows).with_context(|| format!("trace of variant {variant}"))?;
-    let o = hevsweep::results::outcome(
-        variant,
-        &v.name,
-        &cycle.name,
-        cycle.distance_m(),
-        &design.powertrain,
-        &v.params,
-        &end,
-    );
+    report::write_csv(out, &t.rows).with_context(|| format!("trace of variant {variant}"))?;
+    let o = &t.outcome;
     println!(
         "{} on {}: {} steps, fuel {:.1} g ({:.2} L/100 km), SoC {:.4} -> {:.4}, unmet {}",
-        v.name,
-        cycle.name,
-        rows.len(),
+        o.name,
+        o.cycle,
+        t.rows.len(),
         o.fuel_g,
         o.fuel_l_per_100km,
         o.soc_initial,

@@ -7,9 +7,9 @@ use anyhow::{bail, Result};
 use hevsweep::cycle;
 use hevsweep::design::Design;
 use hevsweep::mapgen;
-use hevsweep::model::{aging, battery};
-use hevsweep::params::KELVIN_OFFSET;
-use hevsweep::procedure;
+
+
+
 use hevsweep::report;
 
 #[derive(clap::Args)]
@@ -215,95 +215,42 @@ pub fn list_cycles(a: &CyclesArgs) -> Result<()> {
 
 /// `hevsweep aging`.
 pub fn aging(a: &AgingArgs) -> Result<()> {
-    let (c, temp_c, c_nom, t_nom_c, q_ah, eol) = (
+    let f = hevsweep::tools::aging_figures(
         a.c_rate,
         a.temp_c,
         a.c_nom,
         a.t_nom_c,
         a.capacity_ah,
         a.eol_pct,
-    );
-    for (name, v) in [
-        ("--c-rate", c),
-        ("--c-nom", c_nom),
-        ("--capacity-ah", q_ah),
-        ("--eol-pct", eol),
-    ] {
-        if !(v.is_finite() && v > 0.0) {
-            bail!("{name} must be a number > 0, got {v}");
-        }
+    )?;
+    for w in &f.warnings {
+        eprintln!("warning: {w}");
     }
-    for (name, v) in [("--temp-c", temp_c), ("--t-nom-c", t_nom_c)] {
-        if !(v.is_finite() && v > -73.0 && v < 126.0) {
-            bail!("{name} must be between -73 and 126 °C, got {v}");
-        }
-    }
-    if eol >= 100.0 {
-        bail!("--eol-pct must be below 100, got {eol}");
-    }
-    let (lo, hi) = aging::FIT_C_RATE;
-    for (name, v) in [("--c-rate", c), ("--c-nom", c_nom)] {
-        if !(lo..=hi).contains(&v) {
-            eprintln!("warning: {name} {v} is outside {lo} to {hi} C, the C-rates Wang et al. fitted: B(c) is held at its value at {} C", if v < lo { lo } else { hi });
-        }
-    }
-    let (lo, hi) = aging::FIT_TEMP_C;
-    for (name, v) in [("--temp-c", temp_c), ("--t-nom-c", t_nom_c)] {
-        if !(lo..=hi).contains(&v) {
-            eprintln!("warning: {name} {v} is outside {lo} to {hi} °C, the temperatures the law was fitted to: the result is an extrapolation");
-        }
-    }
-    let t = temp_c + KELVIN_OFFSET;
-    let tn = t_nom_c + KELVIN_OFFSET;
-    let gamma = aging::gamma_ah(c, t, eol);
-    let sigma = aging::severity(c, t, c_nom, tn);
+    let (c, temp_c, c_nom, t_nom_c, eol) = (f.c_rate, f.temp_c, f.c_nom, f.t_nom_c, f.eol_pct);
     println!(
         "cell at {c} C, {temp_c} °C (Wang et al. 2011 Ah-throughput law, EOL at {eol} % loss)"
     );
-    println!("  B(c)                      {:.1}", aging::b_factor(c));
-    println!("  Gamma (Ah to EOL)         {gamma:.1} Ah");
-    println!("  severity sigma            {sigma:.4}   (nominal {c_nom} C, {t_nom_c} °C)");
+    println!("  B(c)                      {:.1}", f.b_factor);
+    println!("  Gamma (Ah to EOL)         {:.1} Ah", f.gamma_ah);
     println!(
-        "  equivalent full cycles    {:.0}   (throughput counted in both directions: one cycle moves 2 x {q_ah} Ah)",
-        gamma / (2.0 * q_ah)
+        "  severity sigma            {:.4}   (nominal {c_nom} C, {t_nom_c} °C)",
+        f.severity
+    );
+    println!(
+        "  equivalent full cycles    {:.0}   (throughput counted in both directions: one cycle moves 2 x {} Ah)",
+        f.equivalent_full_cycles, f.capacity_ah
     );
     Ok(())
 }
 
-/// The most steps of a `cell` run (one second each: 116 days at the lowest C-rate taken).
-const CELL_MAX_STEPS: usize = 10_000_000;
-
-/// Steps between the rows `cell` prints (the JSON holds every step).
 const CELL_PRINT_EVERY: usize = 60;
 
 /// `hevsweep cell`.
 pub fn cell(a: &CellArgs) -> Result<()> {
     let (path, c_rate, charge, json) = (&a.design, a.c_rate, a.charge, a.json);
-    if !(c_rate.is_finite() && c_rate > 0.0) {
-        bail!("--c-rate must be a number > 0, got {c_rate}");
-    }
-    // The run's steps, bounded before it starts: at most the whole charge at this current, one
-    // step per second (with the JSON's three arrays of them in memory).
-    let steps = 3600.0 / c_rate;
-    if steps > CELL_MAX_STEPS as f64 {
-        bail!(
-            "--c-rate {c_rate}: a run would take up to about {steps:.3e} one-second steps (the whole charge at {c_rate} C), more than the cap of {CELL_MAX_STEPS} (about {}, {:.1} days of constant current); give a C-rate of at least {:.2e}",
-            hevsweep::memory::human(steps * 24.0),
-            steps / 86_400.0,
-            3600.0 / CELL_MAX_STEPS as f64
-        );
-    }
     let design = Design::load(path)?;
+    let run = hevsweep::tools::cell_run(&design, c_rate, charge)?;
     let p = design.variants[0].params;
-    let run = battery::constant_current_run(
-        &design.powertrain.cell,
-        p.cell_capacity_ah,
-        p.cell_v_min,
-        p.cell_v_max,
-        c_rate,
-        charge,
-        1.0,
-    );
     if json {
         println!(
             "{}",
@@ -347,13 +294,7 @@ pub fn cell(a: &CellArgs) -> Result<()> {
 /// `hevsweep uf`.
 pub fn uf(a: &UfArgs) -> Result<()> {
     let (km, dn_km, json) = (a.km, a.dn_km, a.json);
-    if !(km.is_finite() && km >= 0.0) {
-        bail!("--km must be a distance >= 0, got {km}");
-    }
-    if !(dn_km.is_finite() && dn_km > 0.0) {
-        bail!("--dn-km must be > 0, got {dn_km}");
-    }
-    let uf = procedure::utility_factor(km, dn_km);
+    let uf = hevsweep::tools::utility_factor(km, dn_km)?;
     if json {
         println!(
             "{}",

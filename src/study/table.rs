@@ -158,6 +158,22 @@ impl Table {
         Ok(written)
     }
 
+    /// The table as one Arrow record batch, typed as its Parquet file is
+    /// ([`result_kinds`]; a column no row field writes is a Float64).
+    pub fn record_batch(&self) -> Result<arrow_array::RecordBatch> {
+        self.record_batch_of(&result_kinds())
+    }
+
+    /// The table as one Arrow record batch with the columns typed by `fields`
+    /// ([`columns::kinds_of`]).
+    pub fn record_batch_of(
+        &self,
+        fields: &HashMap<String, columns::Kind>,
+    ) -> Result<arrow_array::RecordBatch> {
+        let kinds = columns::kinds_for(&self.header, fields);
+        columns::record_batch(&self.header, &kinds, &self.rows)
+    }
+
     /// Position of a column.
     pub fn col(&self, name: &str) -> Option<usize> {
         self.header.iter().position(|h| h == name)
@@ -334,6 +350,40 @@ pub fn write_rows(path: &Path, design: &Design, rows: &[(Outcome, Extra)]) -> Re
     report::write_atomic(path, |w| w.write_all(&bytes))
 }
 
+/// The rows of a study (or of a `run` under the WLTP procedure) as results.csv's table: the
+/// header from the row types, each cell the CSV's text.
+pub fn rows_table(design: &Design, rows: &[(Outcome, Extra)]) -> Result<Table> {
+    let set = VariantSet::from_design(design)?;
+    let mut bytes = header_line(design, &axis_columns(&set))?;
+    bytes.extend(csv_bytes(rows, false)?);
+    Table::from_csv(&bytes)
+}
+
+/// Serialisable rows as a table of their CSV text (the header of no rows is `empty`'s).
+pub fn serialized_table<T: Serialize>(rows: &[T], empty: T) -> Result<Table> {
+    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
+    let mut w = csv::Writer::from_writer(Vec::new());
+    if rows.is_empty() {
+        w.serialize(&empty).map_err(fmt)?;
+    }
+    for r in rows {
+        w.serialize(r).map_err(fmt)?;
+    }
+    let bytes = w
+        .into_inner()
+        .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))?;
+    let mut table = Table::from_csv(&bytes)?;
+    if rows.is_empty() {
+        table.rows.clear();
+    }
+    Ok(table)
+}
+
+/// `Outcome` rows (a run without a study's columns) as results.csv's table.
+pub fn outcomes_table(rows: &[Outcome]) -> Result<Table> {
+    serialized_table(rows, Outcome::default())
+}
+
 /// Writes rows into `dir` as results.csv, results.parquet or both; returns the files written.
 pub fn write_rows_as(
     dir: &Path,
@@ -348,10 +398,7 @@ pub fn write_rows_as(
         written.push(path);
     }
     if format.parquet() {
-        let set = VariantSet::from_design(design)?;
-        let mut bytes = header_line(design, &axis_columns(&set))?;
-        bytes.extend(csv_bytes(rows, false)?);
-        written.extend(Table::from_csv(&bytes)?.write_as(dir, "results", Format::Parquet, None)?);
+        written.extend(rows_table(design, rows)?.write_as(dir, "results", Format::Parquet, None)?);
     }
     Ok(written)
 }
@@ -359,33 +406,15 @@ pub fn write_rows_as(
 /// Writes `Outcome` rows (a run without a study's columns) into `dir` as results.csv,
 /// results.parquet or both; returns the files written.
 pub fn write_outcomes_as(dir: &Path, rows: &[Outcome], format: Format) -> Result<Vec<PathBuf>> {
-    let mut csv_path = Vec::new();
+    let mut written = Vec::new();
     if format.csv() {
         let path = dir.join("results.csv");
         report::write_csv(&path, rows)?;
-        csv_path.push(path);
+        written.push(path);
     }
-    if !format.parquet() {
-        return Ok(csv_path);
+    if format.parquet() {
+        written.extend(outcomes_table(rows)?.write_as(dir, "results", Format::Parquet, None)?);
     }
-    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
-    let mut w = csv::Writer::from_writer(Vec::new());
-    // The header of no rows is the default row's.
-    if rows.is_empty() {
-        w.serialize(Outcome::default()).map_err(fmt)?;
-    }
-    for r in rows {
-        w.serialize(r).map_err(fmt)?;
-    }
-    let bytes = w
-        .into_inner()
-        .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))?;
-    let mut table = Table::from_csv(&bytes)?;
-    if rows.is_empty() {
-        table.rows.clear();
-    }
-    let mut written = csv_path;
-    written.extend(table.write_as(dir, "results", Format::Parquet, None)?);
     Ok(written)
 }
 

@@ -1,0 +1,137 @@
+//! The figures of the tool commands `uf`, `aging` and `cell`, with their inputs checked: the
+//! CLI prints them, the Python package returns them.
+
+use serde::Serialize;
+
+use crate::design::Design;
+use crate::error::{Error, Result};
+use crate::model::{aging, battery};
+use crate::params::KELVIN_OFFSET;
+
+/// The WLTP utility factor at `km` (Sub-Annex 8 Appendix 5) with normalisation distance `dn_km`.
+pub fn utility_factor(km: f64, dn_km: f64) -> Result<f64> {
+    if !(km.is_finite() && km >= 0.0) {
+        return Err(Error::Usage(format!(
+            "--km must be a distance >= 0, got {km}"
+        )));
+    }
+    if !(dn_km.is_finite() && dn_km > 0.0) {
+        return Err(Error::Usage(format!("--dn-km must be > 0, got {dn_km}")));
+    }
+    Ok(crate::procedure::utility_factor(km, dn_km))
+}
+
+/// The aging law's figures for one cell at a constant C-rate and temperature.
+#[derive(Clone, Debug, Serialize)]
+pub struct AgingFigures {
+    pub c_rate: f64,
+    pub temp_c: f64,
+    pub c_nom: f64,
+    pub t_nom_c: f64,
+    pub capacity_ah: f64,
+    pub eol_pct: f64,
+    /// Wang et al.'s pre-exponential factor B(c).
+    pub b_factor: f64,
+    /// Ah throughput to end of life.
+    pub gamma_ah: f64,
+    /// The severity factor against the nominal C-rate and temperature.
+    pub severity: f64,
+    /// Equivalent full cycles to end of life (one cycle moves twice the capacity).
+    pub equivalent_full_cycles: f64,
+    /// Inputs outside the law's fitted ranges (an extrapolation), one sentence each.
+    #[serde(skip)]
+    pub warnings: Vec<String>,
+}
+
+/// [`AgingFigures`] of the inputs, checked (each named by its CLI flag).
+pub fn aging_figures(
+    c_rate: f64,
+    temp_c: f64,
+    c_nom: f64,
+    t_nom_c: f64,
+    capacity_ah: f64,
+    eol_pct: f64,
+) -> Result<AgingFigures> {
+    let bad = |m: String| Err(Error::Usage(m));
+    for (name, v) in [
+        ("--c-rate", c_rate),
+        ("--c-nom", c_nom),
+        ("--capacity-ah", capacity_ah),
+        ("--eol-pct", eol_pct),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return bad(format!("{name} must be a number > 0, got {v}"));
+        }
+    }
+    for (name, v) in [("--temp-c", temp_c), ("--t-nom-c", t_nom_c)] {
+        if !(v.is_finite() && v > -73.0 && v < 126.0) {
+            return bad(format!("{name} must be between -73 and 126 °C, got {v}"));
+        }
+    }
+    if eol_pct >= 100.0 {
+        return bad(format!("--eol-pct must be below 100, got {eol_pct}"));
+    }
+    let mut warnings = Vec::new();
+    let (lo, hi) = aging::FIT_C_RATE;
+    for (name, v) in [("--c-rate", c_rate), ("--c-nom", c_nom)] {
+        if !(lo..=hi).contains(&v) {
+            warnings.push(format!("{name} {v} is outside {lo} to {hi} C, the C-rates Wang et al. fitted: B(c) is held at its value at {} C", if v < lo { lo } else { hi }));
+        }
+    }
+    let (lo, hi) = aging::FIT_TEMP_C;
+    for (name, v) in [("--temp-c", temp_c), ("--t-nom-c", t_nom_c)] {
+        if !(lo..=hi).contains(&v) {
+            warnings.push(format!("{name} {v} is outside {lo} to {hi} °C, the temperatures the law was fitted to: the result is an extrapolation"));
+        }
+    }
+    let t = temp_c + KELVIN_OFFSET;
+    let tn = t_nom_c + KELVIN_OFFSET;
+    let gamma_ah = aging::gamma_ah(c_rate, t, eol_pct);
+    Ok(AgingFigures {
+        c_rate,
+        temp_c,
+        c_nom,
+        t_nom_c,
+        capacity_ah,
+        eol_pct,
+        b_factor: aging::b_factor(c_rate),
+        gamma_ah,
+        severity: aging::severity(c_rate, t, c_nom, tn),
+        equivalent_full_cycles: gamma_ah / (2.0 * capacity_ah),
+        warnings,
+    })
+}
+
+/// The most one-second steps a constant-current cell run takes.
+pub const CELL_MAX_STEPS: usize = 10_000_000;
+
+/// One cell of the design's first variant under constant current from rest, in 1 s steps
+/// (`battery::constant_current_run`), the C-rate checked.
+pub fn cell_run(design: &Design, c_rate: f64, charge: bool) -> Result<battery::CellRun> {
+    if !(c_rate.is_finite() && c_rate > 0.0) {
+        return Err(Error::Usage(format!(
+            "--c-rate must be a number > 0, got {c_rate}"
+        )));
+    }
+    // The run's steps, bounded before it starts: at most the whole charge at this current, one
+    // step per second (with three arrays of them in memory).
+    let steps = 3600.0 / c_rate;
+    if steps > CELL_MAX_STEPS as f64 {
+        return Err(Error::Usage(format!(
+            "--c-rate {c_rate}: a run would take up to about {steps:.3e} one-second steps (the whole charge at {c_rate} C), more than the cap of {CELL_MAX_STEPS} (about {}, {:.1} days of constant current); give a C-rate of at least {:.2e}",
+            crate::memory::human(steps * 24.0),
+            steps / 86_400.0,
+            3600.0 / CELL_MAX_STEPS as f64
+        )));
+    }
+    let p = design.variants[0].params;
+    Ok(battery::constant_current_run(
+        &design.powertrain.cell,
+        p.cell_capacity_ah,
+        p.cell_v_min,
+        p.cell_v_max,
+        c_rate,
+        charge,
+        1.0,
+    ))
+}
