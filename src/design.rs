@@ -657,7 +657,12 @@ impl Design {
             self.controller.dp.soc_target = Some(t);
         }
         let dp = self.controller.kind == Controller::Dp;
-        if dp && self.sweep_spec.as_ref().is_some_and(|s| s.calibrate.is_some()) {
+        if dp
+            && self
+                .sweep_spec
+                .as_ref()
+                .is_some_and(|s| s.calibrate.is_some())
+        {
             return Err(Error::input(
                 &self.path,
                 "[sweep.calibrate] calibrates the ECMS's s; the DP controller has no s to calibrate",

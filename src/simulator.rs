@@ -129,7 +129,10 @@ impl Simulator {
                 }
                 Err(e) => {
                     said.push(format!("warning: {e}"));
-                    said.push(format!("backend: {} (auto: the GPU failed to open)", cpu_line()));
+                    said.push(format!(
+                        "backend: {} (auto: the GPU failed to open)",
+                        cpu_line()
+                    ));
                     Engine::Cpu
                 }
             },

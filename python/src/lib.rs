@@ -16,7 +16,9 @@ use std::time::Duration;
 
 use arrow_array::{Array, RecordBatch, StructArray};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyUserWarning, PyValueError};
+use pyo3::exceptions::{
+    PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyUserWarning, PyValueError,
+};
 use pyo3::prelude::*;
 use pyo3::types::{PyCapsule, PyDict, PyString};
 
@@ -138,14 +140,21 @@ fn background<T: Send>(
             r
         });
         let mut seen = 0u64;
+        let has_callback = progress.is_some();
         let mut raised: Option<PyErr> = None;
         loop {
+            // Up to 100 ms without the GIL, back early when the worker ends or reports.
             let finished = py.detach(|| {
-                for _ in 0..10 {
+                for _ in 0..20 {
                     if ctl.finished.load(Ordering::Acquire) {
                         return true;
                     }
-                    std::thread::sleep(Duration::from_millis(10));
+                    let moved =
+                        has_callback && ctl.progress.lock().map(|p| p.3 != seen).unwrap_or(false);
+                    if moved {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
                 }
                 ctl.finished.load(Ordering::Acquire)
             });
@@ -227,10 +236,10 @@ fn toml_value(v: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
     )))
 }
 
-/// The keys a design override may set: every design key, and the procedure's and
-/// controller's sections.
+/// The keys a design override may set: every design key, and the `[sweep]` table's entries
+/// (`sweep.sampling`, `sweep.axes` as a dict, ...), which the design's reading checks.
 fn known_key(key: &str) -> bool {
-    hevsweep::keys::all().iter().any(|k| k.key == key)
+    key.starts_with("sweep.") || hevsweep::keys::all().iter().any(|k| k.key == key)
 }
 
 /// The design at `path` with `overrides` (design keys to values) written over its file, as
@@ -241,9 +250,12 @@ fn design_of(path: &Path, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Des
     };
     let text = hevsweep::input::read_text(path, hevsweep::input::MAX_DESIGN_BYTES)
         .map_err(|e| py_err(Error::input(path, format!("cannot read design: {e}"))))?;
-    let mut table: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| py_err(Error::input(path, format!("not valid TOML: {}", e.message()))))?;
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        py_err(Error::input(
+            path,
+            format!("not valid TOML: {}", e.message()),
+        ))
+    })?;
     for (k, v) in ov.iter() {
         let key: String = k.extract()?;
         if !known_key(&key) {
@@ -261,7 +273,9 @@ fn design_of(path: &Path, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Des
                     .entry(section.to_string())
                     .or_insert_with(|| toml::Value::Table(toml::Table::new()));
                 let Some(t) = entry.as_table_mut() else {
-                    return Err(usage(format!("{key}: [{section}] of the design is not a table")));
+                    return Err(usage(format!(
+                        "{key}: [{section}] of the design is not a table"
+                    )));
                 };
                 t.insert(sub.to_string(), value);
             }
@@ -291,7 +305,10 @@ fn choice<T: clap::ValueEnum>(name: &str, v: &Option<String>) -> PyResult<Option
             .iter()
             .filter_map(|x| x.to_possible_value().map(|p| p.get_name().to_string()))
             .collect();
-        usage(format!("{name}={s:?}: expected one of {}", names.join(", ")))
+        usage(format!(
+            "{name}={s:?}: expected one of {}",
+            names.join(", ")
+        ))
     })
 }
 
@@ -449,7 +466,9 @@ impl VariantsArg {
     fn rows(&self) -> PyResult<Vec<(String, Vec<(String, f64)>)>> {
         let n = self.columns.first().map_or(0, Vec::len);
         if self.columns.len() != self.keys.len() || self.columns.iter().any(|c| c.len() != n) {
-            return Err(usage("variants: every column needs a key and the same length"));
+            return Err(usage(
+                "variants: every column needs a key and the same length",
+            ));
         }
         if let Some(names) = &self.names {
             if names.len() != n {
@@ -617,7 +636,8 @@ fn sweep(
     opts.quiet = true;
     opts.format = choice::<Format>("format", &Some(a.format.clone()))?.unwrap_or(Format::Csv);
     if let Some(list) = &a.objectives {
-        let parsed: Result<Vec<Objective>, String> = list.iter().map(|o| Objective::parse(o)).collect();
+        let parsed: Result<Vec<Objective>, String> =
+            list.iter().map(|o| Objective::parse(o)).collect();
         opts.objectives = Some(parsed.map_err(|e| usage(format!("objectives: {e}")))?);
     }
     if a.device_batch == Some(0) {
@@ -651,7 +671,11 @@ fn sweep(
             ctl.set(
                 variants,
                 None,
-                &format!("simulator call {calls}: {} variant(s) on {}", ps.len(), c.name),
+                &format!(
+                    "simulator call {calls}: {} variant(s) on {}",
+                    ps.len(),
+                    c.name
+                ),
             );
             Ok(ends)
         };
@@ -744,7 +768,13 @@ fn front(values: Vec<Vec<f64>>, maximise: Vec<bool>) -> PyResult<Vec<usize>> {
     }
     let senses: Vec<pareto::Sense> = maximise
         .iter()
-        .map(|&m| if m { pareto::Sense::Max } else { pareto::Sense::Min })
+        .map(|&m| {
+            if m {
+                pareto::Sense::Max
+            } else {
+                pareto::Sense::Min
+            }
+        })
         .collect();
     Ok(pareto::front(&values, &senses))
 }

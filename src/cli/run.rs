@@ -13,9 +13,7 @@ use hevsweep::results::Outcome;
 use hevsweep::simulator::Simulator;
 use hevsweep::{report, study, Backend};
 
-use super::{
-    cycles_for, gpu_config, load_design, not_both, wltp, ProcArgs, StudyArgs,
-};
+use super::{cycles_for, gpu_config, load_design, not_both, wltp, ProcArgs, StudyArgs};
 
 #[derive(clap::Args)]
 pub struct RunArgs {

@@ -8,8 +8,6 @@ use hevsweep::cycle;
 use hevsweep::design::Design;
 use hevsweep::mapgen;
 
-
-
 use hevsweep::report;
 
 #[derive(clap::Args)]

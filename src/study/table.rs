@@ -398,7 +398,12 @@ pub fn write_rows_as(
         written.push(path);
     }
     if format.parquet() {
-        written.extend(rows_table(design, rows)?.write_as(dir, "results", Format::Parquet, None)?);
+        written.extend(rows_table(design, rows)?.write_as(
+            dir,
+            "results",
+            Format::Parquet,
+            None,
+        )?);
     }
     Ok(written)
 }
