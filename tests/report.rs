@@ -121,7 +121,7 @@ fn assert_parquet_is_the_csv(parquet: &Path, csv: &Path) -> usize {
     ] {
         assert_eq!(ty(c), DataType::Int64, "{c}");
     }
-    for c in ["name", "cycle"] {
+    for c in ["name", "cycle", "notes"] {
         assert_eq!(ty(c), DataType::Utf8, "{c}");
     }
     assert_eq!(ty("calibrated"), DataType::Boolean);
@@ -173,6 +173,28 @@ fn assert_parquet_is_the_csv(parquet: &Path, csv: &Path) -> usize {
     }
     assert_eq!(row, t.rows.len(), "{}: every row", parquet.display());
     groups
+}
+
+/// A row whose notes say why a figure is NaN (a charge-depleting test that covered no distance)
+/// is written to Parquet as text and read back as the CSV's: the notes column is Utf8, not a
+/// number (a Parquet study of such rows failed to write).
+#[test]
+fn parquet_writes_the_notes_column_as_text() {
+    let out = tmp("notes");
+    std::fs::create_dir_all(&out).unwrap();
+    let t = Table::from_csv(
+        b"variant,name,cycle,fuel_g,eaer_km,notes\n0,a,wltc,12.5,NaN,\"eaer_km NaN: the charge-depleting test covered no distance\"\n1,b,wltc,13.0,30.5,\n",
+    )
+    .unwrap();
+    let written = t.write_as(&out, "results", Format::Parquet, None).unwrap();
+    assert_eq!(written, vec![out.join("results.parquet")]);
+    let back = Table::read_parquet(&out.join("results.parquet")).unwrap();
+    assert_eq!(back, t);
+    assert_eq!(
+        &back.rows[0][5],
+        "eaer_km NaN: the charge-depleting test covered no distance"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
 }
 
 #[test]

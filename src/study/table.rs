@@ -337,7 +337,8 @@ pub(super) fn header_line(design: &Design, axis_cols: &[String]) -> Result<Vec<u
         line.push(b',');
         line.extend_from_slice(c.as_bytes());
     }
-    line.extend_from_slice(b",notes");
+    line.push(b',');
+    line.extend_from_slice(NOTES.as_bytes());
     line.push(b'\n');
     Ok(line)
 }
@@ -432,13 +433,19 @@ pub fn result_kinds() -> HashMap<String, columns::Kind> {
         calib_iterations: Some(0),
         ..Extra::default()
     };
-    columns::kinds_of(&[
+    let mut kinds = columns::kinds_of(&[
         &Outcome::default(),
         &extra,
         &WltpFigures::default(),
         &crate::dp::DpGap::default(),
-    ])
+    ]);
+    // The last column, written after the row's fields ([`row_notes`]): text.
+    kinds.insert(NOTES.into(), columns::Kind::Str);
+    kinds
 }
+
+/// The name of the `notes` column ([`row_notes`]).
+pub const NOTES: &str = "notes";
 
 /// The outputs of a finished study in `dir`: those its summary records and those present.
 pub(super) fn recorded_outputs<'a>(
