@@ -452,6 +452,9 @@ fn design_info(
     json_loads(py, &info.to_string())
 }
 
+/// Variants as `Design::with_variants` takes them: a name and (key, value) pairs each.
+type VariantRows = Vec<(String, Vec<(String, f64)>)>;
+
 /// The variants of a call: names and one value per key and row.
 #[derive(FromPyObject)]
 #[pyo3(from_item_all)]
@@ -463,7 +466,7 @@ struct VariantsArg {
 }
 
 impl VariantsArg {
-    fn rows(&self) -> PyResult<Vec<(String, Vec<(String, f64)>)>> {
+    fn rows(&self) -> PyResult<VariantRows> {
         let n = self.columns.first().map_or(0, Vec::len);
         if self.columns.len() != self.keys.len() || self.columns.iter().any(|c| c.len() != n) {
             return Err(usage(
@@ -691,7 +694,10 @@ fn sweep(
         }
     });
     let report = match report {
-        Err(e) if e.is_instance_of::<UsageError>(py) && e.value(py).to_string() == INTERRUPTED => {
+        Err(e)
+            if e.is_instance_of::<PyKeyboardInterrupt>(py)
+                || (e.is_instance_of::<UsageError>(py) && e.value(py).to_string() == INTERRUPTED) =>
+        {
             return Err(PyKeyboardInterrupt::new_err(format!(
                 "interrupted: the finished batches are kept in {}; sweep(..., resume=True) continues the run",
                 out.display()

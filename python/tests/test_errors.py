@@ -134,7 +134,7 @@ def test_interrupted_study_resumes_to_the_same_results(repo, tmp_path):
         if done >= 4:
             raise KeyboardInterrupt
 
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt, match=r"resume=True\) continues"):
         hs.sweep(design, out=tmp_path / "s", limit=60, batch_size=2, device_batch=2,
                  format="both", backend="cpu", progress=interrupt)
     assert (tmp_path / "s" / "results.partial.csv").exists()
