@@ -549,6 +549,19 @@ fn check_kind(v: &Value, key: &str, kind: Kind) -> std::result::Result<(), Strin
     }
 }
 
+/// A `[[variants]]` entry's key is a parameter (not a shared key, not unknown).
+fn check_variant_key(i: usize, name: &str, full: &str) -> std::result::Result<(), String> {
+    if Params::KEYS.contains(&full) {
+        return Ok(());
+    }
+    let why = if SHARED_KEYS.iter().any(|(n, _)| *n == full) {
+        "is shared by all variants and cannot be overridden"
+    } else {
+        "is not a parameter"
+    };
+    Err(format!("variants[{i}] ({name}): {full} {why}"))
+}
+
 fn parse_variants(v: &Value, base: &Params) -> std::result::Result<Vec<Variant>, String> {
     let Some(list) = v.as_array() else {
         return Err("variants must be an array of tables ([[variants]])".into());
@@ -585,14 +598,7 @@ fn parse_variants(v: &Value, base: &Params) -> std::result::Result<Vec<Variant>,
         }
         let mut params = *base;
         for (full, value) in entries {
-            if !Params::KEYS.contains(&full.as_str()) {
-                let why = if SHARED_KEYS.iter().any(|(n, _)| *n == full) {
-                    "is shared by all variants and cannot be overridden"
-                } else {
-                    "is not a parameter"
-                };
-                return Err(format!("variants[{i}] ({name}): {full} {why}"));
-            }
+            check_variant_key(i, &name, &full)?;
             let x = number(value, &full).map_err(|e| format!("variants[{i}] ({name}): {e}"))?;
             params.set(&full, x);
         }
@@ -687,7 +693,35 @@ impl Design {
     }
 }
 
+/// Variant `i` of a design's variant set (its list or its sweep), its parameters checked;
+/// errors name the design file.
+pub fn checked_variant(set: &VariantSet, i: usize, design_path: &Path) -> Result<Variant> {
+    let params = set.params(i);
+    params
+        .validate()
+        .map_err(|e| Error::input(design_path, format!("variant {i}: {e}")))?;
+    Ok(Variant {
+        name: set.name(i),
+        params,
+    })
+}
+
 impl Design {
+    /// The cycles a command runs: those `given`, else the design's own cycle; `how` says how a
+    /// caller gives one ("--cycle FILE").
+    pub fn cycles(&self, given: &[PathBuf], how: &str) -> Result<Vec<crate::cycle::Cycle>> {
+        if given.is_empty() {
+            let Some(own) = &self.cycle else {
+                return Err(Error::input(
+                    &self.path,
+                    format!("the design names no cycle: give one with {how}"),
+                ));
+            };
+            return Ok(vec![self.load_cycle("cycle", own)?]);
+        }
+        given.iter().map(|p| crate::cycle::Cycle::load(p)).collect()
+    }
+
     /// The design with these variants in place of its list and its `[sweep]` (each a name and
     /// its parameters' values over the base design), checked as a `[[variants]]` list is.
     pub fn with_variants(&self, list: &[(String, Vec<(String, f64)>)]) -> Result<Design> {
@@ -699,14 +733,7 @@ impl Design {
         for (i, (name, entries)) in list.iter().enumerate() {
             let mut params = self.base;
             for (full, x) in entries {
-                if !Params::KEYS.contains(&full.as_str()) {
-                    let why = if SHARED_KEYS.iter().any(|(n, _)| n == full) {
-                        "is shared by all variants and cannot be overridden"
-                    } else {
-                        "is not a parameter"
-                    };
-                    return Err(err(format!("variants[{i}] ({name}): {full} {why}")));
-                }
+                check_variant_key(i, name, full).map_err(err)?;
                 if !x.is_finite() {
                     return Err(err(format!(
                         "variants[{i}] ({name}): {full} must be a finite number, got {x}"

@@ -378,19 +378,13 @@ pub fn trace_variant_of(design: &Design, i: usize) -> Result<Variant> {
             set.len().saturating_sub(1)
         )));
     }
-    let params = set.params(i);
-    params
-        .validate()
-        .map_err(|e| Error::input(&design.path, format!("variant {i}: {e}")))?;
+    let v = crate::design::checked_variant(&set, i, &design.path)?;
     if design.controller.kind == Controller::Both {
         return Err(Error::Usage(
             "trace: --controller both compares the two in a study's results.csv (hevsweep sweep); use --controller ecms or dp here".into(),
         ));
     }
-    Ok(Variant {
-        name: set.name(i),
-        params,
-    })
+    Ok(v)
 }
 
 impl Simulator {

@@ -135,3 +135,17 @@ pub fn cell_run(design: &Design, c_rate: f64, charge: bool) -> Result<battery::C
         1.0,
     ))
 }
+
+/// A cell run as `hevsweep cell --json` writes it: `c_rate`, `current_a`, the per-step `soc`,
+/// `voltage_v` and `ah`, `total_ah` and `stop_reason`.
+pub fn cell_json(c_rate: f64, run: &battery::CellRun) -> serde_json::Value {
+    serde_json::json!({
+        "c_rate": c_rate,
+        "current_a": run.current_a,
+        "soc": run.soc,
+        "voltage_v": run.voltage_v,
+        "ah": run.ah,
+        "total_ah": run.total_ah,
+        "stop_reason": run.stop_reason.label(),
+    })
+}

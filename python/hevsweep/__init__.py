@@ -22,7 +22,6 @@ a ``ValueError``), :class:`UsageError` (an argument; a ``ValueError``), :class:`
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import sys
@@ -31,6 +30,7 @@ import weakref
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Optional, Sequence, Union
 
+import numpy as np
 import polars as pl
 import pyarrow as pa
 
@@ -259,26 +259,22 @@ def front(
         raise UsageError(
             f"objectives: {', '.join(missing)} not a column of these results (its columns: {', '.join(df.columns)})"
         )
-    on = [False] * df.height
+    ok = pl.lit(True)
+    if "unmet_steps" in df.columns:
+        ok = pl.col("unmet_steps") == 0
+    for c, _ in parsed:
+        ok = ok & pl.col(c).cast(pl.Float64).is_finite().fill_null(False)
+    eligible = df.select(ok.alias("ok"))["ok"].to_numpy()
     groups = [None] if by is None else df[by].unique(maintain_order=True).to_list()
+    on = np.zeros(df.height, dtype=bool)
     for g in groups:
-        idx = [
-            i
-            for i in range(df.height)
-            if (by is None or df[by][i] == g)
-            and ("unmet_steps" not in df.columns or df["unmet_steps"][i] == 0)
-            and all(_finite(df[c][i]) for c, _ in parsed)
-        ]
-        if not idx:
+        mask = eligible if by is None else eligible & (df[by] == g).to_numpy()
+        idx = np.flatnonzero(mask)
+        if len(idx) == 0:
             continue
-        values = [[float(df[c][i]) for i in idx] for c, _ in parsed]
-        for k in _native.front(values, [m for _, m in parsed]):
-            on[idx[k]] = True
+        values = [df[c].cast(pl.Float64).to_numpy()[idx].tolist() for c, _ in parsed]
+        on[idx[_native.front(values, [m for _, m in parsed])]] = True
     return pl.Series("on_front", on, dtype=pl.Boolean)
-
-
-def _finite(x: Any) -> bool:
-    return x is not None and math.isfinite(float(x))
 
 
 def _objectives_for(df: pl.DataFrame, given: Optional[Sequence[str]], design: Design) -> list:
@@ -321,7 +317,7 @@ def run(
     design's; ``backend`` is "auto", "cpu" or "gpu".
     """
     d = _design(design)
-    settings = _settings(
+    options = dict(
         procedure=procedure,
         dn_km=dn_km,
         controller=controller,
@@ -330,19 +326,7 @@ def run(
         soc_target=soc_target,
     )
     if variants is None and d.has_sweep:
-        study = sweep(
-            d,
-            cycles=cycles,
-            procedure=procedure,
-            controller=controller,
-            backend=backend,
-            dn_km=dn_km,
-            soc_points=soc_points,
-            soc_grid=soc_grid,
-            soc_target=soc_target,
-            objectives=objectives,
-            progress=progress,
-        )
+        study = sweep(d, cycles=cycles, backend=backend, objectives=objectives, progress=progress, **options)
         return study.results
     given = None if variants is None else _variant_columns(variants)
     native_variants = None if given is None else {k: given[k] for k in ("keys", "columns", "names")}
@@ -351,7 +335,7 @@ def run(
         d.overrides or None,
         native_variants,
         _paths(cycles),
-        settings,
+        _settings(**options),
         backend,
         _progress(progress),
         chunk,

@@ -20,7 +20,7 @@ use pyo3::exceptions::{
     PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyUserWarning, PyValueError,
 };
 use pyo3::prelude::*;
-use pyo3::types::{PyCapsule, PyDict, PyString};
+use pyo3::types::{PyCapsule, PyDict};
 
 use hevsweep::columns::Format;
 use hevsweep::cycle::Cycle;
@@ -198,18 +198,15 @@ fn background<T: Send>(
 /// A Python value as the TOML value of a design key.
 fn toml_value(v: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
     use toml::Value;
-    if let Ok(b) = v.extract::<bool>() {
-        if v.is_instance_of::<pyo3::types::PyBool>() {
-            return Ok(Value::Boolean(b));
-        }
+    // bool before int: Python's bool is an int.
+    if v.is_instance_of::<pyo3::types::PyBool>() {
+        return Ok(Value::Boolean(v.extract::<bool>()?));
     }
     if v.is_instance_of::<pyo3::types::PyInt>() {
         return Ok(Value::Integer(v.extract::<i64>()?));
     }
-    if let Ok(x) = v.extract::<f64>() {
-        if !v.is_instance_of::<PyString>() {
-            return Ok(Value::Float(x));
-        }
+    if v.is_instance_of::<pyo3::types::PyFloat>() {
+        return Ok(Value::Float(v.extract::<f64>()?));
     }
     if let Ok(s) = v.extract::<String>() {
         return Ok(Value::String(s));
@@ -229,6 +226,10 @@ fn toml_value(v: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
             a.push(toml_value(&x?, key)?);
         }
         return Ok(Value::Array(a));
+    }
+    // Other numbers (numpy's integers) as floats.
+    if let Ok(x) = v.extract::<f64>() {
+        return Ok(Value::Float(x));
     }
     Err(usage(format!(
         "{key}: {} is not a value a design key takes (a number, a string, a list or a table)",
@@ -344,20 +345,6 @@ fn design_with(
 
 fn backend_of(name: &str) -> PyResult<Backend> {
     choice::<Backend>("backend", &Some(name.to_string())).map(|b| b.unwrap_or(Backend::Auto))
-}
-
-/// The cycles a call runs: those given, else the design's own.
-fn cycles_of(design: &Design, given: &[PathBuf]) -> hevsweep::Result<Vec<Cycle>> {
-    if given.is_empty() {
-        let Some(own) = &design.cycle else {
-            return Err(Error::input(
-                &design.path,
-                "the design names no cycle: give one with cycles=[FILE]",
-            ));
-        };
-        return Ok(vec![design.load_cycle("cycle", own)?]);
-    }
-    given.iter().map(|p| Cycle::load(p)).collect()
 }
 
 /// A table of results (or of a trace) that Python reads without a copy: the Arrow C data
@@ -534,7 +521,7 @@ fn run(
     let backend = backend_of(backend)?;
     let chunk = chunk.max(1);
     background(py, progress, move |ctl| {
-        let cycles = cycles_of(&design, &cycles)?;
+        let cycles = design.cycles(&cycles, "cycles=[FILE]")?;
         let sim = Simulator::for_design(&design, backend, GpuConfig::default())?;
         hevsweep::progress::allow_within(false);
         let wltp = design.settings.procedure.kind == Kind::Wltp;
@@ -646,29 +633,18 @@ fn sweep(
     if a.device_batch == Some(0) {
         return Err(usage("device_batch must be >= 1"));
     }
+    // 0: the simulator's own (`Simulator::device_batch`).
+    opts.device_batch = a.device_batch.unwrap_or(0);
     let backend = backend_of(backend)?;
     let out = a.out.clone();
     let report = background(py, progress, move |ctl| {
         let cycles = study::study_cycles(&design, &cycles, &a.weights)?;
         let sim = Simulator::for_design(&design, backend, GpuConfig::default())?;
         hevsweep::progress::allow_within(false);
-        let mut opts = opts;
-        opts.backend = sim.backend_name().into();
-        opts.adapter = sim.describe();
-        opts.device_batch = match a.device_batch {
-            Some(n) => n,
-            None => {
-                let steps = cycles.iter().map(|c| c.cycle.steps()).max().unwrap_or(1);
-                sim.device_batch(steps)
-            }
-        };
-        let mut segment = sim.segment(&design.powertrain);
-        let mut beside = sim.beside(&design.powertrain);
         let mut variants = 0u64;
         let mut calls = 0u64;
-        let mut call = |ps: &[Params], c: &Cycle| -> hevsweep::Result<Vec<RunEnd>> {
+        let mut before = |ps: &[Params], c: &Cycle| -> hevsweep::Result<()> {
             ctl.check()?;
-            let ends = segment(ps, c)?;
             calls += 1;
             variants += ps.len() as u64;
             ctl.set(
@@ -680,18 +656,9 @@ fn sweep(
                     c.name
                 ),
             );
-            Ok(ends)
+            Ok(())
         };
-        match beside.as_mut() {
-            Some(dp) => {
-                let mut dp_call = |ps: &[Params], c: &Cycle| -> hevsweep::Result<Vec<RunEnd>> {
-                    ctl.check()?;
-                    dp(ps, c)
-                };
-                study::run_study_with_dp(&design, &cycles, &opts, &mut call, Some(&mut dp_call))
-            }
-            None => study::run_study_with_dp(&design, &cycles, &opts, &mut call, None),
-        }
+        study::run_on_with(&design, &cycles, &opts, &sim, &mut before)
     });
     let report = match report {
         Err(e)
@@ -746,7 +713,7 @@ fn trace(
     let backend = backend_of(backend)?;
     background(py, None, move |_| {
         let given: Vec<PathBuf> = cycle.into_iter().collect();
-        let cycle = cycles_of(&design, &given)?.remove(0);
+        let cycle = design.cycles(&given, "cycle=FILE")?.remove(0);
         let v = hevsweep::simulator::trace_variant_of(&design, variant)?;
         let sim = Simulator::for_design(&design, backend, GpuConfig::default())?;
         hevsweep::progress::allow_within(false);
@@ -830,15 +797,7 @@ fn cell(
 ) -> PyResult<Py<PyAny>> {
     let design = design_of(&path, overrides)?;
     let run = hevsweep::tools::cell_run(&design, c_rate, charge).map_err(py_err)?;
-    let v = serde_json::json!({
-        "c_rate": c_rate,
-        "current_a": run.current_a,
-        "soc": run.soc,
-        "voltage_v": run.voltage_v,
-        "ah": run.ah,
-        "total_ah": run.total_ah,
-        "stop_reason": run.stop_reason.label(),
-    });
+    let v = hevsweep::tools::cell_json(c_rate, &run);
     json_loads(py, &v.to_string())
 }
 

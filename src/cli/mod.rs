@@ -193,16 +193,7 @@ pub fn dispatch(cmd: Command) -> Result<()> {
 
 /// The cycles a command runs: those given, else the design's own.
 pub fn cycles_for(design: &Design, given: &[PathBuf]) -> Result<Vec<Cycle>> {
-    if given.is_empty() {
-        let Some(own) = &design.cycle else {
-            bail!(
-                "{}: the design names no cycle: give one with --cycle FILE",
-                design.path.display()
-            );
-        };
-        return Ok(vec![design.load_cycle("cycle", own)?]);
-    }
-    given.iter().map(|p| Ok(Cycle::load(p)?)).collect()
+    Ok(design.cycles(given, "--cycle FILE")?)
 }
 
 /// The simulator's choice of path, on stderr.
@@ -268,20 +259,4 @@ pub fn not_both(design: &Design, cmd: &str) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// Variant `i` of a design (its list or its sweep), its parameters checked.
-pub fn checked_variant(
-    set: &hevsweep::sweep::VariantSet,
-    i: usize,
-    design_path: &Path,
-) -> Result<hevsweep::design::Variant> {
-    let params = set.params(i);
-    params
-        .validate()
-        .map_err(|e| anyhow::anyhow!("{}: variant {i}: {e}", design_path.display()))?;
-    Ok(hevsweep::design::Variant {
-        name: set.name(i),
-        params,
-    })
 }

@@ -250,18 +250,7 @@ pub fn cell(a: &CellArgs) -> Result<()> {
     let run = hevsweep::tools::cell_run(&design, c_rate, charge)?;
     let p = design.variants[0].params;
     if json {
-        println!(
-            "{}",
-            serde_json::json!({
-                "c_rate": c_rate,
-                "current_a": run.current_a,
-                "soc": run.soc,
-                "voltage_v": run.voltage_v,
-                "ah": run.ah,
-                "total_ah": run.total_ah,
-                "stop_reason": run.stop_reason.label(),
-            })
-        );
+        println!("{}", hevsweep::tools::cell_json(c_rate, &run));
         return Ok(());
     }
     println!(

@@ -11,7 +11,7 @@ use hevsweep::params::Params;
 use hevsweep::procedure;
 use hevsweep::simulator::{cpu_line, Engine, Simulator};
 
-use super::{checked_variant, cycles_for, dp, gpu_config, load_design, not_both, wltp, ProcArgs};
+use super::{cycles_for, dp, gpu_config, load_design, not_both, wltp, ProcArgs};
 
 #[derive(clap::Args)]
 pub struct ValidateArgs {
@@ -96,8 +96,8 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
             let set = hevsweep::sweep::VariantSet::from_design(&design)?;
             let n = a.limit.unwrap_or(set.len()).min(set.len());
             (0..n)
-                .map(|i| checked_variant(&set, i, design_path))
-                .collect::<Result<Vec<_>>>()?
+                .map(|i| hevsweep::design::checked_variant(&set, i, design_path))
+                .collect::<hevsweep::Result<Vec<_>>>()?
         }
     };
     if vars.is_empty() {

@@ -100,6 +100,19 @@ pub fn run_on(
     opts: &StudyOptions,
     sim: &Simulator,
 ) -> Result<StudyReport> {
+    run_on_with(design, cycles, opts, sim, &mut |_, _| Ok(()))
+}
+
+/// [`run_on`] with `before` called ahead of each simulator call (ECMS and DP) with its variants
+/// and cycle: a caller's progress, and its way to stop the study (an error from `before`
+/// ends it as a failed call would, the finished batches kept for resume).
+pub fn run_on_with(
+    design: &Design,
+    cycles: &[StudyCycle],
+    opts: &StudyOptions,
+    sim: &Simulator,
+    before: &mut dyn FnMut(&[Params], &Cycle) -> Result<()>,
+) -> Result<StudyReport> {
     let mut opts = opts.clone();
     opts.backend = sim.backend_name().into();
     opts.adapter = sim.describe();
@@ -107,10 +120,21 @@ pub fn run_on(
         let steps = cycles.iter().map(|c| c.cycle.steps()).max().unwrap_or(1);
         opts.device_batch = sim.device_batch(steps);
     }
+    let before = &std::cell::RefCell::new(before);
     let mut segment = sim.segment(&design.powertrain);
+    let mut ecms = |ps: &[Params], c: &Cycle| {
+        (before.borrow_mut())(ps, c)?;
+        segment(ps, c)
+    };
     let mut beside = sim.beside(&design.powertrain);
-    let dp_half = beside.as_mut().map(|f| f as &mut Simulate);
-    run_study_with_dp(design, cycles, &opts, &mut segment, dp_half)
+    let mut dp = beside.as_mut().map(|f| {
+        move |ps: &[Params], c: &Cycle| {
+            (before.borrow_mut())(ps, c)?;
+            f(ps, c)
+        }
+    });
+    let dp_half = dp.as_mut().map(|f| f as &mut Simulate);
+    run_study_with_dp(design, cycles, &opts, &mut ecms, dp_half)
 }
 
 /// [`run_study`] with the simulator of the DP beside the ECMS rows (`controller.kind = "both"`):
