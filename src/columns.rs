@@ -284,6 +284,10 @@ impl ParquetSink {
     }
 }
 
+/// Rows per chunk handed to the Parquet writer ([`write`], and a study's results as they are
+/// recorded): a file's bytes follow from its rows and this chunking.
+pub const WRITE_CHUNK_ROWS: usize = 8192;
+
 /// Writes rows as a Parquet file (atomically), `ROW_GROUP_ROWS` to a row group.
 pub fn write<'a>(
     path: &Path,
@@ -292,10 +296,10 @@ pub fn write<'a>(
     rows: impl IntoIterator<Item = &'a csv::StringRecord>,
 ) -> Result<()> {
     let mut sink = ParquetSink::create(path, header, kinds, ROW_GROUP_ROWS)?;
-    let mut chunk: Vec<&csv::StringRecord> = Vec::with_capacity(8192);
+    let mut chunk: Vec<&csv::StringRecord> = Vec::with_capacity(WRITE_CHUNK_ROWS);
     for r in rows {
         chunk.push(r);
-        if chunk.len() == 8192 {
+        if chunk.len() == WRITE_CHUNK_ROWS {
             sink.push(chunk.drain(..))?;
         }
     }

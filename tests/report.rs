@@ -197,6 +197,63 @@ fn parquet_writes_the_notes_column_as_text() {
     std::fs::remove_dir_all(&out).unwrap();
 }
 
+/// results.parquet is written as the batches are recorded (its file is open in the folder while
+/// the run simulates). A run stopped after some batches and resumed (the file started again from
+/// the recorded rows) writes the same bytes as an uninterrupted run and as the whole table
+/// written at once.
+#[test]
+fn parquet_written_as_batches_finish_survives_a_resume() {
+    let design = design();
+    let whole = tmp("pq_run_whole");
+    let mut sim = cpu_sim(&design);
+    let mut o = opts(&whole, Format::Both);
+    o.batch_size = 2;
+    study::run_study(&design, &cycles(), &o, &mut sim).unwrap();
+
+    let resumed = tmp("pq_run_resumed");
+    let mut calls = 0;
+    let mut open_during_run = false;
+    let mut failing = |ps: &[Params], c: &Cycle| {
+        calls += 1;
+        if calls > 9 {
+            open_during_run = std::fs::read_dir(&resumed).unwrap().any(|e| {
+                e.unwrap()
+                    .file_name()
+                    .to_string_lossy()
+                    .starts_with(hevsweep::report::TMP_PREFIX)
+            });
+            return Err(hevsweep::Error::Usage("stopped".into()));
+        }
+        Ok(cpu::run_batch(&design.powertrain, ps, c))
+    };
+    let mut o = opts(&resumed, Format::Both);
+    o.batch_size = 2;
+    assert!(study::run_study(&design, &cycles(), &o, &mut failing).is_err());
+    assert!(
+        open_during_run,
+        "results.parquet is open while the batches run"
+    );
+    assert!(resumed.join(study::PARTIAL).exists());
+    assert!(!resumed.join("results.parquet").exists());
+    o.resume = true;
+    let mut sim = cpu_sim(&design);
+    let r = study::run_study(&design, &cycles(), &o, &mut sim).unwrap();
+    assert!(r.summary.timings.resumed_batches >= 2);
+    let pq = |d: &Path| read(&d.join("results.parquet"));
+    assert_eq!(pq(&resumed), pq(&whole));
+    let at_once = tmp("pq_run_at_once");
+    std::fs::create_dir_all(&at_once).unwrap();
+    Table::read(&whole.join("results.csv"))
+        .unwrap()
+        .write_as(&at_once, "results", Format::Parquet, None)
+        .unwrap();
+    assert_eq!(pq(&at_once), pq(&whole));
+    assert_parquet_is_the_csv(&whole.join("results.parquet"), &whole.join("results.csv"));
+    for d in [whole, resumed, at_once] {
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+}
+
 #[test]
 fn parquet_holds_the_csv_value_for_value_with_types() {
     let design = design();

@@ -72,11 +72,20 @@ pub(super) fn file_hash(path: &Path) -> Result<String> {
     if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
         return Err(Error::input(path, "is missing or not a regular file"));
     }
-    let bytes = std::fs::read(path).map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
+    let cannot = |e: std::io::Error| Error::input(path, format!("cannot read: {e}"));
+    // Read in blocks: a results file of a million rows is half a gigabyte.
+    let mut f = std::fs::File::open(path).map_err(cannot)?;
+    let mut buf = vec![0u8; 1 << 16];
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    loop {
+        let n = std::io::Read::read(&mut f, &mut buf).map_err(cannot)?;
+        if n == 0 {
+            break;
+        }
+        for &b in &buf[..n] {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
     }
     Ok(format!("{h:016x}"))
 }
@@ -124,30 +133,63 @@ pub(super) fn with_checksums(bytes: &[u8]) -> Result<Vec<u8>> {
         .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))
 }
 
-/// results.partial.csv as results.csv's table: every row's checksum checked, then dropped.
-pub(super) fn read_partial(path: &Path) -> Result<Table> {
-    let mut t = Table::read(path)?;
-    if t.header.iter().next_back() != Some(CHECKSUM_COL) {
+/// A CSV reader of results.partial.csv.
+pub(super) fn partial_reader(path: &Path) -> Result<csv::Reader<std::fs::File>> {
+    csv::ReaderBuilder::new()
+        .from_path(path)
+        .map_err(|e| Error::input(path, format!("cannot read: {e}")))
+}
+
+/// The partial file's header ends with the checksum column.
+pub(super) fn check_partial_header(path: &Path, header: &csv::StringRecord) -> Result<()> {
+    if header.iter().next_back() != Some(CHECKSUM_COL) {
         return Err(Error::input(
             path,
             format!("has no {CHECKSUM_COL} column: it was not written by this run; remove it and {PROGRESS} to start over"),
         ));
     }
+    Ok(())
+}
+
+/// Data row `k` of the partial file has its `n` fields and their checksum.
+pub(super) fn check_partial_row(
+    path: &Path,
+    k: usize,
+    n: usize,
+    row: &csv::StringRecord,
+) -> Result<()> {
+    let ok = row.len() == n + 1 && row.get(n) == Some(row_checksum(row.iter().take(n)).as_str());
+    if !ok {
+        return Err(Error::input(
+            path,
+            format!(
+                "data row {} (line {}) fails its checksum: the file was changed after this run wrote it; restore it, or remove it and {PROGRESS} to start over",
+                k + 1,
+                k + 2
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The partial file holds another number of rows than progress.json records.
+pub(super) fn recorded_rows_mismatch(path: &Path, found: usize, recorded: usize) -> Error {
+    Error::input(
+        path,
+        format!(
+            "holds {found} rows where {recorded} were recorded: remove it and {PROGRESS} to start over"
+        ),
+    )
+}
+
+/// results.partial.csv as results.csv's table: every row's checksum checked, then dropped.
+pub(super) fn read_partial(path: &Path) -> Result<Table> {
+    let mut t = Table::read(path)?;
+    check_partial_header(path, &t.header)?;
     let n = t.header.len() - 1;
     t.header.truncate(n);
     for (k, row) in t.rows.iter_mut().enumerate() {
-        let ok =
-            row.len() == n + 1 && row.get(n) == Some(row_checksum(row.iter().take(n)).as_str());
-        if !ok {
-            return Err(Error::input(
-                path,
-                format!(
-                    "data row {} (line {}) fails its checksum: the file was changed after this run wrote it; restore it, or remove it and {PROGRESS} to start over",
-                    k + 1,
-                    k + 2
-                ),
-            ));
-        }
+        check_partial_row(path, k, n, row)?;
         row.truncate(n);
     }
     Ok(t)
@@ -169,14 +211,56 @@ pub(super) fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |e| Error::output(path, e.to_string())
 }
 
+/// results.parquet as a run writes it: each recorded batch's rows go to the file in chunks of
+/// `columns::WRITE_CHUNK_ROWS` and row groups of `columns::ROW_GROUP_ROWS`, so that it holds at
+/// most a chunk and a row group however many rows the study has (renamed into place by the
+/// report, `RunParquet::finish`).
+pub(super) struct RunParquet {
+    sink: crate::columns::ParquetSink,
+    chunk: Vec<csv::StringRecord>,
+}
+
+impl RunParquet {
+    fn create(path: &Path, header: &csv::StringRecord) -> Result<RunParquet> {
+        let kinds = crate::columns::kinds_for(header, &result_kinds());
+        let sink = crate::columns::ParquetSink::create(
+            path,
+            header,
+            &kinds,
+            crate::columns::ROW_GROUP_ROWS,
+        )?;
+        Ok(RunParquet {
+            sink,
+            chunk: Vec::with_capacity(crate::columns::WRITE_CHUNK_ROWS),
+        })
+    }
+
+    pub(super) fn push(&mut self, row: csv::StringRecord) -> Result<()> {
+        self.chunk.push(row);
+        if self.chunk.len() == crate::columns::WRITE_CHUNK_ROWS {
+            self.sink.push(self.chunk.iter())?;
+            self.chunk.clear();
+        }
+        Ok(())
+    }
+
+    /// The last rows, the footer, and the file renamed into place.
+    pub(super) fn finish(mut self) -> Result<()> {
+        self.sink.push(self.chunk.iter())?;
+        self.sink.finish()?;
+        Ok(())
+    }
+}
+
 /// An open run in the output folder: its lock, its partial file (positioned after the last
-/// recorded batch) and its progress record.
+/// recorded batch), its progress record and, for a Parquet study, results.parquet as it grows.
 pub(super) struct Checkpoint {
     _lock: crate::outdir::Lock,
     partial: PathBuf,
     progress_path: PathBuf,
     pub(super) state: Progress,
     file: Option<std::fs::File>,
+    parquet: Option<Box<RunParquet>>,
     /// Batches recorded before this run (resumed).
     pub(super) resumed: usize,
 }
@@ -342,12 +426,39 @@ impl Checkpoint {
             .map_err(io_err(&partial))?;
         file.seek(SeekFrom::End(0)).map_err(io_err(&partial))?;
         let resumed = state.batches_done;
+        // A resumed run's results.parquet starts again from the recorded rows.
+        let parquet = match opts.format.parquet() {
+            false => None,
+            true => {
+                let header = csv::ReaderBuilder::new()
+                    .from_reader(&header()?[..])
+                    .headers()
+                    .map_err(|e| Error::Usage(format!("the results header: {e}")))?
+                    .clone();
+                let mut p = RunParquet::create(&opts.out.join("results.parquet"), &header)?;
+                let mut r = partial_reader(&partial)?;
+                let n = header.len();
+                let mut rec = csv::StringRecord::new();
+                let mut k = 0;
+                while r
+                    .read_record(&mut rec)
+                    .map_err(|e| Error::input(&partial, format!("not valid CSV: {e}")))?
+                {
+                    check_partial_row(&partial, k, n, &rec)?;
+                    rec.truncate(n);
+                    p.push(rec.clone())?;
+                    k += 1;
+                }
+                Some(Box::new(p))
+            }
+        };
         Ok(Opened::Run(Checkpoint {
             _lock: lock,
             partial,
             progress_path,
             state,
             file: Some(file),
+            parquet,
             resumed,
         }))
     }
@@ -364,25 +475,29 @@ impl Checkpoint {
         self.state.batches_done = batch + 1;
         self.state.partial_bytes += bytes.len() as u64;
         self.state.rows += rows;
-        write_progress(&self.progress_path, &self.state)
+        write_progress(&self.progress_path, &self.state)?;
+        if let Some(p) = self.parquet.as_mut() {
+            let mut r = csv::ReaderBuilder::new()
+                .has_headers(false)
+                .from_reader(rows_csv);
+            for rec in r.records() {
+                let rec = rec.map_err(|e| Error::Usage(format!("a results row: {e}")))?;
+                p.push(rec)?;
+            }
+        }
+        Ok(())
     }
 
-    /// The recorded rows as results.csv's table (every checksum and the row count checked).
-    pub(super) fn read_back(&mut self) -> Result<Table> {
+    /// The recorded rows: the partial file (closed) and how many rows progress.json counts
+    /// (the study's report reads it as a stream, `summary::Source::Partial`).
+    /// With it, results.parquet as the run wrote it (for a Parquet study).
+    pub(super) fn recorded(&mut self) -> (&Path, usize, Option<RunParquet>) {
         drop(self.file.take());
-        let partial = &self.partial;
-        let table = read_partial(partial)?;
-        if table.rows.len() != self.state.rows {
-            return Err(Error::input(
-                partial,
-                format!(
-                    "holds {} rows where {} were recorded: remove it and {PROGRESS} to start over",
-                    table.rows.len(),
-                    self.state.rows
-                ),
-            ));
-        }
-        Ok(table)
+        (
+            &self.partial,
+            self.state.rows,
+            self.parquet.take().map(|p| *p),
+        )
     }
 
     /// Removes the run files once the finished outputs and summary.json are written:

@@ -30,14 +30,20 @@ const FIGURES: &[&str] = &[
     "peak_c_rate",
 ];
 
-/// What the page shows: rows of the results table by index.
+/// What the page shows: rows of a table holding (at least) the rows it shows, by index.
 pub(super) struct View<'a> {
     pub table: &'a Table,
-    /// The rows that count (no unmet steps, calibrated): the front is among them.
+    /// The rows that count (no unmet steps, calibrated) and are not on the front, as
+    /// [`sampled`] keeps them, and how many there are.
     pub cloud: &'a [usize],
-    /// Rows left out of the front.
+    pub cloud_total: usize,
+    /// Rows left out of the front, as [`sampled`] keeps them, and how many there are.
     pub excluded: &'a [usize],
+    pub excluded_total: usize,
     pub front: &'a [usize],
+    /// For a variant list: the parameter columns whose value differs between the rows that
+    /// count (the page shows those).
+    pub varying: &'a [&'a str],
     pub objectives: &'a [Objective],
     /// The results columns of the swept parameters (empty for a variant list).
     pub swept: &'a [String],
@@ -61,11 +67,8 @@ fn columns(v: &View) -> Vec<(String, usize, &'static str)> {
     add("name", "id", &mut cols);
     if v.swept.is_empty() {
         for p in OUTCOME_PARAM_NAMES {
-            if let Some(k) = t.col(p) {
-                let first = v.cloud.first().and_then(|&r| t.rows[r].get(k));
-                if v.cloud.iter().any(|&r| t.rows[r].get(k) != first) {
-                    add(p, "param", &mut cols);
-                }
+            if v.varying.contains(p) {
+                add(p, "param", &mut cols);
             }
         }
     } else {
@@ -102,11 +105,15 @@ fn cell(raw: &str, numeric: bool) -> Value {
     }
 }
 
-fn rows_json(v: &View, cols: &[(String, usize, &str)], numeric: &[bool], idx: &[usize]) -> Value {
+/// The rows of `idx` the page takes: all up to [`MAX_POINTS`], else every k-th.
+pub(super) fn sampled(idx: &[usize]) -> Vec<usize> {
     let stride = idx.len().div_ceil(MAX_POINTS).max(1);
+    idx.iter().step_by(stride).copied().collect()
+}
+
+fn rows_json(v: &View, cols: &[(String, usize, &str)], numeric: &[bool], idx: &[usize]) -> Value {
     Value::Array(
         idx.iter()
-            .step_by(stride)
             .map(|&r| {
                 Value::Array(
                     cols.iter()
@@ -132,13 +139,6 @@ fn data(v: &View) -> Value {
             )
         })
         .collect();
-    let front_set: std::collections::BTreeSet<usize> = v.front.iter().copied().collect();
-    let cloud: Vec<usize> = v
-        .cloud
-        .iter()
-        .copied()
-        .filter(|k| !front_set.contains(k))
-        .collect();
     json!({
         "title": v.title,
         "subtitle": v.subtitle,
@@ -153,11 +153,11 @@ fn data(v: &View) -> Value {
             "sense": match o.sense { Sense::Min => "min", Sense::Max => "max" },
             "label": o.label(),
         })).collect::<Vec<_>>(),
-        "front": rows_json(v, &cols, &numeric, v.front),
-        "cloud": rows_json(v, &cols, &numeric, &cloud),
-        "cloud_total": cloud.len(),
+        "front": rows_json(v, &cols, &numeric, &sampled(v.front)),
+        "cloud": rows_json(v, &cols, &numeric, v.cloud),
+        "cloud_total": v.cloud_total,
         "excluded": rows_json(v, &cols, &numeric, v.excluded),
-        "excluded_total": v.excluded.len(),
+        "excluded_total": v.excluded_total,
     })
 }
 

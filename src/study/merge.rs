@@ -235,7 +235,7 @@ pub fn merge_with(
         }
     }
     let table = Table { header, rows };
-    let text = finish(
+    let text = finish_table(
         out,
         table,
         &objectives,

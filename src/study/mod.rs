@@ -17,7 +17,14 @@
 //! append: how many batches and bytes of the partial file are complete). `resume` truncates the
 //! partial file to the recorded length (a batch appended but not recorded is dropped and run
 //! again) and goes on with the next batch, so no row is lost or doubled. The finished outputs are
-//! written atomically from the partial file; then both run files are removed.
+//! written atomically from the partial file; then both run files are removed. A Parquet study
+//! also writes results.parquet as its batches are recorded, row group by row group (a resumed
+//! run starts it again from the recorded rows), renamed into place at the end.
+//!
+//! The report reads the partial file as a stream: results.csv is written as the rows pass, and
+//! what stays in memory is each row's objective values and standing (a few tens of bytes) and
+//! the rows the reports show (the front, the sampled cloud of report.html, the best variants).
+//! A merge, and a partial file whose rows are out of variant order, hold the table in memory.
 //!
 //! Each row of the partial file ends with a checksum of its fields, checked when the file is
 //! read back. The folder is locked for the run (`crate::outdir`); a finished run is not

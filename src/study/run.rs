@@ -59,23 +59,30 @@ impl StudyOptions {
 /// constraints ([`Shard::balanced_range`]); larger ones split the index range evenly.
 pub const BALANCE_MAX: usize = 10_000_000;
 
-/// The most variants one run (one shard) takes: its report holds every row in memory.
+/// The most variants one run (one shard) takes: its report holds each row's objective values
+/// and standing in memory ([`REPORT_BYTES_PER_ROW`]), and its simulation takes days.
 pub const MAX_RUN_VARIANTS: usize = 20_000_000;
+
+/// What the report of a run holds per results row (bytes): the objective values, the row's
+/// standing (counted, excluded, on the front) and its point in the plots (estimate: 3 objectives
+/// of 8 bytes, two indices of 8 and a plot point of 16, with room for the sampled rows the
+/// reports show; docs/SCALING.md measures a million rows).
+pub const REPORT_BYTES_PER_ROW: f64 = 64.0;
 /// Enumeration shows progress from this many variants on.
 const ENUMERATE_PROGRESS_FROM: usize = 200_000;
 
 /// The refusal of a run too large to finish, with the estimate that says why.
 fn too_many(design: &Design, shard: Shard, n: usize, n_cycles: usize) -> Error {
-    // About 1 kB per results row in memory, and the CPU path's 250 variant-cycles/s on 2 cores
+    // The report's bytes per results row, and the CPU path's 250 variant-cycles/s on 2 cores
     // on the WLTC (docs/SCALING.md "Sizes and timings").
     let rows = n as f64 * (n_cycles + usize::from(n_cycles > 1)) as f64;
-    let gb = rows * 1e3 / 1e9;
+    let gb = rows * REPORT_BYTES_PER_ROW / 1e9;
     let days = n as f64 * n_cycles as f64 / 250.0 / 86_400.0;
     let shards = n.div_ceil(MAX_RUN_VARIANTS);
     Error::input(
         &design.path,
         format!(
-            "this run (shard {shard}) holds {n} variants, more than the {MAX_RUN_VARIANTS} one run takes: its report alone would hold about {gb:.0} GB in memory, and at about 250 variant-cycles/s (the CPU path on 2 cores) it would simulate for about {days:.0} days; split it into {shards} or more shards (--shard K/N), take a preview with --limit, or sample it (sampling = \"random\" or \"lhs\")"
+            "this run (shard {shard}) holds {n} variants, more than the {MAX_RUN_VARIANTS} one run takes: its report alone would hold about {gb:.1} GB in memory, and at about 250 variant-cycles/s (the CPU path on 2 cores) it would simulate for about {days:.0} days; split it into {shards} or more shards (--shard K/N), take a preview with --limit, or sample it (sampling = \"random\" or \"lhs\")"
         ),
     )
 }
@@ -205,7 +212,6 @@ pub fn run_study_with_dp(
     let sim_s = t_sim.elapsed().as_secs_f64();
 
     let t_rep = Instant::now();
-    let table = ck.read_back()?;
     let wsum: f64 = cycles.iter().map(|c| c.weight).sum();
     let mut summary = Summary {
         design: design.name.clone(),
@@ -258,9 +264,14 @@ pub fn run_study_with_dp(
         },
         ..Summary::default()
     };
+    let (partial, rows, written) = ck.recorded();
     let text = finish(
         &opts.out,
-        table,
+        Source::Partial {
+            path: partial,
+            rows,
+        },
+        written,
         &objectives,
         &mut summary,
         t_rep,

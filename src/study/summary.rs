@@ -175,10 +175,379 @@ pub struct StudyReport {
     pub text: String,
 }
 
-/// Sorts the table by variant, writes results and pareto (as `format`: CSV, Parquet or both),
-/// the plots, report.html and summary.json, and returns the stdout text. Also fills the
-/// summary's counts, best variants and timings.
+/// Where [`finish`] reads a study's rows from: a table in memory (a merge), or the recorded
+/// partial file of a run, read as a stream (`rows`: how many its progress record counts).
+pub(super) enum Source<'a> {
+    Memory(&'a Table),
+    Partial { path: &'a Path, rows: usize },
+}
+
+impl Source<'_> {
+    fn header(&self) -> Result<csv::StringRecord> {
+        match self {
+            Source::Memory(t) => Ok(t.header.clone()),
+            Source::Partial { path, .. } => {
+                let mut h = partial_reader(path)?
+                    .headers()
+                    .map_err(|e| Error::input(path, format!("not valid CSV: {e}")))?
+                    .clone();
+                check_partial_header(path, &h)?;
+                h.truncate(h.len() - 1);
+                Ok(h)
+            }
+        }
+    }
+
+    /// Calls `f` with each row and its index, in the order stored (a partial file's checksums
+    /// checked and dropped, and its row count against the recorded one).
+    fn each(&self, f: &mut dyn FnMut(usize, &csv::StringRecord) -> Result<()>) -> Result<()> {
+        match self {
+            Source::Memory(t) => {
+                for (k, r) in t.rows.iter().enumerate() {
+                    f(k, r)?;
+                }
+                Ok(())
+            }
+            Source::Partial { path, rows } => {
+                let mut r = partial_reader(path)?;
+                let header = r
+                    .headers()
+                    .map_err(|e| Error::input(path, format!("not valid CSV: {e}")))?
+                    .clone();
+                check_partial_header(path, &header)?;
+                let n = header.len() - 1;
+                let mut rec = csv::StringRecord::new();
+                let mut k = 0usize;
+                while r
+                    .read_record(&mut rec)
+                    .map_err(|e| Error::input(path, format!("not valid CSV: {e}")))?
+                {
+                    check_partial_row(path, k, n, &rec)?;
+                    rec.truncate(n);
+                    f(k, &rec)?;
+                    k += 1;
+                }
+                if k != *rows {
+                    return Err(recorded_rows_mismatch(path, k, *rows));
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// What one pass over the rows keeps of each: its objective values and where it stands (the
+/// rest of a row is written out as it passes, and read again only for the rows the reports
+/// show).
+#[derive(Default)]
+struct Scan {
+    rows: usize,
+    /// Rows that stand for a variant: its weighted row with several cycles, else its row.
+    primary: usize,
+    not_calibrated: usize,
+    /// Primary rows that count (no unmet steps, calibrated, every result limit held).
+    cands: Vec<usize>,
+    /// Primary rows with unmet steps or a failed calibration, then those failing a limit.
+    unmet_or_uncalibrated: Vec<usize>,
+    failed_limit: Vec<usize>,
+    failed: BTreeMap<String, usize>,
+    /// Objective values of every row, by objective.
+    values: Vec<Vec<f64>>,
+    /// Per `OUTCOME_PARAM_NAMES` column: its first text among `cands`, and whether another
+    /// differs from it.
+    first_param: Vec<Option<String>>,
+    varying: Vec<bool>,
+    /// False when a row's variant index is below the one before it.
+    sorted: bool,
+}
+
+/// The column positions a scan reads.
+struct ScanColumns {
+    variant: usize,
+    cycle: usize,
+    unmet: usize,
+    calibrated: usize,
+    limits: Vec<usize>,
+    objectives: Vec<usize>,
+    params: Vec<Option<usize>>,
+}
+
+impl ScanColumns {
+    fn of(
+        header: &csv::StringRecord,
+        summary: &Summary,
+        objectives: &[Objective],
+        file: &Path,
+    ) -> Result<ScanColumns> {
+        let table = Table {
+            header: header.clone(),
+            rows: Vec::new(),
+        };
+        let limits = summary
+            .result_constraints
+            .iter()
+            .map(|r| {
+                table.col(&r.column).ok_or_else(|| {
+                    Error::input(
+                        file,
+                        format!("{}: column {} is not in results.csv", r.key(), r.column),
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let objectives = objectives
+            .iter()
+            .map(|o| {
+                table.col(&o.column).ok_or_else(|| {
+                    Error::input(
+                        file,
+                        format!("objective column {} is not in results.csv", o.column),
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(ScanColumns {
+            variant: table.col_or_err("variant", file)?,
+            cycle: table.col_or_err("cycle", file)?,
+            unmet: table.col_or_err("unmet_steps", file)?,
+            calibrated: table.col_or_err("calibrated", file)?,
+            limits,
+            objectives,
+            params: OUTCOME_PARAM_NAMES.iter().map(|p| table.col(p)).collect(),
+        })
+    }
+}
+
+/// A cell as a number (NaN where it is empty or not a number), as `Table::numbers` reads it.
+fn number(r: &csv::StringRecord, col: usize) -> f64 {
+    r.get(col).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)
+}
+
+impl Scan {
+    fn new(c: &ScanColumns) -> Scan {
+        Scan {
+            values: vec![Vec::new(); c.objectives.len()],
+            first_param: vec![None; c.params.len()],
+            varying: vec![false; c.params.len()],
+            sorted: true,
+            ..Scan::default()
+        }
+    }
+
+    /// Takes row `k` in: its objective values, and, for a primary row, where it stands.
+    fn take(
+        &mut self,
+        k: usize,
+        r: &csv::StringRecord,
+        c: &ScanColumns,
+        summary: &Summary,
+        last: &mut Option<usize>,
+    ) {
+        let v = r.get(c.variant).and_then(|v| v.parse::<usize>().ok());
+        if v < *last {
+            self.sorted = false;
+        }
+        *last = v;
+        self.rows += 1;
+        for (vals, &col) in self.values.iter_mut().zip(&c.objectives) {
+            vals.push(number(r, col));
+        }
+        let multi = summary.cycles.len() > 1;
+        if multi && r.get(c.cycle) != Some(WEIGHTED) {
+            return;
+        }
+        self.primary += 1;
+        let uncalibrated = r.get(c.calibrated) == Some("false");
+        if uncalibrated {
+            self.not_calibrated += 1;
+        }
+        if number(r, c.unmet) != 0.0 || uncalibrated {
+            self.unmet_or_uncalibrated.push(k);
+            return;
+        }
+        let fail = summary
+            .result_constraints
+            .iter()
+            .zip(&c.limits)
+            .find(|(lim, &col)| !lim.holds(number(r, col)));
+        if let Some((lim, _)) = fail {
+            *self.failed.entry(lim.spec()).or_default() += 1;
+            self.failed_limit.push(k);
+            return;
+        }
+        self.cands.push(k);
+        for (j, col) in c.params.iter().enumerate() {
+            let Some(col) = *col else { continue };
+            let text = r.get(col).unwrap_or("");
+            match &self.first_param[j] {
+                None => self.first_param[j] = Some(text.to_string()),
+                Some(first) if first != text => self.varying[j] = true,
+                Some(_) => {}
+            }
+        }
+    }
+}
+
+/// The marker error of a scan that met rows out of variant order (the partial file is then
+/// read whole and sorted).
+const UNSORTED: &str = "rows out of variant order";
+
+/// Streams the rows into results.csv and results.parquet (as `format` asks: the CSV renamed
+/// into place once whole, the Parquet file in row groups as the rows pass) and scans them.
+fn write_results(
+    out: &Path,
+    source: &Source,
+    header: &csv::StringRecord,
+    c: &ScanColumns,
+    summary: &Summary,
+    format: Format,
+    written: Option<RunParquet>,
+) -> Result<Scan> {
+    let results_path = out.join("results.csv");
+    // results.parquet: as the run wrote it (rows in the order they pass here, checked), or
+    // written now as the rows pass.
+    let (mut sink, written) = match (format.parquet(), written) {
+        (false, _) => (None, None),
+        (true, Some(w)) => (None, Some(w)),
+        (true, None) => (
+            Some(crate::columns::ParquetSink::create(
+                &out.join("results.parquet"),
+                header,
+                &crate::columns::kinds_for(header, &result_kinds()),
+                crate::columns::ROW_GROUP_ROWS,
+            )?),
+            None,
+        ),
+    };
+    let mut scan = Scan::new(c);
+    let mut pass = |csv_out: Option<&mut csv::Writer<&mut dyn Write>>| -> Result<()> {
+        let mut csv_out = csv_out;
+        let mut chunk: Vec<csv::StringRecord> = Vec::new();
+        let mut last = None;
+        source.each(&mut |k, r| {
+            if r.get(c.variant)
+                .and_then(|v| v.parse::<usize>().ok())
+                .is_none()
+            {
+                return Err(Error::input(
+                    &results_path,
+                    format!("a row has no valid variant index: {r:?}"),
+                ));
+            }
+            scan.take(k, r, c, summary, &mut last);
+            if !scan.sorted {
+                return Err(Error::Usage(UNSORTED.into()));
+            }
+            if let Some(w) = csv_out.as_mut() {
+                w.write_record(r)
+                    .map_err(|e| Error::output(&results_path, e.to_string()))?;
+            }
+            if let Some(s) = sink.as_mut() {
+                chunk.push(r.clone());
+                if chunk.len() == crate::columns::WRITE_CHUNK_ROWS {
+                    s.push(chunk.iter())?;
+                    chunk.clear();
+                }
+            }
+            Ok(())
+        })?;
+        if let Some(s) = sink.as_mut() {
+            s.push(chunk.iter())?;
+        }
+        Ok(())
+    };
+    if format.csv() {
+        let mut failure = None;
+        let written = report::write_atomic(&results_path, |w| {
+            let mut cw = csv::Writer::from_writer(w);
+            cw.write_record(header).map_err(std::io::Error::other)?;
+            if let Err(e) = pass(Some(&mut cw)) {
+                failure = Some(e);
+                return Err(std::io::Error::other("the rows could not be written"));
+            }
+            cw.flush()
+        });
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        written?;
+    } else {
+        pass(None)?;
+    }
+    if let Some(s) = sink {
+        s.finish()?;
+    }
+    if let Some(w) = written {
+        w.finish()?;
+    }
+    Ok(scan)
+}
+
+/// Writes results and pareto (as `format`: CSV, Parquet or both), the plots, report.html and
+/// summary.json from the rows of `source` in variant order (a partial file out of order is read
+/// whole and sorted), and returns the stdout text. Also fills the summary's counts, best
+/// variants and timings. A partial file is read as a stream: what stays in memory is each
+/// row's objective values and standing, and the rows the reports show. `written`: the
+/// results.parquet a run wrote as its batches were recorded (used when its rows are in order).
+#[allow(clippy::too_many_arguments)]
 pub(super) fn finish(
+    out: &Path,
+    source: Source,
+    written: Option<RunParquet>,
+    objectives: &[Objective],
+    summary: &mut Summary,
+    t_rep: Instant,
+    t0: Instant,
+    format: Format,
+) -> Result<String> {
+    let results_path = out.join("results.csv");
+    let header = source.header()?;
+    let c = ScanColumns::of(&header, summary, objectives, &results_path)?;
+    // From here on a kill leaves the run files beside some of the outputs: resume writes them
+    // all again, and a summary.json is written only after every output it records.
+    report::arm_fault_points();
+    report::fault_point("before results.csv");
+    match write_results(out, &source, &header, &c, summary, format, written) {
+        Err(Error::Usage(m)) if m == UNSORTED => {
+            let Source::Partial { path, rows } = source else {
+                return Err(Error::Usage(format!("results table: {UNSORTED}")));
+            };
+            let mut table = read_partial(path)?;
+            if table.rows.len() != rows {
+                return Err(recorded_rows_mismatch(path, table.rows.len(), rows));
+            }
+            let vcol = c.variant;
+            table
+                .rows
+                .sort_by_key(|r| r.get(vcol).and_then(|v| v.parse::<usize>().ok()));
+            let sorted = Source::Memory(&table);
+            let scan = write_results(out, &sorted, &header, &c, summary, format, None)?;
+            report_rows(
+                out,
+                &sorted,
+                header,
+                scan,
+                objectives,
+                summary,
+                (t_rep, t0),
+                format,
+            )
+        }
+        r => report_rows(
+            out,
+            &source,
+            header,
+            r?,
+            objectives,
+            summary,
+            (t_rep, t0),
+            format,
+        ),
+    }
+}
+
+/// [`finish`] on a table in memory: its rows sorted by variant first.
+pub(super) fn finish_table(
     out: &Path,
     mut table: Table,
     objectives: &[Objective],
@@ -197,67 +566,48 @@ pub(super) fn finish(
         ));
     }
     table.rows.sort_by_key(|r| key(r).unwrap_or(usize::MAX));
-    // From here on a kill leaves the run files beside some of the outputs: resume writes them
-    // all again, and a summary.json is written only after every output it records.
-    report::arm_fault_points();
-    report::fault_point("before results.csv");
-    table.write_as(out, "results", format, None)?;
+    finish(
+        out,
+        Source::Memory(&table),
+        None,
+        objectives,
+        summary,
+        t_rep,
+        t0,
+        format,
+    )
+}
 
-    // The rows that stand for a variant: its weighted row with several cycles, else its row.
-    let ccol = table.col_or_err("cycle", &results_path)?;
-    let multi = summary.cycles.len() > 1;
-    let primary: Vec<usize> = (0..table.rows.len())
-        .filter(|&k| !multi || table.rows[k].get(ccol) == Some(WEIGHTED))
-        .collect();
-    let unmet_col = table.col_or_err("unmet_steps", &results_path)?;
-    let unmet = table.numbers(unmet_col);
-    let cal_col = table.col_or_err("calibrated", &results_path)?;
-    // Off the front: rows with unmet steps, and rows whose calibration of s failed (their SoC
-    // change is not the one the study compares at).
-    let (cands, mut excluded): (Vec<usize>, Vec<usize>) = primary
-        .iter()
-        .partition(|&&k| unmet[k] == 0.0 && table.rows[k].get(cal_col) != Some("false"));
-    // Counted before the rows that fail a result limit join them below.
-    summary.counts.with_unmet_steps = excluded.len();
-    // Off the front too: rows that fail a limit on a result column (`[sweep.constraints]`).
-    let mut failed: BTreeMap<String, usize> = BTreeMap::new();
-    let mut limit_values = Vec::with_capacity(summary.result_constraints.len());
-    for r in &summary.result_constraints {
-        let col = table.col(&r.column).ok_or_else(|| {
-            Error::input(
-                &results_path,
-                format!("{}: column {} is not in results.csv", r.key(), r.column),
-            )
-        })?;
-        limit_values.push(table.numbers(col));
-    }
-    let cands: Vec<usize> = cands
-        .into_iter()
-        .filter(|&k| {
-            let fail = summary
-                .result_constraints
-                .iter()
-                .zip(&limit_values)
-                .find(|(r, v)| !r.holds(v[k]));
-            if let Some((r, _)) = fail {
-                *failed.entry(r.spec()).or_default() += 1;
-                excluded.push(k);
-            }
-            fail.is_none()
-        })
-        .collect();
+/// The reports after results: the front, pareto (as `format`), the plots, report.html, the
+/// counts, the best variants and summary.json; the stdout text.
+#[allow(clippy::too_many_arguments)]
+fn report_rows(
+    out: &Path,
+    source: &Source,
+    header: csv::StringRecord,
+    scan: Scan,
+    objectives: &[Objective],
+    summary: &mut Summary,
+    (t_rep, t0): (Instant, Instant),
+    format: Format,
+) -> Result<String> {
+    let Scan {
+        rows,
+        primary,
+        not_calibrated,
+        cands,
+        unmet_or_uncalibrated,
+        failed_limit,
+        failed,
+        values,
+        varying,
+        ..
+    } = scan;
+    summary.counts.with_unmet_steps = unmet_or_uncalibrated.len();
     summary.counts.failed_result_constraint = failed.values().sum();
     summary.counts.failed = failed;
-    let mut values: Vec<Vec<f64>> = Vec::with_capacity(objectives.len());
-    for o in objectives {
-        let col = table.col(&o.column).ok_or_else(|| {
-            Error::input(
-                &results_path,
-                format!("objective column {} is not in results.csv", o.column),
-            )
-        })?;
-        values.push(table.numbers(col));
-    }
+    let mut excluded = unmet_or_uncalibrated;
+    excluded.extend(failed_limit);
     let senses: Vec<Sense> = objectives.iter().map(|o| o.sense).collect();
     let cand_values: Vec<Vec<f64>> = values
         .iter()
@@ -267,13 +617,65 @@ pub(super) fn finish(
         .into_iter()
         .map(|j| cands[j])
         .collect();
-    table.write_as(out, "pareto", format, Some(&front))?;
+    // The best row per objective among those that count.
+    let best: Vec<Option<usize>> = objectives
+        .iter()
+        .zip(&values)
+        .map(|(o, v)| {
+            let mut best: Option<usize> = None;
+            for &k in &cands {
+                if v[k].is_nan() {
+                    continue;
+                }
+                if best.is_none_or(|b| o.better(v[k], v[b])) {
+                    best = Some(k);
+                }
+            }
+            best
+        })
+        .collect();
+
+    // The rows the reports show, read again (a stream: only these are held).
+    let on_front: std::collections::HashSet<usize> = front.iter().copied().collect();
+    let cloud: Vec<usize> = cands
+        .iter()
+        .copied()
+        .filter(|k| !on_front.contains(k))
+        .collect();
+    let cloud_shown = html::sampled(&cloud);
+    let excluded_shown = html::sampled(&excluded);
+    let mut shown: Vec<usize> = front
+        .iter()
+        .chain(&cloud_shown)
+        .chain(&excluded_shown)
+        .copied()
+        .chain(best.iter().flatten().copied())
+        .collect();
+    shown.sort_unstable();
+    shown.dedup();
+    let mut table = Table {
+        header,
+        rows: Vec::with_capacity(shown.len()),
+    };
+    let mut next = 0usize;
+    source.each(&mut |k, r| {
+        if shown.get(next) == Some(&k) {
+            table.rows.push(r.clone());
+            next += 1;
+        }
+        Ok(())
+    })?;
+    let at = |k: &usize| shown.binary_search(k).unwrap_or(0);
+    let in_table = |idx: &[usize]| -> Vec<usize> { idx.iter().map(at).collect() };
+    let front_rows = in_table(&front);
+    table.write_as(out, "pareto", format, Some(&front_rows))?;
 
     // Plots: first objective across, second up.
     let pts = |rows: &[usize]| -> Vec<(f64, f64)> {
         rows.iter().map(|&k| (values[0][k], values[1][k])).collect()
     };
     let dropped = summary.counts.dropped_by_constraint;
+    let multi = summary.cycles.len() > 1;
     let cycles_txt = if multi {
         summary
             .cycles
@@ -293,7 +695,7 @@ pub(super) fn finish(
         subtitle: format!(
             "{} | {} variants run{}, {} dropped by constraints | backend {}",
             cycles_txt,
-            primary.len(),
+            primary,
             if summary.variants_total < summary.variants_in_design {
                 format!(
                     " (limit: first {} of {})",
@@ -326,11 +728,20 @@ pub(super) fn finish(
     report::write_atomic(&out.join("pareto.svg"), |w| w.write_all(svg.as_bytes()))?;
     let png = plot::png(&chart).map_err(|e| Error::output(out.join("pareto.png"), e))?;
     report::write_atomic(&out.join("pareto.png"), |w| w.write_all(&png))?;
+    let varying: Vec<&str> = OUTCOME_PARAM_NAMES
+        .iter()
+        .zip(&varying)
+        .filter(|(_, &v)| v)
+        .map(|(p, _)| *p)
+        .collect();
     let view = html::View {
         table: &table,
-        cloud: &cands,
-        excluded: &excluded,
-        front: &front,
+        cloud: &in_table(&cloud_shown),
+        cloud_total: cloud.len(),
+        excluded: &in_table(&excluded_shown),
+        excluded_total: excluded.len(),
+        front: &front_rows,
+        varying: &varying,
         objectives,
         swept: &summary.swept,
         title: &chart.title,
@@ -341,31 +752,24 @@ pub(super) fn finish(
     })?;
 
     // Counts and the best variant per objective.
+    let results_path = out.join("results.csv");
     let ncol = table.col_or_err("name", &results_path)?;
-    summary.counts.run = primary.len();
-    summary.counts.rows = table.rows.len();
-    summary.counts.not_calibrated = primary
-        .iter()
-        .filter(|&&k| table.rows[k].get(cal_col) == Some("false"))
-        .count();
+    let vcol = table.col_or_err("variant", &results_path)?;
+    summary.counts.run = primary;
+    summary.counts.rows = rows;
+    summary.counts.not_calibrated = not_calibrated;
     summary.counts.on_front = front.len();
     summary.best = objectives
         .iter()
         .zip(&values)
-        .filter_map(|(o, v)| {
-            let mut best: Option<usize> = None;
-            for &k in &cands {
-                if v[k].is_nan() {
-                    continue;
-                }
-                if best.is_none_or(|b| o.better(v[k], v[b])) {
-                    best = Some(k);
-                }
-            }
-            best.map(|k| Best {
+        .zip(&best)
+        .filter_map(|((o, v), b)| {
+            let k = (*b)?;
+            let r = &table.rows[at(&k)];
+            Some(Best {
                 objective: o.spec(),
-                variant: key(&table.rows[k]).unwrap_or(0),
-                name: table.rows[k].get(ncol).unwrap_or("").to_string(),
+                variant: r.get(vcol).and_then(|x| x.parse().ok()).unwrap_or(0),
+                name: r.get(ncol).unwrap_or("").to_string(),
                 value: Some(v[k]).filter(|x| x.is_finite()),
             })
         })
@@ -384,7 +788,7 @@ pub(super) fn finish(
         w.write_all(json.as_bytes())?;
         w.write_all(b"\n")
     })?;
-    Ok(summary_text(summary, &table, &front, objectives))
+    Ok(summary_text(summary, &table, &front_rows, objectives))
 }
 
 /// The digits after the point of a front-table number: 1 from 100 up, else 3.
@@ -576,4 +980,152 @@ pub fn summary_text(
         let _ = writeln!(t, "... {} more on the front (pareto.csv)", order.len() - 20);
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn study_summary() -> Summary {
+        Summary {
+            design: "streamed".into(),
+            cycles: vec![CycleInfo {
+                name: "c".into(),
+                weight: 1.0,
+                distance_km: 1.0,
+                steps: 2,
+            }],
+            ..Summary::default()
+        }
+    }
+
+    /// Rows as a study records them (header, then rows with checksums), in the order given.
+    fn partial(dir: &Path, rows: &[(usize, f64, f64, u32)]) -> Table {
+        let mut csv_text = String::from(
+            "variant,name,cycle,n_series,fuel_g,cycles_to_eol,unmet_steps,calibrated,notes\n",
+        );
+        for (v, fuel, life, unmet) in rows {
+            csv_text.push_str(&format!(
+                "{v},v{v},c,{},{fuel},{life},{unmet},,\n",
+                96 + v % 3
+            ));
+        }
+        let table = Table::from_csv(csv_text.as_bytes()).unwrap();
+        let (head, body) = csv_text.split_once('\n').unwrap();
+        let mut bytes = format!("{head},{CHECKSUM_COL}\n").into_bytes();
+        bytes.extend(with_checksums(body.as_bytes()).unwrap());
+        std::fs::write(dir.join(PARTIAL), bytes).unwrap();
+        table
+    }
+
+    fn outputs(dir: &Path) -> Vec<(String, Vec<u8>)> {
+        [
+            "results.csv",
+            "results.parquet",
+            "pareto.csv",
+            "pareto.parquet",
+            "pareto.svg",
+            "report.html",
+        ]
+        .iter()
+        .map(|f| (f.to_string(), std::fs::read(dir.join(f)).unwrap()))
+        .collect()
+    }
+
+    /// The run's streamed report and the in-memory one (a merge's) write the same files, the
+    /// stream in order and out of order (read whole and sorted then); the stream also refuses a
+    /// partial file whose rows are not the recorded count.
+    #[test]
+    fn streamed_and_in_memory_reports_are_the_same_bytes() {
+        let rows: Vec<(usize, f64, f64, u32)> = (0..40)
+            .map(|v| {
+                (
+                    v,
+                    100.0 + ((v * 7) % 13) as f64,
+                    1000.0 + ((v * 5) % 11) as f64 * 10.0,
+                    u32::from(v % 9 == 4),
+                )
+            })
+            .collect();
+        let mut shuffled = rows.clone();
+        shuffled.swap(3, 30);
+        let objectives = vec![
+            Objective::parse("fuel_g:min").unwrap(),
+            Objective::parse("cycles_to_eol:max").unwrap(),
+        ];
+        let run = |order: &[(usize, f64, f64, u32)], streamed: bool| {
+            let dir = tempfile::tempdir().unwrap();
+            let table = partial(dir.path(), order);
+            let mut summary = study_summary();
+            let text = if streamed {
+                let path = dir.path().join(PARTIAL);
+                let source = Source::Partial {
+                    path: &path,
+                    rows: order.len(),
+                };
+                finish(
+                    dir.path(),
+                    source,
+                    None,
+                    &objectives,
+                    &mut summary,
+                    Instant::now(),
+                    Instant::now(),
+                    Format::Both,
+                )
+                .unwrap()
+            } else {
+                finish_table(
+                    dir.path(),
+                    table,
+                    &objectives,
+                    &mut summary,
+                    Instant::now(),
+                    Instant::now(),
+                    Format::Both,
+                )
+                .unwrap()
+            };
+            (
+                outputs(dir.path()),
+                summary.counts.clone(),
+                summary.best.clone(),
+                text.lines().skip(2).collect::<Vec<_>>().join("\n"),
+            )
+        };
+        let memory = run(&rows, false);
+        assert_eq!(memory.1.rows, 40);
+        assert_eq!(memory.1.with_unmet_steps, 4);
+        assert!(memory.1.on_front >= 1);
+        assert_eq!(run(&rows, true), memory);
+        assert_eq!(run(&shuffled, true), memory);
+
+        let dir = tempfile::tempdir().unwrap();
+        partial(dir.path(), &rows);
+        let path = dir.path().join(PARTIAL);
+        let mut summary = study_summary();
+        let err = finish(
+            dir.path(),
+            Source::Partial {
+                path: &path,
+                rows: 41,
+            },
+            None,
+            &objectives,
+            &mut summary,
+            Instant::now(),
+            Instant::now(),
+            Format::Both,
+        )
+        .unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("holds 40 rows where 41 were recorded"),
+            "{err}"
+        );
+        assert!(
+            !dir.path().join("results.csv").exists()
+                && !dir.path().join("results.parquet").exists()
+        );
+    }
 }
