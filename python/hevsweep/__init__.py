@@ -379,7 +379,10 @@ class Study:
     def _table(self, stem: str) -> pl.DataFrame:
         pq = self.out / f"{stem}.parquet"
         if pq.exists():
-            return pl.read_parquet(pq)
+            # Decoded by Arrow from the memory-mapped file, handed to polars without a copy.
+            import pyarrow.parquet as papq
+
+            return pl.from_arrow(papq.read_table(pq, memory_map=True))
         csv = self.out / f"{stem}.csv"
         if csv.exists():
             return _frame(_native.read_table(str(csv)))
@@ -401,6 +404,14 @@ class Study:
             df = df.join(keys_on, on=["variant", "cycle"], how="left", maintain_order="left")
             self._results = df.with_columns(pl.col("on_front").fill_null(False))
         return self._results
+
+    def scan(self) -> pl.LazyFrame:
+        """results.parquet as a polars LazyFrame: filters and column choices are pushed into
+        the reading, for studies larger than memory (without ``on_front``)."""
+        pq = self.out / "results.parquet"
+        if not pq.exists():
+            raise OutputError(f"{self.out}: no results.parquet (run the study with format='parquet' or 'both')")
+        return pl.scan_parquet(pq)
 
     @property
     def report_html(self) -> Path:

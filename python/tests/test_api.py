@@ -118,6 +118,10 @@ def test_parquet_round_trip_against_csv(repo, tmp_path):
         study.out / "results.csv").read_text()
     assert pq.schema["variant"] == pl.Int64 and pq.schema["fuel_g"] == pl.Float64
     assert pq.schema["calibrated"] == pl.Boolean or pq["calibrated"].null_count() == pq.height
+    # The lazy scan reads the same rows, a filter pushed into the reading.
+    lazy = study.scan().filter(pl.col("n_parallel") >= 12).collect()
+    assert lazy.equals(pq.filter(pl.col("n_parallel") >= 12))
+    assert study.results.drop("on_front").equals(pq)
 
 
 def test_sweep_temporary_folder_and_csv_reading(repo):
