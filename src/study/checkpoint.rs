@@ -436,19 +436,11 @@ impl Checkpoint {
                     .map_err(|e| Error::Usage(format!("the results header: {e}")))?
                     .clone();
                 let mut p = RunParquet::create(&opts.out.join("results.parquet"), &header)?;
-                let mut r = partial_reader(&partial)?;
-                let n = header.len();
-                let mut rec = csv::StringRecord::new();
-                let mut k = 0;
-                while r
-                    .read_record(&mut rec)
-                    .map_err(|e| Error::input(&partial, format!("not valid CSV: {e}")))?
-                {
-                    check_partial_row(&partial, k, n, &rec)?;
-                    rec.truncate(n);
-                    p.push(rec.clone())?;
-                    k += 1;
-                }
+                let recorded = Source::Partial {
+                    path: &partial,
+                    rows: state.rows,
+                };
+                recorded.each(&mut |_, r| p.push(r.clone()))?;
                 Some(Box::new(p))
             }
         };

@@ -182,25 +182,33 @@ pub(super) enum Source<'a> {
     Partial { path: &'a Path, rows: usize },
 }
 
+/// A reader of the partial file past its header, and the number of fields of a row without
+/// its checksum (the header checked).
+fn open_partial(path: &Path) -> Result<(csv::Reader<std::fs::File>, csv::StringRecord)> {
+    let mut r = partial_reader(path)?;
+    let mut header = r
+        .headers()
+        .map_err(|e| Error::input(path, format!("not valid CSV: {e}")))?
+        .clone();
+    check_partial_header(path, &header)?;
+    header.truncate(header.len() - 1);
+    Ok((r, header))
+}
+
 impl Source<'_> {
     fn header(&self) -> Result<csv::StringRecord> {
         match self {
             Source::Memory(t) => Ok(t.header.clone()),
-            Source::Partial { path, .. } => {
-                let mut h = partial_reader(path)?
-                    .headers()
-                    .map_err(|e| Error::input(path, format!("not valid CSV: {e}")))?
-                    .clone();
-                check_partial_header(path, &h)?;
-                h.truncate(h.len() - 1);
-                Ok(h)
-            }
+            Source::Partial { path, .. } => Ok(open_partial(path)?.1),
         }
     }
 
     /// Calls `f` with each row and its index, in the order stored (a partial file's checksums
     /// checked and dropped, and its row count against the recorded one).
-    fn each(&self, f: &mut dyn FnMut(usize, &csv::StringRecord) -> Result<()>) -> Result<()> {
+    pub(super) fn each(
+        &self,
+        f: &mut dyn FnMut(usize, &csv::StringRecord) -> Result<()>,
+    ) -> Result<()> {
         match self {
             Source::Memory(t) => {
                 for (k, r) in t.rows.iter().enumerate() {
@@ -209,13 +217,8 @@ impl Source<'_> {
                 Ok(())
             }
             Source::Partial { path, rows } => {
-                let mut r = partial_reader(path)?;
-                let header = r
-                    .headers()
-                    .map_err(|e| Error::input(path, format!("not valid CSV: {e}")))?
-                    .clone();
-                check_partial_header(path, &header)?;
-                let n = header.len() - 1;
+                let (mut r, header) = open_partial(path)?;
+                let n = header.len();
                 let mut rec = csv::StringRecord::new();
                 let mut k = 0usize;
                 while r
