@@ -113,7 +113,7 @@ pub struct Calibrated {
 
 pub(crate) fn check_len(ends: &[RunEnd], n: usize) -> Result<()> {
     if ends.len() != n {
-        return Err(Error::Usage(format!(
+        return Err(Error::Internal(format!(
             "the simulator returned {} results for {n} variants",
             ends.len()
         )));

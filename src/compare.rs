@@ -530,13 +530,13 @@ pub fn validate_dp(
     pt: &Powertrain,
     vars: &[Variant],
     cycle: &Cycle,
-    opts: &crate::dp::DpOptions,
+    opts: &crate::config::DpOptions,
     record: bool,
 ) -> Result<(Report, Timings)> {
     let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
     let t0 = std::time::Instant::now();
     let (cpu_ends, cpu_dec) = if record {
-        let (e, d) = crate::gpu::dp::cpu_decisions(pt, &params, cycle, opts);
+        let (e, d) = crate::dp::run_batch_recorded(pt, &params, cycle, opts);
         (e, Some(d))
     } else {
         (crate::dp::run_batch(pt, &params, cycle, opts), None)
@@ -547,7 +547,7 @@ pub fn validate_dp(
     let gpu_s = t1.elapsed().as_secs_f64();
     let spacing: Vec<f64> = params
         .iter()
-        .map(|p| crate::dp::grid(p, opts, p.soc_initial).step)
+        .map(|p| crate::config::grid(p, opts, p.soc_initial).step)
         .collect();
     let cpu_rows = outcomes(pt, vars, cycle, &cpu_ends);
     let gpu_rows = outcomes(pt, vars, cycle, &out.ends);

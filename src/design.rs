@@ -78,7 +78,7 @@ pub struct Design {
     /// The `[procedure]`, `[charger]` and `[use]` sections (`crate::procedure`).
     pub settings: crate::procedure::Settings,
     /// The `[controller]` section (`crate::dp`): the energy manager and the DP's grid.
-    pub controller: crate::dp::ControllerSettings,
+    pub controller: crate::config::ControllerSettings,
     /// `ecms.s_price`: the one declared price of battery energy (the equivalence factor) at which
     /// every variant's battery energy change is turned into fuel in reports (`fuel_corr_g`, the
     /// CS correction); the base design's `ecms.s` when not given.
@@ -327,7 +327,7 @@ impl Design {
             eprintln!("warning: {}: {w}", path.display());
         }
         let settings = crate::procedure::Settings::parse(&table, &base).map_err(err)?;
-        let controller = crate::dp::ControllerSettings::parse(&table).map_err(err)?;
+        let controller = crate::config::ControllerSettings::parse(&table).map_err(err)?;
         let s_price = match lookup(&table, "ecms.s_price") {
             None => base.s,
             Some(v) => {
@@ -617,7 +617,7 @@ fn parse_variants(v: &Value, base: &Params) -> std::result::Result<Vec<Variant>,
 pub struct RunSettings {
     pub procedure: Option<crate::procedure::Kind>,
     pub dn_km: Option<f64>,
-    pub controller: Option<crate::dp::Controller>,
+    pub controller: Option<crate::config::Controller>,
     pub soc_points: Option<usize>,
     pub soc_grid: Option<(f64, f64)>,
     pub soc_target: Option<f64>,
@@ -627,7 +627,7 @@ impl Design {
     /// Applies `s` and checks the combination (the DP is charge-sustaining only, and has no s to
     /// calibrate); returns the warnings to show (a coarse DP grid).
     pub fn apply(&mut self, s: &RunSettings) -> Result<Vec<String>> {
-        use crate::dp::Controller;
+        use crate::config::Controller;
         use crate::procedure::Kind as Procedure;
         if let Some(k) = s.procedure {
             self.settings.procedure.kind = k;

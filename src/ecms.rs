@@ -85,9 +85,13 @@ impl State {
     }
 }
 
+/// The sentinel of a `min` accumulator's GPU partial over a chunk with nothing to take the least
+/// of (`GpuAccum::fire_m` of a chunk that burnt no fuel; WGSL `NO_FIRE_M`).
+pub const NO_FIRE_M: f32 = 3.0e38;
+
 /// What an accumulator kind of `accum_list!` means: its host (f64) and GPU (f32) types, its
 /// starting value, how a chunk's GPU partial folds into the host total, and whether that
-/// partial is checked for finiteness (a `min` partial is `layout::NO_FIRE_M` when unset; the fold arms expand in `layout`).
+/// partial is checked for finiteness (a `min` partial is `NO_FIRE_M` when unset; the fold arms expand in `layout`).
 macro_rules! accum_kind {
     (host count) => {
         u32
@@ -120,7 +124,7 @@ macro_rules! accum_kind {
         $a += $g
     };
     (fold min, $a:expr, $g:expr) => {
-        if $g < crate::layout::NO_FIRE_M {
+        if $g < crate::ecms::NO_FIRE_M {
             $a = $a.min($g as f64)
         }
     };
@@ -872,70 +876,60 @@ fn battery_solution(
     }
 }
 
-/// The decision of one step: the feasible candidate of least H (ties to the lower index); when
-/// none is feasible but some would be without the SoC floor, the one of those that ends at the
-/// highest SoC (the trace is followed, the floor gives way: docs/MODEL.md "SoC window"); else
-/// the fallback candidate delivering the most wheel torque (the step is then unmet).
-pub fn decide(
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    inp: &StepInput,
-    st: &State,
-) -> (Candidate, bool) {
-    decide_by(pt, p, vc, inp, st, By::Widest)
+/// A search of a step's candidates that stands in for the scalar loop where it can (the CPU
+/// path's vector lanes, `cpu::simd`): Some(the scalar loop's result: the feasible candidate of
+/// least H, ties to the lower index, None when none is feasible), or None to leave the step to
+/// the scalar loop. The step model knows no search but its own.
+pub trait Search {
+    /// The search of one step, or None.
+    fn search(
+        &self,
+        pt: &Powertrain,
+        p: &Params,
+        vc: &VariantConsts,
+        sc: &StepConsts,
+        inp: &StepInput,
+        st: &State,
+    ) -> Option<Option<u32>>;
 }
 
-/// `decide` with the search's plain scalar loop always, never the vector lanes of
-/// `cpu::simd`: the reference the tests hold the vector search to (same decisions, so the same
-/// results to the byte).
-pub fn decide_scalar(
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    inp: &StepInput,
-    st: &State,
-) -> (Candidate, bool) {
-    decide_by(pt, p, vc, inp, st, By::Scalar)
+/// The scalar loop alone.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Scalar;
+
+impl Search for Scalar {
+    #[inline(always)]
+    fn search(
+        &self,
+        _: &Powertrain,
+        _: &Params,
+        _: &VariantConsts,
+        _: &StepConsts,
+        _: &StepInput,
+        _: &State,
+    ) -> Option<Option<u32>> {
+        None
+    }
 }
 
-/// `decide` with the vector lanes of the given width (the scalar loop where this CPU lacks it):
-/// for the tests, which hold every width to `decide_scalar`.
-#[cfg(target_arch = "x86_64")]
-pub fn decide_with(
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    inp: &StepInput,
-    st: &State,
-    width: crate::cpu::simd::Width,
-) -> (Candidate, bool) {
-    decide_by(pt, p, vc, inp, st, By::Width(width))
-}
-
-/// Which search `decide_by` runs.
-#[derive(Clone, Copy)]
-enum By {
-    /// The widest vector lanes this CPU has, else the scalar loop.
-    Widest,
-    /// The scalar loop.
-    Scalar,
-    /// The vector lanes of this width, else the scalar loop.
-    #[cfg(target_arch = "x86_64")]
-    Width(crate::cpu::simd::Width),
-}
-
+/// The decision of one step: the feasible candidate of least H (ties to the lower index) as
+/// `by` or the scalar loop finds it; when none is feasible but some would be without the SoC
+/// floor, the one of those that ends at the highest SoC (the trace is followed, the floor gives
+/// way: docs/MODEL.md "SoC window"); else the fallback candidate delivering the most wheel torque
+/// (the step is then unmet). The CPU path's `cpu::decide` passes its vector lanes.
 #[inline(always)]
-fn decide_by(
+pub fn decide_in<S: Search + ?Sized>(
     pt: &Powertrain,
     p: &Params,
     vc: &VariantConsts,
     inp: &StepInput,
     st: &State,
-    by: By,
+    by: &S,
 ) -> (Candidate, bool) {
     let sc = step_consts(pt, p, vc, inp, st);
-    let searched = search(pt, p, vc, &sc, inp, st, by);
+    let searched = by
+        .search(pt, p, vc, &sc, inp, st)
+        .unwrap_or_else(|| search_scalar(pt, p, vc, &sc, inp, st));
     let floorless;
     let (index, unmet, pe) = match searched {
         Some(index) => (index, false, p),
@@ -950,6 +944,18 @@ fn decide_by(
     // The chosen candidate again, whole: the same inputs give the same numbers (its bound was
     // above its H when it won, so the aging term was computed then too).
     (chosen(pt, pe, vc, &sc, inp, st, index, unmet), unmet)
+}
+
+/// [`decide_in`] with the plain scalar loop: the reference the tests hold every other search to
+/// (same decisions, so the same results to the byte).
+pub fn decide_scalar(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+) -> (Candidate, bool) {
+    decide_in(pt, p, vc, inp, st, &Scalar)
 }
 
 /// Candidate `index` of a step evaluated whole, as a decision takes it (`saturate` on unmet
@@ -1012,37 +1018,6 @@ pub fn replayed(
     } else {
         chosen(pt, &without_floor(p), vc, &sc, inp, st, index, false)
     })
-}
-
-/// The search of `decide`: the feasible candidate of least H, ties to the lower index; None when
-/// no candidate is feasible. Traction and braking steps go through the vector lanes of
-/// `cpu::simd` where `by` asks for them and the CPU has them (the same decision as
-/// `search_scalar`).
-#[inline(always)]
-fn search(
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    sc: &StepConsts,
-    inp: &StepInput,
-    st: &State,
-    by: By,
-) -> Option<u32> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use crate::cpu::simd;
-        let lanes = match by {
-            By::Widest => simd::search(pt, p, vc, sc, inp, st),
-            By::Width(w) => simd::search_with(w, pt, p, vc, sc, inp, st),
-            By::Scalar => None,
-        };
-        if let Some(best) = lanes {
-            return best;
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = by;
-    search_scalar(pt, p, vc, sc, inp, st)
 }
 
 /// The scalar search: every candidate in index order. Only the index and H are kept: with

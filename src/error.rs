@@ -15,7 +15,11 @@ pub enum Error {
     Usage(String),
     /// A GPU problem (no adapter, lost device, failed dispatch).
     #[error("gpu: {0}")]
-    Gpu(String),
+    Device(String),
+    /// A fault inside hevsweep (an invariant of its own data broken, a record it wrote that
+    /// does not read back): a bug to report, not something the input can fix.
+    #[error("internal error: {0}")]
+    Internal(String),
 }
 
 impl Error {

@@ -254,9 +254,6 @@ macro_rules! gpu_accum {
 crate::ecms::accum_list!(gpu_accum);
 const _: () = assert!(std::mem::size_of::<GpuAccum>() == 64);
 
-/// `GpuAccum::fire_m` of a chunk that burnt no fuel (WGSL `NO_FIRE_M`).
-pub const NO_FIRE_M: f32 = 3.0e38;
-
 pod_struct! {
     /// What one dispatch does: steps `step_begin..step_begin + step_count` for variants
     /// `0..n_variants` of the batch. Bound as a uniform, rewritten before each dispatch.
@@ -277,7 +274,7 @@ pod_struct! {
 const _: () = assert!(std::mem::size_of::<GpuChunk>() == 32);
 
 pod_struct! {
-    /// One variant's DP grid and where its tables sit (`dp::Grid`; MODEL.md "DP on the GPU"). The
+    /// One variant's DP grid and where its tables sit (`config::Grid`; MODEL.md "DP on the GPU"). The
     /// SoCs are fixed point (`soc_to_fixed`): `lo` the first point, `min` and `max` the range a
     /// next SoC must fall in to be a choice (the grid's ends widened by `dp.rs`'s rounding margin).
     /// `dp_tables` holds (J, psi) pairs (f32 bits), `stride` per step (engine layers x points, the
@@ -303,7 +300,7 @@ const _: () = assert!(std::mem::size_of::<GpuDpGrid>() == 48);
 impl GpuDpGrid {
     /// The grid `g` of a variant with `layers` engine layers, its tables from `base` (entries)
     /// and its points from `nodes`.
-    pub fn new(g: &crate::dp::Grid, layers: usize, stride: usize, base: u32, nodes: u32) -> Self {
+    pub fn new(g: &crate::config::Grid, layers: usize, stride: usize, base: u32, nodes: u32) -> Self {
         let (a, b) = g.bounds();
         let (lo_hi, lo_lo) = soc_to_fixed(g.lo);
         let (min_hi, min_lo) = soc_to_fixed(a);
@@ -346,9 +343,6 @@ pub fn soc_to_fixed(x: f64) -> (i32, u32) {
 pub fn soc_from_fixed(hi: i32, lo: u32) -> f64 {
     hi as f64 / FIX_HI + lo as f64 / (FIX_HI * FIX_LO)
 }
-
-/// A decision record: the candidate index in the low 31 bits, bit 31 set when the step was unmet.
-pub const UNMET_BIT: u32 = 1 << 31;
 
 /// The shared tables of a powertrain: the f32 array and the header of offsets into it.
 pub struct PackedTables {
@@ -504,7 +498,7 @@ mod tests {
             peak_c_rate: 3.0,
             unmet_steps: 2,
             engine_starts: 1,
-            fire_m: NO_FIRE_M,
+            fire_m: crate::ecms::NO_FIRE_M,
             ..Default::default()
         };
         let b = GpuAccum {

@@ -28,6 +28,7 @@ pub mod calibrate;
 pub mod cellfit;
 pub mod columns;
 pub mod compare;
+pub mod config;
 pub mod cpu;
 pub mod csvtext;
 pub mod cycle;

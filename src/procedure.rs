@@ -510,7 +510,7 @@ pub fn run(
                 .collect();
             let ends = sim(&ps, ph)?;
             if ends.len() != ps.len() {
-                return Err(crate::Error::Usage(format!(
+                return Err(crate::Error::Internal(format!(
                     "the simulator returned {} results for {} variants",
                     ends.len(),
                     ps.len()

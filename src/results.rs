@@ -3,7 +3,7 @@
 use serde::Serialize;
 
 use crate::cycle::Cycle;
-use crate::design::Variant;
+use crate::sweep::Variant;
 use crate::model::{aging, battery, Powertrain};
 use crate::params::Params;
 use crate::run::RunEnd;

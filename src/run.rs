@@ -4,7 +4,10 @@
 //! the f64 path reads.
 
 use crate::ecms::{Accum, State};
-use crate::layout::UNMET_BIT;
+
+/// A decision record: the candidate index in the low 31 bits, bit 31 set when the step was unmet
+/// (WGSL `UNMET_BIT`).
+pub const UNMET_BIT: u32 = 1 << 31;
 
 /// The end of one variant's run over one cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -23,7 +26,7 @@ pub struct Decision {
 }
 
 impl Decision {
-    /// The record's u32: the index in the low 31 bits, bit 31 (`layout::UNMET_BIT`) set on an
+    /// The record's u32: the index in the low 31 bits, bit 31 ([`UNMET_BIT`]) set on an
     /// unmet step, as the kernels write it.
     pub fn encode(self) -> u32 {
         self.index | if self.unmet { UNMET_BIT } else { 0 }

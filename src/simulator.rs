@@ -18,8 +18,10 @@
 use crate::cpu::{self, TraceStep};
 use crate::cycle::Cycle;
 use crate::design::{Design, Variant};
-use crate::dp::{self, Controller, ControllerSettings};
+use crate::config::{Controller, ControllerSettings};
+use crate::dp;
 use crate::error::{Error, Result};
+use crate::config::DpOptions;
 use crate::gpu::{self, Gpu, GpuConfig, OnFailure, Want};
 use crate::model::Powertrain;
 use crate::params::Params;
@@ -33,7 +35,143 @@ pub enum Engine {
     /// The f64 reference path (rayon).
     Cpu,
     /// The WGSL kernels, and what a failed batch does.
-    Gpu(Gpu, OnFailure),
+    Gpu(Gpu, Fallback),
+}
+
+/// What the simulator does with a batch the GPU failed on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fallback {
+    /// The run's error (`--backend gpu`).
+    Error,
+    /// A rerun of the batch on the CPU path, with a warning (`--backend auto`).
+    Cpu,
+}
+
+/// What a path computes, for either controller: a batch of variants over one cycle (each end
+/// and, with `record`, each step's encoded decision, variant-major) and one variant's trace.
+/// The CPU path and the GPU path implement it; the simulator picks one and the controller picks
+/// the method.
+pub trait RunPath {
+    /// The ECMS over `ps`.
+    fn ecms(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, record: bool) -> Result<Run>;
+    /// The DP over `ps`.
+    fn dp(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, o: &DpOptions, record: bool)
+        -> Result<Run>;
+    /// One variant step by step under `kind` (`Both` traces the ECMS).
+    fn trace(
+        &self,
+        pt: &Powertrain,
+        p: &Params,
+        c: &Cycle,
+        kind: Controller,
+        o: &DpOptions,
+    ) -> Result<(Vec<TraceStep>, RunEnd)>;
+}
+
+/// The f64 CPU reference path.
+pub struct CpuPath;
+
+impl RunPath for CpuPath {
+    fn ecms(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, record: bool) -> Result<Run> {
+        Ok(if record {
+            let (ends, d) = cpu::run_batch_recorded(pt, ps, c);
+            Run::new(ends, Some(d))
+        } else {
+            Run::new(cpu::run_batch(pt, ps, c), None)
+        })
+    }
+
+    fn dp(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, o: &DpOptions, record: bool)
+        -> Result<Run> {
+        Ok(if record {
+            let (ends, d) = dp::run_batch_recorded(pt, ps, c, o);
+            Run::new(ends, Some(d))
+        } else {
+            Run::new(dp::run_batch(pt, ps, c, o), None)
+        })
+    }
+
+    fn trace(
+        &self,
+        pt: &Powertrain,
+        p: &Params,
+        c: &Cycle,
+        kind: Controller,
+        o: &DpOptions,
+    ) -> Result<(Vec<TraceStep>, RunEnd)> {
+        Ok(if kind == Controller::Dp {
+            dp::trace_variant(pt, p, c, o)
+        } else {
+            cpu::trace_variant(pt, p, c)
+        })
+    }
+}
+
+/// The WGSL kernels on a device, with the simulator's policy for a failed batch.
+pub struct GpuPath<'a> {
+    pub gpu: &'a Gpu,
+    pub fallback: Fallback,
+}
+
+impl GpuPath<'_> {
+    /// The run's output, its reruns as warnings.
+    fn run(out: gpu::RunOutput) -> Run {
+        let mut run = Run::new(out.ends, out.decisions);
+        for (f, r) in out.stats.failures.iter().zip(&out.stats.reruns) {
+            run.warnings.push(format!(
+                "{f}; rerunning variants {}..{} on the CPU path",
+                r.start, r.end
+            ));
+        }
+        run
+    }
+}
+
+impl RunPath for GpuPath<'_> {
+    fn ecms(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, record: bool) -> Result<Run> {
+        let rerun = |vs: &[Params]| {
+            let r = CpuPath.ecms(pt, vs, c, record).expect("the CPU path does not fail");
+            (r.ends, r.decisions.unwrap_or_default())
+        };
+        let on_failure = match self.fallback {
+            Fallback::Error => OnFailure::Error,
+            Fallback::Cpu => OnFailure::Rerun(&rerun),
+        };
+        Ok(GpuPath::run(self.gpu.run(pt, ps, c, record, on_failure)?))
+    }
+
+    fn dp(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, o: &DpOptions, record: bool)
+        -> Result<Run> {
+        let rerun = |vs: &[Params]| {
+            let r = CpuPath.dp(pt, vs, c, o, record).expect("the CPU path does not fail");
+            (r.ends, r.decisions.unwrap_or_default())
+        };
+        let on_failure = match self.fallback {
+            Fallback::Error => OnFailure::Error,
+            Fallback::Cpu => OnFailure::Rerun(&rerun),
+        };
+        Ok(GpuPath::run(self.gpu.run_dp(pt, ps, c, o, record, on_failure)?))
+    }
+
+    /// The kernel's decisions recorded, each step's quantities computed in f64 from them
+    /// (`cpu::replay_variant`).
+    fn trace(
+        &self,
+        pt: &Powertrain,
+        p: &Params,
+        c: &Cycle,
+        kind: Controller,
+        o: &DpOptions,
+    ) -> Result<(Vec<TraceStep>, RunEnd)> {
+        let run = if kind == Controller::Dp {
+            self.dp(pt, &[*p], c, o, true)?
+        } else {
+            self.ecms(pt, &[*p], c, true)?
+        };
+        let decisions = run.decisions.unwrap_or_default();
+        cpu::replay_variant(pt, p, c, &decisions)
+            .map_err(|e| Error::Internal(format!("replaying the GPU's decisions: {e}")))
+    }
 }
 
 /// What a run returns besides the ends.
@@ -49,7 +187,24 @@ pub struct Run {
     pub ends: Vec<RunEnd>,
     /// With `RunOptions::record`: each variant's encoded decisions, one per step, variant-major.
     pub decisions: Option<Vec<u32>>,
+    /// What the run warns of (a GPU batch rerun on the CPU path, a DP target out of reach),
+    /// a line each; the simulator also hands them to its warning sink
+    /// ([`Simulator::with_warnings`]).
+    pub warnings: Vec<String>,
 }
+
+impl Run {
+    fn new(ends: Vec<RunEnd>, decisions: Option<Vec<u32>>) -> Run {
+        Run {
+            ends,
+            decisions,
+            warnings: Vec::new(),
+        }
+    }
+}
+
+/// Where a simulator's warnings go ([`Simulator::with_warnings`]).
+pub type WarningSink = std::sync::Arc<dyn Fn(&str) + Send + Sync>;
 
 /// A path and a controller.
 pub struct Simulator {
@@ -57,6 +212,8 @@ pub struct Simulator {
     controller: ControllerSettings,
     /// What the choice of path says ([`Simulator::said`]).
     said: Vec<String>,
+    /// Where the warnings of runs go as they happen; none: they are only returned.
+    sink: Option<WarningSink>,
 }
 
 /// The most variants one simulator call of a GPU study takes by default (a kill loses at most
@@ -78,6 +235,25 @@ impl Simulator {
             engine,
             controller: ControllerSettings::default(),
             said: Vec::new(),
+            sink: None,
+        }
+    }
+
+    /// The same simulator handing each warning of its runs to `sink` as it happens (the CLI
+    /// prints them on stderr; the library prints nothing).
+    pub fn with_warnings(mut self, sink: WarningSink) -> Simulator {
+        self.sink = Some(sink);
+        self
+    }
+
+    /// The path a run takes.
+    fn path(&self) -> Box<dyn RunPath + '_> {
+        match &self.engine {
+            Engine::Cpu => Box::new(CpuPath),
+            Engine::Gpu(g, fallback) => Box::new(GpuPath {
+                gpu: g,
+                fallback: *fallback,
+            }),
         }
     }
 
@@ -100,10 +276,9 @@ impl Simulator {
         let engine = match backend {
             Backend::Cpu => Engine::Cpu,
             Backend::Gpu => {
-                let g = Gpu::open_any(config)
-                    .map_err(|e| Error::Usage(format!("--backend gpu: {e}")))?;
+                let g = Gpu::open_any(config)?;
                 said.push(format!("backend: gpu on {}", g.adapter.describe()));
-                Engine::Gpu(g, OnFailure::Error)
+                Engine::Gpu(g, Fallback::Error)
             }
             Backend::Auto => match Gpu::open(Want::Hardware, config) {
                 Ok(Some(g)) => {
@@ -111,7 +286,7 @@ impl Simulator {
                         "backend: gpu on {} (auto: a failed batch reruns on the CPU path)",
                         g.adapter.describe()
                     ));
-                    Engine::Gpu(g, OnFailure::Cpu)
+                    Engine::Gpu(g, Fallback::Cpu)
                 }
                 Ok(None) => {
                     let soft: Vec<String> =
@@ -249,30 +424,21 @@ impl Simulator {
             )
             .map_err(|e| Error::Usage(format!("{}: {e}", c.name)))?;
         }
-        let (mut ends, decisions) = match (&self.engine, kind) {
-            (Engine::Cpu, Controller::Dp) if record => {
-                let (e, d) = gpu::dp::cpu_decisions(pt, ps, c, dp_opts);
-                (e, Some(d))
-            }
-            (Engine::Cpu, Controller::Dp) => (dp::run_batch(pt, ps, c, dp_opts), None),
-            (Engine::Cpu, Controller::Ecms | Controller::Both) if record => {
-                let (e, d) = cpu::run_batch_recorded(pt, ps, c);
-                (e, Some(d))
-            }
-            (Engine::Cpu, Controller::Ecms | Controller::Both) => (cpu::run_batch(pt, ps, c), None),
-            (Engine::Gpu(g, on_failure), Controller::Dp) => {
-                let out = g.run_dp(pt, ps, c, dp_opts, record, *on_failure)?;
-                (out.ends, out.decisions)
-            }
-            (Engine::Gpu(g, on_failure), Controller::Ecms | Controller::Both) => {
-                let out = g.run(pt, ps, c, record, *on_failure)?;
-                (out.ends, out.decisions)
-            }
+        let path = self.path();
+        let mut run = match kind {
+            Controller::Dp => path.dp(pt, ps, c, dp_opts, record)?,
+            Controller::Ecms | Controller::Both => path.ecms(pt, ps, c, record)?,
         };
         if kind == Controller::Dp {
-            warn_missed_targets(&dp::flag_missed_targets(ps, &mut ends, dp_opts));
+            let missed = dp::flag_missed_targets(ps, &mut run.ends, dp_opts);
+            run.warnings.extend(missed_targets_warning(&missed));
         }
-        Ok(Run { ends, decisions })
+        if let Some(sink) = &self.sink {
+            for w in &run.warnings {
+                sink(w);
+            }
+        }
+        Ok(run)
     }
 
     /// The segment simulator of a study and of the WLTP procedure (`study::Simulate`,
@@ -306,17 +472,8 @@ impl Simulator {
         p: &Params,
         cycle: &Cycle,
     ) -> Result<(Vec<TraceStep>, RunEnd)> {
-        let dp = self.controller.kind == Controller::Dp;
-        match &self.engine {
-            Engine::Cpu if dp => Ok(dp::trace_variant(pt, p, cycle, &self.controller.dp)),
-            Engine::Cpu => Ok(cpu::trace_variant(pt, p, cycle)),
-            Engine::Gpu(..) => {
-                let run = self.run(pt, &[*p], cycle, RunOptions { record: true })?;
-                let decisions = run.decisions.unwrap_or_default();
-                cpu::replay_variant(pt, p, cycle, &decisions)
-                    .map_err(|e| Error::Usage(format!("replaying the GPU's decisions: {e}")))
-            }
-        }
+        self.path()
+            .trace(pt, p, cycle, self.controller.kind, &self.controller.dp)
     }
 
     /// Every variant of a design over one cycle, as results rows.
@@ -330,28 +487,25 @@ impl Simulator {
             &run.ends,
         ))
     }
-
-    /// The rows of `vars` over `cycle`.
-    pub fn variant_outcomes(
-        &self,
-        pt: &Powertrain,
-        vars: &[Variant],
-        cycle: &Cycle,
-    ) -> Result<Vec<Outcome>> {
-        let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
-        let run = self.run(pt, &params, cycle, RunOptions::default())?;
-        Ok(results::outcomes(pt, vars, cycle, &run.ends))
-    }
 }
 
 /// The warning of DP runs whose terminal target could not be reached
-/// ([`dp::flag_missed_targets`]).
-pub fn warn_missed_targets(missed: &[(usize, f64, f64)]) {
-    if let Some(&(_, soc, target)) = missed.first() {
-        eprintln!(
-            "warning: the DP could not meet its terminal condition SoC_end >= {target} in {} run(s) (the first ends at {soc:.4}): the target is out of reach on this cycle; each such run counts one unmet step",
+/// ([`dp::flag_missed_targets`]); None when every run reached it.
+pub fn missed_targets_warning(missed: &[(usize, f64, f64)]) -> Option<String> {
+    missed.first().map(|&(_, soc, target)| {
+        format!(
+            "the DP could not meet its terminal condition SoC_end >= {target} in {} run(s) (the first ends at {soc:.4}): the target is out of reach on this cycle; each such run counts one unmet step",
             missed.len()
-        );
+        )
+    })
+}
+
+impl Simulator {
+    /// Hands a warning to the sink, if any.
+    pub fn warn(&self, w: &str) {
+        if let Some(sink) = &self.sink {
+            sink(w);
+        }
     }
 }
 

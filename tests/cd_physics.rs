@@ -205,7 +205,7 @@ fn braking_ties_go_to_the_most_recovery_on_both_searches() {
     let sc = ecms::step_consts(pt, &p, &vc, &inp, &st);
     assert_eq!(sc.mode, Mode::Braking);
     for (c, _) in [
-        ecms::decide(pt, &p, &vc, &inp, &st),
+        cpu::decide(pt, &p, &vc, &inp, &st),
         ecms::decide_scalar(pt, &p, &vc, &inp, &st),
     ] {
         assert_eq!(c.index, 0);
@@ -269,7 +269,7 @@ fn the_price_of_electricity_has_a_positive_floor_lifted_above_the_aging_price() 
     let first = (0..sc.n_candidates)
         .find(|&j| candidate(pt, &q, &vc, &sc, &inp, &st0, j).feasible)
         .unwrap();
-    let (c, _) = ecms::decide(pt, &q, &vc, &inp, &st0);
+    let (c, _) = cpu::decide(pt, &q, &vc, &inp, &st0);
     assert_eq!(c.index, first, "chose u = {}", c.u);
     // Without the lift (alpha priced at the declared floor) the friction brakes would win.
     let mut unlifted = q;
@@ -307,7 +307,7 @@ fn at_soc_max_and_the_voltage_limit_braking_takes_the_most_recovery_they_allow()
             .collect();
         // The limit binds: full recovery is refused, some recovery is not.
         assert!(feasible[0] > 0, "SoC {soc}: full recovery feasible");
-        let (c, unmet) = ecms::decide(pt, &p, &vc, &inp, &st);
+        let (c, unmet) = cpu::decide(pt, &p, &vc, &inp, &st);
         assert!(!unmet);
         assert_eq!(
             c.index, feasible[0],
@@ -583,7 +583,7 @@ fn a_braking_step_without_braking_torque_and_a_dp_with_nothing_to_gain_tie_to_re
     let sc = ecms::step_consts(pt, &p, &vc, &inp, &st);
     assert_eq!(sc.mode, Mode::Braking);
     assert!(sc.t_wh_ev.abs() < 1e-9, "{}", sc.t_wh_ev);
-    let (c, unmet) = ecms::decide(pt, &p, &vc, &inp, &st);
+    let (c, unmet) = cpu::decide(pt, &p, &vc, &inp, &st);
     assert!(!unmet);
     assert_eq!(c.index, 0);
     // The DP on a trace that only brakes, with its target at the start: no fuel whatever it
@@ -597,7 +597,7 @@ fn a_braking_step_without_braking_torque_and_a_dp_with_nothing_to_gain_tie_to_re
     )
     .unwrap();
     let steps = c.step_inputs();
-    let opts = hevsweep::dp::DpOptions {
+    let opts = hevsweep::config::DpOptions {
         soc_points: 401,
         soc_range: Some((p.soc_initial - 0.01, p.soc_initial + 0.01)),
         soc_target: None,

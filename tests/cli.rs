@@ -287,6 +287,28 @@ fn backends_cpu_works_and_gpu_works_or_says_why() {
     }
 }
 
+/// `--backend gpu` without an adapter fails as a device error (exit 1, "error: gpu: ..."), not
+/// as a usage error wrapping one ("--backend gpu: gpu: ..."), and writes nothing.
+#[test]
+fn gpu_without_an_adapter_is_a_device_error() {
+    let out = tempdir();
+    let o = Command::new(BIN)
+        .args(["run", "designs/renegade_4xe.toml", "--backend", "gpu", "--out"])
+        .arg(out.path())
+        .current_dir(root())
+        .env("HEVSWEEP_ADAPTER", "no adapter is called this")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    assert!(
+        err.contains("error: gpu: no GPU adapter found") && err.contains("HEVSWEEP_ADAPTER"),
+        "{err}"
+    );
+    assert!(!err.contains("--backend gpu: gpu:"), "{err}");
+    assert!(!out.path().join("results.csv").exists());
+}
+
 #[test]
 fn trace_writes_one_row_per_step_with_the_model_columns() {
     let dir = tempdir();
@@ -954,7 +976,7 @@ fn controller_dp_on_run_and_trace() {
     assert_eq!(rows.len(), 1);
     let d = base_design();
     let c = Cycle::load(&cyc).unwrap();
-    let opts = hevsweep::dp::DpOptions {
+    let opts = hevsweep::config::DpOptions {
         soc_points: 201,
         soc_range: Some((0.45, 0.55)),
         soc_target: None,

@@ -7,7 +7,8 @@ use common::*;
 use hevsweep::cpu;
 use hevsweep::cycle::{Cycle, StepInput};
 use hevsweep::design::Powertrain;
-use hevsweep::dp::{self, Controller, DpOptions};
+use hevsweep::config::{Controller, DpOptions};
+use hevsweep::dp;
 use hevsweep::ecms::{self, State, VariantConsts};
 use hevsweep::params::Params;
 
@@ -412,7 +413,7 @@ fn a_target_soc_below_the_start_lets_the_dp_deplete_to_it() {
 
 #[test]
 fn the_simulator_runs_the_controller_it_is_given() {
-    use hevsweep::dp::ControllerSettings;
+    use hevsweep::config::ControllerSettings;
     use hevsweep::simulator::{RunOptions, Simulator};
     let d = base_design();
     let c = head(&wltc3b(), 120);
@@ -506,7 +507,7 @@ fn dp_at_the_floor_takes_the_unmet_fallback_and_replays_it() {
             (want.soc_next, want.mdot_gps)
         );
         // The floor stage takes a candidate in its plain form, the fallback in its saturated one.
-        let (ecms_choice, ecms_unmet) = ecms::decide(&d.powertrain, &p, &vc, inp, &st);
+        let (ecms_choice, ecms_unmet) = cpu::decide(&d.powertrain, &p, &vc, inp, &st);
         assert!(
             !ecms_unmet,
             "the ECMS follows the trace under the floor rule here"

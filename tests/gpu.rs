@@ -14,6 +14,7 @@ use hevsweep::gpu::sample::random_variants;
 use hevsweep::gpu::shader;
 use hevsweep::gpu::{Fault, Gpu, GpuConfig, OnFailure};
 use hevsweep::params::Params;
+use hevsweep::simulator::{Engine, Fallback, RunOptions, Simulator};
 
 /// lavapipe uses every core for one dispatch: GPU tests take turns, so that their timings (and
 /// the adaptive chunk sizes) are not skewed by each other.
@@ -392,12 +393,33 @@ fn gpu_failures_are_errors_or_cpu_reruns() {
         assert!(msg.starts_with("gpu: "), "{msg}");
         // A fresh device for the auto-mode run (the lost one stays lost).
         let gpu = Gpu::open_any(cfg).unwrap();
+        let rerun = |vs: &[Params]| (cpu::run_batch(&d.powertrain, vs, &c), Vec::new());
         let out = gpu
-            .run(&d.powertrain, &params, &c, false, OnFailure::Cpu)
+            .run(&d.powertrain, &params, &c, false, OnFailure::Rerun(&rerun))
             .unwrap();
         assert_eq!(out.stats.cpu_fallback_batches, 1, "{fault:?}");
         assert_eq!(out.stats.failures.len(), 1);
+        assert_eq!(out.stats.reruns, vec![0..params.len()]);
         assert_eq!(out.ends, cpu_ends, "{fault:?}: the rerun is the CPU path's");
+        // The rerun as the simulator's `--backend auto` policy: the CPU path's ends, and the
+        // failure as a warning of the run (handed to the sink, printed by nobody here).
+        let sim = Simulator::new(Engine::Gpu(Gpu::open_any(cfg).unwrap(), Fallback::Cpu));
+        let heard = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+        let h = heard.clone();
+        let sim = sim.with_warnings(std::sync::Arc::new(move |w: &str| {
+            h.lock().unwrap().push(w.to_string())
+        }));
+        let run = sim
+            .run(&d.powertrain, &params, &c, RunOptions::default())
+            .unwrap();
+        assert_eq!(run.ends, cpu_ends, "{fault:?}: the simulator's rerun");
+        assert_eq!(run.warnings.len(), 1, "{:?}", run.warnings);
+        assert!(
+            run.warnings[0].ends_with(&format!("rerunning variants 0..{} on the CPU path", params.len())),
+            "{}",
+            run.warnings[0]
+        );
+        assert_eq!(*heard.lock().unwrap(), run.warnings);
     }
 }
 
@@ -781,8 +803,8 @@ fn a_million_variants_in_one_run() {
         let mut st = hevsweep::ecms::State::initial(p);
         let mut acc = hevsweep::ecms::Accum::default();
         for (k, inp) in steps.iter().enumerate() {
-            let (best, unmet) = hevsweep::ecms::decide(&d.powertrain, p, &vc, inp, &st);
-            let gpu_choice = gpu_dec[v * steps.len() + k] & !hevsweep::layout::UNMET_BIT;
+            let (best, unmet) = hevsweep::cpu::decide(&d.powertrain, p, &vc, inp, &st);
+            let gpu_choice = gpu_dec[v * steps.len() + k] & !hevsweep::run::UNMET_BIT;
             if gpu_choice != best.index {
                 let sc = hevsweep::ecms::step_consts(&d.powertrain, p, &vc, inp, &st);
                 let h = hevsweep::ecms::evaluate(
@@ -1049,7 +1071,7 @@ fn dp_both(
     pt: &Powertrain,
     vars: &[Variant],
     c: &Cycle,
-    opts: &hevsweep::dp::DpOptions,
+    opts: &hevsweep::config::DpOptions,
 ) -> Report {
     let (r, t) = validate::validate_dp(gpu, pt, vars, c, opts, true).expect("gpu dp run");
     eprintln!("{}", r.table());
@@ -1068,7 +1090,7 @@ fn dp_matches_cpu_on_a_cut_cycle() {
     let d = dp_design(5);
     let vars = random_variants(&d.base, 6, 3);
     let c = cut(&cycle("wltc_class3b"), 240);
-    let opts = hevsweep::dp::DpOptions {
+    let opts = hevsweep::config::DpOptions {
         soc_points: 61,
         soc_range: None,
         soc_target: None,
@@ -1106,7 +1128,7 @@ fn dp_engine_layers_and_batches_match_cpu() {
         v.params.soc_initial = 0.5;
     }
     let c = cut(&cycle("udds"), 300);
-    let opts = hevsweep::dp::DpOptions {
+    let opts = hevsweep::config::DpOptions {
         soc_points: 121,
         soc_range: Some((0.45, 0.6)),
         soc_target: None,
@@ -1140,7 +1162,7 @@ fn dp_tables_too_large_for_the_device() {
     };
     let d = dp_design(3);
     let c = cycle("udds");
-    let opts = hevsweep::dp::DpOptions {
+    let opts = hevsweep::config::DpOptions {
         soc_points: 100_001,
         soc_range: None,
         soc_target: None,
@@ -1221,7 +1243,7 @@ fn cli_dp_on_the_gpu() {
         .unwrap();
     let d = dp_design(design().powertrain.n_split);
     let c = Cycle::load(&cyc).unwrap();
-    let opts = hevsweep::dp::DpOptions {
+    let opts = hevsweep::config::DpOptions {
         soc_points: 101,
         soc_range: Some((0.45, 0.55)),
         soc_target: None,

@@ -623,7 +623,7 @@ fn a_resume_checks_the_recorded_rows_before_simulating() {
     let mut failing = |ps: &[Params], c: &Cycle| {
         calls += 1;
         if calls == 3 {
-            return Err(hevsweep::Error::Gpu("killed (simulated)".into()));
+            return Err(hevsweep::Error::Device("killed (simulated)".into()));
         }
         Ok(hevsweep::cpu::run_batch(&design.powertrain, ps, c))
     };

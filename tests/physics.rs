@@ -1247,7 +1247,7 @@ fn decide_matches_a_full_search() {
         let mut st = State::initial(&p);
         let mut acc = Accum::default();
         for (k, inp) in steps.iter().enumerate() {
-            let (got, unmet) = ecms::decide(pt, &p, &vc, inp, &st);
+            let (got, unmet) = cpu::decide(pt, &p, &vc, inp, &st);
             let sc = ecms::step_consts(pt, &p, &vc, inp, &st);
             let all: Vec<_> = (0..sc.n_candidates)
                 .map(|i| ecms::evaluate(pt, &p, &vc, &sc, inp, &st, i, false, f64::INFINITY))
@@ -1355,14 +1355,14 @@ fn vector_search_decides_as_the_scalar_loop() {
         let mut st = State::initial(&p);
         let mut acc = Accum::default();
         for (k, inp) in c.step_inputs().iter().enumerate() {
-            let got = ecms::decide(pt, &p, &vc, inp, &st);
+            let got = cpu::decide(pt, &p, &vc, inp, &st);
             let want = ecms::decide_scalar(pt, &p, &vc, inp, &st);
             assert_eq!(got, want, "variant {n} on {} step {k}", c.name);
             for &w in &widths {
                 // From a hint of the search's start other than the last choice (out of range,
                 // too, on some steps): the decision must not depend on it.
                 simd::set_hint(k % 7, (k * 13) % 45);
-                let at = ecms::decide_with(pt, &p, &vc, inp, &st, w);
+                let at = cpu::decide_with(pt, &p, &vc, inp, &st, w);
                 assert_eq!(at, want, "{w:?}: variant {n} on {} step {k}", c.name);
             }
             steps_seen += 1;
@@ -1384,7 +1384,7 @@ fn vector_search_decides_as_the_scalar_loop() {
     for (k, inp) in cycles[0].step_inputs().iter().take(400).enumerate() {
         let want = ecms::decide_scalar(pt, &p, &vc, inp, &st);
         for &w in &widths {
-            let at = ecms::decide_with(pt, &p, &vc, inp, &st, w);
+            let at = cpu::decide_with(pt, &p, &vc, inp, &st, w);
             assert_eq!(at, want, "{w:?}: infinite H, step {k}");
         }
         ecms::apply(&want.0, want.1, &p, inp, &mut st, &mut acc);

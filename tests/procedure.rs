@@ -594,3 +594,21 @@ fn bench_counts_the_cycles_the_procedure_drives() {
     let t = hevsweep::bench::table(&[row]);
     assert!(t.lines().next().unwrap().ends_with("proc/s"), "{t}");
 }
+
+/// A segment simulator that loses variants is a fault inside the caller's program, not a usage
+/// mistake: the procedure says so as `Error::Internal`, which a library caller can match.
+#[test]
+fn a_simulator_that_drops_variants_is_an_internal_error() {
+    let d = base_design();
+    let s = wltp_settings(&d);
+    let mut short = |ps: &[Params], c: &Cycle| {
+        Ok(cpu::run_batch(&d.powertrain, &ps[..ps.len() - 1], c))
+    };
+    let err = procedure::run(&[d.base, d.base], &wltc3b(), &s.procedure, &mut short)
+        .expect_err("one result short");
+    assert!(
+        matches!(&err, hevsweep::Error::Internal(m) if m.contains("the simulator returned") && m.contains("variants")),
+        "{err:?}"
+    );
+    assert!(err.to_string().starts_with("internal error: "), "{err}");
+}

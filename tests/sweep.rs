@@ -618,7 +618,7 @@ fn resume_after_a_kill_loses_and_doubles_nothing() {
     let mut failing = |ps: &[Params], c: &Cycle| {
         calls += 1;
         if calls == 3 {
-            return Err(Error::Gpu("device lost (simulated)".into()));
+            return Err(Error::Device("device lost (simulated)".into()));
         }
         Ok(cpu::run_batch(&design.powertrain, ps, c))
     };
@@ -680,7 +680,7 @@ fn resume_after_a_kill_loses_and_doubles_nothing() {
 
     // Resuming with another batch size is refused (its batches would not line up).
     let again = tmp("resume_other");
-    let mut failing2 = |_: &[Params], _: &Cycle| Err(Error::Gpu("stop".into()));
+    let mut failing2 = |_: &[Params], _: &Cycle| Err(Error::Device("stop".into()));
     let _ = study::run_study(&design, &cycles, &opts(&again, 4), &mut failing2);
     let mut o2 = opts(&again, 5);
     o2.resume = true;
@@ -1552,7 +1552,7 @@ fn merge_refuses_its_inputs_as_out_non_empty_unfinished_stale_and_foreign_folder
     let mut o = opts(&dirs[1], 3);
     o.shard = Shard { index: 1, count: 2 };
     o.force = true;
-    let mut failing = |_: &[Params], _: &Cycle| Err(Error::Gpu("killed (simulated)".into()));
+    let mut failing = |_: &[Params], _: &Cycle| Err(Error::Device("killed (simulated)".into()));
     assert!(study::run_study(&design, &cycles, &o, &mut failing).is_err());
     let e = study::merge(&dirs, &out).unwrap_err().to_string();
     assert!(e.contains("unfinished"), "{e}");
@@ -1572,7 +1572,7 @@ fn failing_at_call(
     move |ps: &[Params], c: &Cycle| {
         n += 1;
         if n == k {
-            return Err(Error::Gpu("stop (simulated)".into()));
+            return Err(Error::Device("stop (simulated)".into()));
         }
         Ok(cpu::run_batch(&design.powertrain, ps, c))
     }

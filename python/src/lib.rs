@@ -72,7 +72,8 @@ fn py_err(e: Error) -> PyErr {
         Error::Input { .. } => InputError::new_err(msg),
         Error::Output { .. } => OutputError::new_err(msg),
         Error::Usage(_) => UsageError::new_err(msg),
-        Error::Gpu(_) => DeviceError::new_err(msg),
+        Error::Device(_) => DeviceError::new_err(msg),
+        Error::Internal(_) => InternalError::new_err(msg),
     }
 }
 
@@ -333,7 +334,7 @@ fn design_with(
     let s = RunSettings {
         procedure: choice::<Kind>("procedure", &settings.procedure)?,
         dn_km: settings.dn_km,
-        controller: choice::<hevsweep::dp::Controller>("controller", &settings.controller)?,
+        controller: choice::<hevsweep::config::Controller>("controller", &settings.controller)?,
         soc_points: settings.soc_points,
         soc_grid: settings.soc_grid,
         soc_target: settings.soc_target,
@@ -513,7 +514,7 @@ fn run(
             design.path.display()
         )));
     }
-    if design.controller.kind == hevsweep::dp::Controller::Both {
+    if design.controller.kind == hevsweep::config::Controller::Both {
         return Err(usage(
             "run: controller='both' compares the two in a study's results (hevsweep.sweep); use 'ecms' or 'dp' here",
         ));

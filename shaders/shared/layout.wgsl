@@ -168,7 +168,7 @@ struct GpuAccum {
     _pad1: u32,
 }
 
-// GpuAccum::fire_m of a chunk that burnt no fuel (layout::NO_FIRE_M).
+// GpuAccum::fire_m of a chunk that burnt no fuel (ecms::NO_FIRE_M).
 const NO_FIRE_M: f32 = 3.0e38;
 
 // Rust twin: layout::GpuChunk. The steps and variants one dispatch covers (a uniform).
@@ -183,7 +183,7 @@ struct GpuChunk {
     _pad2: u32,
 }
 
-// Bit 31 of a decision record: the step was unmet (layout::UNMET_BIT).
+// Bit 31 of a decision record: the step was unmet (run::UNMET_BIT).
 const UNMET_BIT: u32 = 0x80000000u;
 
 // Largest finite f32: stands in for the +/- infinity of the Rust twins (f64::INFINITY), which

@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 
 use hevsweep::dp;
 use hevsweep::gpu::{self, Gpu, GpuConfig, OnFailure};
+use hevsweep::simulator::Fallback;
 use hevsweep::simulator::{Engine, Simulator};
 
 use super::{cycles_for, dp, dp_points, gpu_config, load_design, not_both, wltp, ProcArgs};
@@ -132,7 +133,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     // The procedure's segment simulators (the design's controller on each path).
     let cpu_sim = Simulator::cpu().with_controller(design.controller);
     let gpu = gpu.map(|g| {
-        Simulator::new(Engine::Gpu(g, OnFailure::Error)).with_controller(design.controller)
+        Simulator::new(Engine::Gpu(g, Fallback::Error)).with_controller(design.controller)
     });
     if cpu_max > 0 {
         eprintln!("cpu: {cpu_adapter}");

@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand};
 
 use hevsweep::cycle::Cycle;
 use hevsweep::design::Design;
-use hevsweep::dp::Controller;
+use hevsweep::config::Controller;
 use hevsweep::gpu::GpuConfig;
 use hevsweep::procedure::Kind;
 
@@ -196,11 +196,15 @@ pub fn cycles_for(design: &Design, given: &[PathBuf]) -> Result<Vec<Cycle>> {
     Ok(design.cycles(given, "--cycle FILE")?)
 }
 
-/// The simulator's choice of path, on stderr.
-pub fn say(sim: &hevsweep::simulator::Simulator) {
+/// The simulator's choice of path on stderr (a warning always, the backend line unless
+/// `quiet`), and the simulator with its runs' warnings going to stderr as they happen.
+pub fn say(sim: hevsweep::simulator::Simulator, quiet: bool) -> hevsweep::simulator::Simulator {
     for line in sim.said() {
-        eprintln!("{line}");
+        if !quiet || line.starts_with("warning") {
+            eprintln!("{line}");
+        }
     }
+    sim.with_warnings(std::sync::Arc::new(|w: &str| eprintln!("warning: {w}")))
 }
 
 pub fn gpu_config(chunk_steps: Option<u32>) -> GpuConfig {
@@ -247,7 +251,7 @@ pub fn dp(design: &Design) -> bool {
 /// The DP's states per step of the base variant (grid points x engine layers): its backward pass
 /// evaluates every candidate at each, so a DP bench row counts its candidate evaluations so.
 pub fn dp_points(design: &Design) -> f64 {
-    (design.controller.dp.soc_points.max(3) * hevsweep::dp::layers(&design.base)) as f64
+    (design.controller.dp.soc_points.max(3) * hevsweep::config::layers(&design.base)) as f64
 }
 
 /// `--controller both` is a study's comparison (its rows gain the DP's columns).

@@ -6,7 +6,8 @@ use anyhow::{bail, Context, Result};
 
 use hevsweep::cycle::Cycle;
 use hevsweep::design::Design;
-use hevsweep::gpu::{self, Gpu, GpuConfig, OnFailure};
+use hevsweep::gpu::{self, Gpu, GpuConfig};
+use hevsweep::simulator::Fallback;
 use hevsweep::params::Params;
 use hevsweep::procedure;
 use hevsweep::simulator::{cpu_line, Engine, Simulator};
@@ -233,7 +234,7 @@ fn validate_wltp(
         ("cpu", Simulator::cpu().with_controller(design.controller)),
         (
             "gpu",
-            Simulator::new(Engine::Gpu(g, OnFailure::Error)).with_controller(design.controller),
+            Simulator::new(Engine::Gpu(g, Fallback::Error)).with_controller(design.controller),
         ),
     ];
     let mut failed = Vec::new();

@@ -1,4 +1,5 @@
-//! The f64 reference path: every variant steps through the cycle with `ecms::decide`, variants
+//! The f64 reference path: every variant steps through the cycle with [`decide`] (the step
+//! model's decision, `ecms::decide_in`, searched in this CPU's vector lanes), variants
 //! in parallel with rayon. The GPU path (`crate::gpu`) computes the same thing in f32 and is held
 //! to this one.
 
@@ -15,25 +16,109 @@ use crate::run::Decision;
 
 pub use crate::run::RunEnd;
 
+/// The search the CPU path runs: the widest vector lanes this CPU has, chosen once (a batch takes
+/// one for all its variants), else the scalar loop. Every choice decides as the scalar loop.
+#[derive(Clone, Copy, Debug)]
+pub struct Lanes {
+    #[cfg(target_arch = "x86_64")]
+    vector: Option<simd::Vector>,
+}
+
+impl Lanes {
+    /// The widest lanes of this CPU.
+    pub fn widest() -> Lanes {
+        Lanes {
+            #[cfg(target_arch = "x86_64")]
+            vector: simd::Vector::widest(),
+        }
+    }
+
+    /// The lanes of `width` where this CPU has them, else the scalar loop.
+    #[cfg(target_arch = "x86_64")]
+    pub fn of(width: simd::Width) -> Lanes {
+        Lanes {
+            vector: simd::Vector::of(width),
+        }
+    }
+}
+
+impl ecms::Search for Lanes {
+    #[inline(always)]
+    fn search(
+        &self,
+        pt: &Powertrain,
+        p: &Params,
+        vc: &VariantConsts,
+        sc: &ecms::StepConsts,
+        inp: &StepInput,
+        st: &State,
+    ) -> Option<Option<u32>> {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(v) = &self.vector {
+            return v.search(pt, p, vc, sc, inp, st);
+        }
+        let _ = (pt, p, vc, sc, inp, st);
+        None
+    }
+}
+
+/// The decision of one step on this path (`ecms::decide_in` in the widest lanes).
+pub fn decide(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+) -> (Candidate, bool) {
+    ecms::decide_in(pt, p, vc, inp, st, &Lanes::widest())
+}
+
+/// [`decide`] in the lanes of the given width (the scalar loop where this CPU lacks it): for
+/// the tests, which hold every width to `ecms::decide_scalar`.
+#[cfg(target_arch = "x86_64")]
+pub fn decide_with(
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    inp: &StepInput,
+    st: &State,
+    width: simd::Width,
+) -> (Candidate, bool) {
+    ecms::decide_in(pt, p, vc, inp, st, &Lanes::of(width))
+}
+
 /// One variant over a cycle's steps.
 pub fn run_variant(pt: &Powertrain, p: &Params, steps: &[StepInput], distance_m: f64) -> RunEnd {
+    run_variant_in(pt, p, steps, distance_m, &Lanes::widest())
+}
+
+/// [`run_variant`] with the given lanes.
+fn run_variant_in(
+    pt: &Powertrain,
+    p: &Params,
+    steps: &[StepInput],
+    distance_m: f64,
+    by: &Lanes,
+) -> RunEnd {
     let vc = VariantConsts::new(p, distance_m);
     let mut st = State::initial(p);
     let mut acc = Accum::default();
     for inp in steps {
-        let (c, unmet) = ecms::decide(pt, p, &vc, inp, &st);
+        let (c, unmet) = ecms::decide_in(pt, p, &vc, inp, &st, by);
         ecms::apply(&c, unmet, p, inp, &mut st, &mut acc);
     }
     RunEnd { acc, state: st }
 }
 
-/// Every variant over one cycle, in parallel; results in variant order.
+/// Every variant over one cycle, in parallel; results in variant order. The lanes are chosen
+/// once for the batch.
 pub fn run_batch(pt: &Powertrain, variants: &[Params], cycle: &Cycle) -> Vec<RunEnd> {
     let steps = cycle.step_inputs();
     let d = cycle.distance_m();
+    let by = Lanes::widest();
     variants
         .par_iter()
-        .map(|p| run_variant(pt, p, &steps, d))
+        .map(|p| run_variant_in(pt, p, &steps, d, &by))
         .collect()
 }
 
@@ -49,8 +134,9 @@ pub struct TraceStep {
 
 /// One variant over a cycle, keeping every step's decision.
 pub fn trace_variant(pt: &Powertrain, p: &Params, cycle: &Cycle) -> (Vec<TraceStep>, RunEnd) {
+    let by = Lanes::widest();
     let Ok(run) = trace_with(p, cycle, |_, vc, inp, st| {
-        Ok::<_, std::convert::Infallible>(ecms::decide(pt, p, vc, inp, st))
+        Ok::<_, std::convert::Infallible>(ecms::decide_in(pt, p, vc, inp, st, &by))
     });
     run
 }
@@ -83,7 +169,7 @@ fn trace_with<E>(
 
 /// The trace of a run whose decisions were made elsewhere (the GPU path's recorded decisions,
 /// [`Decision::encode`]d): each step evaluates the given
-/// candidate in f64 (the fallback form on unmet steps), as `decide` would have returned it, and
+/// candidate in f64 (the fallback form on unmet steps), as [`decide`] would have returned it, and
 /// applies it. Err names the first step whose recorded candidate does not exist on this path
 /// (the step kind differs, e.g. a wheel torque within rounding of zero).
 pub fn replay_variant(

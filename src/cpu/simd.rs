@@ -36,7 +36,7 @@ use std::arch::x86_64::*;
 use std::cell::Cell;
 
 use crate::cycle::StepInput;
-use crate::design::Powertrain;
+use crate::model::Powertrain;
 use crate::ecms::{self, Mode, State, StepConsts, VariantConsts};
 use crate::maps::{Grid2, UniformAxis};
 use crate::model::battery::{self, MAX_BRANCH_SEGMENTS};
@@ -96,24 +96,48 @@ pub fn available() -> bool {
     widest().is_some()
 }
 
-/// `ecms::search` of a traction or braking step in the widest vector lanes: Some(the scalar
-/// search's result), or None at a standstill, when the CPU lacks AVX2, or when a map's torque
-/// axis is not evenly spaced (the caller then runs the scalar loop).
-#[inline]
-pub fn search(
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    sc: &StepConsts,
-    inp: &StepInput,
-    st: &State,
-) -> Option<Option<u32>> {
-    search_with(widest()?, pt, p, vc, sc, inp, st)
+/// A width this CPU runs: made only where detection finds its features, so holding one is the
+/// proof the lane code's `unsafe` calls rest on. Chosen once per batch (`cpu::run_batch`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Vector(Width);
+
+impl Vector {
+    /// This width, where the CPU runs it.
+    pub fn of(width: Width) -> Option<Vector> {
+        width.available().then_some(Vector(width))
+    }
+
+    /// The widest width this CPU runs; None without AVX2.
+    pub fn widest() -> Option<Vector> {
+        widest().map(Vector)
+    }
+
+    pub fn width(self) -> Width {
+        self.0
+    }
 }
 
-/// `search` at the given width: None also where this CPU lacks it.
+/// The search of a traction or braking step in these lanes: Some(the scalar search's result),
+/// or None at a standstill or when a map's torque axis is not evenly spaced (the scalar loop then
+/// runs).
+impl ecms::Search for Vector {
+    #[inline]
+    fn search(
+        &self,
+        pt: &Powertrain,
+        p: &Params,
+        vc: &VariantConsts,
+        sc: &StepConsts,
+        inp: &StepInput,
+        st: &State,
+    ) -> Option<Option<u32>> {
+        search_at(self.0, pt, p, vc, sc, inp, st)
+    }
+}
+
+/// `Vector::search` at a width the caller has proved present.
 #[inline]
-pub fn search_with(
+fn search_at(
     width: Width,
     pt: &Powertrain,
     p: &Params,
@@ -122,7 +146,7 @@ pub fn search_with(
     inp: &StepInput,
     st: &State,
 ) -> Option<Option<u32>> {
-    if sc.mode == Mode::Standstill || !width.available() || !gathers_in_bounds(pt, sc) {
+    if sc.mode == Mode::Standstill || !gathers_in_bounds(pt, sc) {
         return None;
     }
     let (Some(eta_x), Some(fuel_x)) = (
@@ -131,7 +155,7 @@ pub fn search_with(
     ) else {
         return None;
     };
-    // SAFETY: the width's features are present (checked above); the functions below are called
+    // SAFETY: the width's features are present (a `Vector` exists only where they are); the functions below are called
     // only from the function of that width, and they read the maps only at indices their segments
     // clamp to the grids (see `bilinear`).
     Some(unsafe {
@@ -1669,7 +1693,7 @@ mod tests {
                         checked += 1;
                     }
                 }
-                let (best, unmet) = ecms::decide(pt, &p, &vc, &inp, &st);
+                let (best, unmet) = crate::cpu::decide(pt, &p, &vc, &inp, &st);
                 ecms::apply(&best, unmet, &p, &inp, &mut st, &mut acc);
             }
         }

@@ -92,17 +92,25 @@ fn rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
     (t, b)
 }
 
+/// The two passes' pipelines and bind group layouts.
+pub(crate) struct DpPipelines {
+    pub(crate) backward: wgpu::ComputePipeline,
+    pub(crate) forward: wgpu::ComputePipeline,
+    pub(crate) backward_layout: wgpu::BindGroupLayout,
+    pub(crate) forward_layout: wgpu::BindGroupLayout,
+}
+
 /// An open device with the step pipeline, ready to run batches.
 pub struct Gpu {
     pub adapter: AdapterSummary,
-    pub config: GpuConfig,
+    pub(crate) config: GpuConfig,
     pub(crate) device: wgpu::Device,
     pub(crate) queue: wgpu::Queue,
     pub(crate) pipeline: wgpu::ComputePipeline,
     pub(crate) bind_layout: wgpu::BindGroupLayout,
     pub(crate) limits: wgpu::Limits,
     /// The DP kernel's pipelines, built on the first DP run.
-    pub(crate) dp: std::sync::OnceLock<crate::gpu::dp::DpPipelines>,
+    pub(crate) dp: std::sync::OnceLock<DpPipelines>,
     lost: Arc<Mutex<Option<String>>>,
     uncaptured: Arc<Mutex<Vec<String>>>,
 }
@@ -142,7 +150,7 @@ impl Gpu {
             if std::env::var("HEVSWEEP_ADAPTER").is_ok_and(|s| !s.is_empty()) {
                 msg.push_str(" (HEVSWEEP_ADAPTER restricts the choice)");
             }
-            Error::Gpu(msg)
+            Error::Device(msg)
         })
     }
 
@@ -157,7 +165,7 @@ impl Gpu {
         if config.workgroup_size > limits.max_compute_workgroup_size_x
             || config.workgroup_size > limits.max_compute_invocations_per_workgroup
         {
-            return Err(Error::Gpu(format!(
+            return Err(Error::Device(format!(
                 "{}: workgroup size {} exceeds the adapter's limit {}",
                 summary.describe(),
                 config.workgroup_size,
@@ -173,7 +181,7 @@ impl Gpu {
             ..Default::default()
         };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
-            Error::Gpu(format!(
+            Error::Device(format!(
                 "{}: cannot open the device: {e}",
                 summary.describe()
             ))
@@ -195,12 +203,12 @@ impl Gpu {
         }));
 
         let scopes = Scopes::push(&device);
-        let source = shader::assemble(shader::ECMS_STEP).map_err(Error::Gpu)?;
+        let source = shader::assemble(shader::ECMS_STEP).map_err(Error::Device)?;
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(shader::ECMS_STEP),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         });
-        let bind_layout = bind_group_layout(&device, "ecms_step", &[]).map_err(Error::Gpu)?;
+        let bind_layout = bind_group_layout(&device, "ecms_step", &[]).map_err(Error::Device)?;
         let pipeline = compute_pipeline(
             &device,
             &module,
@@ -225,6 +233,50 @@ impl Gpu {
         Ok(gpu)
     }
 
+    /// The DP kernel's pipelines (shaders/dp_step.wgsl), built on the first DP run with the
+    /// device's workgroup size.
+    pub(crate) fn dp_pipelines(&self) -> Result<&DpPipelines> {
+        if let Some(p) = self.dp.get() {
+            return Ok(p);
+        }
+        let d = &self.device;
+        let scopes = Scopes::push(d);
+        let source =
+            shader::assemble(shader::DP_STEP).map_err(Error::Device)?;
+        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(shader::DP_STEP),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
+        });
+        // Both passes bind `chunk` at an offset: one slot per step (backward), per chunk (forward).
+        let backward_layout =
+            bind_group_layout(d, "dp_backward", &["chunk"]).map_err(Error::Device)?;
+        let forward_layout = bind_group_layout(d, "dp_forward", &["chunk"]).map_err(Error::Device)?;
+        let wg = self.config.workgroup_size;
+        let backward = compute_pipeline(d, &module, &backward_layout, "dp_backward", wg);
+        let forward = compute_pipeline(d, &module, &forward_layout, "dp_forward", wg);
+        scopes.check("building the DP pipelines")?;
+        self.check_alive("building the DP pipelines")?;
+        let _ = self.dp.set(DpPipelines {
+            backward,
+            forward,
+            backward_layout,
+            forward_layout,
+        });
+        Ok(self.dp.get().expect("just set"))
+    }
+
+    /// The knobs the device was opened with. They are fixed at opening: the workgroup size is
+    /// compiled into the pipelines, so a changed one would dispatch too few workgroups.
+    ///
+    /// ```compile_fail
+    /// # fn f(mut g: hevsweep::gpu::Gpu) {
+    /// g.config.workgroup_size = 128; // private: open another device instead
+    /// # }
+    /// ```
+    pub fn config(&self) -> &GpuConfig {
+        &self.config
+    }
+
     /// The device's limits (those of the adapter).
     pub fn limits(&self) -> &wgpu::Limits {
         &self.limits
@@ -233,13 +285,13 @@ impl Gpu {
     /// An error when the device was lost or an error escaped every scope.
     pub(crate) fn check_alive(&self, what: &str) -> Result<()> {
         if let Some(l) = self.lost.lock().ok().and_then(|l| l.clone()) {
-            return Err(Error::Gpu(format!("{what}: {l}")));
+            return Err(Error::Device(format!("{what}: {l}")));
         }
         if let Ok(mut u) = self.uncaptured.lock() {
             if !u.is_empty() {
                 let msg = u.join("; ");
                 u.clear();
-                return Err(Error::Gpu(format!("{what}: {msg}")));
+                return Err(Error::Device(format!("{what}: {msg}")));
             }
         }
         Ok(())
@@ -254,7 +306,7 @@ impl Gpu {
             timeout: Some(timeout),
         });
         if let Err(e) = r {
-            return Err(Error::Gpu(format!(
+            return Err(Error::Device(format!(
                 "{what}: waiting for the GPU failed: {e}"
             )));
         }
@@ -377,7 +429,7 @@ impl Scopes {
         if errors.is_empty() {
             Ok(())
         } else {
-            Err(Error::Gpu(format!("{what}: {}", errors.join("; "))))
+            Err(Error::Device(format!("{what}: {}", errors.join("; "))))
         }
     }
 }

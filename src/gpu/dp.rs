@@ -17,11 +17,11 @@
 use wgpu::util::DeviceExt;
 
 use crate::cycle::Cycle;
-use crate::dp::{self, DpOptions};
+use crate::config::{self, DpOptions};
 use crate::ecms::{Accum, State};
 use crate::error::{Error, Result};
-use crate::gpu::device::{bind_group_layout, compute_pipeline, Gpu, Scopes};
-use crate::gpu::run::{batched, entry, warn_fallback, BatchOut, ChunkInfo, Fold, Shared};
+use crate::gpu::device::{DpPipelines, Gpu, Scopes};
+use crate::gpu::run::{batched, entry, BatchOut, ChunkInfo, Fold, Shared};
 use crate::gpu::{OnFailure, RunOutput, RunStats};
 use crate::layout::{self, GpuAccum, GpuChunk, GpuDpGrid, GpuStep};
 use crate::model::Powertrain;
@@ -31,14 +31,6 @@ use crate::run::RunEnd;
 /// Backward steps per submission (each waits for the one before it, so a hung device is caught
 /// within `wait_timeout_s` of a submission, not of the whole pass).
 const STEPS_PER_SUBMIT: usize = 32;
-
-/// The two passes' pipelines and bind group layouts.
-pub(crate) struct DpPipelines {
-    backward: wgpu::ComputePipeline,
-    forward: wgpu::ComputePipeline,
-    backward_layout: wgpu::BindGroupLayout,
-    forward_layout: wgpu::BindGroupLayout,
-}
 
 /// Entries (8 bytes each) of one variant's tables: (J, psi) in f32 for `stride` entries a step,
 /// steps 0..=K, then its `points` SoCs.
@@ -54,40 +46,10 @@ pub fn table_bytes(n_steps: usize, opts: &DpOptions, layers: usize) -> u64 {
 
 /// The most engine layers of a batch's variants (its tables are that many layers wide).
 fn max_layers(variants: &[Params]) -> usize {
-    variants.iter().map(dp::layers).max().unwrap_or(1)
+    variants.iter().map(config::layers).max().unwrap_or(1)
 }
 
 impl Gpu {
-    fn dp_pipelines(&self) -> Result<&DpPipelines> {
-        if let Some(p) = self.dp.get() {
-            return Ok(p);
-        }
-        let d = &self.device;
-        let scopes = Scopes::push(d);
-        let source =
-            crate::gpu::shader::assemble(crate::gpu::shader::DP_STEP).map_err(Error::Gpu)?;
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(crate::gpu::shader::DP_STEP),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
-        // Both passes bind `chunk` at an offset: one slot per step (backward), per chunk (forward).
-        let backward_layout =
-            bind_group_layout(d, "dp_backward", &["chunk"]).map_err(Error::Gpu)?;
-        let forward_layout = bind_group_layout(d, "dp_forward", &["chunk"]).map_err(Error::Gpu)?;
-        let wg = self.config.workgroup_size;
-        let backward = compute_pipeline(d, &module, &backward_layout, "dp_backward", wg);
-        let forward = compute_pipeline(d, &module, &forward_layout, "dp_forward", wg);
-        scopes.check("building the DP pipelines")?;
-        self.check_alive("building the DP pipelines")?;
-        let _ = self.dp.set(DpPipelines {
-            backward,
-            forward,
-            backward_layout,
-            forward_layout,
-        });
-        Ok(self.dp.get().expect("just set"))
-    }
-
     /// Variants per DP batch: those of `batch_size`, and their tables within one storage binding
     /// (`max_storage_buffer_binding_size`, `max_buffer_size`) and u32 indices. An error when one
     /// variant's tables alone do not fit.
@@ -103,7 +65,7 @@ impl Gpu {
         let bind = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
         let per = table_bytes(n_steps, opts, layers);
         if per > bind {
-            return Err(Error::Gpu(format!(
+            return Err(Error::Device(format!(
                 "the DP tables of one variant ({n_steps} steps x {layers} engine layer(s) x {} \
                  SoC points: {} MiB) exceed the adapter's largest storage binding ({} MiB): use \
                  fewer --soc-points, a shorter cycle or --backend cpu",
@@ -131,8 +93,7 @@ impl Gpu {
 
     /// Every variant over one cycle under DP, charge-sustaining (SoC_end >= SoC_initial): the twin
     /// of `dp::run_batch` (`record`: each step's decision too, as `dp::solve_variant` returns
-    /// them). Failures as for [`Gpu::run`]; `OnFailure::Cpu` reruns a failed batch with
-    /// `dp::solve_variant`.
+    /// them). Failures as for [`Gpu::run`] (the simulator's rerun of a failed batch is the CPU DP).
     pub fn run_dp(
         &self,
         pt: &Powertrain,
@@ -167,18 +128,19 @@ impl Gpu {
             .and_then(|b| Ok((b, self.dp_pipelines()?, self.upload_shared(pt, &gsteps)?)));
         let (batch, pipes, shared) = match setup {
             Ok(s) => s,
-            Err(e) if on_failure == OnFailure::Cpu => {
-                warn_fallback(&e, 0, variants.len());
-                stats.failures.push(e.to_string());
-                stats.cpu_fallback_batches += 1;
-                let out = cpu_batch(pt, variants, cycle, opts, record);
-                return Ok(RunOutput {
-                    ends: out.ends,
-                    decisions: record.then_some(out.decisions),
-                    stats,
-                });
-            }
-            Err(e) => return Err(e),
+            Err(e) => match on_failure {
+                OnFailure::Rerun(rerun) => {
+                    stats.rerun(&e, 0..variants.len());
+                    stats.cpu_fallback_batches += 1;
+                    let (ends, decisions) = rerun(variants);
+                    return Ok(RunOutput {
+                        ends,
+                        decisions: record.then_some(decisions),
+                        stats,
+                    });
+                }
+                OnFailure::Error => return Err(e),
+            },
         };
         stats.batch_size = batch;
         let (ends, decisions) = batched(
@@ -192,7 +154,6 @@ impl Gpu {
                     pipes, &shared, vars, &gsteps, cycle, opts, stride, record, stats,
                 )
             },
-            |vars| cpu_batch(pt, vars, cycle, opts, record),
             true,
         )?;
         Ok(RunOutput {
@@ -338,11 +299,11 @@ impl Gpu {
         });
         for (v, p) in vars.iter().enumerate() {
             let target = opts.target(p);
-            let g = dp::grid(p, opts, target);
+            let g = config::grid(p, opts, target);
             let terminal = v * per + k_steps * stride;
             grids.push(GpuDpGrid::new(
                 &g,
-                dp::layers(p),
+                config::layers(p),
                 stride,
                 (v * per) as u32,
                 (terminal + stride) as u32,
@@ -541,41 +502,4 @@ struct DpBatch {
     _grid: wgpu::Buffer,
     _params: wgpu::Buffer,
     _chunks: wgpu::Buffer,
-}
-
-/// A DP batch on the CPU path (the auto-mode fallback), decisions included when asked for.
-fn cpu_batch(
-    pt: &Powertrain,
-    vars: &[Params],
-    cycle: &Cycle,
-    opts: &DpOptions,
-    record: bool,
-) -> BatchOut {
-    if !record {
-        return BatchOut {
-            ends: dp::run_batch(pt, vars, cycle, opts),
-            decisions: Vec::new(),
-        };
-    }
-    let (ends, decisions) = cpu_decisions(pt, vars, cycle, opts);
-    BatchOut { ends, decisions }
-}
-
-/// The CPU DP with every step's decision (variant-major), as `dp::solve_variant` returns them.
-pub fn cpu_decisions(
-    pt: &Powertrain,
-    vars: &[Params],
-    cycle: &Cycle,
-    opts: &DpOptions,
-) -> (Vec<RunEnd>, Vec<u32>) {
-    let steps = cycle.step_inputs();
-    let d = cycle.distance_m();
-    let mut ends = Vec::with_capacity(vars.len());
-    let mut dec = Vec::with_capacity(vars.len() * steps.len());
-    for p in vars {
-        let (e, ds) = dp::solve_variant(pt, p, &steps, d, opts, opts.target(p));
-        ends.push(e);
-        dec.extend(ds);
-    }
-    (ends, dec)
 }

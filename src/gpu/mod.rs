@@ -59,11 +59,17 @@ pub enum Fault {
     LoseDevice,
 }
 
+/// The rerun of a failed batch's variants on another path: each variant's end and, when the
+/// run records, its decisions (variant-major). The caller supplies it (the simulator's
+/// `--backend auto` policy passes the CPU path); the GPU path knows no other path.
+pub type Rerun<'a> = dyn Fn(&[crate::params::Params]) -> (Vec<crate::run::RunEnd>, Vec<u32>) + Sync + 'a;
+
 /// What a run does when the GPU fails on a batch.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum OnFailure {
+#[derive(Clone, Copy)]
+pub enum OnFailure<'a> {
     /// Return the error (`--backend gpu`).
     Error,
-    /// Warn on stderr and rerun the batch on the CPU path (`--backend auto`).
-    Cpu,
+    /// Rerun the failed batch with the given path and record why in [`RunStats`]
+    /// (`--backend auto`).
+    Rerun(&'a Rerun<'a>),
 }

@@ -17,7 +17,6 @@ use std::time::Instant;
 
 use wgpu::util::DeviceExt;
 
-use crate::cpu;
 use crate::cycle::Cycle;
 use crate::ecms::{Accum, State, VariantConsts};
 use crate::error::{Error, Result};
@@ -52,6 +51,17 @@ pub struct RunStats {
     pub cpu_fallback_batches: usize,
     /// The failures behind those reruns.
     pub failures: Vec<String>,
+    /// The variants each failure's rerun covered (as indices of the run's variants), one range
+    /// per entry of `failures`.
+    pub reruns: Vec<std::ops::Range<usize>>,
+}
+
+impl RunStats {
+    /// A failure and the variants rerun for it.
+    pub(super) fn rerun(&mut self, e: &Error, variants: std::ops::Range<usize>) {
+        self.failures.push(e.to_string());
+        self.reruns.push(variants);
+    }
 }
 
 /// The results of a run, in variant order.
@@ -89,8 +99,8 @@ pub(super) struct Shared {
 impl Gpu {
     /// Every variant over one cycle. `record`: also return each step's decision. On a GPU failure
     /// (lost device, failed dispatch, map error, timeout, non-finite results), `OnFailure::Error`
-    /// returns the error; `OnFailure::Cpu` reruns the failed batch on the CPU path and says so on
-    /// stderr.
+    /// returns the error; `OnFailure::Rerun` reruns the failed batch with the given path and
+    /// records the failure and the variants rerun in the stats.
     pub fn run(
         &self,
         pt: &Powertrain,
@@ -120,9 +130,8 @@ impl Gpu {
         } else {
             match self.upload_shared(pt, &gsteps) {
                 Ok(s) => Some(s),
-                Err(e) if on_failure == OnFailure::Cpu => {
-                    warn_fallback(&e, 0, variants.len());
-                    stats.failures.push(e.to_string());
+                Err(e) if matches!(on_failure, OnFailure::Rerun(_)) => {
+                    stats.rerun(&e, 0..variants.len());
                     None
                 }
                 Err(e) => return Err(e),
@@ -161,9 +170,8 @@ impl Gpu {
                     )
                 }
                 // The failed upload was reported once above.
-                None => Err(Error::Gpu(String::new())),
+                None => Err(Error::Device(String::new())),
             },
-            |vars| cpu_batch(pt, vars, cycle, record),
             shared.is_some(),
         )?;
         Ok(RunOutput {
@@ -217,7 +225,7 @@ impl Gpu {
         let tables = layout::pack_tables(pt);
         let step_bytes = std::mem::size_of_val(gsteps) as u64;
         if step_bytes > bind {
-            return Err(Error::Gpu(format!(
+            return Err(Error::Device(format!(
                 "the cycle's {} steps take {step_bytes} bytes, more than one storage binding \
                  ({bind} bytes) holds",
                 gsteps.len()
@@ -556,7 +564,7 @@ impl Gpu {
         let out = {
             let view = readback
                 .get_mapped_range(..)
-                .map_err(|e| Error::Gpu(format!("{what}: {e}")))?;
+                .map_err(|e| Error::Device(format!("{what}: {e}")))?;
             let mut at = 0usize;
             srcs.iter()
                 .map(|b| {
@@ -583,7 +591,7 @@ impl Gpu {
         {
             let view = buf
                 .get_mapped_range(..)
-                .map_err(|e| Error::Gpu(format!("mapping the partial sums: {e}")))?;
+                .map_err(|e| Error::Device(format!("mapping the partial sums: {e}")))?;
             let all: &[GpuAccum] = bytemuck::cast_slice(&view);
             for (k, c) in chunks.iter().enumerate() {
                 fold.add(&all[k * n..(k + 1) * n], c)?;
@@ -601,18 +609,10 @@ pub(super) fn entry(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_
     }
 }
 
-pub(super) fn warn_fallback(e: &Error, first: usize, n: usize) {
-    eprintln!(
-        "warning: {e}; rerunning variants {first}..{} on the CPU path",
-        first + n
-    );
-}
-
 /// Runs `variants` in batches of `batch`: `gpu` runs one (its index, its variants, the run's
-/// stats); on its failure with `OnFailure::Cpu`, `cpu` reruns that batch on the CPU path, which
-/// is warned about and recorded when `report` (not when the failure was reported before the
-/// batches). Returns the ends, and the decisions when `record`.
-#[allow(clippy::too_many_arguments)]
+/// stats); on its failure with `OnFailure::Rerun`, that batch is rerun on the given path, and
+/// the failure recorded when `report` (not when it was recorded before the batches). Returns
+/// the ends, and the decisions when `record`.
 pub(super) fn batched(
     variants: &[Params],
     batch: usize,
@@ -620,7 +620,6 @@ pub(super) fn batched(
     on_failure: OnFailure,
     stats: &mut RunStats,
     mut gpu: impl FnMut(usize, &[Params], &mut RunStats) -> Result<BatchOut>,
-    cpu: impl Fn(&[Params]) -> BatchOut,
     report: bool,
 ) -> Result<(Vec<RunEnd>, Option<Vec<u32>>)> {
     let mut ends = Vec::with_capacity(variants.len());
@@ -629,15 +628,17 @@ pub(super) fn batched(
         stats.batches += 1;
         let out = match gpu(b, vars, stats) {
             Ok(o) => o,
-            Err(e) if on_failure == OnFailure::Cpu => {
-                if report {
-                    warn_fallback(&e, b * batch, vars.len());
-                    stats.failures.push(e.to_string());
+            Err(e) => match on_failure {
+                OnFailure::Rerun(rerun) => {
+                    if report {
+                        stats.rerun(&e, b * batch..b * batch + vars.len());
+                    }
+                    stats.cpu_fallback_batches += 1;
+                    let (ends, decisions) = rerun(vars);
+                    BatchOut { ends, decisions }
                 }
-                stats.cpu_fallback_batches += 1;
-                cpu(vars)
-            }
-            Err(e) => return Err(e),
+                OnFailure::Error => return Err(e),
+            },
         };
         ends.extend(out.ends);
         if let Some(d) = decisions.as_mut() {
@@ -651,18 +652,6 @@ pub(super) fn batched(
 pub(super) struct BatchOut {
     pub(super) ends: Vec<RunEnd>,
     pub(super) decisions: Vec<u32>,
-}
-
-/// A batch on the CPU path (the auto-mode fallback), decisions included when asked for.
-fn cpu_batch(pt: &Powertrain, vars: &[Params], cycle: &Cycle, record: bool) -> BatchOut {
-    if !record {
-        return BatchOut {
-            ends: cpu::run_batch(pt, vars, cycle),
-            decisions: Vec::new(),
-        };
-    }
-    let (ends, decisions) = cpu::run_batch_recorded(pt, vars, cycle);
-    BatchOut { ends, decisions }
 }
 
 /// The steps one dispatch covered.
@@ -686,8 +675,8 @@ impl MapSlot {
     fn result(&self, what: &str) -> Result<()> {
         match self.0.lock().ok().and_then(|s| s.clone()) {
             Some(Ok(())) => Ok(()),
-            Some(Err(e)) => Err(Error::Gpu(format!("{what}: map failed: {e}"))),
-            None => Err(Error::Gpu(format!(
+            Some(Err(e)) => Err(Error::Device(format!("{what}: map failed: {e}"))),
+            None => Err(Error::Device(format!(
                 "{what}: the buffer was not mapped after the GPU finished"
             ))),
         }
@@ -711,7 +700,7 @@ impl Fold {
     pub(super) fn add(&mut self, part: &[GpuAccum], c: &ChunkInfo) -> Result<()> {
         for (v, g) in part.iter().enumerate() {
             if !g.is_finite() {
-                return Err(Error::Gpu(format!(
+                return Err(Error::Device(format!(
                     "dispatch of steps {}..{} gave non-finite totals for variant {v} of the batch",
                     c.begin,
                     c.begin + c.count

@@ -118,7 +118,7 @@ pub(super) fn row_checksum<'a>(fields: impl Iterator<Item = &'a str>) -> String 
 
 /// Rows of results.csv (no header) with their checksum appended as a last field.
 pub(super) fn with_checksums(bytes: &[u8]) -> Result<Vec<u8>> {
-    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
+    let fmt = |e: csv::Error| Error::Internal(format!("cannot format a results row: {e}"));
     let mut r = csv::ReaderBuilder::new()
         .has_headers(false)
         .from_reader(bytes);
@@ -130,7 +130,7 @@ pub(super) fn with_checksums(bytes: &[u8]) -> Result<Vec<u8>> {
         w.write_record(&rec).map_err(fmt)?;
     }
     w.into_inner()
-        .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))
+        .map_err(|e| Error::Internal(format!("cannot format a results row: {e}")))
 }
 
 /// A CSV reader of results.partial.csv.
@@ -433,7 +433,7 @@ impl Checkpoint {
                 let header = csv::ReaderBuilder::new()
                     .from_reader(&header()?[..])
                     .headers()
-                    .map_err(|e| Error::Usage(format!("the results header: {e}")))?
+                    .map_err(|e| Error::Internal(format!("the results header: {e}")))?
                     .clone();
                 let mut p = RunParquet::create(&opts.out.join("results.parquet"), &header)?;
                 let recorded = Source::Partial {
@@ -473,7 +473,7 @@ impl Checkpoint {
                 .has_headers(false)
                 .from_reader(rows_csv);
             for rec in r.records() {
-                let rec = rec.map_err(|e| Error::Usage(format!("a results row: {e}")))?;
+                let rec = rec.map_err(|e| Error::Internal(format!("a results row: {e}")))?;
                 p.push(rec)?;
             }
         }

@@ -347,7 +347,7 @@ fn check_controller_and_procedure(
     spec: Option<&sweep::SweepSpec>,
     cycles: &[StudyCycle],
 ) -> Result<()> {
-    if design.controller.kind == crate::dp::Controller::Both
+    if design.controller.kind == crate::config::Controller::Both
         && (cycles.len() != 1 || design.settings.procedure.kind == Kind::Wltp)
     {
         return Err(Error::input(
@@ -563,7 +563,7 @@ fn simulate_batches(
             dp_staged.as_mut().map(|f| f as &mut Simulate),
         )?;
         if rows.len() != idx.len() * per_variant {
-            return Err(Error::Usage(format!(
+            return Err(Error::Internal(format!(
                 "the simulation returned {} rows for {} variants",
                 rows.len(),
                 idx.len()
@@ -656,16 +656,13 @@ pub(super) fn simulate_batch(
         };
         // `controller.kind = "both"`: the DP of the same variants (`dp_simulate`, else the CPU
         // path).
-        let dp_ends = if design.controller.kind == crate::dp::Controller::Both {
+        let dp_ends = if design.controller.kind == crate::config::Controller::Both {
             let ends = match dp_simulate.as_deref_mut() {
                 Some(f) => f(&params, c)?,
                 None => {
+                    // A missed target counts one unmet step in its row.
                     let mut ends = crate::dp::run_batch(pt, &params, c, &design.controller.dp);
-                    crate::simulator::warn_missed_targets(&crate::dp::flag_missed_targets(
-                        &params,
-                        &mut ends,
-                        &design.controller.dp,
-                    ));
+                    crate::dp::flag_missed_targets(&params, &mut ends, &design.controller.dp);
                     ends
                 }
             };

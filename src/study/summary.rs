@@ -75,7 +75,7 @@ pub struct ControllerInfo {
 impl ControllerInfo {
     /// The design's controller (the DP's options only where a DP runs).
     pub fn of(design: &Design) -> ControllerInfo {
-        use crate::dp::Controller;
+        use crate::config::Controller;
         let c = &design.controller;
         let kind = match c.kind {
             Controller::Ecms => "ecms",

@@ -110,7 +110,7 @@ impl Table {
 
     /// A table from CSV bytes with a header row.
     pub fn from_csv(bytes: &[u8]) -> Result<Table> {
-        let bad = |e: csv::Error| Error::Usage(format!("cannot read a results row back: {e}"));
+        let bad = |e: csv::Error| Error::Internal(format!("cannot read a results row back: {e}"));
         let mut r = csv::ReaderBuilder::new().from_reader(bytes);
         let header = r.headers().map_err(bad)?.clone();
         let rows = r
@@ -241,7 +241,7 @@ pub(super) fn csv_bytes(rows: &[(Outcome, Extra)], header: bool) -> Result<Vec<u
 /// The columns of the row types (`Outcome`, `Extra`, the procedure's figures, the DP's), as
 /// CSV: the values' line, after the header's with `header`.
 fn row_bytes(r: &(Outcome, Extra), header: bool) -> Result<Vec<u8>> {
-    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
+    let fmt = |e: csv::Error| Error::Internal(format!("cannot format a results row: {e}"));
     let mut w = csv::WriterBuilder::new()
         .has_headers(header)
         .from_writer(Vec::new());
@@ -252,7 +252,7 @@ fn row_bytes(r: &(Outcome, Extra), header: bool) -> Result<Vec<u8>> {
         (None, None) => w.serialize((&r.0, &r.1)).map_err(fmt)?,
     }
     w.into_inner()
-        .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))
+        .map_err(|e| Error::Internal(format!("cannot format a results row: {e}")))
 }
 
 /// The `notes` column: why each NaN or infinite number of a row is so, one clause per reason
@@ -265,7 +265,7 @@ pub fn row_notes(r: &(Outcome, Extra)) -> Result<String> {
         .from_reader(&bytes[..]);
     let names = rd
         .headers()
-        .map_err(|e| Error::Usage(format!("cannot read a results row back: {e}")))?
+        .map_err(|e| Error::Internal(format!("cannot read a results row back: {e}")))?
         .clone();
     let Some(Ok(values)) = rd.records().next() else {
         return Ok(String::new());
@@ -324,7 +324,7 @@ pub(super) fn header_line(design: &Design, axis_cols: &[String]) -> Result<Vec<u
     let wltp = design.settings.procedure.kind == Kind::Wltp;
     let extra = Extra {
         wltp: wltp.then(WltpFigures::default),
-        dp: (design.controller.kind == crate::dp::Controller::Both).then(crate::dp::DpGap::default),
+        dp: (design.controller.kind == crate::config::Controller::Both).then(crate::dp::DpGap::default),
         ..Extra::default()
     };
     let bytes = csv_bytes(&[(Outcome::default(), extra)], true)?;
@@ -362,7 +362,7 @@ pub fn rows_table(design: &Design, rows: &[(Outcome, Extra)]) -> Result<Table> {
 
 /// Serialisable rows as a table of their CSV text (the header of no rows is `empty`'s).
 pub fn serialized_table<T: Serialize>(rows: &[T], empty: T) -> Result<Table> {
-    let fmt = |e: csv::Error| Error::Usage(format!("cannot format a results row: {e}"));
+    let fmt = |e: csv::Error| Error::Internal(format!("cannot format a results row: {e}"));
     let mut w = csv::Writer::from_writer(Vec::new());
     if rows.is_empty() {
         w.serialize(&empty).map_err(fmt)?;
@@ -372,7 +372,7 @@ pub fn serialized_table<T: Serialize>(rows: &[T], empty: T) -> Result<Table> {
     }
     let bytes = w
         .into_inner()
-        .map_err(|e| Error::Usage(format!("cannot format a results row: {e}")))?;
+        .map_err(|e| Error::Internal(format!("cannot format a results row: {e}")))?;
     let mut table = Table::from_csv(&bytes)?;
     if rows.is_empty() {
         table.rows.clear();
