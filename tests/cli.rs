@@ -1605,10 +1605,10 @@ fn assert_progress(lines: &[String], err: &str, first: &str, middle: &[&str], la
     assert!(lines.last().is_some_and(|l| l.contains(last)), "{err}");
 }
 
-/// `bench` and `validate` say on stderr what runs and how far, at most every
-/// HEVSWEEP_PROGRESS_S seconds (start and end lines always), and nothing with --quiet.
+/// `bench` says on stderr what runs and how far, at most every HEVSWEEP_PROGRESS_S seconds
+/// (start and end lines always), and nothing with --quiet.
 #[test]
-fn bench_and_validate_print_progress_lines_off_a_terminal() {
+fn bench_prints_progress_lines_off_a_terminal() {
     let bench = [
         "bench",
         "--no-gpu",
@@ -1643,7 +1643,12 @@ fn bench_and_validate_print_progress_lines_off_a_terminal() {
     let (o, lines) = progress_lines(&quiet, "0", "bench:");
     assert_ok(&o);
     assert!(lines.is_empty(), "{}", stderr(&o));
+}
 
+/// `validate` says on stderr how far each path is, as `bench` does.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
+fn validate_prints_progress_lines_off_a_terminal() {
     let validate = [
         "validate",
         "designs/pack_sizing_cs.toml",
@@ -1653,11 +1658,6 @@ fn bench_and_validate_print_progress_lines_off_a_terminal() {
         "12",
     ];
     let (o, lines) = progress_lines(&validate, "0", "validate:");
-    if !o.status.success() && std::env::var("HEVSWEEP_REQUIRE_GPU").as_deref() != Ok("1") {
-        // No adapter: validate refuses before it runs anything.
-        assert!(stderr(&o).contains("validate"), "{}", stderr(&o));
-        return;
-    }
     assert_ok(&o);
     assert_progress(
         &lines,

@@ -1,7 +1,9 @@
 //! The GPU path against the f64 CPU path, and the WGSL against naga.
 //!
-//! GPU tests run on any adapter, lavapipe included. Without one they print why and return
-//! (a stated skip), unless HEVSWEEP_REQUIRE_GPU=1, which turns that into a failure.
+//! The tests that need an adapter (any, lavapipe included) are `#[ignore]`d, so that a plain
+//! `cargo test` counts them as ignored, not passed; `cargo test -- --ignored` runs them, and
+//! there a missing adapter is a failure. scripts/test.sh runs them where it finds an adapter, and
+//! always with HEVSWEEP_REQUIRE_GPU=1 (set by .ci/run). The naga checks need no adapter.
 
 use std::path::Path;
 use std::sync::Mutex;
@@ -39,25 +41,15 @@ fn cut(c: &Cycle, n: usize) -> Cycle {
     }
 }
 
-/// Opens a device with `config`, or explains the skip (None). HEVSWEEP_REQUIRE_GPU=1 makes a
-/// missing adapter a failure.
+/// Opens a device with `config`; no adapter fails the test (it runs only when asked for, with
+/// `--ignored`). Some, always: the callers' `let Some(..) else` stays for their early returns.
 fn gpu_or_skip(test: &str, config: GpuConfig) -> Option<Gpu> {
     match Gpu::open(hevsweep::gpu::Want::Any, config) {
         Ok(Some(g)) => {
             eprintln!("{test}: adapter {}", g.adapter.describe());
             Some(g)
         }
-        Ok(None) => {
-            let why = "no GPU adapter found (not even lavapipe)";
-            if std::env::var("HEVSWEEP_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("{test}: {why}, and HEVSWEEP_REQUIRE_GPU=1");
-            }
-            // Written to the process's stderr directly, past the test harness's capture, so that
-            // a passing run still shows what it skipped.
-            use std::io::Write;
-            let _ = writeln!(std::io::stderr(), "{test}: SKIPPED: {why}");
-            None
-        }
+        Ok(None) => panic!("{test}: no GPU adapter found (not even lavapipe)"),
         Err(e) => panic!("{test}: an adapter exists but the device failed to open: {e}"),
     }
 }
@@ -247,6 +239,7 @@ fn the_layout_check_catches_a_swap_and_a_member_more() {
 /// alpha 0..2, SoC_0 0.3..0.9, cell 10..45 °C) over the first 1000 s of WLTC class 3b and over
 /// UDDS, each within the tolerances of `validate`; decisions compared on the WLTC part.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn random_variants_match_cpu_on_two_cycles() {
     let Some((gpu, _turn)) = device(
         "random_variants_match_cpu_on_two_cycles",
@@ -276,6 +269,7 @@ fn random_variants_match_cpu_on_two_cycles() {
 /// Several batches (forced small) of several chunks each give bit-for-bit the results of one
 /// batch with the same chunks, and match the CPU path.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn batches_and_chunks_do_not_change_results() {
     let small = GpuConfig {
         max_batch: Some(48),
@@ -321,6 +315,7 @@ fn batches_and_chunks_do_not_change_results() {
 /// 128 MiB bindings; a 3-sample cycle and a coarse control grid keep it fast. Every variant,
 /// the far end included, matches the CPU path.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn variants_past_65535_workgroups() {
     let cfg = GpuConfig {
         workgroup_size: 2,
@@ -370,6 +365,7 @@ fn variants_past_65535_workgroups() {
 /// A failed dispatch (a destroyed buffer) and a lost device are errors with a message; with
 /// `OnFailure::Cpu` the batch is rerun on the CPU path and gives its results exactly.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn gpu_failures_are_errors_or_cpu_reruns() {
     let d = design();
     let c = cut(&cycle("wltc_class3b"), 200);
@@ -429,6 +425,7 @@ fn gpu_failures_are_errors_or_cpu_reruns() {
 /// the SoC_min boundary take the same candidate on both paths there under the floor rule
 /// (docs/MODEL.md "SoC window"), whichever side of the floor the last 1e-7 of their SoC is on.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn long_cycles_do_not_drift() {
     let Some((gpu, _turn)) = device("long_cycles_do_not_drift", GpuConfig::default()) else {
         return;
@@ -475,6 +472,7 @@ fn long_cycles_do_not_drift() {
 /// At a standstill only the auxiliaries draw: the battery gives P_aux / eta_dcdc for the whole
 /// cycle, on the GPU as by hand.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn standstill_draws_only_the_auxiliaries() {
     let Some((gpu, _turn)) = device(
         "standstill_draws_only_the_auxiliaries",
@@ -506,6 +504,7 @@ fn standstill_draws_only_the_auxiliaries() {
 /// floor; both paths take, step for step, the candidate ending highest, no step is unmet, and
 /// the SoC sinks below SoC_min alike.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn the_floor_rule_matches_on_both_paths() {
     let Some((gpu, _turn)) = device("the_floor_rule_matches_on_both_paths", GpuConfig::default())
     else {
@@ -569,6 +568,7 @@ fn hills(n: usize) -> Cycle {
 
 /// Hills: the grade term, launches and hard braking on both paths.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn graded_cycle_matches_cpu() {
     let Some((gpu, _turn)) = device("graded_cycle_matches_cpu", GpuConfig::default()) else {
         return;
@@ -582,6 +582,7 @@ fn graded_cycle_matches_cpu() {
 
 /// The command line: `devices` names the adapter, `validate` prints the comparison and exits 0.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn cli_devices_and_validate() {
     let Some((_gpu, _turn)) = device("cli_devices_and_validate", GpuConfig::default()) else {
         return;
@@ -640,6 +641,7 @@ fn cli_devices_and_validate() {
 /// every variant within the design's tolerance, and the results agree with the same study on the
 /// CPU path within the validation tolerances (calibrated s within 1 %, fuel within 0.5 %).
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn calibrating_study_on_the_gpu_matches_the_cpu() {
     let Some((gpu, _turn)) = device(
         "calibrating_study_on_the_gpu_matches_the_cpu",
@@ -709,6 +711,7 @@ tolerance_delta_soc = 0.003
 /// `bench` with both paths: a CPU row and a GPU row per case, the GPU row with its setup time
 /// and its ratio to the CPU row.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn cli_bench_runs_both_paths() {
     let Some((_gpu, _turn)) = device("cli_bench_runs_both_paths", GpuConfig::default()) else {
         return;
@@ -757,6 +760,7 @@ fn cli_bench_runs_both_paths() {
 /// per-variant buffer within one storage binding and the largest buffer), and every variant
 /// matches the CPU path. A 3-sample cycle and a coarse control grid keep it quick.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn a_million_variants_in_one_run() {
     let Some((gpu, _turn)) = device("a_million_variants_in_one_run", GpuConfig::default()) else {
         return;
@@ -853,6 +857,7 @@ fn a_million_variants_in_one_run() {
 /// count too. Where the change moves the CPU result, the GPU result moves with it and stays within
 /// the tolerances (a parameter the kernel took from elsewhere would not).
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn every_parameter_varies_per_variant() {
     let Some((gpu, _turn)) = device("every_parameter_varies_per_variant", GpuConfig::default())
     else {
@@ -938,6 +943,7 @@ fn every_parameter_varies_per_variant() {
 /// decisions and quantities on the base design over WLTC class 3b (all 1800 decisions agree here,
 /// docs/VALIDATION.md), and a sweep design's variant index picks that sweep variant.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn cli_trace_on_the_gpu_replays_its_decisions() {
     let Some((_gpu, _turn)) = device(
         "cli_trace_on_the_gpu_replays_its_decisions",
@@ -1004,6 +1010,7 @@ fn cli_trace_on_the_gpu_replays_its_decisions() {
 /// 70 km/h at 2.5 m/s^2 recovers less where the charge voltage would pass 3.6 V (the SoC window
 /// opened to 0.99 so that only the voltage limits), the same decisions on both paths.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn charge_voltage_limits_regeneration_on_both_paths() {
     let Some((gpu, _turn)) = device(
         "charge_voltage_limits_regeneration_on_both_paths",
@@ -1083,6 +1090,7 @@ fn dp_both(
 /// the first 240 s of WLTC class 3b, 61 SoC points over each window: fuel within 0.5 % and the
 /// final SoC within one grid spacing of the CPU's, variant by variant, and most decisions equal.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn dp_matches_cpu_on_a_cut_cycle() {
     let Some((gpu, _turn)) = device("dp_matches_cpu_on_a_cut_cycle", GpuConfig::default()) else {
         return;
@@ -1110,6 +1118,7 @@ fn dp_matches_cpu_on_a_cut_cycle() {
 /// [0.45, 0.6] around SoC_0 = 0.5: two batches of two variants and one batch of four give the
 /// same results, and both match the CPU.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn dp_engine_layers_and_batches_match_cpu() {
     let config = GpuConfig {
         max_batch: Some(2),
@@ -1155,6 +1164,7 @@ fn dp_engine_layers_and_batches_match_cpu() {
 /// Tables that cannot fit one storage binding are an error naming the ways out (fewer points, the
 /// CPU path), not a crash or a silent truncation.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn dp_tables_too_large_for_the_device() {
     let Some((gpu, _turn)) = device("dp_tables_too_large_for_the_device", GpuConfig::default())
     else {
@@ -1207,6 +1217,7 @@ fn hevsweep_ok(args: &[&str]) -> String {
 /// judges it against the CPU DP (exit 0, the DP's checks in its table), and `bench --controller
 /// dp` has a gpu-dp row beside the cpu-dp one.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn cli_dp_on_the_gpu() {
     let Some((gpu, _turn)) = device("cli_dp_on_the_gpu", GpuConfig::default()) else {
         return;
@@ -1324,6 +1335,7 @@ fn cli_dp_on_the_gpu() {
 /// The DP with a terminal SoC below the start (controller.soc_target) on the GPU path against
 /// the CPU path: `validate --controller dp` within its tolerances on a cut cycle.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn dp_with_a_target_soc_matches_on_both_paths() {
     if gpu_or_skip(
         "dp_with_a_target_soc_matches_on_both_paths",
@@ -1384,6 +1396,7 @@ fn dp_with_a_target_soc_matches_on_both_paths() {
 /// DP runs on the DP kernel (`study::run_study_with_dp`), against the same study on the CPU path:
 /// the DP's columns within validate's DP tolerances (fuel 0.5 %, final SoC within the spacing).
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn controller_both_on_the_gpu_matches_the_cpu_study() {
     use hevsweep::study::{self, StudyCycle, StudyOptions};
     let _turn = DEVICE_TURN.lock().unwrap_or_else(|e| e.into_inner());

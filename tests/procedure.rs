@@ -496,20 +496,11 @@ fn bad_keys_in_the_new_sections_are_rejected_naming_file_and_key() {
 /// The procedure on the GPU path against the CPU path: small packs on the first two WLTC phases
 /// (a two-phase cycle), so that the CD test ends after a few short cycles.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn procedure_on_the_gpu_matches_the_cpu_path() {
-    let Some(g) = hevsweep::gpu::Gpu::open(hevsweep::gpu::Want::Any, Default::default())
+    let g = hevsweep::gpu::Gpu::open(hevsweep::gpu::Want::Any, Default::default())
         .unwrap_or_else(|e| panic!("an adapter exists but the device failed to open: {e}"))
-    else {
-        if std::env::var("HEVSWEEP_REQUIRE_GPU").as_deref() == Ok("1") {
-            panic!("no GPU adapter found, and HEVSWEEP_REQUIRE_GPU=1");
-        }
-        use std::io::Write;
-        let _ = writeln!(
-            std::io::stderr(),
-            "procedure_on_the_gpu_matches_the_cpu_path: SKIPPED: no GPU adapter found"
-        );
-        return;
-    };
+        .expect("no GPU adapter found");
     let d = base_design();
     let full = wltc3b();
     let n = 1023; // samples 0..=1022 s: the low and medium phases

@@ -2,9 +2,10 @@
 //! (typed, in row groups, value for value the CSV), merged from Parquet shards, and report.html
 //! in a real headless Chromium.
 //!
-//! The browser test runs where a `chromium` is installed (Debian's package); without one it
-//! prints why and returns (a stated skip), unless HEVSWEEP_REQUIRE_BROWSER=1 (set by .ci/run),
-//! which turns that into a failure.
+//! The browser test needs a `chromium` (Debian's package): it is `#[ignore]`d, so that a plain
+//! `cargo test` counts it as ignored; `cargo test --test report -- --ignored` runs it, and there
+//! a missing browser is a failure. scripts/test.sh runs it where `chromium` is on the PATH, and
+//! always with HEVSWEEP_REQUIRE_BROWSER=1 (set by .ci/run).
 
 mod common;
 
@@ -511,23 +512,9 @@ fn browser(bin: &str, profile: &Path, args: &[&str]) -> std::process::Output {
 }
 
 #[test]
+#[ignore = "needs Chromium: cargo test --test report -- --ignored, as scripts/test.sh does where one is found"]
 fn report_html_works_in_a_real_browser() {
-    let bin = match chromium() {
-        Ok(b) => b,
-        Err(why) => {
-            if std::env::var("HEVSWEEP_REQUIRE_BROWSER").as_deref() == Ok("1") {
-                panic!(
-                    "report_html_works_in_a_real_browser: {why}, and HEVSWEEP_REQUIRE_BROWSER=1"
-                );
-            }
-            use std::io::Write;
-            let _ = writeln!(
-                std::io::stderr(),
-                "report_html_works_in_a_real_browser: SKIPPED: {why}"
-            );
-            return;
-        }
-    };
+    let bin = chromium().unwrap_or_else(|why| panic!("report_html_works_in_a_real_browser: {why}"));
     let design = design();
     let out = tmp("html");
     let mut sim = cpu_sim(&design);
