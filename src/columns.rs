@@ -385,7 +385,7 @@ pub fn read_records(
 }
 
 /// What a run writes its tables as (`--format`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Format {
     /// results.csv (and pareto.csv).
     #[default]

@@ -6,7 +6,7 @@
 use crate::params::Params;
 
 /// Which energy manager runs a variant.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Controller {
     /// The adaptive, aging-aware ECMS (the default).

@@ -26,6 +26,7 @@
 pub mod bench;
 pub mod calibrate;
 pub mod cellfit;
+pub mod choice;
 pub mod columns;
 pub mod compare;
 pub mod config;
@@ -62,7 +63,7 @@ pub mod tools;
 pub use error::{Error, Result};
 
 /// Which path simulates.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Backend {
     /// A hardware GPU when there is one, else the CPU path.
     Auto,

@@ -39,7 +39,7 @@ pub const UF_COEFFICIENTS: [f64; 10] = [
 ];
 
 /// Which procedure a run follows.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Kind {
     /// One cycle from `battery.soc_initial` (the single-cycle run).

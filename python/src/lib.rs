@@ -22,6 +22,7 @@ use pyo3::exceptions::{
 use pyo3::prelude::*;
 use pyo3::types::{PyCapsule, PyDict};
 
+use hevsweep::choice::Choice;
 use hevsweep::columns::Format;
 use hevsweep::cycle::Cycle;
 use hevsweep::design::{Design, RunSettings, Variant};
@@ -300,18 +301,11 @@ struct Settings {
     soc_target: Option<f64>,
 }
 
-fn choice<T: clap::ValueEnum>(name: &str, v: &Option<String>) -> PyResult<Option<T>> {
+fn choice<T: Choice>(name: &str, v: &Option<String>) -> PyResult<Option<T>> {
     let Some(s) = v else { return Ok(None) };
-    T::from_str(s, true).map(Some).map_err(|_| {
-        let names: Vec<String> = T::value_variants()
-            .iter()
-            .filter_map(|x| x.to_possible_value().map(|p| p.get_name().to_string()))
-            .collect();
-        usage(format!(
-            "{name}={s:?}: expected one of {}",
-            names.join(", ")
-        ))
-    })
+    T::parse(s)
+        .map(Some)
+        .map_err(|_| usage(format!("{name}={s:?}: expected one of {}", T::words().join(", "))))
 }
 
 /// Warnings as Python `UserWarning`s.

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 use hevsweep::cycle::Cycle;
 use hevsweep::design::Design;
+use hevsweep::choice::Choice;
 use hevsweep::config::Controller;
 use hevsweep::gpu::GpuConfig;
 use hevsweep::procedure::Kind;
@@ -38,7 +39,7 @@ pub struct Cli {
 pub struct ProcArgs {
     /// single: one cycle from battery.soc_initial; wltp: the WLTP charge-depleting and
     /// charge-sustaining tests with utility-factor weighting (docs/MODEL.md).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = choice::<Kind>())]
     pub procedure: Option<Kind>,
     /// The utility factor's normalisation distance d_n (km): 800 (EU 2017/1151), 2200 (Euro 6e-bis).
     #[arg(long = "dn-km")]
@@ -46,7 +47,7 @@ pub struct ProcArgs {
     /// The energy manager: ecms (default, or the design's [controller] kind), dp (dynamic
     /// programming over the SoC, charge-sustaining, on either path; docs/MODEL.md), or both (sweep: the
     /// ECMS rows with the DP's fuel_dp_g and dp_gap_pct beside them).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = choice::<Controller>())]
     pub controller: Option<Controller>,
     /// DP: SoC grid points over [soc_min, soc_max] (default: the design's controller.soc_points).
     #[arg(long = "soc-points")]
@@ -102,7 +103,7 @@ pub struct StudyArgs {
     pub quiet: bool,
     /// The tables' format: results (and a study's pareto) as .csv, .parquet (typed columns,
     /// in row groups) or both.
-    #[arg(long, value_enum, default_value = "csv")]
+    #[arg(long, value_parser = choice::<hevsweep::columns::Format>(), default_value = "csv")]
     pub format: hevsweep::columns::Format,
 }
 
@@ -194,6 +195,18 @@ pub fn dispatch(cmd: Command) -> Result<()> {
 /// The cycles a command runs: those given, else the design's own.
 pub fn cycles_for(design: &Design, given: &[PathBuf]) -> Result<Vec<Cycle>> {
     Ok(design.cycles(given, "--cycle FILE")?)
+}
+
+/// The parser of an option named by a word ([`hevsweep::choice::Choice`]): the words and their
+/// meanings in the help, an unknown word refused with the list.
+pub fn choice<T: Choice + Clone>() -> impl clap::builder::TypedValueParser<Value = T> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(
+        T::CHOICES
+            .iter()
+            .map(|(_, w, h)| clap::builder::PossibleValue::new(*w).help(*h)),
+    )
+    .map(|w: String| T::parse(&w).expect("clap admits only the listed words"))
 }
 
 /// The simulator's choice of path on stderr (a warning always, the backend line unless

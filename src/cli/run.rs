@@ -57,7 +57,7 @@ pub struct SweepArgs {
 /// The simulator's path and its GPU dispatch size, as `run` and `sweep` take them.
 #[derive(clap::Args)]
 pub struct PathArgs {
-    #[arg(long, value_enum, default_value = "auto")]
+    #[arg(long, value_parser = super::choice::<Backend>(), default_value = "auto")]
     pub backend: Backend,
     /// GPU path: steps per dispatch (default: adaptive, about 50 ms per dispatch).
     #[arg(long = "chunk-steps")]
@@ -81,7 +81,7 @@ pub struct TraceArgs {
     pub variant: usize,
     #[arg(long)]
     pub cycle: Option<PathBuf>,
-    #[arg(long, value_enum, default_value = "auto")]
+    #[arg(long, value_parser = super::choice::<Backend>(), default_value = "auto")]
     pub backend: Backend,
     #[arg(long)]
     pub out: PathBuf,
