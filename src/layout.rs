@@ -1,5 +1,6 @@
 //! The bytes the host and the WGSL kernels share: `#[repr(C)]` Pod structs, each the twin of a
-//! WGSL struct of the same name in `shaders/shared/layout.wgsl`.
+//! WGSL struct of the same name: in `shaders/shared/layout.wgsl`, which every kernel includes,
+//! but for `GpuDpGrid`, whose twin is in `shaders/dp_step.wgsl`, the only kernel that reads it.
 //!
 //! Rules (the WGSL side states the same):
 //! - only 4-byte scalars (`f32`, `u32`), so the WGSL alignment of every member is 4 and the Rust

@@ -1,7 +1,7 @@
 //! The output folder of a command: an advisory lock held while the command writes there, and
 //! the temporary files that a killed run left behind.
 //!
-//! The lock is `DIR/.hevsweep.lock`, locked with `flock(2)` for the life of the [`Lock`] and
+//! The lock is `DIR/.hevsweep.lock`, locked (`File::try_lock`: `flock(2)` on Unix) for the life of the [`Lock`] and
 //! holding a line that names its holder (process id, host, start time, command line). A second
 //! process finds the lock taken, reads that line and refuses at once, before it writes anything.
 //! The lock goes with the process, so a killed run leaves no stale lock: its file is reused by
@@ -118,25 +118,14 @@ impl Drop for Lock {
     }
 }
 
-#[cfg(unix)]
+/// Takes `f`'s exclusive lock without waiting: false when another handle holds it (`flock(2)`
+/// on Unix, `LockFileEx` on Windows, through std).
 fn try_lock(f: &File) -> std::io::Result<bool> {
-    use std::os::unix::io::AsRawFd;
-    // SAFETY: flock on a file descriptor this process owns for the call's duration.
-    let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-    if r == 0 {
-        return Ok(true);
+    match f.try_lock() {
+        Ok(()) => Ok(true),
+        Err(std::fs::TryLockError::WouldBlock) => Ok(false),
+        Err(std::fs::TryLockError::Error(e)) => Err(e),
     }
-    let e = std::io::Error::last_os_error();
-    if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
-        Ok(false)
-    } else {
-        Err(e)
-    }
-}
-
-#[cfg(not(unix))]
-fn try_lock(_f: &File) -> std::io::Result<bool> {
-    Ok(true)
 }
 
 #[cfg(unix)]

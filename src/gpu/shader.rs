@@ -89,4 +89,29 @@ mod tests {
             .unwrap_err()
             .contains("no such shader"));
     }
+
+    /// An include cycle is no error (a file included again is skipped); a chain nested past the
+    /// limit is, and the message names the chain, not a cycle.
+    #[test]
+    fn include_cycles_are_skipped_and_deep_chains_named() {
+        let files: Vec<(String, String)> = (0..20)
+            .map(|i| (format!("f{i}.wgsl"), format!("// #include \"f{}.wgsl\"\nx{i}\n", i + 1)))
+            .collect();
+        let source = |n: &str| -> Option<&str> {
+            match n {
+                "a.wgsl" => Some("// #include \"b.wgsl\"\na\n"),
+                "b.wgsl" => Some("// #include \"a.wgsl\"\nb\n"),
+                "f20.wgsl" => Some("end\n"),
+                _ => files.iter().find(|(f, _)| f == n).map(|(_, t)| t.as_str()),
+            }
+        };
+        let s = assemble_from("a.wgsl", &source).unwrap();
+        assert_eq!(s.matches("\nb\n").count() + s.matches("\na\n").count(), 2, "{s}");
+        let e = assemble_from("f0.wgsl", &source).unwrap_err();
+        assert!(e.contains("nested more than 16 deep"), "{e}");
+        assert!(e.contains("f0.wgsl includes f1.wgsl includes"), "{e}");
+        assert!(!e.contains("cycle"), "{e}");
+        // Sixteen levels under the kernel are allowed.
+        assert!(assemble_from("f4.wgsl", &source).is_ok());
+    }
 }

@@ -39,20 +39,29 @@ pub fn assemble_from<'s>(
 ) -> Result<String, String> {
     let mut out = String::new();
     let mut seen: Vec<String> = Vec::new();
-    expand(name, source, &mut out, &mut seen, 0)?;
+    let mut chain: Vec<String> = Vec::new();
+    expand(name, source, &mut out, &mut seen, &mut chain)?;
     Ok(out)
 }
 
+/// The most files one include chain may nest (a file included again is skipped, so a chain
+/// never loops: a deeper one is a real nesting).
+const MAX_INCLUDE_DEPTH: usize = 16;
+
+/// `name`'s text into `out`, its includes expanded; `chain`: the files that include it, outermost
+/// first.
 fn expand<'s>(
     name: &str,
     source: &dyn Fn(&str) -> Option<&'s str>,
     out: &mut String,
     seen: &mut Vec<String>,
-    depth: usize,
+    chain: &mut Vec<String>,
 ) -> Result<(), String> {
-    if depth > 16 {
+    chain.push(name.to_string());
+    if chain.len() > MAX_INCLUDE_DEPTH + 1 {
         return Err(format!(
-            "shaders/{name}: includes nested deeper than 16 (a cycle?)"
+            "shaders/{name}: includes nested more than {MAX_INCLUDE_DEPTH} deep ({})",
+            chain.join(" includes ")
         ));
     }
     let text = source(name).ok_or_else(|| format!("shaders/{name}: no such shader"))?;
@@ -74,7 +83,7 @@ fn expand<'s>(
                     continue;
                 }
                 out.push_str(&format!("// ---- begin {inc}\n"));
-                expand(inc, source, out, seen, depth + 1)?;
+                expand(inc, source, out, seen, chain)?;
                 out.push_str(&format!("// ---- end {inc}\n"));
             }
             None => {
@@ -83,5 +92,6 @@ fn expand<'s>(
             }
         }
     }
+    chain.pop();
     Ok(())
 }
