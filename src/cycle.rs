@@ -93,7 +93,7 @@ impl Cycle {
         let mut cycle = parse_text(&path.display().to_string(), text)?;
         cycle.name = stem_of(path);
         for w in cycle.warnings() {
-            eprintln!("warning: {}: {w}", path.display());
+            crate::warn::emit(&format!("{}: {w}", path.display()));
         }
         Ok(cycle)
     }

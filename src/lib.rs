@@ -59,6 +59,7 @@ pub mod simulator;
 pub mod study;
 pub mod sweep;
 pub mod tools;
+pub mod warn;
 
 pub use error::{Error, Result};
 

@@ -14,6 +14,10 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = cli::Cli::parse();
+    // The library prints nothing: its warnings come here.
+    hevsweep::warn::set_sink(Some(std::sync::Arc::new(|w: &str| {
+        eprintln!("warning: {w}")
+    })));
     size_thread_pool();
     match cli::dispatch(cli.command) {
         Ok(()) => ExitCode::SUCCESS,

@@ -188,8 +188,8 @@ pub struct Run {
     /// With `RunOptions::record`: each variant's encoded decisions, one per step, variant-major.
     pub decisions: Option<Vec<u32>>,
     /// What the run warns of (a GPU batch rerun on the CPU path, a DP target out of reach),
-    /// a line each; the simulator also hands them to its warning sink
-    /// ([`Simulator::with_warnings`]).
+    /// a line each; the simulator also hands them to its warning sink as they happen
+    /// ([`Simulator::with_warnings`], else [`crate::warn`]).
     pub warnings: Vec<String>,
 }
 
@@ -212,7 +212,7 @@ pub struct Simulator {
     controller: ControllerSettings,
     /// What the choice of path says ([`Simulator::said`]).
     said: Vec<String>,
-    /// Where the warnings of runs go as they happen; none: they are only returned.
+    /// Where the warnings of runs go as they happen; none: the program's sink ([`crate::warn`]).
     sink: Option<WarningSink>,
 }
 
@@ -239,8 +239,8 @@ impl Simulator {
         }
     }
 
-    /// The same simulator handing each warning of its runs to `sink` as it happens (the CLI
-    /// prints them on stderr; the library prints nothing).
+    /// The same simulator handing each warning of its runs to `sink` as it happens, instead of
+    /// the program's sink ([`crate::warn`]; the library prints nothing itself).
     pub fn with_warnings(mut self, sink: WarningSink) -> Simulator {
         self.sink = Some(sink);
         self
@@ -433,10 +433,8 @@ impl Simulator {
             let missed = dp::flag_missed_targets(ps, &mut run.ends, dp_opts);
             run.warnings.extend(missed_targets_warning(&missed));
         }
-        if let Some(sink) = &self.sink {
-            for w in &run.warnings {
-                sink(w);
-            }
+        for w in &run.warnings {
+            self.warn(w);
         }
         Ok(run)
     }
@@ -501,10 +499,11 @@ pub fn missed_targets_warning(missed: &[(usize, f64, f64)]) -> Option<String> {
 }
 
 impl Simulator {
-    /// Hands a warning to the sink, if any.
+    /// Hands a warning to the simulator's sink, else to the program's ([`crate::warn`]).
     pub fn warn(&self, w: &str) {
-        if let Some(sink) = &self.sink {
-            sink(w);
+        match &self.sink {
+            Some(sink) => sink(w),
+            None => crate::warn::emit(w),
         }
     }
 }

@@ -183,6 +183,7 @@ fn background<T: Send>(
             }
         }
         let out = handle.join();
+        take_warnings(py)?;
         if let Some(e) = raised {
             return Err(e);
         }
@@ -308,6 +309,16 @@ fn choice<T: Choice>(name: &str, v: &Option<String>) -> PyResult<Option<T>> {
         .map_err(|_| usage(format!("{name}={s:?}: expected one of {}", T::words().join(", "))))
 }
 
+/// The library's warnings since the last [`take_warnings`] (the module's sink collects them,
+/// from any thread).
+static PENDING: Mutex<Vec<String>> = Mutex::new(Vec::new());
+
+/// The library's collected warnings as Python `UserWarning`s.
+fn take_warnings(py: Python<'_>) -> PyResult<()> {
+    let lines = std::mem::take(&mut *PENDING.lock().unwrap_or_else(|e| e.into_inner()));
+    warn_all(py, &lines)
+}
+
 /// Warnings as Python `UserWarning`s.
 fn warn_all(py: Python<'_>, lines: &[String]) -> PyResult<()> {
     for w in lines {
@@ -334,6 +345,7 @@ fn design_with(
         soc_target: settings.soc_target,
     };
     let warnings = design.apply(&s).map_err(py_err)?;
+    take_warnings(py)?;
     warn_all(py, &warnings)?;
     Ok(design)
 }
@@ -556,7 +568,10 @@ fn run(
         for part in chunks {
             for (c, out) in cycles.iter().zip(per_cycle.iter_mut()) {
                 ctl.check()?;
-                for mut o in sim.variant_outcomes(&design.powertrain, part, c)? {
+                let params: Vec<Params> = part.iter().map(|v| v.params).collect();
+                let run = sim.run(&design.powertrain, &params, c, Default::default())?;
+                let pt = &design.powertrain;
+                for mut o in hevsweep::results::outcomes(pt, part, c, &run.ends) {
                     o.variant += offset;
                     out.push(o);
                 }
@@ -825,6 +840,12 @@ fn read_table(path: PathBuf) -> PyResult<ArrowTable> {
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    hevsweep::warn::set_sink(Some(std::sync::Arc::new(|w: &str| {
+        PENDING
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(w.to_string())
+    })));
     m.add("InputError", py.get_type::<InputError>())?;
     m.add("UsageError", py.get_type::<UsageError>())?;
     m.add("OutputError", py.get_type::<OutputError>())?;

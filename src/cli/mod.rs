@@ -209,15 +209,15 @@ pub fn choice<T: Choice + Clone>() -> impl clap::builder::TypedValueParser<Value
     .map(|w: String| T::parse(&w).expect("clap admits only the listed words"))
 }
 
-/// The simulator's choice of path on stderr (a warning always, the backend line unless
-/// `quiet`), and the simulator with its runs' warnings going to stderr as they happen.
+/// The simulator's choice of path on stderr: a warning always, the backend line unless `quiet`.
+/// (Its runs' warnings reach stderr through the program's sink, `hevsweep::warn`.)
 pub fn say(sim: hevsweep::simulator::Simulator, quiet: bool) -> hevsweep::simulator::Simulator {
     for line in sim.said() {
         if !quiet || line.starts_with("warning") {
             eprintln!("{line}");
         }
     }
-    sim.with_warnings(std::sync::Arc::new(|w: &str| eprintln!("warning: {w}")))
+    sim
 }
 
 pub fn gpu_config(chunk_steps: Option<u32>) -> GpuConfig {

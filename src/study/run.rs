@@ -24,7 +24,8 @@ pub struct StudyOptions {
     pub force: bool,
     /// With `force`: also discard an interrupted run's recorded batches (else refused).
     pub discard_unfinished: bool,
-    /// No progress bar (it is also off when stderr is not a terminal).
+    /// No progress on stderr. True by default, so that a library call prints nothing unless
+    /// asked to; the CLI sets it from `--quiet`.
     pub quiet: bool,
     /// Recorded in summary.json.
     pub backend: String,
@@ -46,7 +47,7 @@ impl StudyOptions {
             device_batch: 0,
             force: false,
             discard_unfinished: false,
-            quiet: false,
+            quiet: true,
             backend: "cpu".into(),
             adapter: String::new(),
             objectives: None,
