@@ -879,11 +879,12 @@ fn battery_solution(
 /// A search of a step's candidates that stands in for the scalar loop where it can (the CPU
 /// path's vector lanes, `cpu::simd`): Some(the scalar loop's result: the feasible candidate of
 /// least H, ties to the lower index, None when none is feasible), or None to leave the step to
-/// the scalar loop. The step model knows no search but its own.
+/// the scalar loop. It may keep state from step to step (a buffer, a hint of where to start),
+/// which must never change its result. The step model knows no search but its own.
 pub trait Search {
     /// The search of one step, or None.
     fn search(
-        &self,
+        &mut self,
         pt: &Powertrain,
         p: &Params,
         vc: &VariantConsts,
@@ -900,7 +901,7 @@ pub struct Scalar;
 impl Search for Scalar {
     #[inline(always)]
     fn search(
-        &self,
+        &mut self,
         _: &Powertrain,
         _: &Params,
         _: &VariantConsts,
@@ -924,7 +925,7 @@ pub fn decide_in<S: Search + ?Sized>(
     vc: &VariantConsts,
     inp: &StepInput,
     st: &State,
-    by: &S,
+    by: &mut S,
 ) -> (Candidate, bool) {
     let sc = step_consts(pt, p, vc, inp, st);
     let searched = by
@@ -955,7 +956,7 @@ pub fn decide_scalar(
     inp: &StepInput,
     st: &State,
 ) -> (Candidate, bool) {
-    decide_in(pt, p, vc, inp, st, &Scalar)
+    decide_in(pt, p, vc, inp, st, &mut Scalar)
 }
 
 /// Candidate `index` of a step evaluated whole, as a decision takes it (`saturate` on unmet

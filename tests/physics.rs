@@ -1354,16 +1354,20 @@ fn vector_search_decides_as_the_scalar_loop() {
         let vc = VariantConsts::new(&p, c.distance_m());
         let mut st = State::initial(&p);
         let mut acc = Accum::default();
+        // Each width's lanes with their scratch carried from step to step, as a run carries them.
+        let mut lanes: Vec<cpu::Lanes> = widths.iter().map(|&w| cpu::Lanes::of(w)).collect();
         for (k, inp) in c.step_inputs().iter().enumerate() {
             let got = cpu::decide(pt, &p, &vc, inp, &st);
             let want = ecms::decide_scalar(pt, &p, &vc, inp, &st);
             assert_eq!(got, want, "variant {n} on {} step {k}", c.name);
-            for &w in &widths {
+            for (l, &w) in lanes.iter_mut().zip(&widths) {
+                let at = ecms::decide_in(pt, &p, &vc, inp, &st, l);
+                assert_eq!(at, want, "{w:?}: variant {n} on {} step {k}", c.name);
                 // From a hint of the search's start other than the last choice (out of range,
                 // too, on some steps): the decision must not depend on it.
-                simd::set_hint(k % 7, (k * 13) % 45);
-                let at = cpu::decide_with(pt, &p, &vc, inp, &st, w);
-                assert_eq!(at, want, "{w:?}: variant {n} on {} step {k}", c.name);
+                l.set_hint(k % 7, (k * 13) % 45);
+                let at = ecms::decide_in(pt, &p, &vc, inp, &st, l);
+                assert_eq!(at, want, "{w:?} from a hint: variant {n} on {} step {k}", c.name);
             }
             steps_seen += 1;
             unmet_seen += got.1 as usize;

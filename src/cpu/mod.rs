@@ -17,11 +17,15 @@ use crate::run::Decision;
 pub use crate::run::RunEnd;
 
 /// The search the CPU path runs: the widest vector lanes this CPU has, chosen once (a batch takes
-/// one for all its variants), else the scalar loop. Every choice decides as the scalar loop.
-#[derive(Clone, Copy, Debug)]
+/// one width for all its variants), else the scalar loop, with the lanes' scratch (buffer and
+/// hint), which each variant's run carries from step to step. Every choice decides as the
+/// scalar loop.
+#[derive(Clone, Debug)]
 pub struct Lanes {
     #[cfg(target_arch = "x86_64")]
     vector: Option<simd::Vector>,
+    #[cfg(target_arch = "x86_64")]
+    scratch: simd::Scratch,
 }
 
 impl Lanes {
@@ -30,6 +34,8 @@ impl Lanes {
         Lanes {
             #[cfg(target_arch = "x86_64")]
             vector: simd::Vector::widest(),
+            #[cfg(target_arch = "x86_64")]
+            scratch: simd::Scratch::default(),
         }
     }
 
@@ -38,14 +44,32 @@ impl Lanes {
     pub fn of(width: simd::Width) -> Lanes {
         Lanes {
             vector: simd::Vector::of(width),
+            scratch: simd::Scratch::default(),
         }
+    }
+
+    /// The same lanes with a fresh scratch (for another task of a batch).
+    fn fresh(&self) -> Lanes {
+        Lanes {
+            #[cfg(target_arch = "x86_64")]
+            vector: self.vector,
+            #[cfg(target_arch = "x86_64")]
+            scratch: simd::Scratch::default(),
+        }
+    }
+
+    /// Sets the lanes' hint (where the search starts), for the tests that the decision does not
+    /// depend on it.
+    #[cfg(target_arch = "x86_64")]
+    pub fn set_hint(&mut self, gear: usize, split: usize) {
+        self.scratch.set_hint(gear, split);
     }
 }
 
 impl ecms::Search for Lanes {
     #[inline(always)]
     fn search(
-        &self,
+        &mut self,
         pt: &Powertrain,
         p: &Params,
         vc: &VariantConsts,
@@ -54,8 +78,8 @@ impl ecms::Search for Lanes {
         st: &State,
     ) -> Option<Option<u32>> {
         #[cfg(target_arch = "x86_64")]
-        if let Some(v) = &self.vector {
-            return v.search(pt, p, vc, sc, inp, st);
+        if let Some(v) = self.vector {
+            return simd::search(v, &mut self.scratch, pt, p, vc, sc, inp, st);
         }
         let _ = (pt, p, vc, sc, inp, st);
         None
@@ -70,7 +94,7 @@ pub fn decide(
     inp: &StepInput,
     st: &State,
 ) -> (Candidate, bool) {
-    ecms::decide_in(pt, p, vc, inp, st, &Lanes::widest())
+    ecms::decide_in(pt, p, vc, inp, st, &mut Lanes::widest())
 }
 
 /// [`decide`] in the lanes of the given width (the scalar loop where this CPU lacks it): for
@@ -84,12 +108,12 @@ pub fn decide_with(
     st: &State,
     width: simd::Width,
 ) -> (Candidate, bool) {
-    ecms::decide_in(pt, p, vc, inp, st, &Lanes::of(width))
+    ecms::decide_in(pt, p, vc, inp, st, &mut Lanes::of(width))
 }
 
 /// One variant over a cycle's steps.
 pub fn run_variant(pt: &Powertrain, p: &Params, steps: &[StepInput], distance_m: f64) -> RunEnd {
-    run_variant_in(pt, p, steps, distance_m, &Lanes::widest())
+    run_variant_in(pt, p, steps, distance_m, &mut Lanes::widest())
 }
 
 /// [`run_variant`] with the given lanes.
@@ -98,7 +122,7 @@ fn run_variant_in(
     p: &Params,
     steps: &[StepInput],
     distance_m: f64,
-    by: &Lanes,
+    by: &mut Lanes,
 ) -> RunEnd {
     let vc = VariantConsts::new(p, distance_m);
     let mut st = State::initial(p);
@@ -118,7 +142,7 @@ pub fn run_batch(pt: &Powertrain, variants: &[Params], cycle: &Cycle) -> Vec<Run
     let by = Lanes::widest();
     variants
         .par_iter()
-        .map(|p| run_variant_in(pt, p, &steps, d, &by))
+        .map_init(|| by.fresh(), |lanes, p| run_variant_in(pt, p, &steps, d, lanes))
         .collect()
 }
 
@@ -134,9 +158,9 @@ pub struct TraceStep {
 
 /// One variant over a cycle, keeping every step's decision.
 pub fn trace_variant(pt: &Powertrain, p: &Params, cycle: &Cycle) -> (Vec<TraceStep>, RunEnd) {
-    let by = Lanes::widest();
+    let mut by = Lanes::widest();
     let Ok(run) = trace_with(p, cycle, |_, vc, inp, st| {
-        Ok::<_, std::convert::Infallible>(ecms::decide_in(pt, p, vc, inp, st, &by))
+        Ok::<_, std::convert::Infallible>(ecms::decide_in(pt, p, vc, inp, st, &mut by))
     });
     run
 }

@@ -1,45 +1,13 @@
-//! The search of `ecms::search` with the splits of one gear in f64 vector lanes.
-//!
-//! A traction step's engaged candidates (gear k, split j) and a braking step's recovery shares
-//! are evaluated eight at a time in the 512-bit lanes of AVX-512 or four at a time in the 256-bit
-//! lanes of AVX2, the widest the CPU has, chosen at run time (`is_x86_feature_detected!`), so one
-//! binary runs on any x86-64 and takes the scalar loop where AVX2 is missing. Both widths are one
-//! generic code (`Lanes`, with an implementation per width). Every lane computes what
-//! `ecms::drive` and `ecms::complete` compute for its candidate, with the same operations in the
-//! same order (IEEE add, subtract, multiply, divide and square root, which round the same in a
-//! vector lane as in a scalar register; no fused multiply-add), with selects where the scalar
-//! code branches or returns early: a lane's H is bit for bit the scalar one. The feasible lanes
-//! are collected (in an order that favours a tight bound early, see `collect_step`), and `choose`
-//! takes the first in index order of least H, which is what the scalar loop's strict `<` keeps,
-//! with the aging term (a pow and an exp, scalar) priced only for candidates whose lower bound
-//! can still reach the least H. So the decision is the scalar search's, always, and the chosen
-//! candidate is evaluated again by the scalar code (`ecms::decide`): results are the same to the
-//! byte, at either width. The tests `vector_search_decides_as_the_scalar_loop` (tests/physics.rs,
-//! every width this CPU has) and `decide_matches_a_full_search` hold it to that.
-//!
-//! What the scalar loop rejects candidate by candidate, these skip whole: a gear whose engine
-//! speed is out of range or whose own wheel torque is not positive (`ecms::split`), a machine
-//! over its speed limit, and a vector of lanes that all fail the engine's full-load or the
-//! machine's torque limit (the checks `ecms::drive` makes first).
-//!
-//! Divisions whose outcome a margin decides are skipped (the cell voltage and SoC windows,
-//! `VoltageMargin` and `SocMargin`: the division runs where a lane is near a limit). A step
-//! stores only the lanes whose lower bound is not above an H already priced (`collect_step`),
-//! and a vector of lanes whose lower bounds are all above it stops early: before the fuel map
-//! (`FuelFloor`, `EfficiencyBound`), before the machine's map, and before the pack's current
-//! (`PricedBound`, `StepLanes::cut`).
-//!
-//! The maps' torque axes must be evenly spaced (`maps::UniformAxis`, true of every generated
-//! map); otherwise `search` returns None and the scalar loop runs.
-
-use std::arch::x86_64::*;
-use std::cell::Cell;
+//! The generic core of the vector search: the lane operations every width provides
+//! ([`Lanes`], implemented in `avx2.rs` and `avx512.rs`), and the search written once over
+//! them (maps, bounds and the step's candidates in lanes, the feasible candidates' collection
+//! and the choice among them). Nothing here names an instruction set.
 
 use crate::cycle::StepInput;
-use crate::model::Powertrain;
 use crate::ecms::{self, Mode, State, StepConsts, VariantConsts};
 use crate::maps::{Grid2, UniformAxis};
 use crate::model::battery::{self, MAX_BRANCH_SEGMENTS};
+use crate::model::Powertrain;
 use crate::params::Params;
 
 /// The most lanes of any width.
@@ -48,152 +16,13 @@ const MAX_LANES: usize = 8;
 /// Splits per gear whose u a traction step computes once for all gears.
 const U_TABLE: usize = 128;
 
-/// The lane code of one search.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Width {
-    /// Four f64 lanes (AVX2).
-    Avx2,
-    /// Eight f64 lanes (AVX-512 F and DQ).
-    Avx512,
-}
-
-impl Width {
-    /// Whether this CPU runs this width.
-    #[inline]
-    pub fn available(self) -> bool {
-        match self {
-            Width::Avx2 => is_x86_feature_detected!("avx2"),
-            Width::Avx512 => {
-                is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512dq")
-            }
-        }
-    }
-}
-
-/// The widths this CPU runs, widest first (empty without AVX2).
-pub fn widths() -> Vec<Width> {
-    [Width::Avx512, Width::Avx2]
-        .into_iter()
-        .filter(|w| w.available())
-        .collect()
-}
-
-/// The widest lane code this CPU runs; None without AVX2.
-#[inline]
-pub fn widest() -> Option<Width> {
-    if Width::Avx512.available() {
-        Some(Width::Avx512)
-    } else if Width::Avx2.available() {
-        Some(Width::Avx2)
-    } else {
-        None
-    }
-}
-
-/// Whether this CPU runs the vector search (at some width).
-#[inline]
-pub fn available() -> bool {
-    widest().is_some()
-}
-
-/// A width this CPU runs: made only where detection finds its features, so holding one is the
-/// proof the lane code's `unsafe` calls rest on. Chosen once per batch (`cpu::run_batch`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Vector(Width);
-
-impl Vector {
-    /// This width, where the CPU runs it.
-    pub fn of(width: Width) -> Option<Vector> {
-        width.available().then_some(Vector(width))
-    }
-
-    /// The widest width this CPU runs; None without AVX2.
-    pub fn widest() -> Option<Vector> {
-        widest().map(Vector)
-    }
-
-    pub fn width(self) -> Width {
-        self.0
-    }
-}
-
-/// The search of a traction or braking step in these lanes: Some(the scalar search's result),
-/// or None at a standstill or when a map's torque axis is not evenly spaced (the scalar loop then
-/// runs).
-impl ecms::Search for Vector {
-    #[inline]
-    fn search(
-        &self,
-        pt: &Powertrain,
-        p: &Params,
-        vc: &VariantConsts,
-        sc: &StepConsts,
-        inp: &StepInput,
-        st: &State,
-    ) -> Option<Option<u32>> {
-        search_at(self.0, pt, p, vc, sc, inp, st)
-    }
-}
-
-/// `Vector::search` at a width the caller has proved present.
-#[inline]
-fn search_at(
-    width: Width,
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    sc: &StepConsts,
-    inp: &StepInput,
-    st: &State,
-) -> Option<Option<u32>> {
-    if sc.mode == Mode::Standstill || !gathers_in_bounds(pt, sc) {
-        return None;
-    }
-    let (Some(eta_x), Some(fuel_x)) = (
-        pt.machine.efficiency.x_uniform(),
-        pt.engine.fuel_gps.x_uniform(),
-    ) else {
-        return None;
-    };
-    // SAFETY: the width's features are present (a `Vector` exists only where they are); the functions below are called
-    // only from the function of that width, and they read the maps only at indices their segments
-    // clamp to the grids (see `bilinear`).
-    Some(unsafe {
-        match width {
-            Width::Avx2 => search_avx2(pt, p, vc, sc, inp, st, eta_x, fuel_x),
-            Width::Avx512 => search_avx512(pt, p, vc, sc, inp, st, eta_x, fuel_x),
-        }
-    })
-}
-
-/// Whether every index the lanes gather lies in its table, checked on the step's own data
-/// (the maps and step constants are public fields, so a caller could hand in inconsistent ones;
-/// the scalar loop then takes the step and panics on a bad index where the lanes would read out
-/// of bounds). A map of n x ny points read at speed segment j needs n, ny >= 2, n ny values and
-/// j <= ny - 2 (`MapLanes::bilinear`); a branch needs n_knots < MAX_BRANCH_SEGMENTS.
-fn gathers_in_bounds(pt: &Powertrain, sc: &StepConsts) -> bool {
-    let map_ok = |g: &crate::maps::Grid2, j: usize| {
-        g.x().len() >= 2
-            && g.y().len() >= 2
-            && g.z().len() == g.x().len() * g.y().len()
-            && j + 2 <= g.y().len()
-    };
-    let gears = pt.gear_ratios.len().min(sc.gears.len());
-    map_ok(&pt.machine.efficiency, sc.mg.efficiency_speed.0)
-        && sc.gears[..gears]
-            .iter()
-            .all(|g| g.w_op.is_none() || map_ok(&pt.engine.fuel_gps, g.engine.fuel_speed.0))
-        && sc.dis.n_knots < MAX_BRANCH_SEGMENTS
-        && sc.chg.n_knots < MAX_BRANCH_SEGMENTS
-}
-
 /// The vector operations the search uses, one implementation per width. Every function is
 /// `#[inline(always)]` so that it is compiled inside the `#[target_feature]` function of its
 /// width, and each is the IEEE operation of its scalar twin.
 ///
 /// # Safety
 /// Calling any function needs the CPU features of the implementation's width.
-trait Lanes {
+pub(super) trait Lanes {
     /// f64 lanes.
     type V: Copy;
     /// A lane mask.
@@ -261,272 +90,6 @@ trait Lanes {
     /// N f64 lie at `from`.
     unsafe fn load(from: *const f64) -> Self::V;
 }
-
-/// Four lanes of AVX2.
-struct Avx2;
-
-impl Lanes for Avx2 {
-    type V = __m256d;
-    type M = __m256d;
-    type I = __m128i;
-    const N: usize = 4;
-    const ALL: u32 = 0b1111;
-    #[inline(always)]
-    unsafe fn splat(x: f64) -> __m256d {
-        _mm256_set1_pd(x)
-    }
-    #[inline(always)]
-    unsafe fn zero() -> __m256d {
-        _mm256_setzero_pd()
-    }
-    #[inline(always)]
-    unsafe fn indices(j0: usize) -> __m256d {
-        let j = j0 as f64;
-        _mm256_setr_pd(j, j + 1.0, j + 2.0, j + 3.0)
-    }
-    #[inline(always)]
-    unsafe fn add(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_add_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn sub(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_sub_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn mul(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_mul_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn div(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_div_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn sqrt(a: __m256d) -> __m256d {
-        _mm256_sqrt_pd(a)
-    }
-    #[inline(always)]
-    unsafe fn max(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_max_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn min(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_min_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn abs(a: __m256d) -> __m256d {
-        _mm256_andnot_pd(_mm256_set1_pd(-0.0), a)
-    }
-    #[inline(always)]
-    unsafe fn neg(a: __m256d) -> __m256d {
-        _mm256_xor_pd(a, _mm256_set1_pd(-0.0))
-    }
-    #[inline(always)]
-    unsafe fn ge(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_cmp_pd::<_CMP_GE_OQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn gt(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_cmp_pd::<_CMP_GT_OQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn le(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_cmp_pd::<_CMP_LE_OQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn lt(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_cmp_pd::<_CMP_LT_OQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn nlt(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_cmp_pd::<_CMP_NLT_UQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn and(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_and_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn or(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_or_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn andnot(a: __m256d, b: __m256d) -> __m256d {
-        _mm256_andnot_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn all_set() -> __m256d {
-        let z = _mm256_setzero_pd();
-        _mm256_cmp_pd::<_CMP_EQ_OQ>(z, z)
-    }
-    #[inline(always)]
-    unsafe fn bits(m: __m256d) -> u32 {
-        _mm256_movemask_pd(m) as u32
-    }
-    #[inline(always)]
-    unsafe fn select(m: __m256d, t: __m256d, f: __m256d) -> __m256d {
-        _mm256_blendv_pd(f, t, m)
-    }
-    #[inline(always)]
-    unsafe fn add_one_where(m: __m256d, a: __m256d) -> __m256d {
-        _mm256_add_pd(a, _mm256_and_pd(m, _mm256_set1_pd(1.0)))
-    }
-    #[inline(always)]
-    unsafe fn trunc(a: __m256d) -> __m128i {
-        _mm256_cvttpd_epi32(a)
-    }
-    #[inline(always)]
-    unsafe fn to_f64(i: __m128i) -> __m256d {
-        _mm256_cvtepi32_pd(i)
-    }
-    #[inline(always)]
-    unsafe fn gather(base: *const f64, i: __m128i) -> __m256d {
-        // SAFETY: the caller's contract.
-        unsafe { _mm256_i32gather_pd::<8>(base, i) }
-    }
-    #[inline(always)]
-    unsafe fn store(to: *mut f64, a: __m256d) {
-        // SAFETY: the caller's contract.
-        unsafe { _mm256_storeu_pd(to, a) }
-    }
-    #[inline(always)]
-    unsafe fn load(from: *const f64) -> __m256d {
-        // SAFETY: the caller's contract.
-        unsafe { _mm256_loadu_pd(from) }
-    }
-}
-
-/// Eight lanes of AVX-512 (F and DQ), with mask registers.
-struct Avx512;
-
-impl Lanes for Avx512 {
-    type V = __m512d;
-    type M = __mmask8;
-    type I = __m256i;
-    const N: usize = 8;
-    const ALL: u32 = 0xff;
-    #[inline(always)]
-    unsafe fn splat(x: f64) -> __m512d {
-        _mm512_set1_pd(x)
-    }
-    #[inline(always)]
-    unsafe fn zero() -> __m512d {
-        _mm512_setzero_pd()
-    }
-    #[inline(always)]
-    unsafe fn indices(j0: usize) -> __m512d {
-        _mm512_add_pd(
-            _mm512_set1_pd(j0 as f64),
-            _mm512_setr_pd(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0),
-        )
-    }
-    #[inline(always)]
-    unsafe fn add(a: __m512d, b: __m512d) -> __m512d {
-        _mm512_add_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn sub(a: __m512d, b: __m512d) -> __m512d {
-        _mm512_sub_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn mul(a: __m512d, b: __m512d) -> __m512d {
-        _mm512_mul_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn div(a: __m512d, b: __m512d) -> __m512d {
-        _mm512_div_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn sqrt(a: __m512d) -> __m512d {
-        _mm512_sqrt_pd(a)
-    }
-    #[inline(always)]
-    unsafe fn max(a: __m512d, b: __m512d) -> __m512d {
-        _mm512_max_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn min(a: __m512d, b: __m512d) -> __m512d {
-        _mm512_min_pd(a, b)
-    }
-    #[inline(always)]
-    unsafe fn abs(a: __m512d) -> __m512d {
-        _mm512_andnot_pd(_mm512_set1_pd(-0.0), a)
-    }
-    #[inline(always)]
-    unsafe fn neg(a: __m512d) -> __m512d {
-        _mm512_xor_pd(a, _mm512_set1_pd(-0.0))
-    }
-    #[inline(always)]
-    unsafe fn ge(a: __m512d, b: __m512d) -> __mmask8 {
-        _mm512_cmp_pd_mask::<_CMP_GE_OQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn gt(a: __m512d, b: __m512d) -> __mmask8 {
-        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn le(a: __m512d, b: __m512d) -> __mmask8 {
-        _mm512_cmp_pd_mask::<_CMP_LE_OQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn lt(a: __m512d, b: __m512d) -> __mmask8 {
-        _mm512_cmp_pd_mask::<_CMP_LT_OQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn nlt(a: __m512d, b: __m512d) -> __mmask8 {
-        _mm512_cmp_pd_mask::<_CMP_NLT_UQ>(a, b)
-    }
-    #[inline(always)]
-    unsafe fn and(a: __mmask8, b: __mmask8) -> __mmask8 {
-        a & b
-    }
-    #[inline(always)]
-    unsafe fn or(a: __mmask8, b: __mmask8) -> __mmask8 {
-        a | b
-    }
-    #[inline(always)]
-    unsafe fn andnot(a: __mmask8, b: __mmask8) -> __mmask8 {
-        !a & b
-    }
-    #[inline(always)]
-    unsafe fn all_set() -> __mmask8 {
-        0xff
-    }
-    #[inline(always)]
-    unsafe fn bits(m: __mmask8) -> u32 {
-        m as u32
-    }
-    #[inline(always)]
-    unsafe fn select(m: __mmask8, t: __m512d, f: __m512d) -> __m512d {
-        _mm512_mask_blend_pd(m, f, t)
-    }
-    #[inline(always)]
-    unsafe fn add_one_where(m: __mmask8, a: __m512d) -> __m512d {
-        _mm512_mask_add_pd(a, m, a, _mm512_set1_pd(1.0))
-    }
-    #[inline(always)]
-    unsafe fn trunc(a: __m512d) -> __m256i {
-        _mm512_cvttpd_epi32(a)
-    }
-    #[inline(always)]
-    unsafe fn to_f64(i: __m256i) -> __m512d {
-        _mm512_cvtepi32_pd(i)
-    }
-    #[inline(always)]
-    unsafe fn gather(base: *const f64, i: __m256i) -> __m512d {
-        // SAFETY: the caller's contract.
-        unsafe { _mm512_i32gather_pd::<8>(i, base) }
-    }
-    #[inline(always)]
-    unsafe fn store(to: *mut f64, a: __m512d) {
-        // SAFETY: the caller's contract.
-        unsafe { _mm512_storeu_pd(to, a) }
-    }
-    #[inline(always)]
-    unsafe fn load(from: *const f64) -> __m512d {
-        // SAFETY: the caller's contract.
-        unsafe { _mm512_loadu_pd(from) }
-    }
-}
-
 /// A map's even torque axis as vectors: start, 1 / spacing, last segment and end (points - 1),
 /// and the grid with the speed segment of the step or gear.
 struct MapLanes<'a, S: Lanes> {
@@ -1172,11 +735,10 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         Some(out)
     }
 }
-
 /// A feasible candidate of a step: its index, fuel and priced electricity, start penalty and
 /// pack current |I| (what `ecms::priced` needs for H: the cell current |I| / n_p is divided out
 /// only for the candidates priced).
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 struct Feasible {
     index: u32,
     energy: f64,
@@ -1215,20 +777,23 @@ impl Feasible {
     }
 }
 
-thread_local! {
-    /// The feasible candidates of the step being searched (kept between steps for its capacity).
-    static FEASIBLE: Cell<Vec<Feasible>> = const { Cell::new(Vec::new()) };
-    /// The gear and split of the last engaged candidate chosen on this thread (a variant's
-    /// steps run in order on one thread): `collect_step` searches that gear first, and in it the
-    /// block of lanes holding that split. Only the speed depends on it.
-    static LAST_CHOICE: Cell<(usize, usize)> = const { Cell::new((0, 0)) };
+/// What a search keeps from one step to the next, carried by its caller (one per variant being
+/// run, or per rayon task: `cpu::run_batch`), not by the thread: the feasible candidates' buffer
+/// (kept for its capacity) and the gear and split of the last engaged candidate chosen, which
+/// `collect_step` searches first (and in that gear the block of lanes holding that split). Only
+/// the speed depends on the hint, never the decision.
+#[derive(Clone, Debug, Default)]
+pub struct Scratch {
+    feasible: Vec<Feasible>,
+    last_choice: (usize, usize),
 }
 
-/// Sets the search's hint (the gear and split it starts from, `LAST_CHOICE`) on this thread, for
-/// tests that the decision does not depend on it.
-#[doc(hidden)]
-pub fn set_hint(gear: usize, split: usize) {
-    LAST_CHOICE.set((gear, split));
+impl Scratch {
+    /// Sets the hint (the gear and split the search starts from), for the tests that the
+    /// decision does not depend on it.
+    pub fn set_hint(&mut self, gear: usize, split: usize) {
+        self.last_choice = (gear, split);
+    }
 }
 
 /// The search's choice among the feasible candidates (in any order): the first in index order
@@ -1324,43 +889,6 @@ struct Evaluated {
     energy: [f64; MAX_LANES],
     i_abs: [f64; MAX_LANES],
 }
-
-/// # Safety
-/// The CPU has AVX2.
-#[allow(clippy::too_many_arguments)]
-#[target_feature(enable = "avx2")]
-unsafe fn search_avx2(
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    sc: &StepConsts,
-    inp: &StepInput,
-    st: &State,
-    eta_x: UniformAxis,
-    fuel_x: UniformAxis,
-) -> Option<u32> {
-    // SAFETY: AVX2 is present (this function's contract).
-    unsafe { search_lanes::<Avx2>(pt, p, vc, sc, inp, st, eta_x, fuel_x) }
-}
-
-/// # Safety
-/// The CPU has AVX-512 F and DQ.
-#[allow(clippy::too_many_arguments)]
-#[target_feature(enable = "avx512f,avx512dq")]
-unsafe fn search_avx512(
-    pt: &Powertrain,
-    p: &Params,
-    vc: &VariantConsts,
-    sc: &StepConsts,
-    inp: &StepInput,
-    st: &State,
-    eta_x: UniformAxis,
-    fuel_x: UniformAxis,
-) -> Option<u32> {
-    // SAFETY: AVX-512 F and DQ are present (this function's contract).
-    unsafe { search_lanes::<Avx512>(pt, p, vc, sc, inp, st, eta_x, fuel_x) }
-}
-
 /// The search of one step in lanes of `S`: collect, choose, and where an H is NaN the scalar
 /// order over every feasible candidate.
 ///
@@ -1368,7 +896,8 @@ unsafe fn search_avx512(
 /// The CPU has the features of `S`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn search_lanes<S: Lanes>(
+pub(super) unsafe fn search_lanes<S: Lanes>(
+    scratch: &mut Scratch,
     pt: &Powertrain,
     p: &Params,
     vc: &VariantConsts,
@@ -1378,12 +907,13 @@ unsafe fn search_lanes<S: Lanes>(
     eta_x: UniformAxis,
     fuel_x: UniformAxis,
 ) -> Option<u32> {
-    // Taken out of the thread's slot and put back (no closure: a closure here would be compiled
-    // without the features of S, and the lane code in it not inlined).
-    let mut f = FEASIBLE.take();
+    // No closure: a closure here would be compiled without the features of S, and the lane code
+    // in it not inlined.
+    let mut f = std::mem::take(&mut scratch.feasible);
     f.clear();
+    let hint = scratch.last_choice;
     // SAFETY: the features of S are present (this function's contract).
-    let cut = unsafe { collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, true) };
+    let cut = unsafe { collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, true, hint) };
     let best = match choose(p, vc, &mut f) {
         Ok(best) => best,
         Err(()) => {
@@ -1391,16 +921,16 @@ unsafe fn search_lanes<S: Lanes>(
                 // The scalar order needs every feasible candidate: collected again, whole.
                 f.clear();
                 // SAFETY: as above.
-                unsafe { collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, false) };
+                unsafe { collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, false, hint) };
             }
             f.sort_unstable_by_key(|c| c.index);
             scan(p, vc, &f)
         }
     };
-    FEASIBLE.set(f);
+    scratch.feasible = f;
     if let Some(index) = best.filter(|&i| i > 0 && sc.mode != Mode::Braking) {
         let engaged = index as usize - 1;
-        LAST_CHOICE.set((engaged / pt.n_split, engaged % pt.n_split));
+        scratch.last_choice = (engaged / pt.n_split, engaged % pt.n_split);
     }
     best
 }
@@ -1431,6 +961,7 @@ unsafe fn collect_step<S: Lanes>(
     fuel_x: UniformAxis,
     f: &mut Vec<Feasible>,
     cut: bool,
+    hint: (usize, usize),
 ) -> bool {
     let n = pt.n_split;
     let span = S::splat((n as u32 - 1) as f64);
@@ -1508,7 +1039,7 @@ unsafe fn collect_step<S: Lanes>(
     // The gear of the last engaged choice first: its bound is most often the tightest, and
     // the choice does not depend on the order (`choose`).
     let n_gears = pt.gear_ratios.len().min(sc.gears.len());
-    let (hint_gear, hint_split) = LAST_CHOICE.get();
+    let (hint_gear, hint_split) = hint;
     let first = hint_gear.min(n_gears.saturating_sub(1));
     let gears = (n_gears > 0).then_some(first).into_iter();
     let order = gears.chain((0..n_gears).filter(move |&k| k != first));
@@ -1704,3 +1235,4 @@ mod tests {
         assert!(close > checked / 2, "{close} of {checked} within 1 % of H");
     }
 }
+
