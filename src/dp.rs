@@ -207,60 +207,98 @@ pub fn solve_variant(
     opts: &DpOptions,
     target: f64,
 ) -> (RunEnd, Vec<u32>) {
-    let vc = VariantConsts::new(p, distance_m);
-    let ctx = Ctx { pt, p, vc };
-    let grid = grid(p, opts, target);
-    let n = grid.n;
-    let layers = layers(p);
-    let width = layers * n;
-    let k_steps = steps.len();
-    let mut j = vec![0.0; (k_steps + 1) * width];
-    let mut psi = vec![0.0; (k_steps + 1) * width];
-    // (D.3) at the end: psi_N(x) = target - x, J_N = 0.
-    for l in 0..layers {
-        for i in 0..n {
-            psi[k_steps * width + l * n + i] = target - grid.x(i);
-        }
-    }
+    let ctx = Ctx {
+        pt,
+        p,
+        vc: VariantConsts::new(p, distance_m),
+    };
+    let mut t = Tables::new(grid(p, opts, target), layers(p), steps.len(), target);
     // The distance at the start of each step (the ECMS's SoC reference reads it; the DP's cost
     // does not, but step_consts takes the state whole).
-    let mut dist = Vec::with_capacity(k_steps);
+    let mut dist = Vec::with_capacity(steps.len());
     let mut d = 0.0;
     for inp in steps {
         dist.push(d);
         d += inp.v_mps * inp.dt_s;
     }
     // A long variant (the base design's WLTC at 3201 points takes seconds) shows its passes.
-    let mut bar = if k_steps * width >= DP_PROGRESS_FROM {
-        crate::progress::within("dp variant", "steps", 2 * k_steps as u64)
+    let mut bar = if steps.len() * t.width >= DP_PROGRESS_FROM {
+        crate::progress::within("dp variant", "steps", 2 * steps.len() as u64)
     } else {
         crate::progress::Progress::new("", "", 0, 0, true)
     };
     bar.stage("backward pass");
-    for k in (0..k_steps).rev() {
+    for k in (0..steps.len()).rev() {
         bar.inc(1);
-        let (head, tail) = j.split_at_mut((k + 1) * width);
-        let (phead, ptail) = psi.split_at_mut((k + 1) * width);
-        let next = NextTables {
+        t.backward_step(&ctx, k, &steps[k], dist[k]);
+    }
+    bar.stage("forward pass");
+    let out = t.forward(&ctx, steps, &mut bar);
+    bar.finish();
+    out
+}
+
+/// A variant's cost-to-go J and level-set psi (D.2, D.3) at every step, engine layer and grid
+/// point: `width` = layers x points entries per step, steps 0..=K.
+struct Tables {
+    grid: Grid,
+    layers: usize,
+    width: usize,
+    j: Vec<f64>,
+    psi: Vec<f64>,
+}
+
+impl Tables {
+    /// The tables of K steps, with (D.3) at the end: psi_N(x) = target - x, J_N = 0.
+    fn new(grid: Grid, layers: usize, k_steps: usize, target: f64) -> Tables {
+        let n = grid.n;
+        let width = layers * n;
+        let j = vec![0.0; (k_steps + 1) * width];
+        let mut psi = vec![0.0; (k_steps + 1) * width];
+        for l in 0..layers {
+            for i in 0..n {
+                psi[k_steps * width + l * n + i] = target - grid.x(i);
+            }
+        }
+        Tables {
             grid,
             layers,
-            j: &tail[..width],
-            psi: &ptail[..width],
-        };
-        let inp = &steps[k];
-        // The candidates' SoC-free part once for the step; each grid point solves the battery.
+            width,
+            j,
+            psi,
+        }
+    }
+
+    /// The tables of step k+1, as the choice of step k reads them.
+    fn next(&self, k: usize) -> NextTables<'_> {
+        let w = self.width;
+        NextTables {
+            grid: self.grid,
+            layers: self.layers,
+            j: &self.j[(k + 1) * w..(k + 2) * w],
+            psi: &self.psi[(k + 1) * w..(k + 2) * w],
+        }
+    }
+
+    /// Step k of the backward pass (D.2): each grid point's best candidate against step k+1's
+    /// tables, the grid points in parallel. The candidates' SoC-free part is evaluated once for
+    /// the step; each grid point solves the battery.
+    fn backward_step(&mut self, ctx: &Ctx, k: usize, inp: &StepInput, dist_m: f64) {
+        let (n, width) = (self.grid.n, self.width);
+        let grid = self.grid;
         let at = |node: usize| State {
             soc: grid.x(node % n),
             engine_on: node / n == 1,
-            distance_m: dist[k],
+            distance_m: dist_m,
         };
         let (sc_step, drives) = ctx.drives(inp, &at(0));
+        let next = self.next(k);
         let cells: Vec<(f64, f64)> = (0..width)
             .into_par_iter()
             .map(|node| {
                 let st = at(node);
                 let mut sc = sc_step;
-                sc.set_state(pt, p, &ctx.vc, &st);
+                sc.set_state(ctx.pt, ctx.p, &ctx.vc, &st);
                 match ctx.choose(&sc, &drives, inp, &st, &next) {
                     Some((_, jv, pv)) => (jv, pv),
                     None => {
@@ -271,40 +309,39 @@ pub fn solve_variant(
             })
             .collect();
         for (node, (jv, pv)) in cells.into_iter().enumerate() {
-            head[k * width + node] = jv;
-            phead[k * width + node] = pv;
+            self.j[k * width + node] = jv;
+            self.psi[k * width + node] = pv;
         }
     }
 
-    // The forward pass.
-    bar.stage("forward pass");
-    let mut st = State::initial(p);
-    let mut acc = Accum::default();
-    let mut decisions = Vec::with_capacity(k_steps);
-    for (k, inp) in steps.iter().enumerate() {
-        let next = NextTables {
-            grid,
-            layers,
-            j: &j[(k + 1) * width..(k + 2) * width],
-            psi: &psi[(k + 1) * width..(k + 2) * width],
-        };
-        let (sc, drives) = ctx.drives(inp, &st);
-        let (c, unmet) = match ctx.choose(&sc, &drives, inp, &st, &next) {
-            Some((index, _, _)) => (ecms::chosen(pt, p, &vc, &sc, inp, &st, index, false), false),
-            None => (ctx.fallback(inp, &st, &next).0, true),
-        };
-        decisions.push(
-            crate::run::Decision {
-                index: c.index,
-                unmet,
-            }
-            .encode(),
-        );
-        ecms::apply(&c, unmet, p, inp, &mut st, &mut acc);
-        bar.inc(1);
+    /// The forward pass from the variant's initial state: at every step the best candidate
+    /// against the next step's tables at its exact next SoC, applied with `ecms::apply`; the end
+    /// of the run and every step's encoded decision.
+    fn forward(
+        &self,
+        ctx: &Ctx,
+        steps: &[StepInput],
+        bar: &mut crate::progress::Progress,
+    ) -> (RunEnd, Vec<u32>) {
+        let (pt, p) = (ctx.pt, ctx.p);
+        let mut st = State::initial(p);
+        let mut acc = Accum::default();
+        let mut decisions = Vec::with_capacity(steps.len());
+        for (k, inp) in steps.iter().enumerate() {
+            let next = self.next(k);
+            let (sc, drives) = ctx.drives(inp, &st);
+            let (c, unmet) = match ctx.choose(&sc, &drives, inp, &st, &next) {
+                Some((index, _, _)) => {
+                    (ecms::chosen(pt, p, &ctx.vc, &sc, inp, &st, index, false), false)
+                }
+                None => (ctx.fallback(inp, &st, &next).0, true),
+            };
+            decisions.push(crate::run::Decision { index: c.index, unmet }.encode());
+            ecms::apply(&c, unmet, p, inp, &mut st, &mut acc);
+            bar.inc(1);
+        }
+        (RunEnd { acc, state: st }, decisions)
     }
-    bar.finish();
-    (RunEnd { acc, state: st }, decisions)
 }
 
 /// [`solve_variant`] charge-sustaining (SoC_end >= SoC_initial), the end of the run only.

@@ -441,13 +441,7 @@ impl Gpu {
                 pass.dispatch_workgroups(grid_f.0, grid_f.1, 1);
             }
             enc.copy_buffer_to_buffer(&b.accum_buf, 0, &b.partial, c as u64 * acc_bytes, acc_bytes);
-            stats.dispatches += 1;
-            stats.chunk_steps_min = if stats.chunk_steps_min == 0 {
-                ch.count as u32
-            } else {
-                stats.chunk_steps_min.min(ch.count as u32)
-            };
-            stats.chunk_steps_max = stats.chunk_steps_max.max(ch.count as u32);
+            stats.note_chunk(ch.count);
         }
         let index = self.queue.submit([enc.finish()]);
         scopes.check("DP forward pass")?;

@@ -57,6 +57,17 @@ pub struct RunStats {
 }
 
 impl RunStats {
+    /// One more dispatch of `count` steps.
+    pub(super) fn note_chunk(&mut self, count: usize) {
+        self.dispatches += 1;
+        self.chunk_steps_min = if self.chunk_steps_min == 0 {
+            count as u32
+        } else {
+            self.chunk_steps_min.min(count as u32)
+        };
+        self.chunk_steps_max = self.chunk_steps_max.max(count as u32);
+    }
+
     /// A failure and the variants rerun for it.
     pub(super) fn rerun(&mut self, e: &Error, variants: std::ops::Range<usize>) {
         self.failures.push(e.to_string());
@@ -370,8 +381,7 @@ impl Gpu {
         stats: &mut RunStats,
         fold: &mut Fold,
     ) -> Result<()> {
-        let (n, acc_bytes, slots) = (b.n, b.acc_bytes, b.slots);
-        let d = &self.device;
+        let (n, slots) = (b.n, b.slots);
         let staging = &b.staging;
         let grid = self.grid(n);
         stats.grid = (stats.grid.0.max(grid.0), stats.grid.1.max(grid.1));
@@ -403,34 +413,10 @@ impl Gpu {
             };
             let slot = filled[cur].len() as u64;
             let what = format!("dispatch of steps {begin}..{}", begin + count);
-            let scopes = Scopes::push(d);
-            self.queue
-                .write_buffer(&b.chunk, 0, bytemuck::bytes_of(&chunk));
-            let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("chunk"),
-            });
-            {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("ecms_step"),
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(&self.pipeline);
-                pass.set_bind_group(0, &b.bind_group, &[]);
-                pass.dispatch_workgroups(grid.0, grid.1, 1);
-            }
-            enc.copy_buffer_to_buffer(&b.accum, 0, &staging[cur], slot * acc_bytes, acc_bytes);
             let t_submit = Instant::now();
-            let index = self.queue.submit([enc.finish()]);
-            scopes.check(&what)?;
-            self.check_alive(&what)?;
+            let index = self.submit_chunk(b, &chunk, grid, &staging[cur], slot, &what)?;
             dispatches += 1;
-            stats.dispatches += 1;
-            stats.chunk_steps_min = if stats.chunk_steps_min == 0 {
-                count as u32
-            } else {
-                stats.chunk_steps_min.min(count as u32)
-            };
-            stats.chunk_steps_max = stats.chunk_steps_max.max(count as u32);
+            stats.note_chunk(count);
             filled[cur].push(ChunkInfo { begin, count });
             begin += count;
             if planner.probing() {
@@ -451,16 +437,7 @@ impl Gpu {
                     // Fold the other buffer before copying into it again.
                     self.wait(Some(idx), "reading back partial sums")?;
                     let done = filled[cur].last().map(|c| c.begin + c.count).unwrap_or(0);
-                    if !planner.fixed() {
-                        if let Some((t0, s0)) = last_obs {
-                            let now = Instant::now();
-                            let dt = (now - t0).as_secs_f64();
-                            if done > s0 && dt > 0.005 {
-                                planner.observe(weights.between(s0, done), dt);
-                                last_obs = Some((now, done));
-                            }
-                        }
-                    }
+                    planner.observe_since(&mut last_obs, done, weights);
                     self.fold_staging(&staging[cur], &map_result[cur], &filled[cur], n, fold)?;
                     filled[cur].clear();
                 }
@@ -474,6 +451,39 @@ impl Gpu {
             }
         }
         Ok(())
+    }
+
+    /// Writes `chunk`, dispatches the step kernel over the batch's grid and copies the partial
+    /// sums into slot `slot` of `staging`; the submission, checked for errors and a lost device.
+    fn submit_chunk(
+        &self,
+        b: &BatchBuffers,
+        chunk: &GpuChunk,
+        grid: (u32, u32),
+        staging: &wgpu::Buffer,
+        slot: u64,
+        what: &str,
+    ) -> Result<wgpu::SubmissionIndex> {
+        let d = &self.device;
+        let scopes = Scopes::push(d);
+        self.queue.write_buffer(&b.chunk, 0, bytemuck::bytes_of(chunk));
+        let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("chunk"),
+        });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("ecms_step"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &b.bind_group, &[]);
+            pass.dispatch_workgroups(grid.0, grid.1, 1);
+        }
+        enc.copy_buffer_to_buffer(&b.accum, 0, staging, slot * b.acc_bytes, b.acc_bytes);
+        let index = self.queue.submit([enc.finish()]);
+        scopes.check(what)?;
+        self.check_alive(what)?;
+        Ok(index)
     }
 
     /// A batch's parameter buffer, its state at the start of the cycle (each variant's initial
@@ -810,6 +820,22 @@ impl<'a> Planner<'a> {
     }
 
     /// `weight` done in `seconds`: the new rate, moving at most a factor 4 per observation.
+    /// Observes the steps done since the last observation (`last`: its time and step), when the
+    /// chunk size is adaptive and the interval is long enough to time.
+    fn observe_since(&mut self, last: &mut Option<(Instant, usize)>, done: usize, w: &Weights) {
+        if self.fixed() {
+            return;
+        }
+        if let Some((t0, s0)) = *last {
+            let now = Instant::now();
+            let dt = (now - t0).as_secs_f64();
+            if done > s0 && dt > 0.005 {
+                self.observe(w.between(s0, done), dt);
+                *last = Some((now, done));
+            }
+        }
+    }
+
     fn observe(&mut self, weight: f64, seconds: f64) {
         if seconds <= 0.0 || weight <= 0.0 {
             return;

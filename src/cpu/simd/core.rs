@@ -569,7 +569,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
     /// A vector of candidates of wheel torque `t_wh` and splits `u` (`engine`: the engaged
     /// gear's, None with the engine decoupled, braking): the mask of the feasible ones
     /// (`ecms::drive` and `ecms::complete` accept them), H without the aging term, and the pack
-    /// current.
+    /// current. `cut`: (the start penalty, the bound) a lane's lower bound must not exceed.
     #[inline(always)]
     unsafe fn eval(
         &self,
@@ -578,26 +578,64 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         engine: Option<&EngineLanes<S>>,
         cut: Option<(S::V, S::V)>,
     ) -> Option<Evaluated> {
-        let zero = S::zero();
+        let (ok, t_mg, t_ice) = self.split(t_wh, u, engine)?;
+        let bounds = cut.zip(self.priced_bound.as_ref());
+        let (mut ok, mdot) = self.fuel(ok, t_mg, t_ice, engine, bounds)?;
+        // The machine's electric power and the terminal power (4.21 to 4.23).
+        let eta = self
+            .eta_map
+            .bilinear(if self.eta_of_abs { S::abs(t_mg) } else { t_mg });
+        let p_mg = electric_power::<S>(t_mg, self.w_mg, eta, self.mg_drag);
+        let p_batt = S::add(p_mg, self.p_aux);
+        if let Some((cut, pb)) = bounds {
+            // The cut on the terminal power itself: a block of lanes above the bound (or
+            // infeasible) is done without the pack's current.
+            ok = self.cut(ok, pb, mdot, p_batt, cut);
+            if S::bits(ok) == 0 {
+                return None;
+            }
+        }
+        let (ok, i) = self.pack_current(ok, p_batt);
+        self.priced(ok, mdot, i, cut)
+    }
+
+    /// The split (4.13 to 4.16), the cheap engine check (over the full-load torque) and the
+    /// machine's torque limit: (feasible lanes, machine torque, engine torque), or None when
+    /// every lane is rejected before the machine's power.
+    #[inline(always)]
+    unsafe fn split(
+        &self,
+        t_wh: S::V,
+        u: S::V,
+        engine: Option<&EngineLanes<S>>,
+    ) -> Option<(S::M, S::V, S::V)> {
         let one = S::splat(1.0);
-        // Split (4.13 to 4.16), the cheap engine check (over the full-load torque) and the
-        // machine's torque limit.
         let t_rear = S::mul(u, t_wh);
         let t_mg = shaft_torque::<S>(t_rear, self.rear_final_drive, self.rear_efficiency);
         let mut ok = S::le(S::abs(t_mg), self.mg_t_max);
-        let mut t_ice = zero;
+        let mut t_ice = S::zero();
         if let Some(g) = engine {
             let t_front = S::mul(S::sub(one, u), t_wh);
             t_ice = shaft_torque::<S>(t_front, g.ratio, g.efficiency);
             ok = S::andnot(S::gt(t_ice, g.t_max), ok);
         }
-        if S::bits(ok) == 0 {
-            // Rejected before the machine's power, every lane.
-            return None;
-        }
-        let bounds = cut.zip(self.priced_bound.as_ref());
-        // Engine fuel (4.17): below zero torque the fuel is cut, feasible down to the motoring
-        // torque; else the map, never below 0. Decoupled: no fuel.
+        (S::bits(ok) != 0).then_some((ok, t_mg, t_ice))
+    }
+
+    /// Engine fuel (4.17): below zero torque the fuel is cut, feasible down to the motoring
+    /// torque; else the map, never below 0; decoupled, no fuel. With `bounds`, the cuts before
+    /// the fuel map and before the machine's map. (Feasible lanes, fuel), or None when no lane is
+    /// left.
+    #[inline(always)]
+    unsafe fn fuel(
+        &self,
+        mut ok: S::M,
+        t_mg: S::V,
+        t_ice: S::V,
+        engine: Option<&EngineLanes<S>>,
+        bounds: Option<((S::V, S::V), &PricedBound<S>)>,
+    ) -> Option<(S::M, S::V)> {
+        let zero = S::zero();
         let mut mdot = zero;
         let mut not_motoring = S::all_set();
         if let Some(g) = engine {
@@ -637,23 +675,17 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
                 return None;
             }
         }
-        // The machine's electric power and the terminal power (4.21 to 4.23).
-        let eta = self
-            .eta_map
-            .bilinear(if self.eta_of_abs { S::abs(t_mg) } else { t_mg });
-        let p_mg = electric_power::<S>(t_mg, self.w_mg, eta, self.mg_drag);
-        let p_batt = S::add(p_mg, self.p_aux);
-        if let Some((cut, pb)) = bounds {
-            // The cut on the terminal power itself: a block of lanes above the bound (or
-            // infeasible) is done without the pack's current.
-            ok = self.cut(ok, pb, mdot, p_batt, cut);
-            if S::bits(ok) == 0 {
-                return None;
-            }
-        }
+        Some((ok, mdot))
+    }
+
+    /// The pack's current at terminal power `p_batt` (4.24: the branch of the power's sign, the
+    /// segment holding |P|, the first knot above it, the current on that segment's line), and
+    /// the lanes still feasible after its discriminant, the current limits, the SoC window after
+    /// the step (4.25) and the cell voltage window.
+    #[inline(always)]
+    unsafe fn pack_current(&self, mut ok: S::M, p_batt: S::V) -> (S::M, S::V) {
+        let zero = S::zero();
         let charging = S::lt(p_batt, zero);
-        // Battery (4.24): the branch of the power's sign, the segment holding |P| (the first knot
-        // above it), the current on that segment's line.
         let sc = self.sc;
         let p_abs = S::abs(p_batt);
         let mut seg = zero;
@@ -679,7 +711,6 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         let disc = S::sub(S::mul(e, e), S::mul(S::mul(S::splat(4.0), g), p_batt));
         ok = S::and(ok, S::ge(disc, zero));
         let i = S::div(S::mul(S::splat(2.0), p_batt), S::add(e, S::sqrt(disc)));
-        // Current limits, the SoC window after the step (4.25), the cell voltage window.
         ok = S::and(ok, S::le(i, self.i_dis_max));
         ok = S::and(ok, S::le(S::neg(i), self.i_chg_max));
         let x = S::mul(i, self.dt);
@@ -710,7 +741,19 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             }
             None => self.voltage_window(ok, w),
         };
-        // Fuel and priced electricity (4.26 and MODEL.md "Energy management").
+        (ok, i)
+    }
+
+    /// Fuel and priced electricity (4.26 and MODEL.md "Energy management") of the feasible
+    /// lanes, those whose lower bound is above `cut`'s bound left out; None when none is left.
+    #[inline(always)]
+    unsafe fn priced(
+        &self,
+        mut ok: S::M,
+        mdot: S::V,
+        i: S::V,
+        cut: Option<(S::V, S::V)>,
+    ) -> Option<Evaluated> {
         let p_i = S::mul(self.voc_p, i);
         let energy = S::add(mdot, S::div(S::mul(self.s, p_i), self.lhv));
         if let Some((penalty, bound)) = cut {
@@ -735,6 +778,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         Some(out)
     }
 }
+
 /// A feasible candidate of a step: its index, fuel and priced electricity, start penalty and
 /// pack current |I| (what `ecms::priced` needs for H: the cell current |I| / n_p is divided out
 /// only for the candidates priced).
@@ -970,26 +1014,8 @@ unsafe fn collect_step<S: Lanes>(
     // the first blocks of a braking step).
     let mut cut = Cut::new(cut);
     if sc.mode == Mode::Braking {
-        // Recovery shares u_j = 1 - j / (n - 1) of the braking torque (`ecms::control`); no
-        // engine, no fuel, no start.
-        let t_wh = S::splat(sc.t_wh_ev);
-        if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
-            // Every candidate fails the machine check of `ecms::drive`.
-            return false;
-        }
-        // From the most recovery down (index order: it most often wins); the bound from the
-        // first two blocks.
-        for j0 in (0..n).step_by(S::N) {
-            let u = S::div(S::sub(span, S::indices(j0)), span);
-            let from = f.len();
-            if let Some(ev) = lanes.eval(t_wh, u, None, cut.lanes::<S>(0.0)) {
-                collect(f, &ev, 0.0, j0, S::N.min(n - j0));
-            }
-            if j0 <= S::N {
-                cut.tighten(&mut f[from..], p, vc);
-            }
-        }
-        return cut.applied;
+        // SAFETY: the features of S are present (this function's contract).
+        return unsafe { collect_braking::<S>(&lanes, p, vc, sc, n, span, f, cut) };
     }
     // Index 0, pure electric, as the scalar loop evaluates it.
     let c = ecms::evaluate(pt, p, vc, sc, inp, st, 0, false, f64::NEG_INFINITY);
@@ -1013,29 +1039,8 @@ unsafe fn collect_step<S: Lanes>(
         0.0
     };
     cut.tighten(f, p, vc);
-    // The split grid of `ecms::control`, u_j = u_min + (1 - u_min) j / (n - 1), once for all
-    // gears (within the table's length; beyond it, per gear).
-    let u_min = S::splat(pt.u_min);
-    let u_span = S::splat(1.0 - pt.u_min);
-    // A function, not a closure (see `StepLanes::soc_window`).
-    #[inline(always)]
-    unsafe fn split<S: Lanes>(u_min: S::V, u_span: S::V, span: S::V, j0: usize) -> S::V {
-        S::add(u_min, S::div(S::mul(u_span, S::indices(j0)), span))
-    }
-    let tabled = n <= U_TABLE;
-    // U_TABLE is a multiple of every N, so a vector at j0 < n <= U_TABLE fits.
-    let mut u_table = [0.0; U_TABLE];
-    if tabled {
-        for j0 in (0..n).step_by(S::N) {
-            // SAFETY: j0 + N <= U_TABLE (above).
-            unsafe {
-                S::store(
-                    u_table.as_mut_ptr().add(j0),
-                    split::<S>(u_min, u_span, span, j0),
-                )
-            };
-        }
-    }
+    // SAFETY: as above.
+    let splits = unsafe { Splits::<S>::new(pt.u_min, n, span) };
     // The gear of the last engaged choice first: its bound is most often the tightest, and
     // the choice does not depend on the order (`choose`).
     let n_gears = pt.gear_ratios.len().min(sc.gears.len());
@@ -1044,46 +1049,165 @@ unsafe fn collect_step<S: Lanes>(
     let gears = (n_gears > 0).then_some(first).into_iter();
     let order = gears.chain((0..n_gears).filter(move |&k| k != first));
     for k in order {
-        let g = &sc.gears[k];
-        // `ecms::split` rejects a gear whose wheel torque is not positive, `ecms::drive` one out
-        // of its speed range: every split of the gear.
-        if g.w_op.is_none() || g.t_wh <= 0.0 {
-            continue;
-        }
-        let from = f.len();
-        let t_wh = S::splat(g.t_wh);
-        let engine = EngineLanes::<S> {
-            ratio: g.ratio,
-            efficiency: p.front_efficiency,
-            t_max: S::splat(g.engine.full_load_nm),
-            t_motoring: S::splat(g.engine.motoring_nm),
-            fuel_map: MapLanes::new(&pt.engine.fuel_gps, fuel_x, g.engine.fuel_speed),
-            fuel_floor: FuelFloor::new(&pt.engine.fuel_gps, g.engine.fuel_speed),
-        };
         // In the first gear, the block of the last split chosen first, then the bound from it.
         let hint = if k == first {
             hint_split.min(n - 1) / S::N * S::N
         } else {
             usize::MAX
         };
-        let blocks = (0..n).step_by(S::N).filter(move |&j0| j0 != hint);
-        for j0 in (hint < n).then_some(hint).into_iter().chain(blocks) {
-            let u = if tabled {
-                // SAFETY: j0 + N <= U_TABLE (above).
-                unsafe { S::load(u_table.as_ptr().add(j0)) }
-            } else {
-                split::<S>(u_min, u_span, span, j0)
-            };
-            if let Some(ev) = lanes.eval(t_wh, u, Some(&engine), cut.lanes::<S>(penalty)) {
-                collect(f, &ev, penalty, 1 + k * n + j0, S::N.min(n - j0));
-            }
-            if j0 == hint {
-                cut.tighten(&mut f[from..], p, vc);
-            }
-        }
-        cut.tighten(&mut f[from..], p, vc);
+        let gear = GearBlocks {
+            k,
+            hint,
+            penalty,
+            fuel_x,
+        };
+        // SAFETY: as above.
+        unsafe { collect_gear::<S>(&lanes, pt, p, vc, sc, &gear, &splits, f, &mut cut) };
     }
     cut.applied
+}
+
+/// A braking step's recovery shares u_j = 1 - j / (n - 1) of the braking torque
+/// (`ecms::control`; no engine, no fuel, no start) into `f`, from the most recovery down (index
+/// order: it most often wins), the bound from the first two blocks. Returns whether a cut was
+/// applied.
+///
+/// # Safety
+/// The CPU has the features of `S`.
+#[allow(clippy::too_many_arguments, clippy::neg_cmp_op_on_partial_ord)]
+#[inline(always)]
+unsafe fn collect_braking<S: Lanes>(
+    lanes: &StepLanes<S>,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    n: usize,
+    span: S::V,
+    f: &mut Vec<Feasible>,
+    mut cut: Cut,
+) -> bool {
+    let t_wh = S::splat(sc.t_wh_ev);
+    if !(sc.mg.w_rad_s <= p.mg_max_speed_rad_s) {
+        // Every candidate fails the machine check of `ecms::drive`.
+        return false;
+    }
+    for j0 in (0..n).step_by(S::N) {
+        let u = S::div(S::sub(span, S::indices(j0)), span);
+        let from = f.len();
+        if let Some(ev) = lanes.eval(t_wh, u, None, cut.lanes::<S>(0.0)) {
+            collect(f, &ev, 0.0, j0, S::N.min(n - j0));
+        }
+        if j0 <= S::N {
+            cut.tighten(&mut f[from..], p, vc);
+        }
+    }
+    cut.applied
+}
+
+/// The split grid of `ecms::control`, u_j = u_min + (1 - u_min) j / (n - 1), computed once for
+/// all gears of a step (within the table's length; beyond it, per vector as it is needed).
+struct Splits<S: Lanes> {
+    u_min: S::V,
+    u_span: S::V,
+    span: S::V,
+    tabled: bool,
+    table: [f64; U_TABLE],
+}
+
+impl<S: Lanes> Splits<S> {
+    #[inline(always)]
+    unsafe fn new(u_min: f64, n: usize, span: S::V) -> Splits<S> {
+        let mut s = Splits {
+            u_min: S::splat(u_min),
+            u_span: S::splat(1.0 - u_min),
+            span,
+            tabled: n <= U_TABLE,
+            table: [0.0; U_TABLE],
+        };
+        if s.tabled {
+            // U_TABLE is a multiple of every N, so a vector at j0 < n <= U_TABLE fits.
+            for j0 in (0..n).step_by(S::N) {
+                let u = s.compute(j0);
+                // SAFETY: j0 + N <= U_TABLE (above).
+                unsafe { S::store(s.table.as_mut_ptr().add(j0), u) };
+            }
+        }
+        s
+    }
+
+    /// u of the vector of splits from j0.
+    #[inline(always)]
+    unsafe fn compute(&self, j0: usize) -> S::V {
+        S::add(self.u_min, S::div(S::mul(self.u_span, S::indices(j0)), self.span))
+    }
+
+    /// u of the vector of splits from j0, from the table where it holds them.
+    #[inline(always)]
+    unsafe fn at(&self, j0: usize) -> S::V {
+        if self.tabled {
+            // SAFETY: j0 + N <= U_TABLE (`new`).
+            unsafe { S::load(self.table.as_ptr().add(j0)) }
+        } else {
+            self.compute(j0)
+        }
+    }
+}
+
+/// Which gear `collect_gear` collects: its index, the block of splits it takes first (`hint`,
+/// usize::MAX: none), the start penalty, and the fuel map's axis.
+struct GearBlocks {
+    k: usize,
+    hint: usize,
+    penalty: f64,
+    fuel_x: UniformAxis,
+}
+
+/// The feasible splits of one engaged gear into `f`, the hinted block first and the bound
+/// tightened after it and after the gear. `ecms::split` rejects a gear whose wheel torque is not
+/// positive, `ecms::drive` one out of its speed range: every split of such a gear.
+///
+/// # Safety
+/// The CPU has the features of `S`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn collect_gear<S: Lanes>(
+    lanes: &StepLanes<S>,
+    pt: &Powertrain,
+    p: &Params,
+    vc: &VariantConsts,
+    sc: &StepConsts,
+    gear: &GearBlocks,
+    splits: &Splits<S>,
+    f: &mut Vec<Feasible>,
+    cut: &mut Cut,
+) {
+    let (k, hint, penalty) = (gear.k, gear.hint, gear.penalty);
+    let n = pt.n_split;
+    let g = &sc.gears[k];
+    if g.w_op.is_none() || g.t_wh <= 0.0 {
+        return;
+    }
+    let from = f.len();
+    let t_wh = S::splat(g.t_wh);
+    let engine = EngineLanes::<S> {
+        ratio: g.ratio,
+        efficiency: p.front_efficiency,
+        t_max: S::splat(g.engine.full_load_nm),
+        t_motoring: S::splat(g.engine.motoring_nm),
+        fuel_map: MapLanes::new(&pt.engine.fuel_gps, gear.fuel_x, g.engine.fuel_speed),
+        fuel_floor: FuelFloor::new(&pt.engine.fuel_gps, g.engine.fuel_speed),
+    };
+    let blocks = (0..n).step_by(S::N).filter(move |&j0| j0 != hint);
+    for j0 in (hint < n).then_some(hint).into_iter().chain(blocks) {
+        let u = splits.at(j0);
+        if let Some(ev) = lanes.eval(t_wh, u, Some(&engine), cut.lanes::<S>(penalty)) {
+            collect(f, &ev, penalty, 1 + k * n + j0, S::N.min(n - j0));
+        }
+        if j0 == hint {
+            cut.tighten(&mut f[from..], p, vc);
+        }
+    }
+    cut.tighten(&mut f[from..], p, vc);
 }
 
 /// The running bound of a step's collection (`collect_step`): the least H priced so far, whether
