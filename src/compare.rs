@@ -132,201 +132,29 @@ pub fn column_diffs<T>(columns: &[Column<T>], cpu: &[T], gpu: &[T]) -> Vec<Colum
         .collect()
 }
 
-/// Every numeric column of `Outcome`, with its check.
-pub const COLUMNS: &[Column] = &[
-    Column {
-        name: "fuel_g",
-        get: |o| o.fuel_g,
-        check: Check::Share {
-            tol: 0.005,
-            share: 0.99,
-            median: 0.0005,
-            floor: 1.0,
-        },
-    },
-    Column {
-        name: "fuel_l_per_100km",
-        get: |o| o.fuel_l_per_100km,
-        check: Check::Share {
-            tol: 0.005,
-            share: 0.99,
-            median: 0.0005,
-            floor: 0.01,
-        },
-    },
-    Column {
-        name: "elec_kwh",
-        get: |o| o.elec_kwh,
-        check: Check::Share {
-            tol: 0.005,
-            share: 0.99,
-            median: 0.0005,
-            floor: 0.01,
-        },
-    },
-    Column {
-        name: "elec_kwh_per_100km",
-        get: |o| o.elec_kwh_per_100km,
-        check: Check::Share {
-            tol: 0.005,
-            share: 0.99,
-            median: 0.0005,
-            floor: 0.05,
-        },
-    },
-    Column {
-        name: "soc_final",
-        get: |o| o.soc_final,
-        check: Check::Abs { tol: 0.002 },
-    },
-    Column {
-        name: "delta_soc",
-        get: |o| o.delta_soc,
-        check: Check::Abs { tol: 0.002 },
-    },
-    Column {
-        name: "soc_lowest",
-        get: |o| o.soc_lowest,
-        check: Check::Abs { tol: 0.002 },
-    },
-    Column {
-        name: "cycles_to_eol",
-        get: |o| o.cycles_to_eol,
-        check: Check::Rel {
-            tol: 0.01,
-            floor: 1.0,
-        },
-    },
-    Column {
-        name: "km_to_eol",
-        get: |o| o.km_to_eol,
-        check: Check::Rel {
-            tol: 0.01,
-            floor: 1.0,
-        },
-    },
-    Column {
-        name: "unmet_steps",
-        get: |o| o.unmet_steps as f64,
-        check: Check::Equal,
-    },
-    Column {
-        name: "wheel_pos_kwh",
-        get: |o| o.wheel_pos_kwh,
-        check: Check::Report { floor: 0.01 },
-    },
-    Column {
-        name: "wheel_neg_kwh",
-        get: |o| o.wheel_neg_kwh,
-        check: Check::Report { floor: 0.01 },
-    },
-    Column {
-        name: "regen_kwh",
-        get: |o| o.regen_kwh,
-        check: Check::Report { floor: 0.01 },
-    },
-    Column {
-        name: "brake_kwh",
-        get: |o| o.brake_kwh,
-        check: Check::Report { floor: 0.01 },
-    },
-    Column {
-        name: "ah_cell",
-        get: |o| o.ah_cell,
-        check: Check::Report { floor: 0.01 },
-    },
-    Column {
-        name: "ah_eff_cell",
-        get: |o| o.ah_eff_cell,
-        check: Check::Report { floor: 0.01 },
-    },
-    Column {
-        name: "peak_c_rate",
-        get: |o| o.peak_c_rate,
-        check: Check::Report { floor: 0.01 },
-    },
-    Column {
-        name: "engine_starts",
-        get: |o| o.engine_starts as f64,
-        check: Check::Report { floor: 1.0 },
-    },
-    Column {
-        name: "n_series",
-        get: |o| o.n_series,
-        check: Check::Equal,
-    },
-    Column {
-        name: "n_parallel",
-        get: |o| o.n_parallel,
-        check: Check::Equal,
-    },
-    Column {
-        name: "front_final_drive",
-        get: |o| o.front_final_drive,
-        check: Check::Equal,
-    },
-    Column {
-        name: "rear_final_drive",
-        get: |o| o.rear_final_drive,
-        check: Check::Equal,
-    },
-    Column {
-        name: "s",
-        get: |o| o.s,
-        check: Check::Equal,
-    },
-    Column {
-        name: "alpha_g_per_ah",
-        get: |o| o.alpha_g_per_ah,
-        check: Check::Equal,
-    },
-    Column {
-        name: "soc_initial",
-        get: |o| o.soc_initial,
-        check: Check::Equal,
-    },
-    Column {
-        name: "cell_temp_c",
-        get: |o| o.cell_temp_c,
-        check: Check::Equal,
-    },
-    Column {
-        name: "pack_kwh",
-        get: |o| o.pack_kwh,
-        check: Check::Equal,
-    },
-    Column {
-        name: "mass_kg",
-        get: |o| o.mass_kg,
-        check: Check::Equal,
-    },
-    Column {
-        name: "distance_km",
-        get: |o| o.distance_km,
-        check: Check::Equal,
-    },
-    // The performance figures are computed on the host in f64 for either path.
-    Column {
-        name: "t_0_100_s",
-        get: |o| o.t_0_100_s,
-        check: Check::Equal,
-    },
-    Column {
-        name: "ev_top_speed_kmh",
-        get: |o| o.ev_top_speed_kmh,
-        check: Check::Equal,
-    },
-    Column {
-        name: "max_launch_grade_pct",
-        get: |o| o.max_launch_grade_pct,
-        check: Check::Equal,
-    },
-    Column {
-        name: "pack_power_kw_at_soc_min",
-        get: |o| o.pack_power_kw_at_soc_min,
-        check: Check::Equal,
-    },
-];
+/// `COLUMNS` from the results columns (`results::outcome_list!`): those with a check, in order.
+macro_rules! compare_columns {
+    (@acc [$($out:tt)*]) => {
+        /// Every compared column of `Outcome` (`results::outcome_list!`), with its check.
+        pub const COLUMNS: &[Column] = &[$($out)*];
+    };
+    (@acc [$($out:tt)*] $(#[$doc:meta])* $field:ident : $t:ty = $get:expr, skip, $label:literal;
+        $($rest:tt)*) => {
+        compare_columns!(@acc [$($out)*] $($rest)*);
+    };
+    (@acc [$($out:tt)*] $(#[$doc:meta])* $field:ident : $t:ty = $get:expr,
+        $check:ident $({ $($c:tt)* })?, $label:literal; $($rest:tt)*) => {
+        compare_columns!(@acc [$($out)* Column {
+            name: stringify!($field),
+            get: |o| f64::from(o.$field),
+            check: Check::$check $({ $($c)* })?,
+        },] $($rest)*);
+    };
+    ($($all:tt)*) => {
+        compare_columns!(@acc [] $($all)*);
+    };
+}
+crate::results::outcome_list!(compare_columns);
 
 /// One column's differences over the variants.
 #[derive(Clone, Debug)]
@@ -782,6 +610,28 @@ pub fn compare_wltp(cpu: &[WltpFigures], gpu: &[WltpFigures]) -> (String, Vec<St
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every results column but the three names is compared, in the column order, and the
+    /// per-cycle figures under the share rule.
+    #[test]
+    fn every_numeric_results_column_is_compared() {
+        let compared: Vec<&str> = COLUMNS.iter().map(|c| c.name).collect();
+        let numeric: Vec<&str> = crate::results::COLUMNS
+            .iter()
+            .map(|(n, _)| *n)
+            .filter(|n| !["variant", "name", "cycle"].contains(n))
+            .collect();
+        assert_eq!(compared, numeric);
+        let fuel = COLUMNS.iter().find(|c| c.name == "fuel_g").unwrap();
+        assert!(matches!(fuel.check, Check::Share { tol, .. } if tol == 0.005));
+        let o = Outcome {
+            unmet_steps: 3,
+            ..Default::default()
+        };
+        let unmet = COLUMNS.iter().find(|c| c.name == "unmet_steps").unwrap();
+        assert_eq!((unmet.get)(&o), 3.0);
+        assert_eq!(unmet.check, Check::Equal);
+    }
 
     #[test]
     fn relative_difference_uses_the_floor() {

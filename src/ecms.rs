@@ -85,9 +85,7 @@ impl State {
     }
 }
 
-/// The sentinel of a `min` accumulator's GPU partial over a chunk with nothing to take the least
-/// of (`GpuAccum::fire_m` of a chunk that burnt no fuel; WGSL `NO_FIRE_M`).
-pub const NO_FIRE_M: f32 = 3.0e38;
+pub use crate::records::NO_FIRE_M;
 
 /// What an accumulator kind of `accum_list!` means: its host (f64) and GPU (f32) types, its
 /// starting value, how a chunk's GPU partial folds into the host total, and whether that
@@ -140,44 +138,6 @@ macro_rules! accum_kind {
 }
 pub(crate) use accum_kind;
 
-/// The accumulated quantities of a run, one line each: the field (SI: g, J, Ah) and how two
-/// parts of a run combine (`sum`; `max`; `count`, a u32 sum; `min`, +inf when no step set it).
-/// Hands the list to the macro `$then`: `Accum` here and `layout::GpuAccum`, with its fold into
-/// `Accum`, are generated from it. What each quantity accumulates is `apply`'s (and its WGSL
-/// twin's) line for it.
-macro_rules! accum_list {
-    ($then:ident) => {
-        $then! {
-            fuel_g: sum,
-            /// Battery terminal energy, net (J, > 0 drawn from the pack).
-            batt_j: sum,
-            /// Chemical energy, net: sum of P_i dt (J).
-            chem_j: sum,
-            wheel_pos_j: sum,
-            wheel_neg_j: sum,
-            /// Electrical energy returned by the machine while braking (J, >= 0).
-            regen_j: sum,
-            /// Friction-brake energy (J, >= 0).
-            brake_j: sum,
-            /// Cell Ah-throughput, both directions.
-            ah_cell: sum,
-            /// Severity-weighted cell Ah-throughput.
-            ah_eff_cell: sum,
-            peak_c_rate: max,
-            unmet_steps: count,
-            engine_starts: count,
-            /// Distance from the start of the run to the start of the first step that burns
-            /// fuel (m); +inf when no step does. The charge-depleting test's all-electric range
-            /// is read from it.
-            fire_m: min,
-            /// The lowest SoC at the end of a step (+inf when no step ran; the results row
-            /// takes the initial SoC too).
-            soc_lowest: min,
-        }
-    };
-}
-pub(crate) use accum_list;
-
 /// How far below SoC_min a step may end, moving down, and still be met: the floor rule's
 /// tolerance (docs/MODEL.md "SoC window"). 2^-8, exact in f64 and in the kernels' fixed point,
 /// so that both paths draw the line at the same SoC.
@@ -198,7 +158,7 @@ macro_rules! accum_struct {
         }
     };
 }
-accum_list!(accum_struct);
+crate::records::accum_list!(accum_struct);
 
 /// Which of the three step kinds a step is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

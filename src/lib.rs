@@ -51,6 +51,9 @@ pub mod pareto;
 pub mod performance;
 pub mod plot;
 pub mod procedure;
+/// The record lists the Rust types and the WGSL structs are generated from, and the constants
+/// both languages share (build.rs writes the WGSL twins from them).
+pub mod records;
 pub mod progress;
 pub mod report;
 pub mod results;

@@ -454,9 +454,7 @@ impl MachineMaps {
     }
 }
 
-/// Most current columns a cell table may have (the kernel keeps one line per segment in fixed
-/// arrays of this size plus one).
-pub const MAX_CELL_CURRENTS: usize = 8;
+pub use crate::records::MAX_CELL_CURRENTS;
 
 /// Cell open-circuit voltage and effective resistance over SoC in [0, 1] and current magnitude,
 /// distinct for charge and discharge: the inputs of the pack current (4.24).

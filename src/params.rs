@@ -5,7 +5,8 @@
 //! fields, in the same order, into `layout::GpuParams` (f32).
 
 /// Generates `Params`, its field-name table (the TOML dotted keys a variant or sweep axis uses) and
-/// by-name access, from the one list `param_list!`, so that names and fields cannot drift apart.
+/// by-name access, from the one list `records::param_list!`, so that names and fields cannot drift
+/// apart.
 macro_rules! params {
     ($( $field:ident : $key:literal $(* $scale:tt)? $(+ $offset:tt)? ),* $(,)?) => {
         #[derive(Clone, Copy, Debug, PartialEq)]
@@ -41,70 +42,7 @@ macro_rules! params {
     };
 }
 
-/// The variant's parameters, one line each: the field (SI units), its design-file key, and
-/// `* scale` or `+ offset` where the key's unit is not the field's. Hands the list to the macro
-/// `$then`: `Params` here and the head of `layout::GpuParams` are generated from it, so adding a
-/// parameter is this one line (and its WGSL member in shaders/shared/layout.wgsl).
-macro_rules! param_list {
-    ($then:ident) => {
-        $then! {
-            mro_less_pack_kg: "vehicle.mro_less_pack_kg",
-            max_laden_mass_kg: "vehicle.max_laden_mass_kg",
-            pack_overhead_frac: "vehicle.pack_overhead_frac",
-            rolling_coeff: "vehicle.rolling_coeff",
-            f0_rest_n: "vehicle.f0_rest_n",
-            f1_n_per_mps: "vehicle.f1_n_per_mps",
-            f2_n_per_mps2: "vehicle.f2_n_per_mps2",
-            wheel_radius_m: "vehicle.wheel_radius_m",
-            wheel_inertia_kgm2: "vehicle.wheel_inertia_kgm2",
-            gravity_mps2: "vehicle.gravity_mps2",
-            engine_inertia_kgm2: "engine.inertia_kgm2",
-            idle_speed_rad_s: "engine.idle_speed_rpm" * RPM_TO_RAD_S,
-            engine_max_speed_rad_s: "engine.max_speed_rpm" * RPM_TO_RAD_S,
-            start_penalty_g: "engine.start_penalty_g",
-            fuel_lhv_j_per_g: "engine.fuel_lhv_j_per_kg" * 1e-3,
-            fuel_density_kg_per_l: "engine.fuel_density_kg_per_l",
-            front_final_drive: "gearbox.front_final_drive_ratio",
-            front_efficiency: "gearbox.front_efficiency",
-            mg_inertia_kgm2: "machine.inertia_kgm2",
-            mg_max_speed_rad_s: "machine.max_speed_rpm" * RPM_TO_RAD_S,
-            rear_final_drive: "machine.rear_final_drive_ratio",
-            rear_efficiency: "machine.rear_efficiency",
-            mg_drag_iron_w: "machine.drag_iron_w",
-            mg_drag_mech_w: "machine.drag_mech_w",
-            n_series: "battery.n_series",
-            n_parallel: "battery.n_parallel",
-            cell_capacity_ah: "battery.cell_capacity_ah",
-            cell_mass_kg: "battery.cell_mass_kg",
-            cell_max_discharge_a: "battery.cell_max_discharge_a",
-            cell_max_charge_a: "battery.cell_max_charge_a",
-            pack_max_current_a: "battery.pack_max_current_a",
-            soc_min: "battery.soc_min",
-            soc_max: "battery.soc_max",
-            soc_initial: "battery.soc_initial",
-            cell_v_min: "battery.cell_v_min",
-            cell_v_max: "battery.cell_v_max",
-            cell_temp_k: "battery.cell_temp_c" + KELVIN_OFFSET,
-            aux_power_w: "auxiliaries.power_w",
-            dcdc_efficiency: "auxiliaries.dcdc_efficiency",
-            c_nom: "aging.c_nom",
-            t_nom_k: "aging.t_nom_c" + KELVIN_OFFSET,
-            eol_loss_pct: "aging.eol_loss_pct",
-            s: "ecms.s",
-            alpha_g_per_ah: "ecms.alpha_g_per_ah",
-            kp: "ecms.kp",
-            soc_ref_start: "ecms.soc_ref_start",
-            soc_ref_end: "ecms.soc_ref_end",
-            s_floor: "ecms.s_floor",
-            perf_soc: "performance.soc",
-            perf_tyre_friction: "performance.tyre_friction",
-            perf_front_load_share: "performance.front_load_share",
-        }
-    };
-}
-pub(crate) use param_list;
-
-param_list!(params);
+crate::records::param_list!(params);
 
 /// Unit conversions between the design file's keys and the SI fields above.
 pub const RPM_TO_RAD_S: f64 = std::f64::consts::PI / 30.0;

@@ -10,49 +10,115 @@ use crate::run::RunEnd;
 
 const J_PER_KWH: f64 = 3.6e6;
 
-/// One row of results.csv (`Default`: the row of no run, whose field names give the header).
-#[derive(Clone, Debug, Default, Serialize, PartialEq)]
-pub struct Outcome {
+/// What a results row is computed from: the variant, the cycle's distance and the run's end.
+pub struct RowInputs<'a> {
     pub variant: usize,
-    pub name: String,
-    pub cycle: String,
-    pub n_series: f64,
-    pub n_parallel: f64,
-    pub front_final_drive: f64,
-    pub rear_final_drive: f64,
-    pub s: f64,
-    pub alpha_g_per_ah: f64,
-    pub soc_initial: f64,
-    pub cell_temp_c: f64,
-    pub fuel_g: f64,
-    pub fuel_l_per_100km: f64,
-    pub elec_kwh: f64,
-    pub elec_kwh_per_100km: f64,
-    pub soc_final: f64,
-    pub delta_soc: f64,
-    /// The lowest SoC of the run (its start included).
-    pub soc_lowest: f64,
-    pub wheel_pos_kwh: f64,
-    pub wheel_neg_kwh: f64,
-    pub regen_kwh: f64,
-    pub brake_kwh: f64,
-    pub ah_cell: f64,
-    pub ah_eff_cell: f64,
-    pub cycles_to_eol: f64,
-    pub km_to_eol: f64,
-    pub peak_c_rate: f64,
-    pub unmet_steps: u32,
-    pub engine_starts: u32,
-    pub pack_kwh: f64,
-    pub mass_kg: f64,
-    pub distance_km: f64,
+    pub name: &'a str,
+    pub cycle: &'a str,
+    pub pt: &'a Powertrain,
+    pub p: &'a Params,
+    pub end: &'a RunEnd,
+    /// The cycle's distance (km).
+    pub km: f64,
     /// The variant's performance figures (`crate::performance`, docs/MODEL.md (P.1) to (P.5)).
-    pub t_0_100_s: f64,
-    pub ev_top_speed_kmh: f64,
-    pub max_launch_grade_pct: f64,
-    pub pack_power_kw_at_soc_min: f64,
+    pub perf: crate::performance::Performance,
+    /// N_eol = Gamma_nom / A_eff (repetitions of this cycle); infinite when the cell never moved.
+    pub cycles_to_eol: f64,
 }
 
+impl RowInputs<'_> {
+    /// A figure per 100 km of the cycle: NaN (undefined, not 0) over a cycle of no distance.
+    pub fn per_100km(&self, x: f64) -> f64 {
+        if self.km > 0.0 {
+            x / self.km * 100.0
+        } else {
+            f64::NAN
+        }
+    }
+}
+
+/// The columns of results.csv, one line each: the field and its type, how a row computes it
+/// (from [`RowInputs`] `r`), how `validate` compares the CPU and GPU paths' values of it
+/// (`crate::compare::Check`; `skip`: not compared), and what it means. Hands the list to the
+/// macro `$then`: [`Outcome`] (whose field names are the CSV header and the Parquet schema), its
+/// computation, [`COLUMNS`] and compare's table are generated from it, so that a new column is
+/// this one line.
+macro_rules! outcome_list {
+    ($then:ident) => {
+        $then! {
+            variant: usize = |r| r.variant, skip, "Variant index in the design's list or sweep";
+            name: String = |r| r.name.to_string(), skip, "Variant name";
+            cycle: String = |r| r.cycle.to_string(), skip, "Cycle name";
+            n_series: f64 = |r| r.p.n_series, Equal, "Cells in series";
+            n_parallel: f64 = |r| r.p.n_parallel, Equal, "Cells in parallel";
+            front_final_drive: f64 = |r| r.p.front_final_drive, Equal, "Front final drive ratio";
+            rear_final_drive: f64 = |r| r.p.rear_final_drive, Equal, "Rear final drive ratio";
+            s: f64 = |r| r.p.s, Equal, "Equivalence factor s";
+            alpha_g_per_ah: f64 = |r| r.p.alpha_g_per_ah, Equal, "Aging price (g/Ah)";
+            soc_initial: f64 = |r| r.p.soc_initial, Equal, "Initial SoC (-)";
+            cell_temp_c: f64 = |r| r.p.cell_temp_k - crate::params::KELVIN_OFFSET, Equal, "Cell temperature (°C)";
+            fuel_g: f64 = |r| r.end.acc.fuel_g, Share { tol: 0.005, share: 0.99, median: 0.0005, floor: 1.0 }, "Fuel per cycle (g)";
+            fuel_l_per_100km: f64 = |r| r.per_100km(r.end.acc.fuel_g / 1000.0 / r.p.fuel_density_kg_per_l), Share { tol: 0.005, share: 0.99, median: 0.0005, floor: 0.01 }, "Fuel (L/100 km)";
+            elec_kwh: f64 = |r| r.end.acc.batt_j / J_PER_KWH, Share { tol: 0.005, share: 0.99, median: 0.0005, floor: 0.01 }, "Battery energy per cycle (kWh)";
+            elec_kwh_per_100km: f64 = |r| r.per_100km(r.end.acc.batt_j / J_PER_KWH), Share { tol: 0.005, share: 0.99, median: 0.0005, floor: 0.05 }, "Battery energy (kWh/100 km)";
+            soc_final: f64 = |r| r.end.state.soc, Abs { tol: 0.002 }, "Final SoC (-)";
+            delta_soc: f64 = |r| r.end.state.soc - r.p.soc_initial, Abs { tol: 0.002 }, "SoC change over the cycle (-)";
+            /// The lowest SoC of the run (its start included).
+            soc_lowest: f64 = |r| r.end.acc.soc_lowest.min(r.p.soc_initial), Abs { tol: 0.002 }, "Lowest SoC of the run (-)";
+            wheel_pos_kwh: f64 = |r| r.end.acc.wheel_pos_j / J_PER_KWH, Report { floor: 0.01 }, "Positive wheel energy (kWh)";
+            wheel_neg_kwh: f64 = |r| r.end.acc.wheel_neg_j / J_PER_KWH, Report { floor: 0.01 }, "Negative wheel energy (kWh)";
+            regen_kwh: f64 = |r| r.end.acc.regen_j / J_PER_KWH, Report { floor: 0.01 }, "Regenerated energy per cycle (kWh)";
+            brake_kwh: f64 = |r| r.end.acc.brake_j / J_PER_KWH, Report { floor: 0.01 }, "Friction-brake energy per cycle (kWh)";
+            ah_cell: f64 = |r| r.end.acc.ah_cell, Report { floor: 0.01 }, "Cell Ah-throughput per cycle (Ah)";
+            ah_eff_cell: f64 = |r| r.end.acc.ah_eff_cell, Report { floor: 0.01 }, "Effective cell Ah-throughput per cycle (Ah)";
+            cycles_to_eol: f64 = |r| r.cycles_to_eol, Rel { tol: 0.01, floor: 1.0 }, "Cycles to end of life (repetitions)";
+            km_to_eol: f64 = |r| if r.km > 0.0 { r.cycles_to_eol * r.km } else { f64::NAN }, Rel { tol: 0.01, floor: 1.0 }, "Distance to end of life (km)";
+            peak_c_rate: f64 = |r| r.end.acc.peak_c_rate, Report { floor: 0.01 }, "Peak cell C-rate (1/h)";
+            unmet_steps: u32 = |r| r.end.acc.unmet_steps, Equal, "Steps that do not follow the trace";
+            engine_starts: u32 = |r| r.end.acc.engine_starts, Report { floor: 1.0 }, "Engine starts per cycle (-)";
+            pack_kwh: f64 = |r| battery::pack_kwh(&r.pt.cell, r.p.n_series, r.p.n_parallel, r.p.cell_capacity_ah), Equal, "Pack energy (kWh)";
+            mass_kg: f64 = |r| r.p.vehicle_mass_kg(), Equal, "Vehicle test mass (kg)";
+            distance_km: f64 = |r| r.km, Equal, "Cycle distance (km)";
+            /// The variant's performance figures (`crate::performance`, docs/MODEL.md (P.1) to
+            /// (P.5)), computed on the host in f64 for either path.
+            t_0_100_s: f64 = |r| r.perf.t_0_100_s, Equal, "0 to 100 km/h (s)";
+            ev_top_speed_kmh: f64 = |r| r.perf.ev_top_speed_kmh, Equal, "Electric top speed (km/h)";
+            max_launch_grade_pct: f64 = |r| r.perf.max_launch_grade_pct, Equal, "Steepest launch grade (%)";
+            pack_power_kw_at_soc_min: f64 = |r| r.perf.pack_power_kw_at_soc_min, Equal, "Pack power at SoC_min (kW)";
+        }
+    };
+}
+pub(crate) use outcome_list;
+
+/// `Outcome`, its computation and `COLUMNS` from `outcome_list!`.
+macro_rules! outcome_struct {
+    ($( $(#[$doc:meta])* $field:ident : $t:ty = $get:expr, $check:ident $({ $($c:tt)* })?, $label:literal; )*) => {
+        /// One row of results.csv (`Default`: the row of no run, whose field names give the
+        /// header).
+        #[derive(Clone, Debug, Default, Serialize, PartialEq)]
+        pub struct Outcome {
+            $( $(#[$doc])* pub $field: $t, )*
+        }
+
+        /// Each column of results.csv (an `Outcome` field) and what it means, in order.
+        pub const COLUMNS: &[(&str, &str)] = &[$( (stringify!($field), $label), )*];
+
+        /// The row of `r`, every column as `outcome_list!` computes it.
+        fn row_of(r: &RowInputs) -> Outcome {
+            Outcome { $( $field: column(r, $get), )* }
+        }
+    };
+}
+outcome_list!(outcome_struct);
+
+/// A column's value: `get` of the row's inputs (a function, so that the list's closures take
+/// their argument's type from here).
+#[inline(always)]
+fn column<T>(r: &RowInputs, get: impl Fn(&RowInputs) -> T) -> T {
+    get(r)
+}
+
+/// The results row of variant `variant` (`name`) over a cycle of `distance_m`, from its run's end.
 pub fn outcome(
     variant: usize,
     name: &str,
@@ -63,59 +129,23 @@ pub fn outcome(
     end: &RunEnd,
 ) -> Outcome {
     let a = &end.acc;
-    let km = distance_m / 1000.0;
-    // Per-distance figures of a cycle that covers no distance are undefined: NaN, not 0.
-    let per_100km = |x: f64| if km > 0.0 { x / km * 100.0 } else { f64::NAN };
     let gamma_nom = aging::gamma_ah(p.c_nom, p.t_nom_k, p.eol_loss_pct);
-    let perf = crate::performance::performance(pt, p);
-    // N_eol = Gamma_nom / A_eff (repetitions of this cycle); infinite when the cell never moved.
     let cycles_to_eol = if a.ah_eff_cell > 0.0 {
         gamma_nom / a.ah_eff_cell
     } else {
         f64::INFINITY
     };
-    Outcome {
+    row_of(&RowInputs {
         variant,
-        name: name.to_string(),
-        cycle: cycle.to_string(),
-        n_series: p.n_series,
-        n_parallel: p.n_parallel,
-        front_final_drive: p.front_final_drive,
-        rear_final_drive: p.rear_final_drive,
-        s: p.s,
-        alpha_g_per_ah: p.alpha_g_per_ah,
-        soc_initial: p.soc_initial,
-        cell_temp_c: p.cell_temp_k - crate::params::KELVIN_OFFSET,
-        fuel_g: a.fuel_g,
-        fuel_l_per_100km: per_100km(a.fuel_g / 1000.0 / p.fuel_density_kg_per_l),
-        elec_kwh: a.batt_j / J_PER_KWH,
-        elec_kwh_per_100km: per_100km(a.batt_j / J_PER_KWH),
-        soc_final: end.state.soc,
-        delta_soc: end.state.soc - p.soc_initial,
-        soc_lowest: a.soc_lowest.min(p.soc_initial),
-        wheel_pos_kwh: a.wheel_pos_j / J_PER_KWH,
-        wheel_neg_kwh: a.wheel_neg_j / J_PER_KWH,
-        regen_kwh: a.regen_j / J_PER_KWH,
-        brake_kwh: a.brake_j / J_PER_KWH,
-        ah_cell: a.ah_cell,
-        ah_eff_cell: a.ah_eff_cell,
+        name,
+        cycle,
+        pt,
+        p,
+        end,
+        km: distance_m / 1000.0,
+        perf: crate::performance::performance(pt, p),
         cycles_to_eol,
-        km_to_eol: if km > 0.0 {
-            cycles_to_eol * km
-        } else {
-            f64::NAN
-        },
-        peak_c_rate: a.peak_c_rate,
-        unmet_steps: a.unmet_steps,
-        engine_starts: a.engine_starts,
-        pack_kwh: battery::pack_kwh(&pt.cell, p.n_series, p.n_parallel, p.cell_capacity_ah),
-        mass_kg: p.vehicle_mass_kg(),
-        distance_km: km,
-        t_0_100_s: perf.t_0_100_s,
-        ev_top_speed_kmh: perf.ev_top_speed_kmh,
-        max_launch_grade_pct: perf.max_launch_grade_pct,
-        pack_power_kw_at_soc_min: perf.pack_power_kw_at_soc_min,
-    }
+    })
 }
 
 /// The rows of `vars` from their run ends over `cycle` (variant i: index i, `vars[i]`'s name and
@@ -131,79 +161,97 @@ pub fn outcomes(pt: &Powertrain, vars: &[Variant], cycle: &Cycle, ends: &[RunEnd
         .collect()
 }
 
-/// One row of a single-variant trace (MODEL.md "What a run reports": t, v, T_wh, gear, u, T_ice,
-/// omega_ice, T_mg, omega_mg, P_batt, I, SoC, mdot_f, c, sigma), with every energy-balance term.
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct TraceRow {
-    pub t_s: f64,
-    pub dt_s: f64,
-    pub v_mps: f64,
-    pub a_mps2: f64,
-    pub grade: f64,
-    pub t_wh_nm: f64,
-    pub gear: u32,
-    pub u: f64,
-    pub t_ice_nm: f64,
-    pub w_ice_rad_s: f64,
-    pub t_mg_nm: f64,
-    pub w_mg_rad_s: f64,
-    pub p_mg_w: f64,
-    pub p_batt_w: f64,
-    pub i_a: f64,
-    pub soc: f64,
-    pub mdot_gps: f64,
-    pub c_rate: f64,
-    pub sigma: f64,
-    pub h_gps: f64,
-    pub candidate: u32,
-    pub unmet: bool,
-    pub e_ice_j: f64,
-    pub e_chem_j: f64,
-    pub e_wheel_j: f64,
-    pub e_drive_loss_j: f64,
-    pub e_mg_loss_j: f64,
-    pub e_batt_loss_j: f64,
-    pub e_aux_j: f64,
-    pub e_brake_j: f64,
-    pub e_slip_j: f64,
+/// The columns of a trace (trace.csv), one line each: the field and its type and how a step's
+/// row computes it from the step `s` (`cpu::TraceStep`) and its chosen candidate `c`
+/// (`s.choice`). Hands the list to the macro `$then`: [`TraceRow`] (whose field names are the
+/// header) and [`TraceRow::new`] are generated from it.
+macro_rules! trace_list {
+    ($then:ident) => {
+        $then! {
+            t_s: f64 = |s, _c| s.t_s;
+            dt_s: f64 = |s, _c| s.input.dt_s;
+            v_mps: f64 = |s, _c| s.input.v_mps;
+            a_mps2: f64 = |s, _c| s.input.a_mps2;
+            grade: f64 = |s, _c| s.input.grade;
+            t_wh_nm: f64 = |_s, c| c.t_wh;
+            gear: u32 = |_s, c| c.gear;
+            u: f64 = |_s, c| c.u;
+            t_ice_nm: f64 = |_s, c| c.t_ice;
+            w_ice_rad_s: f64 = |_s, c| c.w_ice;
+            t_mg_nm: f64 = |_s, c| c.t_mg;
+            w_mg_rad_s: f64 = |_s, c| c.w_mg;
+            p_mg_w: f64 = |_s, c| c.p_mg_w;
+            p_batt_w: f64 = |_s, c| c.p_batt_w;
+            i_a: f64 = |_s, c| c.i_a;
+            /// As the run holds it (`ecms::apply`): inside [0, 1].
+            soc: f64 = |_s, c| c.soc_next.clamp(0.0, 1.0);
+            mdot_gps: f64 = |_s, c| c.mdot_gps;
+            c_rate: f64 = |_s, c| c.c_rate;
+            sigma: f64 = |_s, c| c.sigma;
+            h_gps: f64 = |_s, c| c.h;
+            candidate: u32 = |_s, c| c.index;
+            unmet: bool = |s, _c| s.unmet;
+            e_ice_j: f64 = |_s, c| c.e_ice_j;
+            e_chem_j: f64 = |_s, c| c.e_chem_j;
+            e_wheel_j: f64 = |_s, c| c.e_wheel_j;
+            e_drive_loss_j: f64 = |_s, c| c.e_drive_loss_j;
+            e_mg_loss_j: f64 = |_s, c| c.e_mg_loss_j;
+            e_batt_loss_j: f64 = |_s, c| c.e_batt_loss_j;
+            e_aux_j: f64 = |_s, c| c.e_aux_j;
+            e_brake_j: f64 = |_s, c| c.e_brake_j;
+            e_slip_j: f64 = |_s, c| c.e_slip_j;
+        }
+    };
 }
 
-impl TraceRow {
-    pub fn new(s: &crate::cpu::TraceStep) -> TraceRow {
-        let c = &s.choice;
-        TraceRow {
-            t_s: s.t_s,
-            dt_s: s.input.dt_s,
-            v_mps: s.input.v_mps,
-            a_mps2: s.input.a_mps2,
-            grade: s.input.grade,
-            t_wh_nm: c.t_wh,
-            gear: c.gear,
-            u: c.u,
-            t_ice_nm: c.t_ice,
-            w_ice_rad_s: c.w_ice,
-            t_mg_nm: c.t_mg,
-            w_mg_rad_s: c.w_mg,
-            p_mg_w: c.p_mg_w,
-            p_batt_w: c.p_batt_w,
-            i_a: c.i_a,
-            // As the run holds it (ecms::apply): inside [0, 1].
-            soc: c.soc_next.clamp(0.0, 1.0),
-            mdot_gps: c.mdot_gps,
-            c_rate: c.c_rate,
-            sigma: c.sigma,
-            h_gps: c.h,
-            candidate: c.index,
-            unmet: s.unmet,
-            e_ice_j: c.e_ice_j,
-            e_chem_j: c.e_chem_j,
-            e_wheel_j: c.e_wheel_j,
-            e_drive_loss_j: c.e_drive_loss_j,
-            e_mg_loss_j: c.e_mg_loss_j,
-            e_batt_loss_j: c.e_batt_loss_j,
-            e_aux_j: c.e_aux_j,
-            e_brake_j: c.e_brake_j,
-            e_slip_j: c.e_slip_j,
+/// `TraceRow` and its computation from `trace_list!`.
+macro_rules! trace_struct {
+    ($( $(#[$doc:meta])* $field:ident : $t:ty = $get:expr; )*) => {
+        /// One row of a single-variant trace (MODEL.md "What a run reports": t, v, T_wh, gear,
+        /// u, T_ice, omega_ice, T_mg, omega_mg, P_batt, I, SoC, mdot_f, c, sigma), with every
+        /// energy-balance term.
+        #[derive(Clone, Debug, Default, Serialize)]
+        pub struct TraceRow {
+            $( $(#[$doc])* pub $field: $t, )*
         }
+
+        impl TraceRow {
+            /// The row of one step, every column as `trace_list!` computes it.
+            pub fn new(s: &crate::cpu::TraceStep) -> TraceRow {
+                TraceRow { $( $field: trace_column(s, $get), )* }
+            }
+        }
+    };
+}
+trace_list!(trace_struct);
+
+/// A trace column's value: `get` of the step and its chosen candidate.
+#[inline(always)]
+fn trace_column<T>(
+    s: &crate::cpu::TraceStep,
+    get: impl Fn(&crate::cpu::TraceStep, &crate::ecms::Candidate) -> T,
+) -> T {
+    get(s, &s.choice)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The header results.csv is written with (serde's field names) is the column list, and
+    /// every trace column is a field of its row.
+    #[test]
+    fn the_schema_is_the_header() {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.serialize(Outcome::default()).unwrap();
+        let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let names: Vec<&str> = COLUMNS.iter().map(|(n, _)| *n).collect();
+        assert_eq!(header, names);
+        assert!(COLUMNS.iter().all(|(_, label)| !label.is_empty()));
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.serialize(TraceRow::default()).unwrap();
+        let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
+        assert_eq!(text.lines().next().unwrap().split(',').count(), 31);
     }
 }

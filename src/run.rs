@@ -5,9 +5,7 @@
 
 use crate::ecms::{Accum, State};
 
-/// A decision record: the candidate index in the low 31 bits, bit 31 set when the step was unmet
-/// (WGSL `UNMET_BIT`).
-pub const UNMET_BIT: u32 = 1 << 31;
+pub use crate::records::UNMET_BIT;
 
 /// The end of one variant's run over one cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -26,9 +26,8 @@ fn current_a(voc_v: f32, r_ohm: f32, p_w: f32) -> MaybeF32 {
     return MaybeF32(true, 2.0 * p_w / (voc_v + sqrt(disc)));
 }
 
-// maps::MAX_CELL_CURRENTS and battery::MAX_BRANCH_SEGMENTS.
-const MAX_CELL_CURRENTS: u32 = 8u;
-const MAX_BRANCH_SEGMENTS: u32 = 9u;
+// MAX_CELL_CURRENTS and MAX_BRANCH_SEGMENTS: shared/records.wgsl.
+// #include "shared/records.wgsl"
 
 // battery::Branch without i_knot_a (segments are found by power here): one side of the pack at one
 // SoC as lines U = E_s - G_s I, one per segment of the current axis (below the first column,

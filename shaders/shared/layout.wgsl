@@ -1,8 +1,10 @@
 // The structs the host shares with the kernels. Each is the twin of the Rust struct of the same
 // name in src/layout.rs (same members, same order, 4-byte scalars only, explicit _pad members up
 // to a multiple of 16 bytes); tests/gpu.rs `layouts_match_naga` checks the sizes and every
-// member's name and offset. A member added to GpuParams or GpuAccum (generated on the Rust side
-// from the parameter and accumulator lists) may need the _pad members below it resized.
+// member's name and offset. GpuParams and GpuAccum, and the constants both languages share, are
+// generated from the record lists of src/records.rs (shared/records.wgsl, written by build.rs).
+
+// #include "shared/records.wgsl"
 
 // Rust twin: layout::GpuCurve1. A 1-D curve inside `tables`.
 struct GpuCurve1 {
@@ -66,76 +68,6 @@ struct GpuStep {
     _pad1: f32,
 }
 
-// Rust twin: layout::GpuParams. Every Params field in Params order, then the VariantConsts.
-struct GpuParams {
-    mro_less_pack_kg: f32,
-    max_laden_mass_kg: f32,
-    pack_overhead_frac: f32,
-    rolling_coeff: f32,
-    f0_rest_n: f32,
-    f1_n_per_mps: f32,
-    f2_n_per_mps2: f32,
-    wheel_radius_m: f32,
-    wheel_inertia_kgm2: f32,
-    gravity_mps2: f32,
-    engine_inertia_kgm2: f32,
-    idle_speed_rad_s: f32,
-    engine_max_speed_rad_s: f32,
-    start_penalty_g: f32,
-    fuel_lhv_j_per_g: f32,
-    fuel_density_kg_per_l: f32,
-    front_final_drive: f32,
-    front_efficiency: f32,
-    mg_inertia_kgm2: f32,
-    mg_max_speed_rad_s: f32,
-    rear_final_drive: f32,
-    rear_efficiency: f32,
-    mg_drag_iron_w: f32,
-    mg_drag_mech_w: f32,
-    n_series: f32,
-    n_parallel: f32,
-    cell_capacity_ah: f32,
-    cell_mass_kg: f32,
-    cell_max_discharge_a: f32,
-    cell_max_charge_a: f32,
-    pack_max_current_a: f32,
-    soc_min: f32,
-    soc_max: f32,
-    soc_initial: f32,
-    cell_v_min: f32,
-    cell_v_max: f32,
-    cell_temp_k: f32,
-    aux_power_w: f32,
-    dcdc_efficiency: f32,
-    c_nom: f32,
-    t_nom_k: f32,
-    eol_loss_pct: f32,
-    s: f32,
-    alpha_g_per_ah: f32,
-    kp: f32,
-    soc_ref_start: f32,
-    soc_ref_end: f32,
-    s_floor: f32,
-    perf_soc: f32,
-    perf_tyre_friction: f32,
-    perf_front_load_share: f32,
-    // VariantConsts
-    mass_kg: f32,
-    f0_n: f32,
-    sigma_marginal_max: f32,
-    m_app_ev_kg: f32,
-    q_pack_ah: f32,
-    i_discharge_max_a: f32,
-    i_charge_max_a: f32,
-    rate_nom: f32,
-    cycle_distance_m: f32,
-    // soc_min and soc_max as Fixed (shared/fixed.wgsl).
-    soc_min_hi: i32,
-    soc_min_lo: u32,
-    soc_max_hi: i32,
-    soc_max_lo: u32,
-}
-
 // Rust twin: layout::GpuState. What carries over between dispatches (ecms::State); the SoC as
 // Fixed (shared/fixed.wgsl).
 struct GpuState {
@@ -144,32 +76,6 @@ struct GpuState {
     engine_on: u32,
     distance_m: f32,
 }
-
-// Rust twin: layout::GpuAccum. One chunk's partial sums (ecms::Accum), started from zero (a
-// `min` quantity from NO_FIRE_M).
-struct GpuAccum {
-    fuel_g: f32,
-    batt_j: f32,
-    chem_j: f32,
-    wheel_pos_j: f32,
-    wheel_neg_j: f32,
-    regen_j: f32,
-    brake_j: f32,
-    ah_cell: f32,
-    ah_eff_cell: f32,
-    peak_c_rate: f32,
-    unmet_steps: u32,
-    engine_starts: u32,
-    // Distance at the start of the chunk's first fuel-burning step; NO_FIRE_M when none.
-    fire_m: f32,
-    // The lowest SoC at a step's end; NO_FIRE_M when the chunk ran no step.
-    soc_lowest: f32,
-    _pad0: u32,
-    _pad1: u32,
-}
-
-// GpuAccum::fire_m of a chunk that burnt no fuel (ecms::NO_FIRE_M).
-const NO_FIRE_M: f32 = 3.0e38;
 
 // Rust twin: layout::GpuChunk. The steps and variants one dispatch covers (a uniform).
 struct GpuChunk {
@@ -182,9 +88,6 @@ struct GpuChunk {
     _pad1: u32,
     _pad2: u32,
 }
-
-// Bit 31 of a decision record: the step was unmet (run::UNMET_BIT).
-const UNMET_BIT: u32 = 0x80000000u;
 
 // Largest finite f32: stands in for the +/- infinity of the Rust twins (f64::INFINITY), which
 // WGSL has no literal for. Only feasibility decides, never the sentinel's value.

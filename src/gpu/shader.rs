@@ -67,7 +67,8 @@ mod tests {
     #[test]
     fn every_file_is_embedded_and_every_entry_reflected() {
         let names: Vec<&str> = SOURCES.iter().map(|(n, _)| *n).collect();
-        assert_eq!(names, FILES);
+        let listed: Vec<&str> = FILES.iter().chain(GENERATED).copied().collect();
+        assert_eq!(names, listed);
         for (_, entry) in KERNELS {
             let b = bindings(entry).unwrap_or_else(|| panic!("{entry}: no bindings"));
             // Each entry reads the tables and the parameters, in binding order.

@@ -16,6 +16,10 @@ pub const FILES: &[&str] = &[
     "shared/aging.wgsl",
 ];
 
+/// The files build.rs writes (into OUT_DIR, embedded with the others): the WGSL twins of the
+/// record lists and shared constants of src/records.rs.
+pub const GENERATED: &[&str] = &["shared/records.wgsl"];
+
 /// The kernels (files with an entry point), and the entry point of each.
 pub const KERNELS: &[(&str, &str)] = &[
     ("ecms_step.wgsl", "ecms_step"),

@@ -30,9 +30,7 @@ pub fn current_a(voc_v: f64, r_ohm: f64, p_w: f64) -> Option<f64> {
     }
 }
 
-/// Most segments of a [`Branch`]: below the first current column, between columns, above the
-/// last.
-pub const MAX_BRANCH_SEGMENTS: usize = MAX_CELL_CURRENTS + 1;
+pub use crate::records::MAX_BRANCH_SEGMENTS;
 
 /// One side (charge or discharge) of the pack at one SoC, as the straight lines of its voltage
 /// drop over current (MODEL.md "Battery", 4.24 with a current-dependent resistance).
