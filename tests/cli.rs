@@ -1469,6 +1469,30 @@ fn cell_rejects_bad_arguments() {
     assert!(soc.len() < 600 && soc.iter().all(|&s| s <= 1.0));
 }
 
+/// `keys --columns` lists results.csv's columns, in the order and with the names of the file a
+/// run writes.
+#[test]
+fn keys_columns_lists_the_results_columns_in_file_order() {
+    let o = hevsweep(&["keys", "--columns", "--json"]);
+    assert_ok(&o);
+    let list: Vec<serde_json::Value> = serde_json::from_str(&stdout(&o)).unwrap();
+    let out = tempdir();
+    assert_ok(&hevsweep(&[
+        "run",
+        "designs/renegade_4xe.toml",
+        "--backend",
+        "cpu",
+        "--out",
+        out.path().to_str().unwrap(),
+    ]));
+    let (header, _) = read_csv(&out.path().join("results.csv"));
+    let listed: Vec<&str> = list.iter().map(|c| c["column"].as_str().unwrap()).collect();
+    assert_eq!(listed, header);
+    assert!(list.iter().all(|c| !c["meaning"].as_str().unwrap().is_empty()));
+    let text = stdout(&hevsweep(&["keys", "--columns"]));
+    assert!(text.lines().any(|l| l.starts_with("fuel_g ") && l.contains("Fuel per cycle (g)")));
+}
+
 /// `keys` lists every key of the shipped designs, marks exactly the `Params` keys sweepable, and
 /// each of those is accepted as a `[sweep.axes]` axis; a listed key that is not sweepable is
 /// refused there, naming it. docs/SCALING.md lists the sweepable keys with their units.

@@ -112,6 +112,10 @@ pub struct KeysArgs {
     /// One JSON array of objects: key, unit (null for text and paths), sweepable, meaning.
     #[arg(long)]
     pub json: bool,
+    /// The columns of a run's results.csv and what each means, instead of the design keys (a
+    /// study adds its own columns after these: fuel_corr_g, the axes, the WLTP figures).
+    #[arg(long)]
+    pub columns: bool,
 }
 
 #[derive(clap::Args)]
@@ -302,6 +306,22 @@ pub fn merge(a: &MergeArgs) -> Result<()> {
 
 /// `hevsweep keys`.
 pub fn keys(a: &KeysArgs) -> Result<()> {
+    if a.columns {
+        let cols = hevsweep::results::COLUMNS;
+        if a.json {
+            let list: Vec<serde_json::Value> = cols
+                .iter()
+                .map(|(c, m)| serde_json::json!({ "column": c, "meaning": m }))
+                .collect();
+            println!("{}", serde_json::to_string_pretty(&list)?);
+        } else {
+            let width = cols.iter().map(|(c, _)| c.len()).max().unwrap_or(0);
+            for (c, m) in cols {
+                println!("{c:width$}  {m}");
+            }
+        }
+        return Ok(());
+    }
     let keys = hevsweep::keys::all();
     if a.json {
         println!("{}", serde_json::to_string_pretty(&keys)?);
