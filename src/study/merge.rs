@@ -27,6 +27,51 @@ pub fn merge_with(
     if dirs.is_empty() {
         return Err(Error::Usage("merge needs at least one shard folder".into()));
     }
+    check_merge_out(dirs, out, force, discard_unfinished)?;
+    // Each shard folder locked while it is read, so that a run still writing there is noticed.
+    let (_locks, mut parts) = read_shards(dirs)?;
+    parts.sort_by_key(|p| p.0.range[0]);
+    let (first, first_table, first_dir) = &parts[0];
+    // The merge writes its tables as the first shard wrote them.
+    let format = Format::of_files(first.files.keys().map(String::as_str)).unwrap_or_default();
+    check_same_study(&parts)?;
+    check_coverage(&parts, dirs.len())?;
+    let objectives: Vec<Objective> = first
+        .objectives
+        .iter()
+        .map(|o| Objective::parse(o))
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| Error::input(first_dir.join("summary.json"), e))?;
+
+    let mut summary = merged_summary(&parts);
+    let header = first_table.header.clone();
+    let rows = add_shards(&mut summary, parts);
+    let _lock = crate::outdir::open(out)?;
+    remove_old_outputs(out)?;
+    let table = Table { header, rows };
+    let text = finish_table(
+        out,
+        table,
+        &objectives,
+        &mut summary,
+        Instant::now(),
+        t0,
+        format,
+    )?;
+    Ok(StudyReport { summary, text })
+}
+
+/// A shard as the merge reads it: its summary, its results table and its folder.
+type ShardPart = (Summary, Table, PathBuf);
+
+/// Refuses an `out` that is one of the shard folders, or a used one without `force` (or an
+/// interrupted sweep there without `discard_unfinished`).
+fn check_merge_out(
+    dirs: &[PathBuf],
+    out: &Path,
+    force: bool,
+    discard_unfinished: bool,
+) -> Result<()> {
     if let Ok(o) = out.canonicalize() {
         for d in dirs {
             if d.canonicalize().is_ok_and(|c| c == o) {
@@ -50,9 +95,16 @@ pub fn merge_with(
             refuse_unfinished(out, discard_unfinished, "merge --force")?;
         }
     }
-    // Each shard folder locked while it is read, so that a run still writing there is noticed.
+    Ok(())
+}
+
+/// The read locks of the shard folders, each with the folder it locks.
+type ShardLocks = Vec<(PathBuf, Option<crate::outdir::Lock>)>;
+
+/// Locks and reads every shard folder, in the order given; the locks are held while kept.
+fn read_shards(dirs: &[PathBuf]) -> Result<(ShardLocks, Vec<ShardPart>)> {
     let mut locks = Vec::with_capacity(dirs.len());
-    let mut parts: Vec<(Summary, Table, PathBuf)> = Vec::with_capacity(dirs.len());
+    let mut parts: Vec<ShardPart> = Vec::with_capacity(dirs.len());
     for d in dirs {
         if !d.is_dir() {
             return Err(Error::input(d, "not a folder"));
@@ -62,51 +114,59 @@ pub fn merge_with(
         if !locks.iter().any(|(c, _)| *c == canon) {
             locks.push((canon, crate::outdir::Lock::for_reading(d)?));
         }
-        // A finished shard whose final clean-up was cut short (an intact summary.json beside a
-        // complete progress record) is finished: its run files are ignored, not removed.
-        if d.join(PROGRESS).exists() && !cleanup_pending(d) {
+        let (s, table) = read_shard(d)?;
+        parts.push((s, table, d.clone()));
+    }
+    Ok((locks, parts))
+}
+
+/// One finished shard folder's summary (checked against the files it recorded) and table.
+fn read_shard(d: &Path) -> Result<(Summary, Table)> {
+    // A finished shard whose final clean-up was cut short (an intact summary.json beside a
+    // complete progress record) is finished: its run files are ignored, not removed.
+    if d.join(PROGRESS).exists() && !cleanup_pending(d) {
+        return Err(Error::input(
+            d.join(PROGRESS),
+            format!(
+                "{} holds an unfinished run: finish it (sweep ... --resume) before merging",
+                d.display()
+            ),
+        ));
+    }
+    let sp = d.join(SUMMARY);
+    let text = crate::input::read_text(&sp, crate::input::MAX_RECORD_BYTES).map_err(|e| {
+        Error::input(
+            &sp,
+            format!("cannot read (is {} a finished shard?): {e}", d.display()),
+        )
+    })?;
+    let s: Summary = serde_json::from_str(&text)
+        .map_err(|e| Error::input(&sp, format!("not a study summary: {e}")))?;
+    if s.fingerprint.is_empty() {
+        return Err(Error::input(
+            &sp,
+            "carries no study fingerprint (written by an older hevsweep): rerun the shard",
+        ));
+    }
+    for f in recorded_outputs(d, &s.files) {
+        let got = file_hash(&d.join(f))?;
+        if s.files.get(f) != Some(&got) {
             return Err(Error::input(
-                d.join(PROGRESS),
+                d.join(f),
                 format!(
-                    "{} holds an unfinished run: finish it (sweep ... --resume) before merging",
-                    d.display()
+                    "is not the file that {} recorded (another run wrote it, or it was changed): rerun the shard with --force",
+                    sp.display()
                 ),
             ));
         }
-        let sp = d.join(SUMMARY);
-        let text = crate::input::read_text(&sp, crate::input::MAX_RECORD_BYTES).map_err(|e| {
-            Error::input(
-                &sp,
-                format!("cannot read (is {} a finished shard?): {e}", d.display()),
-            )
-        })?;
-        let s: Summary = serde_json::from_str(&text)
-            .map_err(|e| Error::input(&sp, format!("not a study summary: {e}")))?;
-        if s.fingerprint.is_empty() {
-            return Err(Error::input(
-                &sp,
-                "carries no study fingerprint (written by an older hevsweep): rerun the shard",
-            ));
-        }
-        for f in recorded_outputs(d, &s.files) {
-            let got = file_hash(&d.join(f))?;
-            if s.files.get(f) != Some(&got) {
-                return Err(Error::input(
-                    d.join(f),
-                    format!(
-                        "is not the file that {} recorded (another run wrote it, or it was changed): rerun the shard with --force",
-                        sp.display()
-                    ),
-                ));
-            }
-        }
-        let table = read_shard_table(d, &s)?;
-        parts.push((s, table, d.clone()));
     }
-    parts.sort_by_key(|p| p.0.range[0]);
+    let table = read_shard_table(d, &s)?;
+    Ok((s, table))
+}
+
+/// Refuses shards (sorted by range) from another study than the first, or with other columns.
+fn check_same_study(parts: &[ShardPart]) -> Result<()> {
     let (first, first_table, first_dir) = &parts[0];
-    // The merge writes its tables as the first shard wrote them.
-    let format = Format::of_files(first.files.keys().map(String::as_str)).unwrap_or_default();
     let same = |s: &Summary| {
         s.fingerprint == first.fingerprint
             && s.design == first.design
@@ -142,14 +202,18 @@ pub fn merge_with(
             ));
         }
     }
+    Ok(())
+}
+
+/// Refuses shards (sorted by range) that leave a gap, overlap, or do not reach the total.
+fn check_coverage(parts: &[ShardPart], given: usize) -> Result<()> {
     let mut at = 0usize;
-    for (s, _, d) in &parts {
+    for (s, _, d) in parts {
         if s.range[0] != at {
             let msg = if s.range[0] > at {
                 format!(
                     "no shard covers variants {at}..{} (shard folders given: {})",
-                    s.range[0],
-                    dirs.len()
+                    s.range[0], given
                 )
             } else {
                 format!(
@@ -161,19 +225,19 @@ pub fn merge_with(
         }
         at = s.range[1];
     }
-    if at != first.variants_total {
+    if at != parts[0].0.variants_total {
         return Err(Error::Usage(format!(
             "the shards cover variants 0..{at} of {}: shard(s) missing",
-            first.variants_total
+            parts[0].0.variants_total
         )));
     }
-    let objectives: Vec<Objective> = first
-        .objectives
-        .iter()
-        .map(|o| Objective::parse(o))
-        .collect::<std::result::Result<_, _>>()
-        .map_err(|e| Error::input(first_dir.join("summary.json"), e))?;
+    Ok(())
+}
 
+/// The merged run's summary as the first shard describes the study, with every shard's
+/// backends and adapters (counts and timings not yet added).
+fn merged_summary(parts: &[ShardPart]) -> Summary {
+    let first = &parts[0].0;
     let mut summary = Summary {
         design: first.design.clone(),
         design_file: first.design_file.clone(),
@@ -196,7 +260,7 @@ pub fn merge_with(
     };
     let uniq = |f: &dyn Fn(&Summary) -> &String| {
         let mut v: Vec<String> = Vec::new();
-        for p in &parts {
+        for p in parts {
             let x = f(&p.0);
             if !x.is_empty() && !v.contains(x) {
                 v.push(x.clone());
@@ -206,8 +270,12 @@ pub fn merge_with(
     };
     summary.backend = uniq(&|s| &s.backend);
     summary.adapter = uniq(&|s| &s.adapter);
+    summary
+}
+
+/// Adds every shard's counts and timings to `summary` and returns their rows, in shard order.
+fn add_shards(summary: &mut Summary, parts: Vec<ShardPart>) -> Vec<csv::StringRecord> {
     let mut rows = Vec::new();
-    let header = first_table.header.clone();
     let mut runs = 0.0;
     for (s, t, _) in parts {
         summary.counts.enumerated += s.counts.enumerated;
@@ -223,7 +291,11 @@ pub fn merge_with(
     if summary.timings.simulate_s > 0.0 {
         summary.timings.variant_cycles_per_s = runs / summary.timings.simulate_s;
     }
-    let _lock = crate::outdir::open(out)?;
+    rows
+}
+
+/// Removes the summary, the outputs and any run files a previous run left in `out`.
+fn remove_old_outputs(out: &Path) -> Result<()> {
     for f in [&SUMMARY]
         .into_iter()
         .chain(OUTPUTS.iter())
@@ -234,17 +306,7 @@ pub fn merge_with(
             std::fs::remove_file(&path).map_err(io_err(&path))?;
         }
     }
-    let table = Table { header, rows };
-    let text = finish_table(
-        out,
-        table,
-        &objectives,
-        &mut summary,
-        Instant::now(),
-        t0,
-        format,
-    )?;
-    Ok(StudyReport { summary, text })
+    Ok(())
 }
 
 /// A controller as a message names it: "ecms", "dp (51 SoC points)".
