@@ -611,6 +611,55 @@ fn report_rows(
     summary.counts.failed = failed;
     let mut excluded = unmet_or_uncalibrated;
     excluded.extend(failed_limit);
+    let (front, best) = front_and_best(objectives, &values, &cands);
+
+    // The rows the reports show, read again (a stream: only these are held).
+    let samples = Samples::of(&front, &cands, &excluded);
+    let shown = ShownRows::read(source, header, &front, &samples, &best)?;
+    let table = &shown.table;
+    table.write_as(out, "pareto", format, Some(&shown.front))?;
+
+    // Plots: first objective across, second up.
+    let chart = pareto_chart(
+        summary,
+        objectives,
+        &values,
+        primary,
+        [&cands, &excluded, &front],
+    );
+    write_plots(out, &chart)?;
+    write_report_html(
+        out,
+        &shown,
+        &chart,
+        objectives,
+        &summary.swept,
+        &varying,
+        &samples,
+    )?;
+
+    // Counts and the best variant per objective.
+    record_counts_and_best(
+        out,
+        summary,
+        &shown,
+        objectives,
+        &values,
+        &best,
+        (rows, primary, not_calibrated, front.len()),
+    )?;
+    summary.timings.report_s = t_rep.elapsed().as_secs_f64();
+    summary.timings.total_s = t0.elapsed().as_secs_f64();
+    write_summary_json(out, summary)?;
+    Ok(summary_text(summary, table, &shown.front, objectives))
+}
+
+/// The front among the rows that count (`cands`), and the best of them per objective.
+fn front_and_best(
+    objectives: &[Objective],
+    values: &[Vec<f64>],
+    cands: &[usize],
+) -> (Vec<usize>, Vec<Option<usize>>) {
     let senses: Vec<Sense> = objectives.iter().map(|o| o.sense).collect();
     let cand_values: Vec<Vec<f64>> = values
         .iter()
@@ -623,10 +672,10 @@ fn report_rows(
     // The best row per objective among those that count.
     let best: Vec<Option<usize>> = objectives
         .iter()
-        .zip(&values)
+        .zip(values)
         .map(|(o, v)| {
             let mut best: Option<usize> = None;
-            for &k in &cands {
+            for &k in cands {
                 if v[k].is_nan() {
                     continue;
                 }
@@ -637,43 +686,105 @@ fn report_rows(
             best
         })
         .collect();
+    (front, best)
+}
 
-    // The rows the reports show, read again (a stream: only these are held).
-    let on_front: std::collections::HashSet<usize> = front.iter().copied().collect();
-    let cloud: Vec<usize> = cands
-        .iter()
-        .copied()
-        .filter(|k| !on_front.contains(k))
-        .collect();
-    let cloud_shown = html::sampled(&cloud);
-    let excluded_shown = html::sampled(&excluded);
-    let mut shown: Vec<usize> = front
-        .iter()
-        .chain(&cloud_shown)
-        .chain(&excluded_shown)
-        .copied()
-        .chain(best.iter().flatten().copied())
-        .collect();
-    shown.sort_unstable();
-    shown.dedup();
-    let mut table = Table {
-        header,
-        rows: Vec::with_capacity(shown.len()),
-    };
-    let mut next = 0usize;
-    source.each(&mut |k, r| {
-        if shown.get(next) == Some(&k) {
-            table.rows.push(r.clone());
-            next += 1;
+/// The rows report.html samples: the cloud (the rows that count, off the front) and the
+/// excluded rows, each with its total.
+struct Samples {
+    cloud_shown: Vec<usize>,
+    cloud_total: usize,
+    excluded_shown: Vec<usize>,
+    excluded_total: usize,
+}
+
+impl Samples {
+    /// The samples of the rows that count (`cands`) off the `front`, and of the `excluded`.
+    fn of(front: &[usize], cands: &[usize], excluded: &[usize]) -> Samples {
+        let on_front: std::collections::HashSet<usize> = front.iter().copied().collect();
+        let cloud: Vec<usize> = cands
+            .iter()
+            .copied()
+            .filter(|k| !on_front.contains(k))
+            .collect();
+        Samples {
+            cloud_shown: html::sampled(&cloud),
+            cloud_total: cloud.len(),
+            excluded_shown: html::sampled(excluded),
+            excluded_total: excluded.len(),
         }
-        Ok(())
-    })?;
-    let at = |k: &usize| shown.binary_search(k).unwrap_or(0);
-    let in_table = |idx: &[usize]| -> Vec<usize> { idx.iter().map(at).collect() };
-    let front_rows = in_table(&front);
-    table.write_as(out, "pareto", format, Some(&front_rows))?;
+    }
+}
 
-    // Plots: first objective across, second up.
+/// The rows the reports show, in row order, with the scan row index of each and the table
+/// rows of the front.
+struct ShownRows {
+    table: Table,
+    shown: Vec<usize>,
+    front: Vec<usize>,
+}
+
+impl ShownRows {
+    /// Reads the rows of the front, the samples and `best` from `source` (a stream: only these
+    /// are held).
+    fn read(
+        source: &Source,
+        header: csv::StringRecord,
+        front: &[usize],
+        samples: &Samples,
+        best: &[Option<usize>],
+    ) -> Result<ShownRows> {
+        let mut shown: Vec<usize> = front
+            .iter()
+            .chain(&samples.cloud_shown)
+            .chain(&samples.excluded_shown)
+            .copied()
+            .chain(best.iter().flatten().copied())
+            .collect();
+        shown.sort_unstable();
+        shown.dedup();
+        let mut table = Table {
+            header,
+            rows: Vec::with_capacity(shown.len()),
+        };
+        let mut next = 0usize;
+        source.each(&mut |k, r| {
+            if shown.get(next) == Some(&k) {
+                table.rows.push(r.clone());
+                next += 1;
+            }
+            Ok(())
+        })?;
+        let mut rows = ShownRows {
+            table,
+            shown,
+            front: Vec::new(),
+        };
+        rows.front = rows.rows_of(front);
+        Ok(rows)
+    }
+
+    /// The table row of scan row `k` (0 when it is not shown).
+    fn at(&self, k: &usize) -> usize {
+        self.shown.binary_search(k).unwrap_or(0)
+    }
+
+    /// The table rows of the scan rows `idx`.
+    fn rows_of(&self, idx: &[usize]) -> Vec<usize> {
+        idx.iter().map(|k| self.at(k)).collect()
+    }
+}
+
+/// The chart of pareto.svg and pareto.png: `groups` are the rows that count, the excluded
+/// rows and the front; first objective across, second up, a third as the front's colour.
+fn pareto_chart(
+    summary: &Summary,
+    objectives: &[Objective],
+    values: &[Vec<f64>],
+    primary: usize,
+    groups: [&[usize]; 3],
+) -> plot::Chart {
+    let [cands, excluded, front] = groups;
     let pts = |rows: &[usize]| -> Vec<(f64, f64)> {
         rows.iter().map(|&k| (values[0][k], values[1][k])).collect()
     };
@@ -693,7 +804,7 @@ fn report_rows(
             .map(|c| c.name.clone())
             .unwrap_or_default()
     };
-    let chart = plot::Chart {
+    plot::Chart {
         title: format!("{}: Pareto front", summary.design),
         subtitle: format!(
             "{} | {} variants run{}, {} dropped by constraints | backend {}",
@@ -712,9 +823,9 @@ fn report_rows(
         ),
         x_label: objectives[0].label().to_string(),
         y_label: objectives[1].label().to_string(),
-        cloud: pts(&cands),
-        excluded: pts(&excluded),
-        front: pts(&front),
+        cloud: pts(cands),
+        excluded: pts(excluded),
+        front: pts(front),
         join_front: objectives.len() == 2,
         front_label: if objectives.len() == 2 {
             "Pareto front".to_string()
@@ -726,49 +837,79 @@ fn report_rows(
             label: format!("{} ({})", o.label(), o.spec()),
             front: front.iter().map(|&k| values[2][k]).collect(),
         }),
-    };
-    let svg = plot::svg(&chart);
+    }
+}
+
+/// Writes pareto.svg and pareto.png of `chart` into `out`.
+fn write_plots(out: &Path, chart: &plot::Chart) -> Result<()> {
+    let svg = plot::svg(chart);
     report::write_atomic(&out.join("pareto.svg"), |w| w.write_all(svg.as_bytes()))?;
-    let png = plot::png(&chart).map_err(|e| Error::output(out.join("pareto.png"), e))?;
+    let png = plot::png(chart).map_err(|e| Error::output(out.join("pareto.png"), e))?;
     report::write_atomic(&out.join("pareto.png"), |w| w.write_all(&png))?;
+    Ok(())
+}
+
+/// Writes report.html: the front, the samples and the parameters that vary (`varying`, per
+/// `OUTCOME_PARAM_NAMES` column), under `chart`'s title.
+fn write_report_html(
+    out: &Path,
+    shown: &ShownRows,
+    chart: &plot::Chart,
+    objectives: &[Objective],
+    swept: &[String],
+    varying: &[bool],
+    samples: &Samples,
+) -> Result<()> {
     let varying: Vec<&str> = OUTCOME_PARAM_NAMES
         .iter()
-        .zip(&varying)
+        .zip(varying)
         .filter(|(_, &v)| v)
         .map(|(p, _)| *p)
         .collect();
     let view = html::View {
-        table: &table,
-        cloud: &in_table(&cloud_shown),
-        cloud_total: cloud.len(),
-        excluded: &in_table(&excluded_shown),
-        excluded_total: excluded.len(),
-        front: &front_rows,
+        table: &shown.table,
+        cloud: &shown.rows_of(&samples.cloud_shown),
+        cloud_total: samples.cloud_total,
+        excluded: &shown.rows_of(&samples.excluded_shown),
+        excluded_total: samples.excluded_total,
+        front: &shown.front,
         varying: &varying,
         objectives,
-        swept: &summary.swept,
+        swept,
         title: &chart.title,
         subtitle: &chart.subtitle,
     };
     report::write_atomic(&out.join("report.html"), |w| {
         w.write_all(html::report(&view).as_bytes())
-    })?;
+    })
+}
 
-    // Counts and the best variant per objective.
+/// Fills the summary's counts (`counts`: rows, primary rows, not calibrated, on the front) and
+/// its best variant per objective.
+fn record_counts_and_best(
+    out: &Path,
+    summary: &mut Summary,
+    shown: &ShownRows,
+    objectives: &[Objective],
+    values: &[Vec<f64>],
+    best: &[Option<usize>],
+    (rows, primary, not_calibrated, on_front): (usize, usize, usize, usize),
+) -> Result<()> {
+    let table = &shown.table;
     let results_path = out.join("results.csv");
     let ncol = table.col_or_err("name", &results_path)?;
     let vcol = table.col_or_err("variant", &results_path)?;
     summary.counts.run = primary;
     summary.counts.rows = rows;
     summary.counts.not_calibrated = not_calibrated;
-    summary.counts.on_front = front.len();
+    summary.counts.on_front = on_front;
     summary.best = objectives
         .iter()
-        .zip(&values)
-        .zip(&best)
+        .zip(values)
+        .zip(best)
         .filter_map(|((o, v), b)| {
             let k = (*b)?;
-            let r = &table.rows[at(&k)];
+            let r = &table.rows[shown.at(&k)];
             Some(Best {
                 objective: o.spec(),
                 variant: r.get(vcol).and_then(|x| x.parse().ok()).unwrap_or(0),
@@ -777,8 +918,11 @@ fn report_rows(
             })
         })
         .collect();
-    summary.timings.report_s = t_rep.elapsed().as_secs_f64();
-    summary.timings.total_s = t0.elapsed().as_secs_f64();
+    Ok(())
+}
+
+/// Records the hash of each output in `out`, then writes summary.json there.
+fn write_summary_json(out: &Path, summary: &mut Summary) -> Result<()> {
     summary.files = OUTPUTS
         .iter()
         .filter(|f| out.join(f).exists())
@@ -791,7 +935,7 @@ fn report_rows(
         w.write_all(json.as_bytes())?;
         w.write_all(b"\n")
     })?;
-    Ok(summary_text(summary, &table, &front_rows, objectives))
+    Ok(())
 }
 
 /// The digits after the point of a front-table number: 1 from 100 up, else 3.
@@ -811,6 +955,51 @@ pub fn summary_text(
     front: &[usize],
     objectives: &[Objective],
 ) -> String {
+    use std::fmt::Write;
+    let mut t = counts_text(summary);
+    let cols = front_columns(summary, table, front, objectives);
+    if front.is_empty() {
+        let _ = writeln!(t, "the front is empty");
+        return t;
+    }
+    let order = front_order(table, front, objectives);
+    let _ = writeln!(
+        t,
+        "front ({}), by {}:",
+        summary.objectives.join(", "),
+        objectives[0].column
+    );
+    let width = |n: &str| n.len().max(10);
+    for (n, _) in &cols {
+        let _ = write!(t, "{:>w$} ", n, w = width(n));
+    }
+    t.push('\n');
+    let shown_rows: Vec<usize> = order.iter().take(20).copied().collect();
+    let extra = extra_digits(table, &cols, &shown_rows);
+    for &r in &shown_rows {
+        for (c, (n, k)) in cols.iter().enumerate() {
+            let raw = table.rows[r].get(*k).unwrap_or("");
+            let shown = match raw.parse::<f64>() {
+                Ok(x) if n != "variant" && x.is_finite() && x.fract() != 0.0 => {
+                    let digits = base_digits(x) + extra[c];
+                    format!("{x:.digits$}")
+                }
+                // Whole numbers as integers ("96", not "96.0").
+                Ok(x) if x.is_finite() && x.abs() < 1e15 => format!("{}", x as i64),
+                _ => raw.to_string(),
+            };
+            let _ = write!(t, "{:>w$} ", shown, w = width(n));
+        }
+        t.push('\n');
+    }
+    if order.len() > 20 {
+        let _ = writeln!(t, "... {} more on the front (pareto.csv)", order.len() - 20);
+    }
+    t
+}
+
+/// The first two lines of [`summary_text`]: the counts, then the backend and the timings.
+fn counts_text(summary: &Summary) -> String {
     use std::fmt::Write;
     let c = &summary.counts;
     let mut t = String::new();
@@ -868,6 +1057,17 @@ pub fn summary_text(
         summary.timings.variant_cycles_per_s,
         summary.timings.total_s
     );
+    t
+}
+
+/// The columns of the front's table, each with its position: the variant, the parameters
+/// shown, then the objectives.
+fn front_columns(
+    summary: &Summary,
+    table: &Table,
+    front: &[usize],
+    objectives: &[Objective],
+) -> Vec<(String, usize)> {
     let params: Vec<&str> = OUTCOME_PARAM_NAMES
         .iter()
         .copied()
@@ -906,10 +1106,11 @@ pub fn summary_text(
             }
         }
     }
-    if front.is_empty() {
-        let _ = writeln!(t, "the front is empty");
-        return t;
-    }
+    cols
+}
+
+/// The front's rows, best first objective first.
+fn front_order(table: &Table, front: &[usize], objectives: &[Objective]) -> Vec<usize> {
     let first = table.col(&objectives[0].column);
     let mut order = front.to_vec();
     if let Some(fc) = first {
@@ -927,22 +1128,13 @@ pub fn summary_text(
             }
         });
     }
-    let _ = writeln!(
-        t,
-        "front ({}), by {}:",
-        summary.objectives.join(", "),
-        objectives[0].column
-    );
-    let width = |n: &str| n.len().max(10);
-    for (n, _) in &cols {
-        let _ = write!(t, "{:>w$} ", n, w = width(n));
-    }
-    t.push('\n');
-    let shown_rows: Vec<usize> = order.iter().take(20).copied().collect();
-    // Per column, the extra digits that keep different values of the shown rows apart (two
-    // variants at 957.62 and 957.58 are not both "957.6").
-    let extra: Vec<usize> = cols
-        .iter()
+    order
+}
+
+/// Per column, the extra digits that keep different values of the shown rows apart (two
+/// variants at 957.62 and 957.58 are not both "957.6").
+fn extra_digits(table: &Table, cols: &[(String, usize)], shown_rows: &[usize]) -> Vec<usize> {
+    cols.iter()
         .map(|(_, k)| {
             let vals: Vec<f64> = shown_rows
                 .iter()
@@ -962,27 +1154,7 @@ pub fn summary_text(
                 .find(|&e| distinct(&|x| format!("{x:.p$}", p = base_digits(x) + e)) >= want)
                 .unwrap_or(3)
         })
-        .collect();
-    for &r in &shown_rows {
-        for (c, (n, k)) in cols.iter().enumerate() {
-            let raw = table.rows[r].get(*k).unwrap_or("");
-            let shown = match raw.parse::<f64>() {
-                Ok(x) if n != "variant" && x.is_finite() && x.fract() != 0.0 => {
-                    let digits = base_digits(x) + extra[c];
-                    format!("{x:.digits$}")
-                }
-                // Whole numbers as integers ("96", not "96.0").
-                Ok(x) if x.is_finite() && x.abs() < 1e15 => format!("{}", x as i64),
-                _ => raw.to_string(),
-            };
-            let _ = write!(t, "{:>w$} ", shown, w = width(n));
-        }
-        t.push('\n');
-    }
-    if order.len() > 20 {
-        let _ = writeln!(t, "... {} more on the front (pareto.csv)", order.len() - 20);
-    }
-    t
+        .collect()
 }
 
 #[cfg(test)]
