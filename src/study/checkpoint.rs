@@ -295,6 +295,48 @@ impl Checkpoint {
         let fp = run_fingerprint(study_fp, opts);
         complete_cleanup(&opts.out)?;
 
+        if let Some(done) = Self::refuse_finished(opts, study_fp, range, &progress_path)? {
+            return Ok(done);
+        }
+        if opts.force {
+            Self::start_over(opts)?;
+        }
+
+        let mut state = if progress_path.exists() {
+            Self::resume_state(opts, &partial, &progress_path, &fp, n_batches, header)?
+        } else {
+            Self::begin_partial(&partial, &progress_path, fp, n_batches, header)?
+        };
+        Self::note_backend(opts, &mut state);
+        let mut file = OpenOptions::new()
+            .write(true)
+            .open(&partial)
+            .map_err(io_err(&partial))?;
+        // Drop whatever a killed run appended after its last recorded batch.
+        file.set_len(state.partial_bytes)
+            .map_err(io_err(&partial))?;
+        file.seek(SeekFrom::End(0)).map_err(io_err(&partial))?;
+        let resumed = state.batches_done;
+        let parquet = Self::resumed_parquet(opts, &partial, &state, header)?;
+        Ok(Opened::Run(Checkpoint {
+            _lock: lock,
+            partial,
+            progress_path,
+            state,
+            file: Some(file),
+            parquet,
+            resumed,
+        }))
+    }
+
+    /// Refuses the outputs of a finished run in `opts.out` (without `force`), except that
+    /// `resume` of this very run returns its report.
+    fn refuse_finished(
+        opts: &StudyOptions,
+        study_fp: &str,
+        range: &std::ops::Range<usize>,
+        progress_path: &Path,
+    ) -> Result<Option<Opened>> {
         let finished: Vec<&str> = OUTPUTS
             .iter()
             .chain([&SUMMARY])
@@ -309,7 +351,10 @@ impl Checkpoint {
                     opts.out.display(),
                     opts.shard
                 );
-                    return Ok(Opened::Finished(Box::new(StudyReport { summary, text })));
+                    return Ok(Some(Opened::Finished(Box::new(StudyReport {
+                        summary,
+                        text,
+                    }))));
                 }
             }
             return Err(Error::Usage(format!(
@@ -323,86 +368,114 @@ impl Checkpoint {
             }
         )));
         }
-        if opts.force {
-            refuse_unfinished(&opts.out, opts.discard_unfinished, "--force")?;
-            // Start over: nothing of an earlier run stays beside this one's files (summary.json
-            // first, so that a kill here never leaves a summary beside files it does not record).
-            for f in [&SUMMARY]
-                .into_iter()
-                .chain(OUTPUTS.iter())
-                .chain([&PARTIAL, &PROGRESS])
-            {
-                let path = opts.out.join(f);
-                if path.exists() {
-                    std::fs::remove_file(&path).map_err(io_err(&path))?;
-                }
+        Ok(None)
+    }
+
+    /// `force`: removes an earlier run's outputs and run files (an unfinished run's only with
+    /// `discard_unfinished`).
+    fn start_over(opts: &StudyOptions) -> Result<()> {
+        refuse_unfinished(&opts.out, opts.discard_unfinished, "--force")?;
+        // Start over: nothing of an earlier run stays beside this one's files (summary.json
+        // first, so that a kill here never leaves a summary beside files it does not record).
+        for f in [&SUMMARY]
+            .into_iter()
+            .chain(OUTPUTS.iter())
+            .chain([&PARTIAL, &PROGRESS])
+        {
+            let path = opts.out.join(f);
+            if path.exists() {
+                std::fs::remove_file(&path).map_err(io_err(&path))?;
             }
         }
+        Ok(())
+    }
 
-        let mut state = if progress_path.exists() {
-            if !opts.resume {
-                return Err(Error::Usage(format!(
+    /// The progress record of the unfinished run to resume, checked against this run and its
+    /// partial file (refused without `resume`).
+    fn resume_state(
+        opts: &StudyOptions,
+        partial: &Path,
+        progress_path: &Path,
+        fp: &str,
+        n_batches: usize,
+        header: &dyn Fn() -> Result<Vec<u8>>,
+    ) -> Result<Progress> {
+        if !opts.resume {
+            return Err(Error::Usage(format!(
                 "{} holds an unfinished run ({PROGRESS}): add --resume to continue it, or --force --discard-unfinished to start over (or choose another output folder)",
                 opts.out.display()
             )));
-            }
-            let bytes = crate::input::read_capped(&progress_path, crate::input::MAX_RECORD_BYTES)
-                .map_err(|e| Error::input(&progress_path, format!("cannot read: {e}")))?;
-            let pr: Progress = serde_json::from_slice(&bytes)
-                .map_err(|e| Error::input(&progress_path, format!("not a progress record: {e}")))?;
-            if pr.fingerprint != fp
-                || pr.batches_total != n_batches
-                || pr.batches_done > pr.batches_total
-            {
-                return Err(Error::input(
-                &progress_path,
+        }
+        let bytes = crate::input::read_capped(progress_path, crate::input::MAX_RECORD_BYTES)
+            .map_err(|e| Error::input(progress_path, format!("cannot read: {e}")))?;
+        let pr: Progress = serde_json::from_slice(&bytes)
+            .map_err(|e| Error::input(progress_path, format!("not a progress record: {e}")))?;
+        if pr.fingerprint != fp
+            || pr.batches_total != n_batches
+            || pr.batches_done > pr.batches_total
+        {
+            return Err(Error::input(
+                progress_path,
                 "belongs to a different study (design, cycles, controller, procedure, shard, limit, objectives, batch size or hevsweep version changed): continue it with its own command, or start over with --force --discard-unfinished, or use another output folder",
             ));
-            }
-            // Before anything is simulated: the recorded rows have this run's columns and
-            // every checksum holds.
-            if partial.exists() {
-                check_recorded(&partial, &pr, &header()?)?;
-            }
-            let len = std::fs::metadata(&partial)
-                .map_err(|e| {
-                    Error::input(
-                        &partial,
-                        format!(
-                            "cannot resume: {e}: the recorded batches are gone; start over with --force --discard-unfinished (or use another output folder)"
-                        ),
-                    )
-                })?
-                .len();
-            if len < pr.partial_bytes {
-                return Err(Error::input(
-                &partial,
+        }
+        // Before anything is simulated: the recorded rows have this run's columns and
+        // every checksum holds.
+        if partial.exists() {
+            check_recorded(partial, &pr, &header()?)?;
+        }
+        let len = std::fs::metadata(partial)
+            .map_err(|e| {
+                Error::input(
+                    partial,
+                    format!(
+                        "cannot resume: {e}: the recorded batches are gone; start over with --force --discard-unfinished (or use another output folder)"
+                    ),
+                )
+            })?
+            .len();
+        if len < pr.partial_bytes {
+            return Err(Error::input(
+                partial,
                 format!(
                     "is shorter ({len} bytes) than its progress record ({} bytes): start over with --force --discard-unfinished",
                     pr.partial_bytes
                 ),
             ));
-            }
-            pr
-        } else {
-            let mut header = header()?;
-            header.pop();
-            header.extend_from_slice(format!(",{CHECKSUM_COL}\n").as_bytes());
-            let mut f = std::fs::File::create(&partial).map_err(io_err(&partial))?;
-            f.write_all(&header).map_err(io_err(&partial))?;
-            f.sync_all().map_err(io_err(&partial))?;
-            let pr = Progress {
-                fingerprint: fp,
-                batches_total: n_batches,
-                batches_done: 0,
-                partial_bytes: header.len() as u64,
-                rows: 0,
-                backends: Vec::new(),
-                adapters: Vec::new(),
-            };
-            write_progress(&progress_path, &pr)?;
-            pr
+        }
+        Ok(pr)
+    }
+
+    /// A new run: the partial file with `header` and its checksum column, synced, and its
+    /// first progress record.
+    fn begin_partial(
+        partial: &Path,
+        progress_path: &Path,
+        fp: String,
+        n_batches: usize,
+        header: &dyn Fn() -> Result<Vec<u8>>,
+    ) -> Result<Progress> {
+        let mut header = header()?;
+        header.pop();
+        header.extend_from_slice(format!(",{CHECKSUM_COL}\n").as_bytes());
+        let mut f = std::fs::File::create(partial).map_err(io_err(partial))?;
+        f.write_all(&header).map_err(io_err(partial))?;
+        f.sync_all().map_err(io_err(partial))?;
+        let pr = Progress {
+            fingerprint: fp,
+            batches_total: n_batches,
+            batches_done: 0,
+            partial_bytes: header.len() as u64,
+            rows: 0,
+            backends: Vec::new(),
+            adapters: Vec::new(),
         };
+        write_progress(progress_path, &pr)?;
+        Ok(pr)
+    }
+
+    /// Adds this run's backend and adapter to the record (a warning when the backend changes).
+    fn note_backend(opts: &StudyOptions, state: &mut Progress) {
         if !state.backends.contains(&opts.backend) {
             if !state.backends.is_empty() {
                 eprintln!(
@@ -417,17 +490,17 @@ impl Checkpoint {
         if !opts.adapter.is_empty() && !state.adapters.contains(&opts.adapter) {
             state.adapters.push(opts.adapter.clone());
         }
-        let mut file = OpenOptions::new()
-            .write(true)
-            .open(&partial)
-            .map_err(io_err(&partial))?;
-        // Drop whatever a killed run appended after its last recorded batch.
-        file.set_len(state.partial_bytes)
-            .map_err(io_err(&partial))?;
-        file.seek(SeekFrom::End(0)).map_err(io_err(&partial))?;
-        let resumed = state.batches_done;
+    }
+
+    /// A Parquet study's results.parquet, begun again from the recorded rows (none for CSV).
+    fn resumed_parquet(
+        opts: &StudyOptions,
+        partial: &Path,
+        state: &Progress,
+        header: &dyn Fn() -> Result<Vec<u8>>,
+    ) -> Result<Option<Box<RunParquet>>> {
         // A resumed run's results.parquet starts again from the recorded rows.
-        let parquet = match opts.format.parquet() {
+        Ok(match opts.format.parquet() {
             false => None,
             true => {
                 let header = csv::ReaderBuilder::new()
@@ -437,22 +510,13 @@ impl Checkpoint {
                     .clone();
                 let mut p = RunParquet::create(&opts.out.join("results.parquet"), &header)?;
                 let recorded = Source::Partial {
-                    path: &partial,
+                    path: partial,
                     rows: state.rows,
                 };
                 recorded.each(&mut |_, r| p.push(r.clone()))?;
                 Some(Box::new(p))
             }
-        };
-        Ok(Opened::Run(Checkpoint {
-            _lock: lock,
-            partial,
-            progress_path,
-            state,
-            file: Some(file),
-            parquet,
-            resumed,
-        }))
+        })
     }
 
     /// Appends batch `batch`'s rows (results.csv lines without header) with their checksums,
