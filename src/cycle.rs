@@ -305,28 +305,10 @@ fn stem_of(path: &Path) -> String {
 
 /// The shared parser behind `load` and `parse`; `file` labels every error.
 fn parse_text(file: &str, text: &str) -> Result<Cycle> {
-    let err = |line: u64, msg: String| Error::input(file, format!("line {line}: {msg}"));
+    let err = |line: u64, msg: String| line_error(file, line, msg);
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
 
-    // Control characters mean this is not a text table at all.
-    let mut line_count = 0u64;
-    for (idx, line) in text.lines().enumerate() {
-        let line_no = idx as u64 + 1;
-        line_count = line_no;
-        if let Some(c) = line
-            .chars()
-            .find(|c| c.is_control() && *c != '\t' && *c != '\r')
-        {
-            return Err(err(
-                line_no,
-                format!(
-                    "binary data, not CSV text (control character U+{:04X})",
-                    c as u32
-                ),
-            ));
-        }
-    }
-    let last_file_line = line_count.max(1);
+    let last_file_line = check_text_lines(file, text)?.max(1);
     let rows =
         crate::csvtext::rows(text).map_err(|(line, e)| err(line, format!("not valid CSV: {e}")))?;
     let mut records = rows.iter();
@@ -345,114 +327,14 @@ fn parse_text(file: &str, text: &str) -> Result<Cycle> {
     let mut phase: Vec<u32> = Vec::new();
     let mut last_line = header.line;
     for row in records {
-        let (line, record) = (row.line, &row.cells);
-        last_line = line;
-        if record.len() != cols.count {
-            return Err(err(
-                line,
-                format!(
-                    "expected {} fields as in the header, found {}",
-                    cols.count,
-                    record.len()
-                ),
-            ));
-        }
-        let number = |idx: usize| -> Result<f64> {
-            let raw = &record[idx];
-            raw.parse::<f64>().map_err(|_| {
-                err(
-                    line,
-                    format!(
-                        "non-numeric value \"{}\" in column {}",
-                        crate::input::shown(raw),
-                        &header.cells[idx]
-                    ),
-                )
-            })
-        };
-
-        let t = number(cols.time)?;
-        if !t.is_finite() {
-            return Err(err(line, format!("time_s {t} is not finite")));
-        }
-        if let Some(&prev) = time_s.last() {
-            if t <= prev {
-                return Err(err(
-                    line,
-                    format!("time_s {t} is not strictly increasing (previous sample at {prev})"),
-                ));
-            }
-        }
-
-        let raw_speed = number(cols.speed)?;
-        let unit = match cols.unit {
-            SpeedUnit::Kmh => "km/h",
-            SpeedUnit::Mps => "m/s",
-        };
-        if raw_speed.is_nan() {
-            return Err(err(line, "speed is NaN".to_string()));
-        }
-        if raw_speed.is_infinite() {
-            return Err(err(line, format!("speed {raw_speed} is not finite")));
-        }
-        if raw_speed < 0.0 {
-            return Err(err(line, format!("negative speed {raw_speed} {unit}")));
-        }
-        // Compare in the file's own unit so that exactly 500 km/h is not lost to rounding.
-        let (v, kmh) = match cols.unit {
-            SpeedUnit::Kmh => (raw_speed / 3.6, raw_speed),
-            SpeedUnit::Mps => (raw_speed, raw_speed * 3.6),
-        };
-        if kmh > MAX_SPEED_KMH {
-            return Err(err(
-                line,
-                format!("speed {raw_speed} {unit} is above {MAX_SPEED_KMH} km/h"),
-            ));
-        }
-
-        let g = match cols.grade {
-            Some(idx) => number(idx)?,
-            None => 0.0,
-        };
-        if !g.is_finite() {
-            return Err(err(line, format!("grade {g} is not finite")));
-        }
-        if g.abs() > MAX_ABS_GRADE {
-            return Err(err(
-                line,
-                format!("grade {g} exceeds |grade| <= {MAX_ABS_GRADE}"),
-            ));
-        }
-
-        if let Some(idx) = cols.phase {
-            let raw = &record[idx];
-            let k: u32 = raw.parse().ok().filter(|k| *k >= 1).ok_or_else(|| {
-                err(
-                    line,
-                    format!(
-                        "phase \"{}\" is not a whole number >= 1",
-                        crate::input::shown(raw)
-                    ),
-                )
-            })?;
-            let expected = match phase.last() {
-                None => k == 1,
-                Some(&prev) => k == prev || k == prev + 1,
-            };
-            if !expected {
-                return Err(err(
-                    line,
-                    format!(
-                        "phase {k} out of order (phases start at 1 and go up one at a time; previous {})",
-                        phase.last().copied().unwrap_or(0)
-                    ),
-                ));
-            }
+        last_line = row.line;
+        let sample = parse_sample(file, header, &cols, row, time_s.last(), phase.last())?;
+        if let Some(k) = sample.phase {
             phase.push(k);
         }
-        time_s.push(t);
-        speed_mps.push(v);
-        grade.push(g);
+        time_s.push(sample.t);
+        speed_mps.push(sample.v);
+        grade.push(sample.g);
     }
 
     if time_s.len() < 2 {
@@ -471,6 +353,173 @@ fn parse_text(file: &str, text: &str) -> Result<Cycle> {
         grade,
         phase,
     })
+}
+
+/// An error of a cycle file at a line.
+fn line_error(file: &str, line: u64, msg: String) -> Error {
+    Error::input(file, format!("line {line}: {msg}"))
+}
+
+/// Refuses control characters (this is not a text table at all); the number of lines.
+fn check_text_lines(file: &str, text: &str) -> Result<u64> {
+    // Control characters mean this is not a text table at all.
+    let mut line_count = 0u64;
+    for (idx, line) in text.lines().enumerate() {
+        let line_no = idx as u64 + 1;
+        line_count = line_no;
+        if let Some(c) = line
+            .chars()
+            .find(|c| c.is_control() && *c != '\t' && *c != '\r')
+        {
+            return Err(line_error(
+                file,
+                line_no,
+                format!(
+                    "binary data, not CSV text (control character U+{:04X})",
+                    c as u32
+                ),
+            ));
+        }
+    }
+    Ok(line_count)
+}
+
+/// One checked sample of a cycle file: time (s), speed (m/s), grade and phase.
+struct Sample {
+    t: f64,
+    v: f64,
+    g: f64,
+    phase: Option<u32>,
+}
+
+/// A data row as a sample, checked against the previous sample's time and phase.
+fn parse_sample(
+    file: &str,
+    header: &crate::csvtext::Row,
+    cols: &Columns,
+    row: &crate::csvtext::Row,
+    prev_time: Option<&f64>,
+    prev_phase: Option<&u32>,
+) -> Result<Sample> {
+    let err = |line: u64, msg: String| line_error(file, line, msg);
+    let (line, record) = (row.line, &row.cells);
+    if record.len() != cols.count {
+        return Err(err(
+            line,
+            format!(
+                "expected {} fields as in the header, found {}",
+                cols.count,
+                record.len()
+            ),
+        ));
+    }
+    let number = |idx: usize| -> Result<f64> {
+        let raw = &record[idx];
+        raw.parse::<f64>().map_err(|_| {
+            err(
+                line,
+                format!(
+                    "non-numeric value \"{}\" in column {}",
+                    crate::input::shown(raw),
+                    &header.cells[idx]
+                ),
+            )
+        })
+    };
+
+    let t = number(cols.time)?;
+    if !t.is_finite() {
+        return Err(err(line, format!("time_s {t} is not finite")));
+    }
+    if let Some(&prev) = prev_time {
+        if t <= prev {
+            return Err(err(
+                line,
+                format!("time_s {t} is not strictly increasing (previous sample at {prev})"),
+            ));
+        }
+    }
+
+    let v = check_speed(file, line, number(cols.speed)?, cols.unit)?;
+
+    let g = match cols.grade {
+        Some(idx) => number(idx)?,
+        None => 0.0,
+    };
+    if !g.is_finite() {
+        return Err(err(line, format!("grade {g} is not finite")));
+    }
+    if g.abs() > MAX_ABS_GRADE {
+        return Err(err(
+            line,
+            format!("grade {g} exceeds |grade| <= {MAX_ABS_GRADE}"),
+        ));
+    }
+
+    let phase = match cols.phase {
+        Some(idx) => Some(check_phase(file, line, &record[idx], prev_phase)?),
+        None => None,
+    };
+    Ok(Sample { t, v, g, phase })
+}
+
+/// A row's speed in the file's `speed_unit`, checked (finite, not negative, not above
+/// `MAX_SPEED_KMH`), in m/s.
+fn check_speed(file: &str, line: u64, raw_speed: f64, speed_unit: SpeedUnit) -> Result<f64> {
+    let err = |line: u64, msg: String| line_error(file, line, msg);
+    let unit = match speed_unit {
+        SpeedUnit::Kmh => "km/h",
+        SpeedUnit::Mps => "m/s",
+    };
+    if raw_speed.is_nan() {
+        return Err(err(line, "speed is NaN".to_string()));
+    }
+    if raw_speed.is_infinite() {
+        return Err(err(line, format!("speed {raw_speed} is not finite")));
+    }
+    if raw_speed < 0.0 {
+        return Err(err(line, format!("negative speed {raw_speed} {unit}")));
+    }
+    // Compare in the file's own unit so that exactly 500 km/h is not lost to rounding.
+    let (v, kmh) = match speed_unit {
+        SpeedUnit::Kmh => (raw_speed / 3.6, raw_speed),
+        SpeedUnit::Mps => (raw_speed, raw_speed * 3.6),
+    };
+    if kmh > MAX_SPEED_KMH {
+        return Err(err(
+            line,
+            format!("speed {raw_speed} {unit} is above {MAX_SPEED_KMH} km/h"),
+        ));
+    }
+    Ok(v)
+}
+
+/// A row's phase `raw`: a whole number >= 1 that starts at 1 and goes up one at a time.
+fn check_phase(file: &str, line: u64, raw: &str, prev_phase: Option<&u32>) -> Result<u32> {
+    let err = |line: u64, msg: String| line_error(file, line, msg);
+    let k: u32 = raw.parse().ok().filter(|k| *k >= 1).ok_or_else(|| {
+        err(
+            line,
+            format!(
+                "phase \"{}\" is not a whole number >= 1",
+                crate::input::shown(raw)
+            ),
+        )
+    })?;
+    let expected = match prev_phase {
+        None => k == 1,
+        Some(&prev) => k == prev || k == prev + 1,
+    };
+    if !expected {
+        return Err(err(
+            line,
+            format!(
+                "phase {k} out of order (phases start at 1 and go up one at a time; previous {})",
+                prev_phase.copied().unwrap_or(0)
+            ),
+        ));
+    }
+    Ok(k)
 }
 
 /// Finds the known columns in the header row; the message names any missing or unknown column.
