@@ -278,7 +278,56 @@ impl Design {
         take_extends(path, &mut table)?;
         let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
 
-        for (key, value) in &table {
+        Design::check_keys(path, &table)?;
+        let name = match table.get("name") {
+            Some(v) => v.as_str().unwrap_or_default().to_string(),
+            None => return Err(err("missing key name".into())),
+        };
+        let cycle = table
+            .get("cycle")
+            .and_then(|v| v.as_str())
+            .map(|c| dir.join(c));
+
+        let base = Design::base_params(path, &table)?;
+        let settings = crate::procedure::Settings::parse(&table, &base).map_err(err)?;
+        let controller = crate::dp::ControllerSettings::parse(&table).map_err(err)?;
+        let s_price = Design::parse_s_price(path, &table, &base)?;
+        let powertrain = Design::load_powertrain(path, &dir, &table)?;
+
+        let variants = match table.get("variants") {
+            None => vec![Variant {
+                name: "base".into(),
+                params: base,
+            }],
+            Some(v) => parse_variants(v, &base).map_err(err)?,
+        };
+
+        let mut design = Design {
+            path: path.to_path_buf(),
+            name,
+            cycle,
+            powertrain,
+            base,
+            variants,
+            sweep: match table.get("sweep") {
+                None => None,
+                Some(Value::Table(t)) => Some(t.clone()),
+                Some(_) => return Err(err("[sweep] must be a table".into())),
+            },
+            settings,
+            controller,
+            s_price,
+            sweep_spec: None,
+        };
+        design.sweep_spec = parse_sweep(&design)?;
+        Ok(design)
+    }
+
+    /// Refuses unknown top-level keys and sections' keys, entries of the wrong kind and a
+    /// missing section.
+    fn check_keys(path: &Path, table: &Table) -> Result<()> {
+        let err = |msg: String| Error::input(path, msg);
+        for (key, value) in table {
             match key.as_str() {
                 "name" | "cycle" => {
                     if !value.is_str() {
@@ -308,27 +357,28 @@ impl Design {
                 return Err(err(format!("missing section [{s}]")));
             }
         }
-        let name = match table.get("name") {
-            Some(v) => v.as_str().unwrap_or_default().to_string(),
-            None => return Err(err("missing key name".into())),
-        };
-        let cycle = table
-            .get("cycle")
-            .and_then(|v| v.as_str())
-            .map(|c| dir.join(c));
+        Ok(())
+    }
 
+    /// The base variant's parameters, every one given and checked (its warnings on stderr).
+    fn base_params(path: &Path, table: &Table) -> Result<Params> {
+        let err = |msg: String| Error::input(path, msg);
         let mut base = Params::zero();
         for key in Params::KEYS {
-            let v = lookup(&table, key).ok_or_else(|| err(format!("missing key {key}")))?;
+            let v = lookup(table, key).ok_or_else(|| err(format!("missing key {key}")))?;
             base.set(key, number(v, key).map_err(err)?);
         }
         base.validate().map_err(err)?;
         for w in base.warnings() {
             eprintln!("warning: {}: {w}", path.display());
         }
-        let settings = crate::procedure::Settings::parse(&table, &base).map_err(err)?;
-        let controller = crate::dp::ControllerSettings::parse(&table).map_err(err)?;
-        let s_price = match lookup(&table, "ecms.s_price") {
+        Ok(base)
+    }
+
+    /// `ecms.s_price`, checked against `S_PRICE_RANGE` (the base's s when it is not given).
+    fn parse_s_price(path: &Path, table: &Table, base: &Params) -> Result<f64> {
+        let err = |msg: String| Error::input(path, msg);
+        Ok(match lookup(table, "ecms.s_price") {
             None => base.s,
             Some(v) => {
                 let x = number(v, "ecms.s_price").map_err(err)?;
@@ -343,10 +393,15 @@ impl Design {
                 }
                 x
             }
-        };
+        })
+    }
 
+    /// The shared powertrain: the maps (relative to `dir`), the gear ratios and the
+    /// candidate grid.
+    fn load_powertrain(path: &Path, dir: &Path, table: &Table) -> Result<Powertrain> {
+        let err = |msg: String| Error::input(path, msg);
         let get_shared = |key: &str| -> Result<&Value> {
-            lookup(&table, key).ok_or_else(|| err(format!("missing key {key}")))
+            lookup(table, key).ok_or_else(|| err(format!("missing key {key}")))
         };
         let map_path = |key: &str| -> Result<PathBuf> {
             let v = get_shared(key)?;
@@ -387,41 +442,14 @@ impl Design {
         if !(-10.0..1.0).contains(&u_min) {
             return Err(err(format!("ecms.u_min must be in [-10, 1), got {u_min}")));
         }
-
-        let variants = match table.get("variants") {
-            None => vec![Variant {
-                name: "base".into(),
-                params: base,
-            }],
-            Some(v) => parse_variants(v, &base).map_err(err)?,
-        };
-
-        let mut design = Design {
-            path: path.to_path_buf(),
-            name,
-            cycle,
-            powertrain: Powertrain {
-                engine,
-                machine,
-                cell,
-                gear_ratios,
-                n_split,
-                u_min,
-            },
-            base,
-            variants,
-            sweep: match table.get("sweep") {
-                None => None,
-                Some(Value::Table(t)) => Some(t.clone()),
-                Some(_) => return Err(err("[sweep] must be a table".into())),
-            },
-            settings,
-            controller,
-            s_price,
-            sweep_spec: None,
-        };
-        design.sweep_spec = parse_sweep(&design)?;
-        Ok(design)
+        Ok(Powertrain {
+            engine,
+            machine,
+            cell,
+            gear_ratios,
+            n_split,
+            u_min,
+        })
     }
 
     /// The design's `[[sweep.cycles]]` alone (empty when there are none), resolved against the
