@@ -204,6 +204,14 @@ impl Params {
 
     /// Checks every field's range; the error names the design-file key.
     pub fn validate(&self) -> std::result::Result<(), String> {
+        self.check_signs()?;
+        self.check_unit_ranges()?;
+        self.check_relations()
+    }
+
+    /// Checks that every field is finite, and the sign of those that must be positive or
+    /// not negative.
+    fn check_signs(&self) -> std::result::Result<(), String> {
         let positive = [
             "vehicle.mro_less_pack_kg",
             "vehicle.max_laden_mass_kg",
@@ -249,20 +257,6 @@ impl Params {
             "ecms.alpha_g_per_ah",
             "ecms.kp",
         ];
-        let fractions = [
-            "performance.front_load_share",
-            "gearbox.front_efficiency",
-            "machine.rear_efficiency",
-            "auxiliaries.dcdc_efficiency",
-        ];
-        let socs = [
-            "battery.soc_min",
-            "battery.soc_max",
-            "battery.soc_initial",
-            "ecms.soc_ref_start",
-            "ecms.soc_ref_end",
-            "performance.soc",
-        ];
         for key in Self::KEYS {
             let v = self.get(key).unwrap_or(f64::NAN);
             if !v.is_finite() {
@@ -281,6 +275,25 @@ impl Params {
                 return Err(format!("{key} must be >= 0, got {v}"));
             }
         }
+        Ok(())
+    }
+
+    /// Checks the fractions, the states of charge and the cell counts.
+    fn check_unit_ranges(&self) -> std::result::Result<(), String> {
+        let fractions = [
+            "performance.front_load_share",
+            "gearbox.front_efficiency",
+            "machine.rear_efficiency",
+            "auxiliaries.dcdc_efficiency",
+        ];
+        let socs = [
+            "battery.soc_min",
+            "battery.soc_max",
+            "battery.soc_initial",
+            "ecms.soc_ref_start",
+            "ecms.soc_ref_end",
+            "performance.soc",
+        ];
         for key in fractions {
             let v = self.get(key).unwrap_or(f64::NAN);
             if !(v > 0.0 && v <= 1.0) {
@@ -301,6 +314,11 @@ impl Params {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// Checks the fields against each other (windows, limits, masses) and the wheel radius.
+    fn check_relations(&self) -> std::result::Result<(), String> {
         if self.soc_min >= self.soc_max {
             return Err(format!(
                 "battery.soc_min ({}) must be below battery.soc_max ({})",
