@@ -410,6 +410,48 @@ impl SweepSpec {
 }
 
 fn parse_sweep(path: &Path, base: &Params, t: &Table) -> std::result::Result<SweepSpec, String> {
+    check_sweep_keys(t)?;
+    let sampling = parse_sampling(t)?;
+    let calibrate = parse_sweep_calibrate(t)?;
+
+    let axes = parse_axes(t.get("axes"), base)?;
+    if calibrate.is_some() && axes.iter().any(|a| a.key == "ecms.s") {
+        return Err(
+            "sweep.axes.\"ecms.s\": s cannot be an axis when sweep.s = \"calibrate\" (use one)"
+                .into(),
+        );
+    }
+    let (constraints, result_limits) = parse_constraints(t.get("constraints"))?;
+    let cycles = parse_cycles(t.get("cycles"), &folder_of(path))?;
+    let objectives = match t.get("pareto") {
+        None => None,
+        Some(v) => Some(parse_pareto(v)?),
+    };
+
+    let len = variant_count(&sampling, &axes)?;
+    let lhs_strata = match sampling {
+        Sampling::Lhs { samples, seed } => (0..axes.len())
+            .map(|a| permutation(samples, seed, a as u64))
+            .collect(),
+        _ => Vec::new(),
+    };
+    Ok(SweepSpec {
+        path: path.to_path_buf(),
+        base: *base,
+        axes,
+        sampling,
+        constraints,
+        result_limits,
+        calibrate,
+        cycles,
+        objectives,
+        lhs_strata,
+        len,
+    })
+}
+
+/// Refuses a key of `[sweep]` it does not take.
+fn check_sweep_keys(t: &Table) -> std::result::Result<(), String> {
     for key in t.keys() {
         if !SWEEP_KEYS.contains(&key.as_str()) && key != "pareto" {
             return Err(format!(
@@ -418,6 +460,11 @@ fn parse_sweep(path: &Path, base: &Params, t: &Table) -> std::result::Result<Swe
             ));
         }
     }
+    Ok(())
+}
+
+/// `sweep.sampling` with its `samples` and `seed` (grid when none is given).
+fn parse_sampling(t: &Table) -> std::result::Result<Sampling, String> {
     let sampling_name = match t.get("sampling") {
         None => "grid",
         Some(Value::String(s)) => s.as_str(),
@@ -479,7 +526,11 @@ fn parse_sweep(path: &Path, base: &Params, t: &Table) -> std::result::Result<Swe
             ))
         }
     };
+    Ok(sampling)
+}
 
+/// `sweep.s = "calibrate"` and its `[sweep.calibrate]`: the calibration, if any.
+fn parse_sweep_calibrate(t: &Table) -> std::result::Result<Option<Calibrate>, String> {
     let calibrating = match t.get("s") {
         None => false,
         Some(Value::String(s)) if s == "calibrate" => true,
@@ -497,25 +548,16 @@ fn parse_sweep(path: &Path, base: &Params, t: &Table) -> std::result::Result<Swe
         (true, None) => Some(Calibrate::default()),
         (true, Some(v)) => Some(parse_calibrate(v)?),
     };
+    Ok(calibrate)
+}
 
-    let axes = parse_axes(t.get("axes"), base)?;
-    if calibrate.is_some() && axes.iter().any(|a| a.key == "ecms.s") {
-        return Err(
-            "sweep.axes.\"ecms.s\": s cannot be an axis when sweep.s = \"calibrate\" (use one)"
-                .into(),
-        );
-    }
-    let (constraints, result_limits) = parse_constraints(t.get("constraints"))?;
-    let cycles = parse_cycles(t.get("cycles"), &folder_of(path))?;
-    let objectives = match t.get("pareto") {
-        None => None,
-        Some(v) => Some(parse_pareto(v)?),
-    };
-
-    let len = match sampling {
+/// The number of variants a sweep draws: the grid's size (at most `MAX_VARIANTS`), or the
+/// samples.
+fn variant_count(sampling: &Sampling, axes: &[Axis]) -> std::result::Result<usize, String> {
+    let len = match *sampling {
         Sampling::Grid => {
             let mut n: usize = 1;
-            for a in &axes {
+            for a in axes {
                 n = n
                     .checked_mul(a.values.len())
                     .filter(|&n| n <= MAX_VARIANTS)
@@ -527,25 +569,7 @@ fn parse_sweep(path: &Path, base: &Params, t: &Table) -> std::result::Result<Swe
         }
         Sampling::Random { samples, .. } | Sampling::Lhs { samples, .. } => samples,
     };
-    let lhs_strata = match sampling {
-        Sampling::Lhs { samples, seed } => (0..axes.len())
-            .map(|a| permutation(samples, seed, a as u64))
-            .collect(),
-        _ => Vec::new(),
-    };
-    Ok(SweepSpec {
-        path: path.to_path_buf(),
-        base: *base,
-        axes,
-        sampling,
-        constraints,
-        result_limits,
-        calibrate,
-        cycles,
-        objectives,
-        lhs_strata,
-        len,
-    })
+    Ok(len)
 }
 
 fn as_f64(v: &Value) -> Option<f64> {
