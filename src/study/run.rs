@@ -160,39 +160,16 @@ pub fn run_study_with_dp(
     check_controller_and_procedure(design, spec, cycles)?;
     let objectives = objectives_of(opts, spec)?;
     let cal = spec.and_then(|s| s.calibrate);
-    let total = match opts.limit {
-        Some(n) => limited_total(&set, design, n),
-        None => set.len(),
-    };
-    let range = shard_range(design, &set, opts, total);
-    if range.len() > MAX_RUN_VARIANTS {
-        return Err(too_many(design, opts.shard, range.len(), cycles.len()));
-    }
-    let (kept, dropped) = enumerate(design, &set, range.clone(), opts.quiet)?;
-    if kept.is_empty() && opts.shard.count == 1 {
-        // Nothing would run: no folder is left looking finished.
-        return Err(Error::input(
-            &design.path,
-            format!(
-                "nothing to run: every one of the {} variant(s){} fails a constraint ({}); loosen [sweep.constraints]",
-                range.len(),
-                if opts.limit.is_some() { " looked at for --limit" } else { "" },
-                dropped
-                    .iter()
-                    .map(|(k, v)| format!("{k}: {v}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
-        ));
-    }
+    let shard = enumerate_shard(design, &set, opts, cycles.len())?;
+    let range = &shard.range;
     let t_enum = t0.elapsed().as_secs_f64();
 
     let study_fp = study_fingerprint(design, cycles, opts.limit, &objectives);
     let result_limits = spec.map(|s| s.result_limits.clone()).unwrap_or_default();
     check_result_limits(design, &set, &result_limits)?;
-    let batches: Vec<&[usize]> = kept.chunks(opts.batch_size).collect();
+    let batches: Vec<&[usize]> = shard.kept.chunks(opts.batch_size).collect();
     let header = || header_line(design, &axis_columns(&set));
-    let mut ck = match Checkpoint::open(opts, &study_fp, &range, batches.len(), &header)? {
+    let mut ck = match Checkpoint::open(opts, &study_fp, range, batches.len(), &header)? {
         Opened::Finished(report) => return Ok(*report),
         Opened::Run(ck) => ck,
     };
@@ -212,8 +189,120 @@ pub fn run_study_with_dp(
     let sim_s = t_sim.elapsed().as_secs_f64();
 
     let t_rep = Instant::now();
+    let mut summary = describe_study(design, cycles, opts, &set, &objectives, shard.total, range);
+    summary.counts = Counts {
+        enumerated: range.len(),
+        dropped_by_constraint: shard.dropped.values().sum(),
+        dropped: shard.dropped,
+        ..Counts::default()
+    };
+    summary.backend = ck.state.backends.join(", ");
+    summary.adapter = ck.state.adapters.join(", ");
+    summary.fingerprint = study_fp;
+    summary.result_constraints = result_limits;
+    summary.timings = run_timings(t_enum, sim_s, runs, ck.resumed);
+    let (partial, rows, written) = ck.recorded();
+    let text = finish(
+        &opts.out,
+        Source::Partial {
+            path: partial,
+            rows,
+        },
+        written,
+        &objectives,
+        &mut summary,
+        t_rep,
+        t0,
+        opts.format,
+    )?;
+    ck.remove()?;
+    Ok(StudyReport { summary, text })
+}
+
+/// The run's timings: enumeration and simulation (s), the variant-cycle runs per second, and
+/// the batches a resumed run found recorded.
+fn run_timings(t_enum: f64, sim_s: f64, runs: usize, resumed: usize) -> Timings {
+    Timings {
+        enumerate_s: t_enum,
+        simulate_s: sim_s,
+        variant_cycles_per_s: if sim_s > 0.0 {
+            runs as f64 / sim_s
+        } else {
+            0.0
+        },
+        resumed_batches: resumed,
+        ..Timings::default()
+    }
+}
+
+/// This run's variants, as [`enumerate_shard`] finds them.
+struct ShardVariants {
+    /// The study's variants (all, or those `--limit` takes).
+    total: usize,
+    /// The shard's index range.
+    range: std::ops::Range<usize>,
+    kept: Vec<usize>,
+    /// Those dropped by a constraint, counted by its key.
+    dropped: BTreeMap<String, usize>,
+}
+
+/// This run's variants: the study's total, the shard's range, the variants kept and those
+/// dropped; refused when there are too many, or when none would run.
+fn enumerate_shard(
+    design: &Design,
+    set: &VariantSet,
+    opts: &StudyOptions,
+    n_cycles: usize,
+) -> Result<ShardVariants> {
+    let total = match opts.limit {
+        Some(n) => limited_total(set, design, n),
+        None => set.len(),
+    };
+    let range = shard_range(design, set, opts, total);
+    if range.len() > MAX_RUN_VARIANTS {
+        return Err(too_many(design, opts.shard, range.len(), n_cycles));
+    }
+    let (kept, dropped) = enumerate(design, set, range.clone(), opts.quiet)?;
+    if kept.is_empty() && opts.shard.count == 1 {
+        // Nothing would run: no folder is left looking finished.
+        return Err(Error::input(
+            &design.path,
+            format!(
+                "nothing to run: every one of the {} variant(s){} fails a constraint ({}); loosen [sweep.constraints]",
+                range.len(),
+                if opts.limit.is_some() { " looked at for --limit" } else { "" },
+                dropped
+                    .iter()
+                    .map(|(k, v)| format!("{k}: {v}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        ));
+    }
+    Ok(ShardVariants {
+        total,
+        range,
+        kept,
+        dropped,
+    })
+}
+
+/// The summary's description of the study (design, sampling, shard, cycles, objectives,
+/// calibration, controller, procedure, version, swept columns); counts, backends and timings
+/// are the run's to add.
+fn describe_study(
+    design: &Design,
+    cycles: &[StudyCycle],
+    opts: &StudyOptions,
+    set: &VariantSet,
+    objectives: &[Objective],
+    total: usize,
+    range: &std::ops::Range<usize>,
+) -> Summary {
+    let spec = set.sweep();
+    let cal = spec.and_then(|s| s.calibrate);
     let wsum: f64 = cycles.iter().map(|c| c.weight).sum();
-    let mut summary = Summary {
+    Summary {
         design: design.name.clone(),
         design_file: design.path.display().to_string(),
         sampling: match spec.map(|s| s.sampling) {
@@ -240,46 +329,9 @@ pub fn run_study_with_dp(
         controller: ControllerInfo::of(design),
         procedure: ProcedureInfo::of(design),
         version: env!("CARGO_PKG_VERSION").into(),
-        counts: Counts {
-            enumerated: range.len(),
-            dropped_by_constraint: dropped.values().sum(),
-            dropped,
-            ..Counts::default()
-        },
-        backend: ck.state.backends.join(", "),
-        adapter: ck.state.adapters.join(", "),
-        fingerprint: study_fp,
-        swept: swept_columns(&set),
-        result_constraints: result_limits,
-        timings: Timings {
-            enumerate_s: t_enum,
-            simulate_s: sim_s,
-            variant_cycles_per_s: if sim_s > 0.0 {
-                runs as f64 / sim_s
-            } else {
-                0.0
-            },
-            resumed_batches: ck.resumed,
-            ..Timings::default()
-        },
+        swept: swept_columns(set),
         ..Summary::default()
-    };
-    let (partial, rows, written) = ck.recorded();
-    let text = finish(
-        &opts.out,
-        Source::Partial {
-            path: partial,
-            rows,
-        },
-        written,
-        &objectives,
-        &mut summary,
-        t_rep,
-        t0,
-        opts.format,
-    )?;
-    ck.remove()?;
-    Ok(StudyReport { summary, text })
+    }
 }
 
 /// The variants a study with `--limit n` takes: the shortest prefix of the design's variants
@@ -492,24 +544,7 @@ fn simulate_batches(
     simulate: &mut Simulate,
     mut dp_simulate: Option<&mut Simulate>,
 ) -> Result<usize> {
-    let kept: usize = batches.iter().map(|b| b.len()).sum();
-    let done_variants: usize = batches[..ck.state.batches_done]
-        .iter()
-        .map(|b| b.len())
-        .sum();
-    let mut bar = crate::progress::Progress::new(
-        "simulate",
-        "variants",
-        kept as u64,
-        done_variants as u64,
-        opts.quiet,
-    );
-    // A long variant (a DP) shows its own progress lines between the study's, where they are
-    // lines (off a terminal; a terminal has the study's bar alone).
-    {
-        use std::io::IsTerminal;
-        crate::progress::allow_within(!opts.quiet && !std::io::stderr().is_terminal());
-    }
+    let mut bar = simulate_progress(batches, ck.state.batches_done, opts);
     let mut runs = 0usize;
     // Rows per variant: one per cycle and a weighted one with several cycles; the procedure's one.
     let per_variant = if design.settings.procedure.kind == Kind::Wltp {
@@ -520,13 +555,7 @@ fn simulate_batches(
     let group = opts.device_batch.max(opts.batch_size);
     let mut b = ck.state.batches_done;
     while b < batches.len() {
-        // Consecutive batches up to `group` variants go to the simulator in one call.
-        let mut e = b + 1;
-        let mut n = batches[b].len();
-        while e < batches.len() && n + batches[e].len() <= group {
-            n += batches[e].len();
-            e += 1;
-        }
+        let e = group_end(batches, b, group);
         let idx: Vec<usize> = batches[b..e].concat();
         // Each simulator call of the group (a calibration makes many, the procedure one per
         // cycle driven) names itself in the progress, so that a long group shows it goes on.
@@ -583,6 +612,43 @@ fn simulate_batches(
     Ok(runs)
 }
 
+/// The simulation's progress bar over the kept variants, from those of the `done` batches;
+/// a long variant's own progress lines allowed where the output is not a terminal.
+fn simulate_progress(
+    batches: &[&[usize]],
+    done: usize,
+    opts: &StudyOptions,
+) -> crate::progress::Progress {
+    let kept: usize = batches.iter().map(|b| b.len()).sum();
+    let done_variants: usize = batches[..done].iter().map(|b| b.len()).sum();
+    let bar = crate::progress::Progress::new(
+        "simulate",
+        "variants",
+        kept as u64,
+        done_variants as u64,
+        opts.quiet,
+    );
+    // A long variant (a DP) shows its own progress lines between the study's, where they are
+    // lines (off a terminal; a terminal has the study's bar alone).
+    {
+        use std::io::IsTerminal;
+        crate::progress::allow_within(!opts.quiet && !std::io::stderr().is_terminal());
+    }
+    bar
+}
+
+/// The end of the group of batches from `b`: consecutive batches up to `group` variants go to
+/// the simulator in one call.
+fn group_end(batches: &[&[usize]], b: usize, group: usize) -> usize {
+    let mut e = b + 1;
+    let mut n = batches[b].len();
+    while e < batches.len() && n + batches[e].len() <= group {
+        n += batches[e].len();
+        e += 1;
+    }
+    e
+}
+
 /// A variant's run on one cycle: the parameters it ran with (calibrated s), its end, and with
 /// calibration (calibrated, iterations).
 pub(super) type CycleRun = (Params, RunEnd, Option<(bool, u32)>);
@@ -608,72 +674,23 @@ pub(super) fn simulate_batch(
             .collect()
     };
     if design.settings.procedure.kind == Kind::Wltp {
-        let c = &cycles[0].cycle;
-        let d = c.distance_m();
-        let runs = procedure::run(&params, c, &design.settings.procedure, simulate)?;
-        return Ok(runs
-            .iter()
-            .enumerate()
-            .map(|(k, r)| {
-                let o = results::outcome(idx[k], &names[k], &c.name, d, pt, &r.params, &r.cs);
-                let f = procedure::figures(pt, r, &design.settings, design.s_price, d);
-                let extra = Extra {
-                    fuel_corr_g: fuel_corrected_for(pt, &r.params, &o, design.s_price),
-                    calibrated: Some(r.calibrated),
-                    calib_iterations: Some(r.iterations),
-                    axes: axes_of(&r.params),
-                    wltp: Some(f),
-                    dp: None,
-                };
-                (o, extra)
-            })
-            .collect());
+        return wltp_rows(
+            design,
+            idx,
+            &names,
+            &params,
+            &cycles[0].cycle,
+            simulate,
+            &axes_of,
+        );
     }
     // per_cycle[c][k]: variant k's row on cycle c.
     let mut per_cycle: Vec<Vec<(Outcome, Extra)>> = Vec::with_capacity(cycles.len());
     for sc in cycles {
         let c = &sc.cycle;
         let d = c.distance_m();
-        let runs: Vec<CycleRun> = match cal {
-            Some(cal) => calibrate(&params, cal, &mut |ps| simulate(ps, c))?
-                .into_iter()
-                .zip(&params)
-                .map(|(r, p)| {
-                    let mut q = *p;
-                    q.s = r.s;
-                    (q, r.end, Some((r.calibrated, r.iterations)))
-                })
-                .collect(),
-            None => {
-                let ends = simulate(&params, c)?;
-                check_len(&ends, params.len())?;
-                params
-                    .iter()
-                    .zip(ends)
-                    .map(|(p, e)| (*p, e, None))
-                    .collect()
-            }
-        };
-        // `controller.kind = "both"`: the DP of the same variants (`dp_simulate`, else the CPU
-        // path).
-        let dp_ends = if design.controller.kind == crate::dp::Controller::Both {
-            let ends = match dp_simulate.as_deref_mut() {
-                Some(f) => f(&params, c)?,
-                None => {
-                    let mut ends = crate::dp::run_batch(pt, &params, c, &design.controller.dp);
-                    crate::simulator::warn_missed_targets(&crate::dp::flag_missed_targets(
-                        &params,
-                        &mut ends,
-                        &design.controller.dp,
-                    ));
-                    ends
-                }
-            };
-            check_len(&ends, params.len())?;
-            Some(ends)
-        } else {
-            None
-        };
+        let runs = cycle_runs(&params, c, cal, simulate)?;
+        let dp_ends = dp_beside(design, &params, c, dp_simulate.as_deref_mut())?;
         let rows = runs
             .iter()
             .enumerate()
@@ -694,9 +711,111 @@ pub(super) fn simulate_batch(
             .collect();
         per_cycle.push(rows);
     }
+    Ok(with_weighted_rows(per_cycle, cycles, cal, idx.len()))
+}
+
+/// The WLTP procedure's rows of a batch (one per variant, calibrated, with its figures) on the
+/// cycle `c`.
+fn wltp_rows(
+    design: &Design,
+    idx: &[usize],
+    names: &[String],
+    params: &[Params],
+    c: &Cycle,
+    simulate: &mut Simulate,
+    axes_of: &dyn Fn(&Params) -> Vec<f64>,
+) -> Result<Vec<(Outcome, Extra)>> {
+    let pt = &design.powertrain;
+    let d = c.distance_m();
+    let runs = procedure::run(params, c, &design.settings.procedure, simulate)?;
+    Ok(runs
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let o = results::outcome(idx[k], &names[k], &c.name, d, pt, &r.params, &r.cs);
+            let f = procedure::figures(pt, r, &design.settings, design.s_price, d);
+            let extra = Extra {
+                fuel_corr_g: fuel_corrected_for(pt, &r.params, &o, design.s_price),
+                calibrated: Some(r.calibrated),
+                calib_iterations: Some(r.iterations),
+                axes: axes_of(&r.params),
+                wltp: Some(f),
+                dp: None,
+            };
+            (o, extra)
+        })
+        .collect())
+}
+
+/// The variants' runs on cycle `c`: calibrated with `cal`, else one simulator call.
+fn cycle_runs(
+    params: &[Params],
+    c: &Cycle,
+    cal: Option<&Calibrate>,
+    simulate: &mut Simulate,
+) -> Result<Vec<CycleRun>> {
+    Ok(match cal {
+        Some(cal) => calibrate(params, cal, &mut |ps| simulate(ps, c))?
+            .into_iter()
+            .zip(params)
+            .map(|(r, p)| {
+                let mut q = *p;
+                q.s = r.s;
+                (q, r.end, Some((r.calibrated, r.iterations)))
+            })
+            .collect(),
+        None => {
+            let ends = simulate(params, c)?;
+            check_len(&ends, params.len())?;
+            params
+                .iter()
+                .zip(ends)
+                .map(|(p, e)| (*p, e, None))
+                .collect()
+        }
+    })
+}
+
+/// `controller.kind = "both"`: the DP of the same variants on cycle `c` (`dp_simulate`, else
+/// the CPU path); None for another controller.
+fn dp_beside(
+    design: &Design,
+    params: &[Params],
+    c: &Cycle,
+    dp_simulate: Option<&mut Simulate>,
+) -> Result<Option<Vec<RunEnd>>> {
+    let pt = &design.powertrain;
+    Ok(if design.controller.kind == crate::dp::Controller::Both {
+        let ends = match dp_simulate {
+            Some(f) => f(params, c)?,
+            None => {
+                let mut ends = crate::dp::run_batch(pt, params, c, &design.controller.dp);
+                crate::simulator::warn_missed_targets(&crate::dp::flag_missed_targets(
+                    params,
+                    &mut ends,
+                    &design.controller.dp,
+                ));
+                ends
+            }
+        };
+        check_len(&ends, params.len())?;
+        Some(ends)
+    } else {
+        None
+    })
+}
+
+/// Each of the `n` variants' cycle rows (`per_cycle[c][k]`), then its weighted row with several
+/// cycles.
+fn with_weighted_rows(
+    per_cycle: Vec<Vec<(Outcome, Extra)>>,
+    cycles: &[StudyCycle],
+    cal: Option<&Calibrate>,
+    n: usize,
+) -> Vec<(Outcome, Extra)> {
     let weights: Vec<f64> = cycles.iter().map(|c| c.weight).collect();
-    let mut out = Vec::with_capacity(idx.len() * (cycles.len() + 1));
-    for k in 0..idx.len() {
+    let mut out = Vec::with_capacity(n * (cycles.len() + 1));
+    for k in 0..n {
         let mine: Vec<&(Outcome, Extra)> = per_cycle.iter().map(|rows| &rows[k]).collect();
         out.extend(mine.iter().map(|r| (*r).clone()));
         if cycles.len() > 1 {
@@ -718,7 +837,7 @@ pub(super) fn simulate_batch(
             out.push((o, extra));
         }
     }
-    Ok(out)
+    out
 }
 
 /// Every variant of the design's list over one cycle under its procedure, as results.csv rows
