@@ -132,26 +132,7 @@ pub fn calibrate(
     cal: &Calibrate,
     sim: &mut dyn FnMut(&[Params]) -> Result<Vec<RunEnd>>,
 ) -> Result<Vec<Calibrated>> {
-    struct Search {
-        a: f64,
-        ga: f64,
-        b: f64,
-        gb: f64,
-        side: i8,
-        mark: f64,
-        since_mark: u32,
-        best: Calibrated,
-        best_abs: f64,
-        done: bool,
-    }
     let n = variants.len();
-    let with_s = |p: &Params, s: f64| {
-        let mut q = *p;
-        q.s = s;
-        q
-    };
-    let dsoc = |p: &Params, e: &RunEnd| e.state.soc - p.soc_initial;
-    let tol = cal.tolerance_delta_soc;
 
     let mut first = Vec::with_capacity(2 * n);
     for p in variants {
@@ -162,7 +143,59 @@ pub fn calibrate(
     check_len(&ends, 2 * n)?;
     let mut st: Vec<Search> = Vec::with_capacity(n);
     for (k, p) in variants.iter().enumerate() {
-        let (el, eh) = (ends[2 * k], ends[2 * k + 1]);
+        st.push(Search::start(p, ends[2 * k], ends[2 * k + 1], cal));
+    }
+    loop {
+        let active: Vec<usize> = (0..n).filter(|&k| !st[k].done).collect();
+        if active.is_empty() {
+            break;
+        }
+        let trial: Vec<f64> = active.iter().map(|&k| st[k].trial()).collect();
+        let ps: Vec<Params> = active
+            .iter()
+            .zip(&trial)
+            .map(|(&k, &s)| with_s(&variants[k], s))
+            .collect();
+        let ends = sim(&ps)?;
+        check_len(&ends, ps.len())?;
+        for ((&k, &c), end) in active.iter().zip(&trial).zip(&ends) {
+            st[k].step(&variants[k], c, end, cal);
+        }
+    }
+    Ok(st.into_iter().map(|s| s.best).collect())
+}
+
+/// `p` with the equivalence factor `s`.
+fn with_s(p: &Params, s: f64) -> Params {
+    let mut q = *p;
+    q.s = s;
+    q
+}
+
+/// A run's delta SoC: its end's SoC less the variant's initial one.
+fn dsoc(p: &Params, e: &RunEnd) -> f64 {
+    e.state.soc - p.soc_initial
+}
+
+/// One variant's search of [`calibrate`]: the bracket [a, b] with delta SoC ga and gb at its
+/// ends, the Illinois side, the width mark and the best run so far.
+struct Search {
+    a: f64,
+    ga: f64,
+    b: f64,
+    gb: f64,
+    side: i8,
+    mark: f64,
+    since_mark: u32,
+    best: Calibrated,
+    best_abs: f64,
+    done: bool,
+}
+
+impl Search {
+    /// The search after the two bracket ends' runs `el` (at s_low) and `eh` (at s_high).
+    fn start(p: &Params, el: RunEnd, eh: RunEnd, cal: &Calibrate) -> Search {
+        let tol = cal.tolerance_delta_soc;
         let (fl, fh) = (dsoc(p, &el), dsoc(p, &eh));
         let low_best = fl.abs() <= fh.abs();
         let best = Calibrated {
@@ -172,7 +205,7 @@ pub fn calibrate(
             calibrated: fl.abs().min(fh.abs()) <= tol,
         };
         let done = best.calibrated || fl.signum() == fh.signum() || fl.is_nan() || fh.is_nan();
-        st.push(Search {
+        Search {
             a: cal.s_low,
             ga: fl,
             b: cal.s_high,
@@ -183,76 +216,65 @@ pub fn calibrate(
             best,
             best_abs: fl.abs().min(fh.abs()),
             done: done || cal.max_iter <= 2,
-        });
-    }
-    loop {
-        let active: Vec<usize> = (0..n).filter(|&k| !st[k].done).collect();
-        if active.is_empty() {
-            break;
-        }
-        let trial: Vec<f64> = active
-            .iter()
-            .map(|&k| {
-                let s = &st[k];
-                let secant = s.b - s.gb * (s.b - s.a) / (s.gb - s.ga);
-                let (lo, hi) = (s.a.min(s.b), s.a.max(s.b));
-                if s.since_mark >= 3 || !(secant > lo && secant < hi) {
-                    0.5 * (s.a + s.b)
-                } else {
-                    secant
-                }
-            })
-            .collect();
-        let ps: Vec<Params> = active
-            .iter()
-            .zip(&trial)
-            .map(|(&k, &s)| with_s(&variants[k], s))
-            .collect();
-        let ends = sim(&ps)?;
-        check_len(&ends, ps.len())?;
-        for ((&k, &c), end) in active.iter().zip(&trial).zip(&ends) {
-            let p = &variants[k];
-            let s = &mut st[k];
-            let fc = dsoc(p, end);
-            s.best.iterations += 1;
-            if fc.abs() < s.best_abs || fc.abs() <= tol {
-                s.best_abs = fc.abs();
-                s.best.s = c;
-                s.best.end = *end;
-            }
-            if fc.abs() <= tol {
-                s.best.calibrated = true;
-                s.done = true;
-                continue;
-            }
-            // Illinois: replace the end with the same sign; halve the kept end's value when it
-            // was kept twice in a row.
-            if fc.signum() == s.gb.signum() {
-                s.b = c;
-                s.gb = fc;
-                if s.side == -1 {
-                    s.ga *= 0.5;
-                }
-                s.side = -1;
-            } else {
-                s.a = c;
-                s.ga = fc;
-                if s.side == 1 {
-                    s.gb *= 0.5;
-                }
-                s.side = 1;
-            }
-            let width = (s.b - s.a).abs();
-            if width <= 0.5 * s.mark {
-                s.mark = width;
-                s.since_mark = 0;
-            } else {
-                s.since_mark += 1;
-            }
-            if s.best.iterations >= cal.max_iter || width <= 1e-9 * s.a.abs().max(1.0) {
-                s.done = true;
-            }
         }
     }
-    Ok(st.into_iter().map(|s| s.best).collect())
+
+    /// The next s to try: the secant's, or the bracket's middle when the secant falls outside
+    /// it or the bracket stopped halving.
+    fn trial(&self) -> f64 {
+        let s = self;
+        let secant = s.b - s.gb * (s.b - s.a) / (s.gb - s.ga);
+        let (lo, hi) = (s.a.min(s.b), s.a.max(s.b));
+        if s.since_mark >= 3 || !(secant > lo && secant < hi) {
+            0.5 * (s.a + s.b)
+        } else {
+            secant
+        }
+    }
+
+    /// Takes the run `end` at the trial s `c`: the best run, the bracket (Illinois) and
+    /// whether the search is done.
+    fn step(&mut self, p: &Params, c: f64, end: &RunEnd, cal: &Calibrate) {
+        let tol = cal.tolerance_delta_soc;
+        let s = self;
+        let fc = dsoc(p, end);
+        s.best.iterations += 1;
+        if fc.abs() < s.best_abs || fc.abs() <= tol {
+            s.best_abs = fc.abs();
+            s.best.s = c;
+            s.best.end = *end;
+        }
+        if fc.abs() <= tol {
+            s.best.calibrated = true;
+            s.done = true;
+            return;
+        }
+        // Illinois: replace the end with the same sign; halve the kept end's value when it
+        // was kept twice in a row.
+        if fc.signum() == s.gb.signum() {
+            s.b = c;
+            s.gb = fc;
+            if s.side == -1 {
+                s.ga *= 0.5;
+            }
+            s.side = -1;
+        } else {
+            s.a = c;
+            s.ga = fc;
+            if s.side == 1 {
+                s.gb *= 0.5;
+            }
+            s.side = 1;
+        }
+        let width = (s.b - s.a).abs();
+        if width <= 0.5 * s.mark {
+            s.mark = width;
+            s.since_mark = 0;
+        } else {
+            s.since_mark += 1;
+        }
+        if s.best.iterations >= cal.max_iter || width <= 1e-9 * s.a.abs().max(1.0) {
+            s.done = true;
+        }
+    }
 }
