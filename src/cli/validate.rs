@@ -55,51 +55,12 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
     let design = load_design(design_path, &a.proc_args)?;
     not_both(&design, "validate")?;
     let given = cycles_for(&design, &a.cycles)?;
-    // The sizes, checked before the repeated cycles, the variants or their recorded decisions
-    // are allocated.
-    {
-        use hevsweep::memory;
-        let steps = given.iter().map(|c| c.steps()).max().unwrap_or(1) as f64;
-        memory::check(
-            &format!("--repeat {repeat} ({steps} steps per copy)"),
-            repeat as f64 * steps,
-            memory::BYTES_PER_STEP,
-            "step",
-        )
-        .map_err(anyhow::Error::msg)?;
-        if let Some(n) = a.random {
-            let n = a.limit.unwrap_or(n).min(n) as f64;
-            let per_variant = memory::BYTES_PER_VARIANT
-                + 2.0 * repeat as f64 * steps * memory::BYTES_PER_DECISION;
-            memory::check(
-                &format!("--random {n} over {} steps", repeat as f64 * steps),
-                n,
-                per_variant,
-                "variant (its recorded decisions on both paths included)",
-            )
-            .map_err(anyhow::Error::msg)?;
-        }
-    }
+    check_validate_memory(a, &given)?;
     let cycles: Vec<Cycle> = given
         .into_iter()
         .map(|c| if repeat > 1 { c.repeat(repeat) } else { c })
         .collect();
-    let vars: Vec<hevsweep::design::Variant> = match a.random {
-        Some(n) => {
-            let mut v = gpu::sample::random_variants(&design.base, n, a.seed);
-            v.truncate(a.limit.unwrap_or(n));
-            v
-        }
-        None => {
-            // The design's variants: its list, or its sweep by variant index (constraints are a
-            // study's choice of what to run; every variant is valid to compare).
-            let set = hevsweep::sweep::VariantSet::from_design(&design)?;
-            let n = a.limit.unwrap_or(set.len()).min(set.len());
-            (0..n)
-                .map(|i| hevsweep::design::checked_variant(&set, i, design_path))
-                .collect::<hevsweep::Result<Vec<_>>>()?
-        }
-    };
+    let vars = validate_variants(a, &design)?;
     if vars.is_empty() {
         bail!("no variants to validate");
     }
@@ -122,7 +83,7 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
     } else {
         format!("{}: cpu path", cycles[0].name)
     };
-    let mut progress =
+    let progress =
         hevsweep::progress::Progress::staged("validate", &first, "variant runs", runs, 0, quiet);
     if wltp(&design) {
         return validate_wltp(&design, &vars, &cycles, g, progress);
@@ -138,16 +99,78 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
                 .unwrap_or_default()
         );
     }
+    validate_cycles(&design, &vars, &cycles, &g, progress, decisions)
+}
+
+/// The sizes, checked before the repeated cycles, the variants or their recorded decisions
+/// are allocated.
+fn check_validate_memory(a: &ValidateArgs, given: &[Cycle]) -> Result<()> {
+    use hevsweep::memory;
+    let repeat = a.repeat;
+    let steps = given.iter().map(|c| c.steps()).max().unwrap_or(1) as f64;
+    memory::check(
+        &format!("--repeat {repeat} ({steps} steps per copy)"),
+        repeat as f64 * steps,
+        memory::BYTES_PER_STEP,
+        "step",
+    )
+    .map_err(anyhow::Error::msg)?;
+    if let Some(n) = a.random {
+        let n = a.limit.unwrap_or(n).min(n) as f64;
+        let per_variant =
+            memory::BYTES_PER_VARIANT + 2.0 * repeat as f64 * steps * memory::BYTES_PER_DECISION;
+        memory::check(
+            &format!("--random {n} over {} steps", repeat as f64 * steps),
+            n,
+            per_variant,
+            "variant (its recorded decisions on both paths included)",
+        )
+        .map_err(anyhow::Error::msg)?;
+    }
+    Ok(())
+}
+
+/// The variants to compare: `--random` ones around the base, else the design's (its list, or
+/// its sweep by variant index), the first `--limit` of them.
+fn validate_variants(a: &ValidateArgs, design: &Design) -> Result<Vec<hevsweep::design::Variant>> {
+    Ok(match a.random {
+        Some(n) => {
+            let mut v = gpu::sample::random_variants(&design.base, n, a.seed);
+            v.truncate(a.limit.unwrap_or(n));
+            v
+        }
+        None => {
+            // The design's variants: its list, or its sweep by variant index (constraints are a
+            // study's choice of what to run; every variant is valid to compare).
+            let set = hevsweep::sweep::VariantSet::from_design(design)?;
+            let n = a.limit.unwrap_or(set.len()).min(set.len());
+            (0..n)
+                .map(|i| hevsweep::design::checked_variant(&set, i, &a.design))
+                .collect::<hevsweep::Result<Vec<_>>>()?
+        }
+    })
+}
+
+/// `validate` of the ECMS or the DP: each cycle on both paths, its table and times printed;
+/// fails naming every column over its tolerance.
+fn validate_cycles(
+    design: &Design,
+    vars: &[hevsweep::design::Variant],
+    cycles: &[Cycle],
+    g: &Gpu,
+    mut progress: hevsweep::progress::Progress,
+    decisions: bool,
+) -> Result<()> {
     let mut failed = Vec::new();
-    for c in &cycles {
-        let (r, t) = if dp(&design) {
+    for c in cycles {
+        let (r, t) = if dp(design) {
             let o = &design.controller.dp;
-            hevsweep::compare::validate_dp(&g, &design.powertrain, &vars, c, o, decisions)?
+            hevsweep::compare::validate_dp(g, &design.powertrain, vars, c, o, decisions)?
         } else {
             hevsweep::compare::validate_with(
-                &g,
+                g,
                 &design.powertrain,
-                &vars,
+                vars,
                 c,
                 decisions,
                 &mut progress,
