@@ -179,110 +179,114 @@ impl Settings {
                 return Err(format!("[{section}] must be a table"));
             };
             for (k, v) in t {
-                let key = format!("{section}.{k}");
-                let p = &mut s.procedure;
-                match key.as_str() {
-                    "procedure.kind" => {
-                        p.kind = match v.as_str() {
-                            Some("single") => Kind::Single,
-                            Some("wltp") => Kind::Wltp,
-                            _ => {
-                                return Err(format!(
-                                    "{key} must be \"single\" or \"wltp\", got {v}"
-                                ))
-                            }
-                        }
-                    }
-                    "procedure.soc_cs" => p.soc_cs = num(v, &key)?,
-                    "procedure.kp" => p.kp = num(v, &key)?,
-                    "procedure.max_cd_cycles" => {
-                        p.max_cd_cycles = match v.as_integer() {
-                            Some(n) if (1..=1000).contains(&n) => n as u32,
-                            _ => {
-                                return Err(format!(
-                                    "{key} must be a whole number from 1 to 1000, got {v}"
-                                ))
-                            }
-                        }
-                    }
-                    "procedure.dn_km" => p.dn_km = num(v, &key)?,
-                    "procedure.co2_g_per_g_fuel" => p.co2_g_per_g = num(v, &key)?,
-                    "procedure.cs_tolerance_delta_soc" => {
-                        p.calibrate.tolerance_delta_soc = num(v, &key)?
-                    }
-                    "procedure.s_low" => p.calibrate.s_low = num(v, &key)?,
-                    "procedure.s_high" => p.calibrate.s_high = num(v, &key)?,
-                    "procedure.max_iter" => {
-                        p.calibrate.max_iter = match v.as_integer() {
-                            Some(n) if (2..=200).contains(&n) => n as u32,
-                            _ => {
-                                return Err(format!(
-                                    "{key} must be a whole number from 2 to 200, got {v}"
-                                ))
-                            }
-                        }
-                    }
-                    "charger.power_kw" => s.charger.power_kw = num(v, &key)?,
-                    "charger.efficiency" => s.charger.efficiency = num(v, &key)?,
-                    "use.daily_km" | "use.daily_share" | "use.days_per_year"
-                    | "use.calendar_aging" | "use.rest_soc" => {}
+                s.read_key(section, k, v)?;
+            }
+        }
+        if let Some(t) = table.get("use").and_then(Value::as_table) {
+            s.usage = Some(Settings::parse_use(t)?);
+        }
+        s.check(base)?;
+        Ok(s)
+    }
+
+    /// Takes `section.k = v` of the `[procedure]`, `[charger]` or `[use]` section (`[use]` is
+    /// read whole by `parse_use`); an unknown key is an error.
+    fn read_key(&mut self, section: &str, k: &str, v: &Value) -> std::result::Result<(), String> {
+        let s = self;
+        let key = format!("{section}.{k}");
+        let p = &mut s.procedure;
+        match key.as_str() {
+            "procedure.kind" => {
+                p.kind = match v.as_str() {
+                    Some("single") => Kind::Single,
+                    Some("wltp") => Kind::Wltp,
+                    _ => return Err(format!("{key} must be \"single\" or \"wltp\", got {v}")),
+                }
+            }
+            "procedure.soc_cs" => p.soc_cs = num(v, &key)?,
+            "procedure.kp" => p.kp = num(v, &key)?,
+            "procedure.max_cd_cycles" => {
+                p.max_cd_cycles = match v.as_integer() {
+                    Some(n) if (1..=1000).contains(&n) => n as u32,
                     _ => {
                         return Err(format!(
-                            "unknown key {key} (known: {})",
-                            KEYS.iter()
-                                .filter(|x| x.starts_with(section))
-                                .copied()
-                                .collect::<Vec<_>>()
-                                .join(", ")
+                            "{key} must be a whole number from 1 to 1000, got {v}"
                         ))
                     }
                 }
             }
-        }
-        if let Some(t) = table.get("use").and_then(Value::as_table) {
-            let daily_km = match t.get("daily_km") {
-                Some(v) => list(v, "use.daily_km")?,
-                None => return Err("[use] needs use.daily_km".into()),
-            };
-            let daily_share = match t.get("daily_share") {
-                Some(v) => list(v, "use.daily_share")?,
-                None if daily_km.len() == 1 => vec![1.0],
-                None => {
-                    return Err("use.daily_share must be given with several use.daily_km".into())
-                }
-            };
-            let days_per_year = match t.get("days_per_year") {
-                Some(v) => num(v, "use.days_per_year")?,
-                None => return Err("[use] needs use.days_per_year".into()),
-            };
-            let calendar = match t.get("calendar_aging") {
-                None => None,
-                Some(v) => match v.as_str() {
-                    Some("off") => None,
-                    Some("shared") => Some(aging::Combine::Shared),
-                    Some("max") => Some(aging::Combine::Max),
-                    Some("sum") => Some(aging::Combine::Sum),
+            "procedure.dn_km" => p.dn_km = num(v, &key)?,
+            "procedure.co2_g_per_g_fuel" => p.co2_g_per_g = num(v, &key)?,
+            "procedure.cs_tolerance_delta_soc" => p.calibrate.tolerance_delta_soc = num(v, &key)?,
+            "procedure.s_low" => p.calibrate.s_low = num(v, &key)?,
+            "procedure.s_high" => p.calibrate.s_high = num(v, &key)?,
+            "procedure.max_iter" => {
+                p.calibrate.max_iter = match v.as_integer() {
+                    Some(n) if (2..=200).contains(&n) => n as u32,
                     _ => {
                         return Err(format!(
-                            "use.calendar_aging must be \"off\", \"shared\", \"sum\" or \"max\", got {v}"
+                            "{key} must be a whole number from 2 to 200, got {v}"
                         ))
                     }
-                },
-            };
-            let rest_soc = match t.get("rest_soc") {
-                None => None,
-                Some(v) => Some(num(v, "use.rest_soc")?),
-            };
-            s.usage = Some(Use {
-                daily_km,
-                daily_share,
-                days_per_year,
-                calendar,
-                rest_soc,
-            });
+                }
+            }
+            "charger.power_kw" => s.charger.power_kw = num(v, &key)?,
+            "charger.efficiency" => s.charger.efficiency = num(v, &key)?,
+            "use.daily_km" | "use.daily_share" | "use.days_per_year" | "use.calendar_aging"
+            | "use.rest_soc" => {}
+            _ => {
+                return Err(format!(
+                    "unknown key {key} (known: {})",
+                    KEYS.iter()
+                        .filter(|x| x.starts_with(section))
+                        .copied()
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ))
+            }
         }
-        s.check(base)?;
-        Ok(s)
+        Ok(())
+    }
+
+    /// The `[use]` section: the daily distances and their shares, the days per year, the
+    /// calendar aging and the rest SoC.
+    fn parse_use(t: &Table) -> std::result::Result<Use, String> {
+        let daily_km = match t.get("daily_km") {
+            Some(v) => list(v, "use.daily_km")?,
+            None => return Err("[use] needs use.daily_km".into()),
+        };
+        let daily_share = match t.get("daily_share") {
+            Some(v) => list(v, "use.daily_share")?,
+            None if daily_km.len() == 1 => vec![1.0],
+            None => return Err("use.daily_share must be given with several use.daily_km".into()),
+        };
+        let days_per_year = match t.get("days_per_year") {
+            Some(v) => num(v, "use.days_per_year")?,
+            None => return Err("[use] needs use.days_per_year".into()),
+        };
+        let calendar = match t.get("calendar_aging") {
+            None => None,
+            Some(v) => match v.as_str() {
+                Some("off") => None,
+                Some("shared") => Some(aging::Combine::Shared),
+                Some("max") => Some(aging::Combine::Max),
+                Some("sum") => Some(aging::Combine::Sum),
+                _ => return Err(format!(
+                    "use.calendar_aging must be \"off\", \"shared\", \"sum\" or \"max\", got {v}"
+                )),
+            },
+        };
+        let rest_soc = match t.get("rest_soc") {
+            None => None,
+            Some(v) => Some(num(v, "use.rest_soc")?),
+        };
+        Ok(Use {
+            daily_km,
+            daily_share,
+            days_per_year,
+            calendar,
+            rest_soc,
+        })
     }
 
     /// The ranges every setting must be in; the message names the key. The negated comparisons
