@@ -271,9 +271,11 @@ impl Settings {
                 Some("shared") => Some(aging::Combine::Shared),
                 Some("max") => Some(aging::Combine::Max),
                 Some("sum") => Some(aging::Combine::Sum),
-                _ => return Err(format!(
+                _ => {
+                    return Err(format!(
                     "use.calendar_aging must be \"off\", \"shared\", \"sum\" or \"max\", got {v}"
-                )),
+                ))
+                }
             },
         };
         let rest_soc = match t.get("rest_soc") {
