@@ -253,10 +253,10 @@ fn warn_inherited_axes(path: &Path, under: &Table, over: &Table) {
             .and_then(|(sec, k)| over.get(sec).and_then(|t| t.get(k)))
             .is_some();
         if set_here {
-            eprintln!(
-                "warning: {}: {key} is set here, but the base design's [sweep.axes] sweeps it (this design inherits the base's [sweep]): the axis overrides the value; give this design its own [sweep], or remove the key",
+            crate::warn::emit(&format!(
+                "{}: {key} is set here, but the base design's [sweep.axes] sweeps it (this design inherits the base's [sweep]): the axis overrides the value; give this design its own [sweep], or remove the key",
                 path.display()
-            );
+            ));
         }
     }
 }
@@ -370,7 +370,7 @@ impl Design {
         }
         base.validate().map_err(err)?;
         for w in base.warnings() {
-            eprintln!("warning: {}: {w}", path.display());
+            crate::warn::emit(&format!("{}: {w}", path.display()));
         }
         Ok(base)
     }

@@ -1469,6 +1469,25 @@ fn cell_rejects_bad_arguments() {
     assert!(soc.len() < 600 && soc.iter().all(|&s| s <= 1.0));
 }
 
+/// `--quiet` leaves stderr empty on a run that has nothing to warn of (no backend line, no
+/// progress), and the results are the same.
+#[test]
+fn quiet_runs_print_nothing() {
+    let out = tempdir();
+    let o = hevsweep(&[
+        "run",
+        "designs/renegade_4xe.toml",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        out.path().to_str().unwrap(),
+    ]);
+    assert_ok(&o);
+    assert_eq!(stderr(&o), "", "--quiet prints nothing on stderr");
+    assert!(out.path().join("results.csv").exists());
+}
+
 /// `keys --columns` lists results.csv's columns, in the order and with the names of the file a
 /// run writes.
 #[test]

@@ -552,3 +552,32 @@ fn a_bad_sweep_is_an_error_of_the_design_load() {
     assert_eq!(spec.axis_keys(), ["battery.n_series"]);
     assert_eq!(spec.len(), 2);
 }
+
+/// The library prints nothing: a design's warnings (here a 1 kg glider) go to the program's
+/// sink (`hevsweep::warn`), which the CLI prints and a library caller may collect.
+#[test]
+fn design_warnings_go_to_the_sink() {
+    let dir = tempdir();
+    let path = dir.path().join("light.toml");
+    write(
+        &path,
+        &format!(
+            "base = \"{}\"\n[vehicle]\nmro_less_pack_kg = 1.0\n",
+            base_design_path().display()
+        ),
+    );
+    let heard = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let h = heard.clone();
+    hevsweep::warn::set_sink(Some(std::sync::Arc::new(move |w: &str| {
+        h.lock().unwrap().push(w.to_string())
+    })));
+    Design::load(&path).unwrap();
+    hevsweep::warn::set_sink(None);
+    let heard = heard.lock().unwrap();
+    assert!(
+        heard
+            .iter()
+            .any(|w| w.starts_with(&path.display().to_string()) && w.contains("vehicle.mro_less_pack_kg = 1")),
+        "{heard:?}"
+    );
+}

@@ -478,12 +478,12 @@ impl Checkpoint {
     fn note_backend(opts: &StudyOptions, state: &mut Progress) {
         if !state.backends.contains(&opts.backend) {
             if !state.backends.is_empty() {
-                eprintln!(
-                "warning: {}: this run was begun on {} and goes on on {}: summary.json records both",
-                opts.out.display(),
-                state.backends.join(", "),
-                opts.backend
-            );
+                crate::warn::emit(&format!(
+                    "{}: this run was begun on {} and goes on on {}: summary.json records both",
+                    opts.out.display(),
+                    state.backends.join(", "),
+                    opts.backend
+                ));
             }
             state.backends.push(opts.backend.clone());
         }
