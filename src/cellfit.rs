@@ -403,12 +403,8 @@ pub fn fit(data: &Data) -> CellTable {
             .map(|y| Curve1::new(knots.clone(), y).expect("the SoC points are increasing"))
             .collect()
     };
-    CellTable {
-        ocv_v: ocv.clone(),
-        current_a: currents,
-        r_charge_ohm: curves(r_ch),
-        r_discharge_ohm: curves(r_dis),
-    }
+    CellTable::new(ocv.clone(), currents, curves(r_ch), curves(r_dis))
+        .expect("the fit keeps the table's shape and its resistances above the floor")
 }
 
 /// The model's terminal voltage of one cell of `table` at `soc` and current `i_a` (> 0

@@ -442,14 +442,8 @@ impl Design {
         if !(-10.0..1.0).contains(&u_min) {
             return Err(err(format!("ecms.u_min must be in [-10, 1), got {u_min}")));
         }
-        Ok(Powertrain {
-            engine,
-            machine,
-            cell,
-            gear_ratios,
-            n_split,
-            u_min,
-        })
+        Powertrain::new(engine, machine, cell, gear_ratios, n_split, u_min)
+            .map_err(|e| err(e.to_string()))
     }
 
     /// The design's `[[sweep.cycles]]` alone (empty when there are none), resolved against the

@@ -199,8 +199,7 @@ pub struct StepConsts {
     pub gears: [GearConsts; MAX_GEARS],
 }
 
-/// Most gears a design may have (design.rs enforces it).
-pub const MAX_GEARS: usize = 16;
+pub use crate::records::MAX_GEARS;
 
 /// What one engaged gear of a traction step shares among its splits; the kernel's
 /// `GearConsts` has the same members (and the gear's number, see [`StepConsts`]).

@@ -220,13 +220,23 @@ fn check_axis(name: &str, axis: &[f64]) -> std::result::Result<(), String> {
 /// A piecewise-linear curve y(x), clamped at both ends (no extrapolation).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Curve1 {
-    pub x: Vec<f64>,
-    pub y: Vec<f64>,
+    pub(crate) x: Vec<f64>,
+    pub(crate) y: Vec<f64>,
     /// Where the lookups on the x axis start (`AxisGuide`).
     x_guide: AxisGuide,
 }
 
 impl Curve1 {
+    /// The curve's x points (strictly increasing).
+    pub fn x(&self) -> &[f64] {
+        &self.x
+    }
+
+    /// The curve's values, one per x point.
+    pub fn y(&self) -> &[f64] {
+        &self.y
+    }
+
     /// Checks: x and y of equal length, at least 2 points, x strictly increasing, all finite.
     pub fn new(x: Vec<f64>, y: Vec<f64>) -> std::result::Result<Curve1, String> {
         if x.len() != y.len() {
@@ -466,17 +476,81 @@ pub use crate::records::MAX_CELL_CURRENTS;
 #[derive(Clone, Debug, PartialEq)]
 pub struct CellTable {
     /// Open-circuit voltage (V, > 0) over SoC.
-    pub ocv_v: Curve1,
+    pub(crate) ocv_v: Curve1,
     /// Cell current magnitudes of the resistance columns (A, > 0, strictly increasing).
-    pub current_a: Vec<f64>,
+    pub(crate) current_a: Vec<f64>,
     /// Resistance while charging (Ω, > 0) over SoC, one curve per entry of `current_a`, all on
     /// the SoC axis of `ocv_v`.
-    pub r_charge_ohm: Vec<Curve1>,
+    pub(crate) r_charge_ohm: Vec<Curve1>,
     /// Resistance while discharging (Ω, > 0), as `r_charge_ohm`.
-    pub r_discharge_ohm: Vec<Curve1>,
+    pub(crate) r_discharge_ohm: Vec<Curve1>,
 }
 
 impl CellTable {
+    /// A cell table, its shape checked (what the step's fixed-size arrays and lookups rely on):
+    /// 1 to [`MAX_CELL_CURRENTS`] current columns, positive and strictly increasing, one
+    /// charge and one discharge resistance curve per column, every curve on the OCV's SoC axis,
+    /// every value finite with the OCV and the resistances > 0; a usage error naming the part.
+    pub fn new(
+        ocv_v: Curve1,
+        current_a: Vec<f64>,
+        r_charge_ohm: Vec<Curve1>,
+        r_discharge_ohm: Vec<Curve1>,
+    ) -> crate::Result<CellTable> {
+        let bad = |m: String| Err(crate::Error::Usage(format!("cell table: {m}")));
+        let n = current_a.len();
+        if n == 0 || n > MAX_CELL_CURRENTS {
+            return bad(format!("1 to {MAX_CELL_CURRENTS} current columns, got {n}"));
+        }
+        if current_a[0] <= 0.0 || current_a.windows(2).any(|w| !(w[1] > w[0])) {
+            return bad(format!("currents must be > 0 and increasing, got {current_a:?}"));
+        }
+        if r_charge_ohm.len() != n || r_discharge_ohm.len() != n {
+            return bad(format!(
+                "{n} current columns but {} charge and {} discharge curves",
+                r_charge_ohm.len(),
+                r_discharge_ohm.len()
+            ));
+        }
+        let positive = |c: &Curve1| c.y.iter().all(|v| v.is_finite() && *v > 0.0);
+        if !positive(&ocv_v) {
+            return bad("the OCV must be finite and > 0".into());
+        }
+        for (branch, curves) in [("charge", &r_charge_ohm), ("discharge", &r_discharge_ohm)] {
+            if let Some(k) = curves.iter().position(|c| c.x != ocv_v.x || !positive(c)) {
+                return bad(format!(
+                    "{branch} resistance {k} must lie on the OCV's SoC axis, finite and > 0"
+                ));
+            }
+        }
+        Ok(CellTable {
+            ocv_v,
+            current_a,
+            r_charge_ohm,
+            r_discharge_ohm,
+        })
+    }
+
+    /// Open-circuit voltage (V) over SoC.
+    pub fn ocv_v(&self) -> &Curve1 {
+        &self.ocv_v
+    }
+
+    /// Cell current magnitudes of the resistance columns (A).
+    pub fn current_a(&self) -> &[f64] {
+        &self.current_a
+    }
+
+    /// Resistance while charging (Ω) over SoC, one curve per current column.
+    pub fn r_charge_ohm(&self) -> &[Curve1] {
+        &self.r_charge_ohm
+    }
+
+    /// Resistance while discharging (Ω) over SoC, one curve per current column.
+    pub fn r_discharge_ohm(&self) -> &[Curve1] {
+        &self.r_discharge_ohm
+    }
+
     /// The resistance of every column at `soc`, (charge, discharge); entries past
     /// `current_a.len()` are 0. The SoC segment is found once for all columns.
     pub fn resistances_at(&self, soc: f64) -> ([f64; MAX_CELL_CURRENTS], [f64; MAX_CELL_CURRENTS]) {
@@ -903,17 +977,37 @@ pub fn load_cell_table(path: &Path) -> Result<CellTable> {
     }
     let x: Vec<f64> = soc.iter().map(|(v, _, _)| *v).collect();
     let curve = |y: Vec<f64>| Curve1::new(x.clone(), y).map_err(|e| Error::input(path, e));
-    Ok(CellTable {
-        ocv_v: curve(ocv)?,
-        current_a: currents,
-        r_charge_ohm: r_ch.into_iter().map(curve).collect::<Result<_>>()?,
-        r_discharge_ohm: r_dis.into_iter().map(curve).collect::<Result<_>>()?,
-    })
+    CellTable::new(
+        curve(ocv)?,
+        currents,
+        r_ch.into_iter().map(curve).collect::<Result<_>>()?,
+        r_dis.into_iter().map(curve).collect::<Result<_>>()?,
+    )
+    .map_err(|e| Error::input(path, e.to_string()))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The cell table's shape is checked where it is built: more current columns than the step's
+    /// arrays hold, unsorted currents, a missing curve or one on another SoC axis are refused.
+    #[test]
+    fn cell_tables_are_checked_where_they_are_built() {
+        let soc = vec![0.0, 1.0];
+        let c = |y: Vec<f64>| Curve1::new(soc.clone(), y).unwrap();
+        let ocv = c(vec![3.0, 3.4]);
+        let r = |n: usize| (0..n).map(|_| c(vec![0.01, 0.01])).collect::<Vec<_>>();
+        assert!(CellTable::new(ocv.clone(), vec![1.0, 2.0], r(2), r(2)).is_ok());
+        let nine: Vec<f64> = (1..=9).map(|k| k as f64).collect();
+        let e = CellTable::new(ocv.clone(), nine, r(9), r(9)).unwrap_err().to_string();
+        assert!(e.contains("1 to 8 current columns, got 9"), "{e}");
+        assert!(CellTable::new(ocv.clone(), vec![2.0, 1.0], r(2), r(2)).is_err());
+        assert!(CellTable::new(ocv.clone(), vec![1.0, 2.0], r(1), r(2)).is_err());
+        let other = Curve1::new(vec![0.0, 0.5], vec![0.01, 0.01]).unwrap();
+        let e = CellTable::new(ocv, vec![1.0], vec![other], r(1)).unwrap_err().to_string();
+        assert!(e.contains("charge resistance 0"), "{e}");
+    }
     use std::path::PathBuf;
 
     // ----- segment / eval on hand-worked points -----

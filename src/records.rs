@@ -10,6 +10,10 @@ pub const NO_FIRE_M: f32 = 3.0e38;
 /// A decision record: the candidate index in the low 31 bits, bit 31 set when the step was unmet.
 pub const UNMET_BIT: u32 = 1 << 31;
 
+/// Most gears a powertrain may have (`model::Powertrain::new` enforces it; the step's
+/// `GearConsts` array holds this many).
+pub const MAX_GEARS: usize = 16;
+
 /// Most current columns of the cell's resistance table (`maps::CellTable`).
 pub const MAX_CELL_CURRENTS: usize = 8;
 

@@ -215,7 +215,7 @@ fn braking_ties_go_to_the_most_recovery_on_both_searches() {
     // Index 0 is all recovery, the last all friction (docs/MODEL.md "Step kinds").
     assert_eq!(ecms::control(pt, Mode::Braking, 0), (0, 1.0));
     assert_eq!(
-        ecms::control(pt, Mode::Braking, pt.n_split as u32 - 1),
+        ecms::control(pt, Mode::Braking, pt.n_split() as u32 - 1),
         (0, 0.0)
     );
 }
@@ -397,7 +397,7 @@ fn zero_torque_draws_the_machines_drag_loss() {
     let sc = ecms::step_consts(pt, &p, &vc, &inp, &st);
     let w_mg = 25.0 / p.wheel_radius_m * p.rear_final_drive;
     assert!((sc.mg_drag_w - p.mg_drag_w(w_mg)).abs() < 1e-9);
-    let n = pt.n_split as u32;
+    let n = pt.n_split() as u32;
     let j0 = (0..n)
         .find(|&j| ecms::control(pt, Mode::Traction, 1 + 4 * n + j).1 == 0.0)
         .unwrap();
@@ -428,13 +428,23 @@ fn zero_torque_draws_the_machines_drag_loss() {
 /// engine gives nothing: the hand cases of the performance figures.
 fn simple_car(torque_nm: f64) -> (Powertrain, Params) {
     let d = base_design();
-    let mut pt = d.powertrain.clone();
+    let base = &d.powertrain;
     let speeds = vec![0.0, 1e4];
-    pt.machine.torque_curve = Curve1::new(speeds.clone(), vec![torque_nm, torque_nm]).unwrap();
-    pt.machine.efficiency =
-        Grid2::new(vec![-1000.0, 1000.0], speeds.clone(), vec![1.0; 4]).unwrap();
-    let fl = pt.engine.full_load.clone();
-    pt.engine.full_load = Curve1::new(fl.x.clone(), vec![0.0; fl.x.len()]).unwrap();
+    let mut machine = base.machine().clone();
+    machine.torque_curve = Curve1::new(speeds.clone(), vec![torque_nm, torque_nm]).unwrap();
+    machine.efficiency = Grid2::new(vec![-1000.0, 1000.0], speeds.clone(), vec![1.0; 4]).unwrap();
+    let mut engine = base.engine().clone();
+    let fl = engine.full_load.clone();
+    engine.full_load = Curve1::new(fl.x().to_vec(), vec![0.0; fl.x().len()]).unwrap();
+    let pt = Powertrain::new(
+        engine,
+        machine,
+        base.cell().clone(),
+        base.gear_ratios().to_vec(),
+        base.n_split(),
+        base.u_min(),
+    )
+    .unwrap();
     let p = params_with(
         &d.base,
         &[
@@ -513,7 +523,7 @@ fn pack_power_at_soc_min_is_the_best_current_within_the_limits() {
         let got = performance::pack_power_w(&d.powertrain, &p, p.soc_min);
         // Brute force: every current up to the limit, U from the pack's lines (4.24).
         let (_, dis, _) = hevsweep::model::battery::pack_branches(
-            &d.powertrain.cell,
+            &d.powertrain.cell(),
             p.soc_min,
             p.n_series,
             p.n_parallel,

@@ -790,7 +790,7 @@ fn bench_json_lines_count_the_work() {
     let d = base_design();
     let c = Cycle::load(&root().join("cycles/hwfet.csv")).unwrap();
     let mut pt = d.powertrain.clone();
-    pt.n_split = 5;
+    pt = pt.clone().with_n_split(5).unwrap();
     let [stand, traction, braking] = hevsweep::bench::step_kinds(&pt, &d.base, &c);
     assert_eq!(stand + traction + braking, c.steps());
     let hand = (stand + traction * (1 + 6 * 5) + braking * 5) as f64 / c.steps() as f64;
@@ -1385,7 +1385,7 @@ fn cell_run(args: &[&str]) -> (Vec<f64>, Vec<f64>, Vec<f64>, String) {
 #[test]
 fn cell_discharge_steps_by_hand_to_the_cut_off() {
     let d = base_design();
-    let cell = &d.powertrain.cell;
+    let cell = &d.powertrain.cell();
     let (soc, u, ah, stop) = cell_run(&["--c-rate", "1"]);
     assert!(soc.len() == u.len() && u.len() == ah.len() && soc.len() > 3000);
     // 1 C of 2.3 Ah for 1 s moves 2.3 / 3600 Ah, SoC 1 / 3600, from 0.95 down (4.25).
@@ -1397,7 +1397,7 @@ fn cell_discharge_steps_by_hand_to_the_cut_off() {
         assert!((ah[k] - 2.3 * k as f64 / 3600.0).abs() < 1e-9, "step {k}");
         // Terminal voltage: OCV minus the discharge drop at 2.3 A, by hand from the table.
         let hand =
-            lerp(&cell.ocv_v.x, &cell.ocv_v.y, soc[k]) - hand_cell_drop(cell, soc[k], 2.3, false);
+            lerp(&cell.ocv_v().x(), &cell.ocv_v().y(), soc[k]) - hand_cell_drop(cell, soc[k], 2.3, false);
         assert!((u[k] - hand).abs() < 1e-9, "step {k}: {} vs {hand}", u[k]);
         assert!(u[k] >= 2.0 && u[k] <= 3.6);
     }
@@ -1405,7 +1405,7 @@ fn cell_discharge_steps_by_hand_to_the_cut_off() {
     assert_eq!(stop, "voltage_limit");
     let last = *soc.last().unwrap() - 1.0 / 3600.0;
     assert!(
-        lerp(&cell.ocv_v.x, &cell.ocv_v.y, last) - hand_cell_drop(cell, last, 2.3, false) < 2.0
+        lerp(&cell.ocv_v().x(), &cell.ocv_v().y(), last) - hand_cell_drop(cell, last, 2.3, false) < 2.0
     );
     assert!(last < 0.02, "{last}");
     // The text form says the same.

@@ -103,10 +103,10 @@ fn the_relocated_base_design_loads_and_equals_the_shipped_one() {
     assert_eq!(d.variants[0].name, "base");
     assert_eq!(d.variants[0].params, shipped.base);
     assert_eq!(
-        d.powertrain.gear_ratios,
+        d.powertrain.gear_ratios(),
         vec![4.459, 2.508, 1.556, 1.142, 0.851, 0.672]
     );
-    assert_eq!((d.powertrain.n_split, d.powertrain.u_min), (41, -1.0));
+    assert_eq!((d.powertrain.n_split(), d.powertrain.u_min()), (41, -1.0));
     assert_eq!(d.cycle, Some(root().join("cycles/wltc_class3b.csv")));
     // Keys in their unit: 800 rpm = 83.7758 rad/s, 25 °C = 298.15 K, 42.7 MJ/kg = 42700 J/g.
     assert!((d.base.idle_speed_rad_s - 800.0 * std::f64::consts::PI / 30.0).abs() < 1e-12);
@@ -453,7 +453,7 @@ fn a_design_with_a_base_holds_only_its_differences() {
     assert_eq!(d.base.n_parallel, 10.0);
     assert_eq!(d.base.n_series, base.base.n_series);
     assert_eq!(d.base.mro_less_pack_kg, base.base.mro_less_pack_kg);
-    assert_eq!(d.powertrain.gear_ratios, base.powertrain.gear_ratios);
+    assert_eq!(d.powertrain.gear_ratios(), base.powertrain.gear_ratios());
     assert_eq!(d.cycle.as_deref(), Some(study.join("own/hw.csv").as_path()));
     let spec = hevsweep::sweep::SweepSpec::from_design(&d)
         .unwrap()

@@ -74,7 +74,7 @@ fn brute_force(
 /// The base powertrain with 3 splits (u = -1, 0, 1): 19 traction candidates, 3 braking.
 fn tiny_powertrain() -> Powertrain {
     let mut pt = base_design().powertrain;
-    pt.n_split = 3;
+    pt = pt.clone().with_n_split(3).unwrap();
     pt
 }
 

@@ -327,8 +327,9 @@ fn variants_past_65535_workgroups() {
     let max_dim = gpu.limits().max_compute_workgroups_per_dimension as usize;
     let n = max_dim * 2 + 101;
     let mut d = design();
-    d.powertrain.n_split = 3;
-    d.powertrain.gear_ratios.truncate(2);
+    d.powertrain = d.powertrain.clone().with_n_split(3).unwrap();
+    let two = d.powertrain.gear_ratios()[..2].to_vec();
+    d.powertrain = d.powertrain.clone().with_gear_ratios(two).unwrap();
     let c = Cycle {
         name: "three_samples".into(),
         time_s: vec![0.0, 1.0, 2.0],
@@ -766,8 +767,9 @@ fn a_million_variants_in_one_run() {
         return;
     };
     let mut d = design();
-    d.powertrain.n_split = 3;
-    d.powertrain.gear_ratios.truncate(2);
+    d.powertrain = d.powertrain.clone().with_n_split(3).unwrap();
+    let two = d.powertrain.gear_ratios()[..2].to_vec();
+    d.powertrain = d.powertrain.clone().with_gear_ratios(two).unwrap();
     let c = Cycle {
         name: "three_samples".into(),
         time_s: vec![0.0, 1.0, 2.0],
@@ -1069,7 +1071,7 @@ fn charge_voltage_limits_regeneration_on_both_paths() {
 /// The base powertrain with `n_split` splits per gear (a small candidate set keeps lavapipe fast).
 fn dp_design(n_split: usize) -> Design {
     let mut d = design();
-    d.powertrain.n_split = n_split;
+    d.powertrain = d.powertrain.clone().with_n_split(n_split).unwrap();
     d
 }
 
@@ -1252,7 +1254,7 @@ fn cli_dp_on_the_gpu() {
     let fuel: f64 = row[head.iter().position(|h| *h == "fuel_g").unwrap()]
         .parse()
         .unwrap();
-    let d = dp_design(design().powertrain.n_split);
+    let d = dp_design(design().powertrain.n_split());
     let c = Cycle::load(&cyc).unwrap();
     let opts = hevsweep::config::DpOptions {
         soc_points: 101,

@@ -52,7 +52,7 @@ fn hand_wheel_torque(pt: &Powertrain, p: &Params, inp: &StepInput, gear: u32) ->
         + p.wheel_inertia_kgm2 / (r * r)
         + p.mg_inertia_kgm2 * p.rear_final_drive * p.rear_final_drive / (r * r);
     if gear > 0 {
-        let ratio = pt.gear_ratios[gear as usize - 1] * p.front_final_drive;
+        let ratio = pt.gear_ratios()[gear as usize - 1] * p.front_final_drive;
         m_app += p.engine_inertia_kgm2 * ratio * ratio / (r * r);
     }
     (f_res + m_app * inp.a_mps2) * r
@@ -61,7 +61,7 @@ fn hand_wheel_torque(pt: &Powertrain, p: &Params, inp: &StepInput, gear: u32) ->
 /// Machine + inverter efficiency at (T, omega) by hand bilinear interpolation of the design's
 /// map (signed torque axis: the shipped map starts at -250 N m).
 fn hand_eta_mg(pt: &Powertrain, t: f64, w: f64) -> f64 {
-    let g = &pt.machine.efficiency;
+    let g = &pt.machine().efficiency;
     assert!(
         g.x()[0] < 0.0,
         "the shipped machine map has a signed torque axis"
@@ -203,8 +203,8 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
                 inp.v_mps > 0.0 && t_wh > 0.0,
                 "{at}: engine engaged outside traction"
             );
-            let g = &pt.engine.fuel_gps;
-            let t_max = lerp(&pt.engine.full_load.x, &pt.engine.full_load.y, c.w_ice);
+            let g = &pt.engine().fuel_gps;
+            let t_max = lerp(&pt.engine().full_load.x(), &pt.engine().full_load.y(), c.w_ice);
             assert!(
                 c.t_ice >= 0.0 && c.t_ice <= t_max + 1e-9,
                 "{at}: T_ice {} vs T_max {t_max}",
@@ -220,7 +220,7 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
                 c.mdot_gps
             );
             // Torque split: front gets (1 - u) T_wh through the gearbox (4.15).
-            let ratio = pt.gear_ratios[c.gear as usize - 1] * p.front_final_drive;
+            let ratio = pt.gear_ratios()[c.gear as usize - 1] * p.front_final_drive;
             let t_ice = (1.0 - c.u) * t_wh / (ratio * p.front_efficiency);
             if !s.unmet {
                 assert!(
@@ -237,8 +237,8 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
             "{at}: omega_mg"
         );
         let t_lim = lerp(
-            &pt.machine.torque_curve.x,
-            &pt.machine.torque_curve.y,
+            &pt.machine().torque_curve.x(),
+            &pt.machine().torque_curve.y(),
             c.w_mg,
         );
         assert!(
@@ -264,7 +264,7 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
         // Battery: (4.23), (4.24) with the table at the step's start SoC, limits, (4.25), (4.26).
         let p_batt = p_mg + p.aux_power_w / p.dcdc_efficiency;
         assert!(close(c.p_batt_w, p_batt, 1e-9, 1e-9), "{at}: P_batt");
-        let voc_p = p.n_series * lerp(&pt.cell.ocv_v.x, &pt.cell.ocv_v.y, soc);
+        let voc_p = p.n_series * lerp(&pt.cell().ocv_v().x(), &pt.cell().ocv_v().y(), soc);
         let i_a = hand_pack_current(pt, p.n_series, p.n_parallel, soc, p_batt);
         assert!(
             close(c.i_a, i_a, 1e-9, 1e-9),
@@ -543,7 +543,7 @@ fn constant_speed_pure_electric_matches_hand_bev_computation() {
     // row 10: 0.7219, 0.7184. Speed fraction (4342.02 - 4000)/500 = 0.68405:
     // row 0: 0.6148 - 0.68405 x 0.0067 = 0.610217; row 10: 0.7219 - 0.68405 x 0.0035 = 0.719506;
     // torque fraction 0.889988: 0.610217 + 0.889988 x 0.109289 = 0.707483.
-    let eta = pt.machine.efficiency_at(t_mg, w_mg);
+    let eta = pt.machine().efficiency_at(t_mg, w_mg);
     assert!((eta - 0.707483).abs() < 1e-6, "{eta}");
     assert_rel(
         "efficiency_at vs hand bilinear",
@@ -1065,7 +1065,7 @@ fn light_load_at_soc_min_follows_the_trace_under_the_floor_rule() {
         let c = &s.choice;
         assert!(!s.unmet);
         assert!(
-            c.gear > 0 && c.u == d.powertrain.u_min,
+            c.gear > 0 && c.u == d.powertrain.u_min(),
             "t = {}: gear {}, u {}",
             s.t_s,
             c.gear,

@@ -1366,7 +1366,7 @@ fn controller_both_writes_the_dp_beside_each_row() {
         // By hand: the ECMS ends at a different SoC; its fuel moved to the DP's SoC at s_price.
         let q = p.pack_capacity_ah();
         let ocv = study::curve_mean(
-            &d.powertrain.cell.ocv_v,
+            &d.powertrain.cell().ocv_v(),
             ecms.state.soc.min(dp.state.soc),
             ecms.state.soc.max(dp.state.soc),
         );

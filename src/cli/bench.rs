@@ -93,7 +93,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         eprintln!("cpu: {cpu_adapter}");
     }
     let splits = if a.n_split.is_empty() {
-        vec![design.powertrain.n_split]
+        vec![design.powertrain.n_split()]
     } else {
         a.n_split.clone()
     };
@@ -228,7 +228,7 @@ impl Paths<'_> {
             };
             for &ns in splits {
                 let mut pt = self.design.powertrain.clone();
-                pt.n_split = ns;
+                pt = pt.clone().with_n_split(ns).unwrap();
                 let candidates = bench::candidates_per_cycle(&pt, &self.design.base, &cycle);
                 for &n in &a.variants {
                     let vars: Vec<_> = gpu::sample::random_variants(&self.design.base, n, a.seed)
@@ -350,8 +350,8 @@ fn print_case(
             if on_wltp { "WLTP procedure on " } else { "" },
             case.cycle.name,
             case.cycle.steps(),
-            case.pt.gear_ratios.len(),
-            case.pt.n_split,
+            case.pt.gear_ratios().len(),
+            case.pt.n_split(),
             n
         );
     }
