@@ -221,7 +221,6 @@ impl Grid {
     }
 }
 
-
 /// Engine layers of a variant's tables: the engine state matters only through the start penalty.
 pub fn layers(p: &Params) -> usize {
     if p.start_penalty_g > 0.0 {

@@ -22,11 +22,11 @@
 
 use rayon::prelude::*;
 
+use crate::config::{grid, layers, DpOptions, Grid};
 use crate::cycle::{Cycle, StepInput};
 use crate::ecms::{self, Accum, Candidate, Drive, State, StepConsts, VariantConsts};
 use crate::model::Powertrain;
 use crate::params::Params;
-use crate::config::{grid, layers, DpOptions, Grid};
 use crate::run::RunEnd;
 
 /// The DP beside an ECMS row (`--controller both`): written after the row's other columns.
@@ -331,12 +331,19 @@ impl Tables {
             let next = self.next(k);
             let (sc, drives) = ctx.drives(inp, &st);
             let (c, unmet) = match ctx.choose(&sc, &drives, inp, &st, &next) {
-                Some((index, _, _)) => {
-                    (ecms::chosen(pt, p, &ctx.vc, &sc, inp, &st, index, false), false)
-                }
+                Some((index, _, _)) => (
+                    ecms::chosen(pt, p, &ctx.vc, &sc, inp, &st, index, false),
+                    false,
+                ),
                 None => (ctx.fallback(inp, &st, &next).0, true),
             };
-            decisions.push(crate::run::Decision { index: c.index, unmet }.encode());
+            decisions.push(
+                crate::run::Decision {
+                    index: c.index,
+                    unmet,
+                }
+                .encode(),
+            );
             ecms::apply(&c, unmet, p, inp, &mut st, &mut acc);
             bar.inc(1);
         }

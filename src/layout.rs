@@ -291,7 +291,13 @@ const _: () = assert!(std::mem::size_of::<GpuDpGrid>() == 48);
 impl GpuDpGrid {
     /// The grid `g` of a variant with `layers` engine layers, its tables from `base` (entries)
     /// and its points from `nodes`.
-    pub fn new(g: &crate::config::Grid, layers: usize, stride: usize, base: u32, nodes: u32) -> Self {
+    pub fn new(
+        g: &crate::config::Grid,
+        layers: usize,
+        stride: usize,
+        base: u32,
+        nodes: u32,
+    ) -> Self {
         let (a, b) = g.bounds();
         let (lo_hi, lo_lo) = soc_to_fixed(g.lo);
         let (min_hi, min_lo) = soc_to_fixed(a);

@@ -51,10 +51,10 @@ pub mod pareto;
 pub mod performance;
 pub mod plot;
 pub mod procedure;
+pub mod progress;
 /// The record lists the Rust types and the WGSL structs are generated from, and the constants
 /// both languages share (build.rs writes the WGSL twins from them).
 pub mod records;
-pub mod progress;
 pub mod report;
 pub mod results;
 pub mod run;

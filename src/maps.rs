@@ -503,7 +503,9 @@ impl CellTable {
             return bad(format!("1 to {MAX_CELL_CURRENTS} current columns, got {n}"));
         }
         if current_a[0] <= 0.0 || current_a.windows(2).any(|w| !(w[1] > w[0])) {
-            return bad(format!("currents must be > 0 and increasing, got {current_a:?}"));
+            return bad(format!(
+                "currents must be > 0 and increasing, got {current_a:?}"
+            ));
         }
         if r_charge_ohm.len() != n || r_discharge_ohm.len() != n {
             return bad(format!(
@@ -1000,12 +1002,16 @@ mod tests {
         let r = |n: usize| (0..n).map(|_| c(vec![0.01, 0.01])).collect::<Vec<_>>();
         assert!(CellTable::new(ocv.clone(), vec![1.0, 2.0], r(2), r(2)).is_ok());
         let nine: Vec<f64> = (1..=9).map(|k| k as f64).collect();
-        let e = CellTable::new(ocv.clone(), nine, r(9), r(9)).unwrap_err().to_string();
+        let e = CellTable::new(ocv.clone(), nine, r(9), r(9))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("1 to 8 current columns, got 9"), "{e}");
         assert!(CellTable::new(ocv.clone(), vec![2.0, 1.0], r(2), r(2)).is_err());
         assert!(CellTable::new(ocv.clone(), vec![1.0, 2.0], r(1), r(2)).is_err());
         let other = Curve1::new(vec![0.0, 0.5], vec![0.01, 0.01]).unwrap();
-        let e = CellTable::new(ocv, vec![1.0], vec![other], r(1)).unwrap_err().to_string();
+        let e = CellTable::new(ocv, vec![1.0], vec![other], r(1))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("charge resistance 0"), "{e}");
     }
     use std::path::PathBuf;

@@ -62,8 +62,13 @@ pub const OBJECTIVE_COLUMNS: &[(&str, &str)] = &[
 ];
 
 impl Objective {
-    /// Parses "column:min" or "column:max".
-    pub fn parse(s: &str) -> std::result::Result<Objective, String> {
+    /// Parses "column:min" or "column:max"; a usage error naming what is wrong (a caller
+    /// reading it from a file names the file and field around it).
+    pub fn parse(s: &str) -> crate::Result<Objective> {
+        Objective::parse_text(s).map_err(crate::Error::Usage)
+    }
+
+    fn parse_text(s: &str) -> std::result::Result<Objective, String> {
         let Some((column, sense)) = s.split_once(':') else {
             return Err(format!(
                 "\"{s}\" must be column:min or column:max, e.g. \"fuel_g:min\""
@@ -272,13 +277,16 @@ mod tests {
         let o = Objective::parse("fuel_g:min").unwrap();
         assert_eq!(o.sense, Sense::Min);
         assert_eq!(o.spec(), "fuel_g:min");
-        assert!(Objective::parse("fuel_g")
-            .unwrap_err()
-            .contains("column:min"));
+        let e = Objective::parse("fuel_g").unwrap_err();
+        assert!(
+            matches!(&e, crate::Error::Usage(m) if m.contains("column:min")),
+            "{e:?}"
+        );
         assert!(Objective::parse("fuel_g:least")
             .unwrap_err()
+            .to_string()
             .contains("least"));
-        let e = Objective::parse("fuel_kg:min").unwrap_err();
+        let e = Objective::parse("fuel_kg:min").unwrap_err().to_string();
         assert!(e.contains("fuel_kg") && e.contains("cycles_to_eol"), "{e}");
     }
 

@@ -3,10 +3,10 @@
 use serde::Serialize;
 
 use crate::cycle::Cycle;
-use crate::sweep::Variant;
 use crate::model::{aging, battery, Powertrain};
 use crate::params::Params;
 use crate::run::RunEnd;
+use crate::sweep::Variant;
 
 const J_PER_KWH: f64 = 3.6e6;
 

@@ -15,13 +15,13 @@
 //! # }
 //! ```
 
+use crate::config::DpOptions;
+use crate::config::{Controller, ControllerSettings};
 use crate::cpu::{self, TraceStep};
 use crate::cycle::Cycle;
 use crate::design::{Design, Variant};
-use crate::config::{Controller, ControllerSettings};
 use crate::dp;
 use crate::error::{Error, Result};
-use crate::config::DpOptions;
 use crate::gpu::{self, Gpu, GpuConfig, OnFailure, Want};
 use crate::model::Powertrain;
 use crate::params::Params;
@@ -55,8 +55,14 @@ pub trait RunPath {
     /// The ECMS over `ps`.
     fn ecms(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, record: bool) -> Result<Run>;
     /// The DP over `ps`.
-    fn dp(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, o: &DpOptions, record: bool)
-        -> Result<Run>;
+    fn dp(
+        &self,
+        pt: &Powertrain,
+        ps: &[Params],
+        c: &Cycle,
+        o: &DpOptions,
+        record: bool,
+    ) -> Result<Run>;
     /// One variant step by step under `kind` (`Both` traces the ECMS).
     fn trace(
         &self,
@@ -81,8 +87,14 @@ impl RunPath for CpuPath {
         })
     }
 
-    fn dp(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, o: &DpOptions, record: bool)
-        -> Result<Run> {
+    fn dp(
+        &self,
+        pt: &Powertrain,
+        ps: &[Params],
+        c: &Cycle,
+        o: &DpOptions,
+        record: bool,
+    ) -> Result<Run> {
         Ok(if record {
             let (ends, d) = dp::run_batch_recorded(pt, ps, c, o);
             Run::new(ends, Some(d))
@@ -130,7 +142,9 @@ impl GpuPath<'_> {
 impl RunPath for GpuPath<'_> {
     fn ecms(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, record: bool) -> Result<Run> {
         let rerun = |vs: &[Params]| {
-            let r = CpuPath.ecms(pt, vs, c, record).expect("the CPU path does not fail");
+            let r = CpuPath
+                .ecms(pt, vs, c, record)
+                .expect("the CPU path does not fail");
             (r.ends, r.decisions.unwrap_or_default())
         };
         let on_failure = match self.fallback {
@@ -140,17 +154,27 @@ impl RunPath for GpuPath<'_> {
         Ok(GpuPath::run(self.gpu.run(pt, ps, c, record, on_failure)?))
     }
 
-    fn dp(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, o: &DpOptions, record: bool)
-        -> Result<Run> {
+    fn dp(
+        &self,
+        pt: &Powertrain,
+        ps: &[Params],
+        c: &Cycle,
+        o: &DpOptions,
+        record: bool,
+    ) -> Result<Run> {
         let rerun = |vs: &[Params]| {
-            let r = CpuPath.dp(pt, vs, c, o, record).expect("the CPU path does not fail");
+            let r = CpuPath
+                .dp(pt, vs, c, o, record)
+                .expect("the CPU path does not fail");
             (r.ends, r.decisions.unwrap_or_default())
         };
         let on_failure = match self.fallback {
             Fallback::Error => OnFailure::Error,
             Fallback::Cpu => OnFailure::Rerun(&rerun),
         };
-        Ok(GpuPath::run(self.gpu.run_dp(pt, ps, c, o, record, on_failure)?))
+        Ok(GpuPath::run(
+            self.gpu.run_dp(pt, ps, c, o, record, on_failure)?,
+        ))
     }
 
     /// The kernel's decisions recorded, each step's quantities computed in f64 from them

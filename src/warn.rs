@@ -32,7 +32,9 @@ mod tests {
     fn warnings_reach_the_sink_and_none_drops_them() {
         let heard = Arc::new(Mutex::new(Vec::new()));
         let h = heard.clone();
-        set_sink(Some(Arc::new(move |w: &str| h.lock().unwrap().push(w.to_string()))));
+        set_sink(Some(Arc::new(move |w: &str| {
+            h.lock().unwrap().push(w.to_string())
+        })));
         emit("one");
         set_sink(None);
         emit("two");

@@ -293,7 +293,13 @@ fn backends_cpu_works_and_gpu_works_or_says_why() {
 fn gpu_without_an_adapter_is_a_device_error() {
     let out = tempdir();
     let o = Command::new(BIN)
-        .args(["run", "designs/renegade_4xe.toml", "--backend", "gpu", "--out"])
+        .args([
+            "run",
+            "designs/renegade_4xe.toml",
+            "--backend",
+            "gpu",
+            "--out",
+        ])
         .arg(out.path())
         .current_dir(root())
         .env("HEVSWEEP_ADAPTER", "no adapter is called this")
@@ -1396,8 +1402,8 @@ fn cell_discharge_steps_by_hand_to_the_cut_off() {
         );
         assert!((ah[k] - 2.3 * k as f64 / 3600.0).abs() < 1e-9, "step {k}");
         // Terminal voltage: OCV minus the discharge drop at 2.3 A, by hand from the table.
-        let hand =
-            lerp(&cell.ocv_v().x(), &cell.ocv_v().y(), soc[k]) - hand_cell_drop(cell, soc[k], 2.3, false);
+        let hand = lerp(&cell.ocv_v().x(), &cell.ocv_v().y(), soc[k])
+            - hand_cell_drop(cell, soc[k], 2.3, false);
         assert!((u[k] - hand).abs() < 1e-9, "step {k}: {} vs {hand}", u[k]);
         assert!(u[k] >= 2.0 && u[k] <= 3.6);
     }
@@ -1405,7 +1411,8 @@ fn cell_discharge_steps_by_hand_to_the_cut_off() {
     assert_eq!(stop, "voltage_limit");
     let last = *soc.last().unwrap() - 1.0 / 3600.0;
     assert!(
-        lerp(&cell.ocv_v().x(), &cell.ocv_v().y(), last) - hand_cell_drop(cell, last, 2.3, false) < 2.0
+        lerp(&cell.ocv_v().x(), &cell.ocv_v().y(), last) - hand_cell_drop(cell, last, 2.3, false)
+            < 2.0
     );
     assert!(last < 0.02, "{last}");
     // The text form says the same.
@@ -1507,9 +1514,13 @@ fn keys_columns_lists_the_results_columns_in_file_order() {
     let (header, _) = read_csv(&out.path().join("results.csv"));
     let listed: Vec<&str> = list.iter().map(|c| c["column"].as_str().unwrap()).collect();
     assert_eq!(listed, header);
-    assert!(list.iter().all(|c| !c["meaning"].as_str().unwrap().is_empty()));
+    assert!(list
+        .iter()
+        .all(|c| !c["meaning"].as_str().unwrap().is_empty()));
     let text = stdout(&hevsweep(&["keys", "--columns"]));
-    assert!(text.lines().any(|l| l.starts_with("fuel_g ") && l.contains("Fuel per cycle (g)")));
+    assert!(text
+        .lines()
+        .any(|l| l.starts_with("fuel_g ") && l.contains("Fuel per cycle (g)")));
 }
 
 /// `keys` lists every key of the shipped designs, marks exactly the `Params` keys sweepable, and

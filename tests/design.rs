@@ -577,7 +577,8 @@ fn design_warnings_go_to_the_sink() {
     assert!(
         heard
             .iter()
-            .any(|w| w.starts_with(&path.display().to_string()) && w.contains("vehicle.mro_less_pack_kg = 1")),
+            .any(|w| w.starts_with(&path.display().to_string())
+                && w.contains("vehicle.mro_less_pack_kg = 1")),
         "{heard:?}"
     );
 }

@@ -4,10 +4,10 @@
 mod common;
 
 use common::*;
+use hevsweep::config::{Controller, DpOptions};
 use hevsweep::cpu;
 use hevsweep::cycle::{Cycle, StepInput};
 use hevsweep::design::Powertrain;
-use hevsweep::config::{Controller, DpOptions};
 use hevsweep::dp;
 use hevsweep::ecms::{self, State, VariantConsts};
 use hevsweep::params::Params;

@@ -412,7 +412,10 @@ fn gpu_failures_are_errors_or_cpu_reruns() {
         assert_eq!(run.ends, cpu_ends, "{fault:?}: the simulator's rerun");
         assert_eq!(run.warnings.len(), 1, "{:?}", run.warnings);
         assert!(
-            run.warnings[0].ends_with(&format!("rerunning variants 0..{} on the CPU path", params.len())),
+            run.warnings[0].ends_with(&format!(
+                "rerunning variants 0..{} on the CPU path",
+                params.len()
+            )),
             "{}",
             run.warnings[0]
         );

@@ -204,7 +204,11 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
                 "{at}: engine engaged outside traction"
             );
             let g = &pt.engine().fuel_gps;
-            let t_max = lerp(&pt.engine().full_load.x(), &pt.engine().full_load.y(), c.w_ice);
+            let t_max = lerp(
+                &pt.engine().full_load.x(),
+                &pt.engine().full_load.y(),
+                c.w_ice,
+            );
             assert!(
                 c.t_ice >= 0.0 && c.t_ice <= t_max + 1e-9,
                 "{at}: T_ice {} vs T_max {t_max}",
@@ -1367,7 +1371,11 @@ fn vector_search_decides_as_the_scalar_loop() {
                 // too, on some steps): the decision must not depend on it.
                 l.set_hint(k % 7, (k * 13) % 45);
                 let at = ecms::decide_in(pt, &p, &vc, inp, &st, l);
-                assert_eq!(at, want, "{w:?} from a hint: variant {n} on {} step {k}", c.name);
+                assert_eq!(
+                    at, want,
+                    "{w:?} from a hint: variant {n} on {} step {k}",
+                    c.name
+                );
             }
             steps_seen += 1;
             unmet_seen += got.1 as usize;

@@ -592,9 +592,8 @@ fn bench_counts_the_cycles_the_procedure_drives() {
 fn a_simulator_that_drops_variants_is_an_internal_error() {
     let d = base_design();
     let s = wltp_settings(&d);
-    let mut short = |ps: &[Params], c: &Cycle| {
-        Ok(cpu::run_batch(&d.powertrain, &ps[..ps.len() - 1], c))
-    };
+    let mut short =
+        |ps: &[Params], c: &Cycle| Ok(cpu::run_batch(&d.powertrain, &ps[..ps.len() - 1], c));
     let err = procedure::run(&[d.base, d.base], &wltc3b(), &s.procedure, &mut short)
         .expect_err("one result short");
     assert!(

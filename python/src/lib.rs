@@ -304,9 +304,12 @@ struct Settings {
 
 fn choice<T: Choice>(name: &str, v: &Option<String>) -> PyResult<Option<T>> {
     let Some(s) = v else { return Ok(None) };
-    T::parse(s)
-        .map(Some)
-        .map_err(|_| usage(format!("{name}={s:?}: expected one of {}", T::words().join(", "))))
+    T::parse(s).map(Some).map_err(|_| {
+        usage(format!(
+            "{name}={s:?}: expected one of {}",
+            T::words().join(", ")
+        ))
+    })
 }
 
 /// The library's warnings since the last [`take_warnings`] (the module's sink collects them,
@@ -636,7 +639,7 @@ fn sweep(
     opts.quiet = true;
     opts.format = choice::<Format>("format", &Some(a.format.clone()))?.unwrap_or(Format::Csv);
     if let Some(list) = &a.objectives {
-        let parsed: Result<Vec<Objective>, String> =
+        let parsed: hevsweep::Result<Vec<Objective>> =
             list.iter().map(|o| Objective::parse(o)).collect();
         opts.objectives = Some(parsed.map_err(|e| usage(format!("objectives: {e}")))?);
     }

@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Result};
 use clap::{Parser, Subcommand};
 
-use hevsweep::cycle::Cycle;
-use hevsweep::design::Design;
 use hevsweep::choice::Choice;
 use hevsweep::config::Controller;
+use hevsweep::cycle::Cycle;
+use hevsweep::design::Design;
 use hevsweep::gpu::GpuConfig;
 use hevsweep::procedure::Kind;
 

@@ -229,7 +229,7 @@ fn run_study(
     opts.quiet = a.quiet;
     opts.format = a.format;
     if !a.objectives.is_empty() {
-        let parsed: std::result::Result<Vec<Objective>, String> =
+        let parsed: hevsweep::Result<Vec<Objective>> =
             a.objectives.iter().map(|o| Objective::parse(o)).collect();
         opts.objectives = Some(parsed.map_err(|e| anyhow::anyhow!("--objectives: {e}"))?);
     }

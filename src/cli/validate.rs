@@ -7,9 +7,9 @@ use anyhow::{bail, Context, Result};
 use hevsweep::cycle::Cycle;
 use hevsweep::design::Design;
 use hevsweep::gpu::{self, Gpu, GpuConfig};
-use hevsweep::simulator::Fallback;
 use hevsweep::params::Params;
 use hevsweep::procedure;
+use hevsweep::simulator::Fallback;
 use hevsweep::simulator::{cpu_line, Engine, Simulator};
 
 use super::{cycles_for, dp, gpu_config, load_design, not_both, wltp, ProcArgs};

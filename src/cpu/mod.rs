@@ -142,7 +142,10 @@ pub fn run_batch(pt: &Powertrain, variants: &[Params], cycle: &Cycle) -> Vec<Run
     let by = Lanes::widest();
     variants
         .par_iter()
-        .map_init(|| by.fresh(), |lanes, p| run_variant_in(pt, p, &steps, d, lanes))
+        .map_init(
+            || by.fresh(),
+            |lanes, p| run_variant_in(pt, p, &steps, d, lanes),
+        )
         .collect()
 }
 

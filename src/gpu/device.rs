@@ -241,8 +241,7 @@ impl Gpu {
         }
         let d = &self.device;
         let scopes = Scopes::push(d);
-        let source =
-            shader::assemble(shader::DP_STEP).map_err(Error::Device)?;
+        let source = shader::assemble(shader::DP_STEP).map_err(Error::Device)?;
         let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(shader::DP_STEP),
             source: wgpu::ShaderSource::Wgsl(source.into()),
@@ -250,7 +249,8 @@ impl Gpu {
         // Both passes bind `chunk` at an offset: one slot per step (backward), per chunk (forward).
         let backward_layout =
             bind_group_layout(d, "dp_backward", &["chunk"]).map_err(Error::Device)?;
-        let forward_layout = bind_group_layout(d, "dp_forward", &["chunk"]).map_err(Error::Device)?;
+        let forward_layout =
+            bind_group_layout(d, "dp_forward", &["chunk"]).map_err(Error::Device)?;
         let wg = self.config.workgroup_size;
         let backward = compute_pipeline(d, &module, &backward_layout, "dp_backward", wg);
         let forward = compute_pipeline(d, &module, &forward_layout, "dp_forward", wg);

@@ -16,8 +16,8 @@
 
 use wgpu::util::DeviceExt;
 
-use crate::cycle::Cycle;
 use crate::config::{self, DpOptions};
+use crate::cycle::Cycle;
 use crate::ecms::{Accum, State};
 use crate::error::{Error, Result};
 use crate::gpu::device::{DpPipelines, Gpu, Scopes};

@@ -62,7 +62,8 @@ pub enum Fault {
 /// The rerun of a failed batch's variants on another path: each variant's end and, when the
 /// run records, its decisions (variant-major). The caller supplies it (the simulator's
 /// `--backend auto` policy passes the CPU path); the GPU path knows no other path.
-pub type Rerun<'a> = dyn Fn(&[crate::params::Params]) -> (Vec<crate::run::RunEnd>, Vec<u32>) + Sync + 'a;
+pub type Rerun<'a> =
+    dyn Fn(&[crate::params::Params]) -> (Vec<crate::run::RunEnd>, Vec<u32>) + Sync + 'a;
 
 /// What a run does when the GPU fails on a batch.
 #[derive(Clone, Copy)]

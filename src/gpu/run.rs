@@ -466,7 +466,8 @@ impl Gpu {
     ) -> Result<wgpu::SubmissionIndex> {
         let d = &self.device;
         let scopes = Scopes::push(d);
-        self.queue.write_buffer(&b.chunk, 0, bytemuck::bytes_of(chunk));
+        self.queue
+            .write_buffer(&b.chunk, 0, bytemuck::bytes_of(chunk));
         let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("chunk"),
         });

@@ -96,7 +96,12 @@ mod tests {
     #[test]
     fn include_cycles_are_skipped_and_deep_chains_named() {
         let files: Vec<(String, String)> = (0..20)
-            .map(|i| (format!("f{i}.wgsl"), format!("// #include \"f{}.wgsl\"\nx{i}\n", i + 1)))
+            .map(|i| {
+                (
+                    format!("f{i}.wgsl"),
+                    format!("// #include \"f{}.wgsl\"\nx{i}\n", i + 1),
+                )
+            })
             .collect();
         let source = |n: &str| -> Option<&str> {
             match n {
@@ -107,7 +112,11 @@ mod tests {
             }
         };
         let s = assemble_from("a.wgsl", &source).unwrap();
-        assert_eq!(s.matches("\nb\n").count() + s.matches("\na\n").count(), 2, "{s}");
+        assert_eq!(
+            s.matches("\nb\n").count() + s.matches("\na\n").count(),
+            2,
+            "{s}"
+        );
         let e = assemble_from("f0.wgsl", &source).unwrap_err();
         assert!(e.contains("nested more than 16 deep"), "{e}");
         assert!(e.contains("f0.wgsl includes f1.wgsl includes"), "{e}");

@@ -41,7 +41,9 @@ pub fn merge_with(
         .iter()
         .map(|o| Objective::parse(o))
         .collect::<std::result::Result<_, _>>()
-        .map_err(|e| Error::input(first_dir.join("summary.json"), e))?;
+        .map_err(|e: Error| {
+            Error::input(first_dir.join("summary.json"), format!("objectives: {e}"))
+        })?;
 
     let mut summary = merged_summary(&parts);
     let header = first_table.header.clone();

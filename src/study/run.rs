@@ -786,21 +786,23 @@ fn dp_beside(
     dp_simulate: Option<&mut Simulate>,
 ) -> Result<Option<Vec<RunEnd>>> {
     let pt = &design.powertrain;
-    Ok(if design.controller.kind == crate::config::Controller::Both {
-        let ends = match dp_simulate {
-            Some(f) => f(params, c)?,
-            None => {
-                // A missed target counts one unmet step in its row.
-                let mut ends = crate::dp::run_batch(pt, params, c, &design.controller.dp);
-                crate::dp::flag_missed_targets(params, &mut ends, &design.controller.dp);
-                ends
-            }
-        };
-        check_len(&ends, params.len())?;
-        Some(ends)
-    } else {
-        None
-    })
+    Ok(
+        if design.controller.kind == crate::config::Controller::Both {
+            let ends = match dp_simulate {
+                Some(f) => f(params, c)?,
+                None => {
+                    // A missed target counts one unmet step in its row.
+                    let mut ends = crate::dp::run_batch(pt, params, c, &design.controller.dp);
+                    crate::dp::flag_missed_targets(params, &mut ends, &design.controller.dp);
+                    ends
+                }
+            };
+            check_len(&ends, params.len())?;
+            Some(ends)
+        } else {
+            None
+        },
+    )
 }
 
 /// Each of the `n` variants' cycle rows (`per_cycle[c][k]`), then its weighted row with several

@@ -324,7 +324,8 @@ pub(super) fn header_line(design: &Design, axis_cols: &[String]) -> Result<Vec<u
     let wltp = design.settings.procedure.kind == Kind::Wltp;
     let extra = Extra {
         wltp: wltp.then(WltpFigures::default),
-        dp: (design.controller.kind == crate::config::Controller::Both).then(crate::dp::DpGap::default),
+        dp: (design.controller.kind == crate::config::Controller::Both)
+            .then(crate::dp::DpGap::default),
         ..Extra::default()
     };
     let bytes = csv_bytes(&[(Outcome::default(), extra)], true)?;

@@ -957,7 +957,8 @@ pub(super) unsafe fn search_lanes<S: Lanes>(
     f.clear();
     let hint = scratch.last_choice;
     // SAFETY: the features of S are present (this function's contract).
-    let cut = unsafe { collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, true, hint) };
+    let cut =
+        unsafe { collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, true, hint) };
     let best = match choose(p, vc, &mut f) {
         Ok(best) => best,
         Err(()) => {
@@ -965,7 +966,9 @@ pub(super) unsafe fn search_lanes<S: Lanes>(
                 // The scalar order needs every feasible candidate: collected again, whole.
                 f.clear();
                 // SAFETY: as above.
-                unsafe { collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, false, hint) };
+                unsafe {
+                    collect_step::<S>(pt, p, vc, sc, inp, st, eta_x, fuel_x, &mut f, false, hint)
+                };
             }
             f.sort_unstable_by_key(|c| c.index);
             scan(p, vc, &f)
@@ -1138,7 +1141,10 @@ impl<S: Lanes> Splits<S> {
     /// u of the vector of splits from j0.
     #[inline(always)]
     unsafe fn compute(&self, j0: usize) -> S::V {
-        S::add(self.u_min, S::div(S::mul(self.u_span, S::indices(j0)), self.span))
+        S::add(
+            self.u_min,
+            S::div(S::mul(self.u_span, S::indices(j0)), self.span),
+        )
     }
 
     /// u of the vector of splits from j0, from the table where it holds them.
@@ -1359,4 +1365,3 @@ mod tests {
         assert!(close > checked / 2, "{close} of {checked} within 1 % of H");
     }
 }
-
