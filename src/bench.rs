@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::config::Procedure;
 use crate::cpu;
 use crate::cycle::Cycle;
 use crate::ecms::{self, Mode, State, VariantConsts};
@@ -18,7 +19,7 @@ use crate::error::Result;
 use crate::gpu::{Gpu, OnFailure};
 use crate::model::Powertrain;
 use crate::params::Params;
-use crate::procedure::{self, Procedure};
+use crate::procedure::{self};
 
 /// One backend on one case: the line `--json` prints.
 #[derive(Clone, Debug, Serialize)]

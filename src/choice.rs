@@ -78,16 +78,16 @@ impl Choice for crate::config::Controller {
     ];
 }
 
-impl Choice for crate::procedure::Kind {
+impl Choice for crate::config::Kind {
     const WHAT: &'static str = "procedure";
     const CHOICES: &'static [(Self, &'static str, &'static str)] = &[
         (
-            crate::procedure::Kind::Single,
+            crate::config::Kind::Single,
             "single",
             "One cycle from `battery.soc_initial` (the single-cycle run)",
         ),
         (
-            crate::procedure::Kind::Wltp,
+            crate::config::Kind::Wltp,
             "wltp",
             "The WLTP charge-depleting and charge-sustaining tests",
         ),

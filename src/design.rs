@@ -76,7 +76,7 @@ pub struct Design {
     /// once); None without one.
     pub sweep_spec: Option<crate::sweep::SweepSpec>,
     /// The `[procedure]`, `[charger]` and `[use]` sections (`crate::procedure`).
-    pub settings: crate::procedure::Settings,
+    pub settings: crate::config::Settings,
     /// The `[controller]` section (`crate::dp`): the energy manager and the DP's grid.
     pub controller: crate::config::ControllerSettings,
     /// `ecms.s_price`: the one declared price of battery energy (the equivalence factor) at which
@@ -289,7 +289,7 @@ impl Design {
             .map(|c| dir.join(c));
 
         let base = Design::base_params(path, &table)?;
-        let settings = crate::procedure::Settings::parse(&table, &base).map_err(err)?;
+        let settings = crate::config::Settings::parse(&table, &base).map_err(err)?;
         let controller = crate::config::ControllerSettings::parse(&table).map_err(err)?;
         let s_price = Design::parse_s_price(path, &table, &base)?;
         let powertrain = Design::load_powertrain(path, &dir, &table)?;
@@ -637,7 +637,7 @@ fn parse_variants(v: &Value, base: &Params) -> std::result::Result<Vec<Variant>,
 /// `--soc-grid` and `--soc-target`, and the Python package's keyword arguments of the same names.
 #[derive(Clone, Debug, Default)]
 pub struct RunSettings {
-    pub procedure: Option<crate::procedure::Kind>,
+    pub procedure: Option<crate::config::Kind>,
     pub dn_km: Option<f64>,
     pub controller: Option<crate::config::Controller>,
     pub soc_points: Option<usize>,
@@ -650,7 +650,7 @@ impl Design {
     /// calibrate); returns the warnings to show (a coarse DP grid).
     pub fn apply(&mut self, s: &RunSettings) -> Result<Vec<String>> {
         use crate::config::Controller;
-        use crate::procedure::Kind as Procedure;
+        use crate::config::Kind as Procedure;
         if let Some(k) = s.procedure {
             self.settings.procedure.kind = k;
         }

@@ -1,7 +1,7 @@
 //! Every key a design file takes, with its unit and meaning: `hevsweep keys`.
 //!
 //! The keys themselves come from the modules that parse them (`Params::KEYS`, the design's shared
-//! keys, `procedure::KEYS`, `config::KEYS`); this module adds a one-line meaning to each, and the
+//! keys, `config::PROCEDURE_KEYS`, `config::CONTROLLER_KEYS`); this module adds a one-line meaning to each, and the
 //! unit from the key's name suffix (`_kg`, `_rpm`, `_pct`...) or, for the keys whose name has
 //! none, from `UNITS`. A key without a meaning here is a test failure, not a silent gap.
 
@@ -400,8 +400,8 @@ pub fn all() -> Vec<KeyInfo> {
         names.extend(Params::KEYS.iter().copied().filter(in_section));
         names.extend(shared.iter().copied().filter(in_section));
     }
-    names.extend(crate::procedure::KEYS);
-    names.extend(crate::config::KEYS);
+    names.extend(crate::config::PROCEDURE_KEYS);
+    names.extend(crate::config::CONTROLLER_KEYS);
     names
         .into_iter()
         .map(|key| KeyInfo {

@@ -578,7 +578,7 @@ impl Simulator {
         let mut v = v.clone();
         let mut cycle = cycle.clone();
         let mut note = None;
-        if design.settings.procedure.kind == crate::procedure::Kind::Wltp {
+        if design.settings.procedure.kind == crate::config::Kind::Wltp {
             let mut segment = self.segment(&design.powertrain);
             let run = crate::procedure::run(
                 &[v.params],

@@ -5,6 +5,7 @@
 mod common;
 
 use common::*;
+use hevsweep::config::{Kind, Procedure};
 use hevsweep::cpu::{self, RunEnd, TraceStep};
 use hevsweep::cycle::{Cycle, StepInput};
 use hevsweep::design::{Design, Powertrain};
@@ -13,7 +14,7 @@ use hevsweep::maps::{Curve1, Grid2};
 use hevsweep::model::aging;
 use hevsweep::params::Params;
 use hevsweep::performance;
-use hevsweep::procedure::{self, Kind, Procedure, WltpRun};
+use hevsweep::procedure::{self, WltpRun};
 
 fn wltp(d: &Design) -> Procedure {
     let mut s = d.settings.clone();

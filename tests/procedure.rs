@@ -5,15 +5,14 @@
 mod common;
 
 use common::*;
+use hevsweep::config::{Charger, Kind, Procedure, Settings, Use};
 use hevsweep::cpu::{self, RunEnd};
 use hevsweep::cycle::Cycle;
 use hevsweep::design::Design;
 use hevsweep::ecms::Accum;
 use hevsweep::model::aging;
 use hevsweep::params::Params;
-use hevsweep::procedure::{
-    self, utility_factor, Charger, Kind, PhaseRecord, Procedure, Settings, Use, WltpRun,
-};
+use hevsweep::procedure::{self, utility_factor, PhaseRecord, WltpRun};
 
 fn cpu_sim(
     pt: &hevsweep::design::Powertrain,

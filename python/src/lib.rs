@@ -24,12 +24,12 @@ use pyo3::types::{PyCapsule, PyDict};
 
 use hevsweep::choice::Choice;
 use hevsweep::columns::Format;
+use hevsweep::config::Kind;
 use hevsweep::cycle::Cycle;
 use hevsweep::design::{Design, RunSettings, Variant};
 use hevsweep::gpu::GpuConfig;
 use hevsweep::params::Params;
 use hevsweep::pareto::{self, Objective};
-use hevsweep::procedure::Kind;
 use hevsweep::results::Outcome;
 use hevsweep::run::RunEnd;
 use hevsweep::simulator::Simulator;

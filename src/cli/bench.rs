@@ -185,7 +185,7 @@ fn open_bench_gpu(use_gpu: bool, cpu_max: usize, config: GpuConfig) -> Result<(O
 struct Paths<'a> {
     design: &'a hevsweep::design::Design,
     /// The WLTP procedure, when the design runs it.
-    proc: Option<&'a hevsweep::procedure::Procedure>,
+    proc: Option<&'a hevsweep::config::Procedure>,
     cpu_sim: &'a Simulator,
     gpu: Option<&'a Simulator>,
     cpu_adapter: &'a str,

@@ -8,10 +8,10 @@ use clap::{Parser, Subcommand};
 
 use hevsweep::choice::Choice;
 use hevsweep::config::Controller;
+use hevsweep::config::Kind;
 use hevsweep::cycle::Cycle;
 use hevsweep::design::Design;
 use hevsweep::gpu::GpuConfig;
-use hevsweep::procedure::Kind;
 
 mod bench;
 mod run;

@@ -45,13 +45,14 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::columns::Format;
+use crate::config::Kind;
 use crate::cycle::Cycle;
 use crate::design::Design;
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::pareto::{self, Objective, Sense};
 use crate::plot;
-use crate::procedure::{self, Kind, WltpFigures};
+use crate::procedure::{self, WltpFigures};
 use crate::report;
 use crate::results::{self, Outcome};
 use crate::run::RunEnd;
