@@ -625,7 +625,7 @@ fn report_rows(
         objectives,
         &values,
         primary,
-        [&cands, &excluded, &front],
+        (&cands, &excluded, &front),
     );
     write_plots(out, &chart)?;
     write_report_html(
@@ -775,16 +775,15 @@ impl ShownRows {
     }
 }
 
-/// The chart of pareto.svg and pareto.png: `groups` are the rows that count, the excluded
-/// rows and the front; first objective across, second up, a third as the front's colour.
+/// The chart of pareto.svg and pareto.png over the rows that count, the excluded rows and the
+/// front: first objective across, second up, a third as the front's colour.
 fn pareto_chart(
     summary: &Summary,
     objectives: &[Objective],
     values: &[Vec<f64>],
     primary: usize,
-    groups: [&[usize]; 3],
+    (cands, excluded, front): (&[usize], &[usize], &[usize]),
 ) -> plot::Chart {
-    let [cands, excluded, front] = groups;
     let pts = |rows: &[usize]| -> Vec<(f64, f64)> {
         rows.iter().map(|&k| (values[0][k], values[1][k])).collect()
     };
