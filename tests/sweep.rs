@@ -540,6 +540,34 @@ fn small_cycles() -> Vec<StudyCycle> {
     }]
 }
 
+/// A study's results in memory (`study::results_in_memory`) are the results.csv its run writes,
+/// to the byte: the variants that pass the constraints, in order, with every column, over two
+/// cycles (each cycle's row and the weighted one), on the simulator the CLI uses.
+#[test]
+fn results_in_memory_are_the_results_file() {
+    let design = design_with(SMALL);
+    let cycles = vec![
+        StudyCycle {
+            cycle: wltc_cut(40, "cut40"),
+            weight: 2.0,
+        },
+        StudyCycle {
+            cycle: wltc_cut(60, "cut60"),
+            weight: 1.0,
+        },
+    ];
+    let out = tmp("in_memory");
+    let sim = hevsweep::simulator::Simulator::cpu();
+    let o = opts(&out, 4);
+    study::run_on(&design, &cycles, &o, &sim).unwrap();
+    let table = study::results_in_memory(&design, &cycles, &o, &sim).unwrap();
+    assert_eq!(table.rows.len(), 18 * 3, "18 variants pass, 3 rows each");
+    let copy = tmp("in_memory_copy");
+    std::fs::create_dir_all(&copy).unwrap();
+    table.write(&copy.join("results.csv"), None).unwrap();
+    assert_eq!(read(&copy.join("results.csv")), read(&out.join("results.csv")));
+}
+
 #[test]
 fn shards_merge_to_the_unsharded_run() {
     let design = design_with(SMALL);

@@ -840,6 +840,59 @@ fn with_weighted_rows(
     out
 }
 
+/// What one results row held in memory takes (bytes; estimate: its CSV text, about 600 bytes for
+/// the base design's 45 columns, and the table's per-cell overhead).
+pub const MEMORY_BYTES_PER_ROW: f64 = 2048.0;
+
+/// A study's results in memory, without an output folder: the table `run_on` writes as
+/// results.csv for the same design, cycles and options (the variants of this shard, `limit` of
+/// them, that pass the constraints; each cycle's row and, with several cycles, the weighted one;
+/// the same columns, values and order). For a study small enough to hold: the rows are checked
+/// against the memory first ([`MEMORY_BYTES_PER_ROW`]). Nothing is written or resumed.
+pub fn results_in_memory(
+    design: &Design,
+    cycles: &[StudyCycle],
+    opts: &StudyOptions,
+    sim: &Simulator,
+) -> Result<Table> {
+    check_options(opts, cycles)?;
+    let set = VariantSet::from_design(design)?;
+    let spec = set.sweep();
+    check_controller_and_procedure(design, spec, cycles)?;
+    let cal = spec.and_then(|s| s.calibrate);
+    let shard = enumerate_shard(design, &set, opts, cycles.len())?;
+    let per_variant = if design.settings.procedure.kind == Kind::Wltp {
+        1
+    } else {
+        cycles.len() + usize::from(cycles.len() > 1)
+    };
+    crate::memory::check(
+        &format!("the results of {} variant(s) in memory", shard.kept.len()),
+        (shard.kept.len() * per_variant) as f64,
+        MEMORY_BYTES_PER_ROW,
+        "results row",
+    )
+    .map_err(Error::Usage)?;
+    let mut segment = sim.segment(&design.powertrain);
+    let mut beside = sim.beside(&design.powertrain);
+    let mut rows = Vec::with_capacity(shard.kept.len() * per_variant);
+    for idx in shard.kept.chunks(opts.batch_size.max(1)) {
+        let dp = beside.as_mut().map(|f| f as &mut Simulate);
+        rows.extend(simulate_batch(
+            design,
+            &set,
+            idx,
+            cycles,
+            cal.as_ref(),
+            &mut segment,
+            dp,
+        )?);
+    }
+    let mut bytes = header_line(design, &axis_columns(&set))?;
+    bytes.extend(csv_bytes(&rows, false)?);
+    Table::from_csv(&bytes)
+}
+
 /// Every variant of the design's list over one cycle under its procedure, as results.csv rows
 /// (with the WLTP procedure: calibrated, with its figures). `simulate` as for [`run_study`].
 pub fn design_rows(
