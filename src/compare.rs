@@ -653,42 +653,10 @@ mod tests {
     #[test]
     fn share_rule_allows_one_percent_over() {
         let row = |fuel: f64| Outcome {
-            variant: 0,
             name: "v".into(),
             cycle: "c".into(),
-            n_series: 0.0,
-            n_parallel: 0.0,
-            front_final_drive: 0.0,
-            rear_final_drive: 0.0,
-            s: 0.0,
-            alpha_g_per_ah: 0.0,
-            soc_initial: 0.0,
-            cell_temp_c: 0.0,
             fuel_g: fuel,
-            fuel_l_per_100km: 0.0,
-            elec_kwh: 0.0,
-            elec_kwh_per_100km: 0.0,
-            soc_final: 0.0,
-            delta_soc: 0.0,
-            soc_lowest: 0.0,
-            wheel_pos_kwh: 0.0,
-            wheel_neg_kwh: 0.0,
-            regen_kwh: 0.0,
-            brake_kwh: 0.0,
-            ah_cell: 0.0,
-            ah_eff_cell: 0.0,
-            cycles_to_eol: 0.0,
-            km_to_eol: 0.0,
-            peak_c_rate: 0.0,
-            unmet_steps: 0,
-            engine_starts: 0,
-            pack_kwh: 0.0,
-            mass_kg: 0.0,
-            distance_km: 0.0,
-            t_0_100_s: 0.0,
-            ev_top_speed_kmh: 0.0,
-            max_launch_grade_pct: 0.0,
-            pack_power_kw_at_soc_min: 0.0,
+            ..Default::default()
         };
         let cpu: Vec<Outcome> = (0..100).map(|_| row(100.0)).collect();
         let mut gpu = cpu.clone();
