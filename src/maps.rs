@@ -502,7 +502,9 @@ impl CellTable {
         if n == 0 || n > MAX_CELL_CURRENTS {
             return bad(format!("1 to {MAX_CELL_CURRENTS} current columns, got {n}"));
         }
-        if current_a[0] <= 0.0 || current_a.windows(2).any(|w| !(w[1] > w[0])) {
+        let rising = |w: &[f64]| w[1].partial_cmp(&w[0]) == Some(std::cmp::Ordering::Greater);
+        let finite = current_a.iter().all(|c| c.is_finite());
+        if !finite || current_a[0] <= 0.0 || !current_a.windows(2).all(rising) {
             return bad(format!(
                 "currents must be > 0 and increasing, got {current_a:?}"
             ));

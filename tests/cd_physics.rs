@@ -524,7 +524,7 @@ fn pack_power_at_soc_min_is_the_best_current_within_the_limits() {
         let got = performance::pack_power_w(&d.powertrain, &p, p.soc_min);
         // Brute force: every current up to the limit, U from the pack's lines (4.24).
         let (_, dis, _) = hevsweep::model::battery::pack_branches(
-            &d.powertrain.cell(),
+            d.powertrain.cell(),
             p.soc_min,
             p.n_series,
             p.n_parallel,

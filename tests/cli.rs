@@ -1402,7 +1402,7 @@ fn cell_discharge_steps_by_hand_to_the_cut_off() {
         );
         assert!((ah[k] - 2.3 * k as f64 / 3600.0).abs() < 1e-9, "step {k}");
         // Terminal voltage: OCV minus the discharge drop at 2.3 A, by hand from the table.
-        let hand = lerp(&cell.ocv_v().x(), &cell.ocv_v().y(), soc[k])
+        let hand = lerp(cell.ocv_v().x(), cell.ocv_v().y(), soc[k])
             - hand_cell_drop(cell, soc[k], 2.3, false);
         assert!((u[k] - hand).abs() < 1e-9, "step {k}: {} vs {hand}", u[k]);
         assert!(u[k] >= 2.0 && u[k] <= 3.6);
@@ -1411,7 +1411,7 @@ fn cell_discharge_steps_by_hand_to_the_cut_off() {
     assert_eq!(stop, "voltage_limit");
     let last = *soc.last().unwrap() - 1.0 / 3600.0;
     assert!(
-        lerp(&cell.ocv_v().x(), &cell.ocv_v().y(), last) - hand_cell_drop(cell, last, 2.3, false)
+        lerp(cell.ocv_v().x(), cell.ocv_v().y(), last) - hand_cell_drop(cell, last, 2.3, false)
             < 2.0
     );
     assert!(last < 0.02, "{last}");

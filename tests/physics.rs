@@ -205,8 +205,8 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
             );
             let g = &pt.engine().fuel_gps;
             let t_max = lerp(
-                &pt.engine().full_load.x(),
-                &pt.engine().full_load.y(),
+                pt.engine().full_load.x(),
+                pt.engine().full_load.y(),
                 c.w_ice,
             );
             assert!(
@@ -241,8 +241,8 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
             "{at}: omega_mg"
         );
         let t_lim = lerp(
-            &pt.machine().torque_curve.x(),
-            &pt.machine().torque_curve.y(),
+            pt.machine().torque_curve.x(),
+            pt.machine().torque_curve.y(),
             c.w_mg,
         );
         assert!(
@@ -268,7 +268,7 @@ fn check_trace_by_hand(label: &str, pt: &Powertrain, p: &Params, cycle: &Cycle, 
         // Battery: (4.23), (4.24) with the table at the step's start SoC, limits, (4.25), (4.26).
         let p_batt = p_mg + p.aux_power_w / p.dcdc_efficiency;
         assert!(close(c.p_batt_w, p_batt, 1e-9, 1e-9), "{at}: P_batt");
-        let voc_p = p.n_series * lerp(&pt.cell().ocv_v().x(), &pt.cell().ocv_v().y(), soc);
+        let voc_p = p.n_series * lerp(pt.cell().ocv_v().x(), pt.cell().ocv_v().y(), soc);
         let i_a = hand_pack_current(pt, p.n_series, p.n_parallel, soc, p_batt);
         assert!(
             close(c.i_a, i_a, 1e-9, 1e-9),

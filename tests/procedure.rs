@@ -306,7 +306,7 @@ fn daily_use_life_hand_worked() {
         }
         0.5 * (lo + hi)
     };
-    let u = p.n_series * hevsweep::study::curve_mean(&cell.ocv_v(), 0.5, 0.95);
+    let u = p.n_series * hevsweep::study::curve_mean(cell.ocv_v(), 0.5, 0.95);
     let i = solve(u, 0.725);
     assert!((term(u, 0.725, i) * i - 2000.0).abs() < 1e-6);
     assert!((c_rate - i / p.n_parallel / p.cell_capacity_ah).abs() < 1e-12);
@@ -323,7 +323,7 @@ fn daily_use_life_hand_worked() {
     let life = procedure::daily_life(&d.powertrain, &run, &charger, &usage, 20_000.0);
     // Each day recharges at the C-rate of its own SoC range (OCV and resistance there).
     let hand_c = |from: f64| {
-        let u = p.n_series * hevsweep::study::curve_mean(&cell.ocv_v(), from, 0.95);
+        let u = p.n_series * hevsweep::study::curve_mean(cell.ocv_v(), from, 0.95);
         solve(u, 0.5 * (from + 0.95)) / p.n_parallel / p.cell_capacity_ah
     };
     assert!((hand_c(0.5) - c_rate).abs() < 1e-12);

@@ -565,7 +565,10 @@ fn results_in_memory_are_the_results_file() {
     let copy = tmp("in_memory_copy");
     std::fs::create_dir_all(&copy).unwrap();
     table.write(&copy.join("results.csv"), None).unwrap();
-    assert_eq!(read(&copy.join("results.csv")), read(&out.join("results.csv")));
+    assert_eq!(
+        read(&copy.join("results.csv")),
+        read(&out.join("results.csv"))
+    );
 }
 
 #[test]
@@ -1394,7 +1397,7 @@ fn controller_both_writes_the_dp_beside_each_row() {
         // By hand: the ECMS ends at a different SoC; its fuel moved to the DP's SoC at s_price.
         let q = p.pack_capacity_ah();
         let ocv = study::curve_mean(
-            &d.powertrain.cell().ocv_v(),
+            d.powertrain.cell().ocv_v(),
             ecms.state.soc.min(dp.state.soc),
             ecms.state.soc.max(dp.state.soc),
         );

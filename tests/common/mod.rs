@@ -138,7 +138,7 @@ pub fn hand_cell_drop(cell: &hevsweep::maps::CellTable, soc: f64, i_abs: f64, ch
     } else {
         &cell.r_discharge_ohm()
     };
-    let r: Vec<f64> = cols.iter().map(|c| lerp(&c.x(), &c.y(), soc)).collect();
+    let r: Vec<f64> = cols.iter().map(|c| lerp(c.x(), c.y(), soc)).collect();
     let is = &cell.current_a();
     let n = is.len();
     if i_abs <= is[0] {
@@ -153,8 +153,8 @@ pub fn hand_cell_drop(cell: &hevsweep::maps::CellTable, soc: f64, i_abs: f64, ch
 
 /// Pack terminal voltage (V) at pack current `i` (A, > 0 discharges): n_s (OCV -+ drop(|I| / n_p)).
 pub fn hand_pack_voltage(pt: &Powertrain, n_s: f64, n_p: f64, soc: f64, i: f64) -> f64 {
-    let ocv = lerp(&pt.cell().ocv_v().x(), &pt.cell().ocv_v().y(), soc);
-    let drop = hand_cell_drop(&pt.cell(), soc, i.abs() / n_p, i < 0.0);
+    let ocv = lerp(pt.cell().ocv_v().x(), pt.cell().ocv_v().y(), soc);
+    let drop = hand_cell_drop(pt.cell(), soc, i.abs() / n_p, i < 0.0);
     n_s * if i < 0.0 { ocv + drop } else { ocv - drop }
 }
 

@@ -633,7 +633,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         t_mg: S::V,
         t_ice: S::V,
         engine: Option<&EngineLanes<S>>,
-        bounds: Option<((S::V, S::V), &PricedBound<S>)>,
+        bounds: Bounds<'_, S>,
     ) -> Option<(S::M, S::V)> {
         let zero = S::zero();
         let mut mdot = zero;
@@ -778,6 +778,9 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         Some(out)
     }
 }
+
+/// The cut of `StepLanes::eval`: (the start penalty, the bound) with the step's priced bound.
+type Bounds<'a, S> = Option<((<S as Lanes>::V, <S as Lanes>::V), &'a PricedBound<S>)>;
 
 /// A feasible candidate of a step: its index, fuel and priced electricity, start penalty and
 /// pack current |I| (what `ecms::priced` needs for H: the cell current |I| / n_p is divided out
