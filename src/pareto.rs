@@ -56,6 +56,14 @@ pub const OBJECTIVE_COLUMNS: &[(&str, &str)] = &[
     ("years_to_eol", "Years to end of life, daily use (a)"),
     ("km_to_eol_use", "Distance to end of life, daily use (km)"),
     (
+        "years_to_eol_sum",
+        "Years to end of life, calendar + cycle loss (a)",
+    ),
+    (
+        "years_to_eol_shared",
+        "Years to end of life, shared aging state (a)",
+    ),
+    (
         "ah_eff_per_day",
         "Effective cell Ah-throughput per day (Ah)",
     ),

@@ -295,6 +295,12 @@ pub struct WltpFigures {
     pub ah_eff_per_day: Option<f64>,
     pub years_to_eol: Option<f64>,
     pub km_to_eol_use: Option<f64>,
+    /// The years to end of life under the two calendar/cycle combinations that bound the life
+    /// (docs/MODEL.md (A.2) and (A.4)): the sum of the two losses (the pessimistic bound; the
+    /// superposition of Schmalstieg et al. and of SimSES) and the shared state (the shipped
+    /// choice). Equal, and the cycle life, where `[use]` leaves calendar aging out.
+    pub years_to_eol_sum: Option<f64>,
+    pub years_to_eol_shared: Option<f64>,
 }
 
 /// The CS test's charge-balance correction (Sub-Annex 8 Appendix 2): applied when the battery
@@ -443,6 +449,8 @@ pub fn figures(
         f.ah_eff_per_day = Some(life.ah_eff_per_day);
         f.years_to_eol = Some(life.years_to_eol);
         f.km_to_eol_use = Some(life.km_to_eol);
+        f.years_to_eol_sum = Some(life.years_sum);
+        f.years_to_eol_shared = Some(life.years_shared);
     }
     f
 }
@@ -451,8 +459,12 @@ pub fn figures(
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Life {
     pub ah_eff_per_day: f64,
+    /// Under the design's combination (`use.calendar_aging`).
     pub years_to_eol: f64,
     pub km_to_eol: f64,
+    /// Under the sum (A.2) and the shared state (A.4): the bounds the figures report beside it.
+    pub years_sum: f64,
+    pub years_shared: f64,
 }
 
 /// Cumulative (distance km, severity-weighted cell Ah, SoC) of a day's drive of `d_km` from
@@ -515,16 +527,21 @@ pub fn daily_life(
         ),
         None => (0.0, aging::Combine::Max),
     };
-    let years = aging::years_to_eol(
-        cal_rate,
-        ah_day * u.days_per_year,
-        aging::rate_term(p.c_nom, p.t_nom_k),
-        p.eol_loss_pct,
-        combine,
-    );
+    let years_by = |combine| {
+        aging::years_to_eol(
+            cal_rate,
+            ah_day * u.days_per_year,
+            aging::rate_term(p.c_nom, p.t_nom_k),
+            p.eol_loss_pct,
+            combine,
+        )
+    };
+    let years = years_by(combine);
     Life {
         ah_eff_per_day: ah_day,
         years_to_eol: years,
         km_to_eol: years * u.days_per_year * km_day,
+        years_sum: years_by(aging::Combine::Sum),
+        years_shared: years_by(aging::Combine::Shared),
     }
 }

@@ -388,6 +388,13 @@ fn daily_use_life_hand_worked() {
     };
     let life_full = procedure::daily_life(&d.powertrain, &run, &charger, &full, 20_000.0);
     assert!(p.soc_max > 0.9 && life_full.years_to_eol < y);
+    // The bounds reported beside the design's choice are those of the sum and the shared state,
+    // whatever the choice; without calendar aging both are the cycle life.
+    for (l, how) in [(&life_sum, "sum"), (&life_max, "max"), (&life_shared, "shared")] {
+        assert_eq!(l.years_sum, y, "{how}");
+        assert_eq!(l.years_shared, life_shared.years_to_eol, "{how}");
+    }
+    assert_eq!((life.years_sum, life.years_shared), (life.years_to_eol, life.years_to_eol));
 }
 
 /// The base design's text with `extra` appended and `replace` applied.

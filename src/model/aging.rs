@@ -147,13 +147,14 @@ pub enum Combine {
     /// It lies between the two bounds below.
     Shared,
     /// The sum of the two losses (A.2), the usual superposition (Schmalstieg et al., J. Power
-    /// Sources 257 (2014) 325, add their calendar and cycle laws). Wang's cycle tests ran for
+    /// Sources 257 (2014) 325, add their calendar and cycle laws, and TUM's SimSES adds its
+    /// calendar and cyclic losses, each from its own accumulated loss). Wang's cycle tests ran for
     /// months, so the calendar loss inside their fit is small beside the cycle loss it fits.
     /// Each law starts on its own steep early part, so the sum leans pessimistic.
     Sum,
-    /// The larger of the two losses (A.3): an optimistic bound, as if one mechanism (lithium lost
-    /// to the growing SEI) drove both. TUM's SimSES pairs these two laws so ("CLFP_Goebel":
-    /// Goebel, Hesse et al., IEEE Trans. Power Syst., 2016, doi 10.1109/TPWRS.2016.2626392).
+    /// The larger of the two total losses (A.3), the shorter of the two lives: an optimistic
+    /// bound, as if one mechanism (lithium lost to the growing SEI) drove both. (SimSES's "max"
+    /// is another rule: the larger of the two increments at each step.)
     Max,
 }
 
@@ -185,7 +186,9 @@ pub fn years_to_eol(
         f64::INFINITY
     };
     let mut hi = cycle_years.min(calendar_years);
-    if combine == Combine::Max || !hi.is_finite() {
+    // One law alone (the other's life infinite): every combination is that law's own life.
+    let one_law = !cycle_years.is_finite() || !calendar_years.is_finite();
+    if combine == Combine::Max || one_law {
         return hi;
     }
     if combine == Combine::Shared {

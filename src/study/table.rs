@@ -300,7 +300,9 @@ fn not_finite_reason(name: &str, v: f64, o: &Outcome, x: &Extra) -> &'static str
         "cycles_to_eol" | "km_to_eol" if v.is_infinite() => {
             "the cells moved no charge on the cycle, so cycling does not age them"
         }
-        "years_to_eol" | "km_to_eol_use" if v.is_infinite() => {
+        "years_to_eol" | "km_to_eol_use" | "years_to_eol_sum" | "years_to_eol_shared"
+            if v.is_infinite() =>
+        {
             "the daily use ages the cells neither by cycling nor by calendar"
         }
         "eaer_km" if f.is_some_and(|f| !positive(f.r_cdc_km)) => {
