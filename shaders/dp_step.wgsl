@@ -81,12 +81,13 @@ fn dp_next(g: GpuDpGrid, k1: u32, x: Fixed, engine_on: bool) -> vec2<f32> {
     return a + t * (dp_load(off + i + 1u) - a);
 }
 
-// stage_cost (D.1): fuel, the start penalty, and alpha sigma |I_cell| dt / 3600.
+// stage_cost (D.1): fuel, the start penalty, and alpha sigma |I_cell| dt / 3600 (of the share the
+// throughput counts, aged_share).
 fn dp_stage_cost(c: Candidate, p: GpuParams, st: State, dt: f32) -> f32 {
     let start = c.gear > 0u && !st.engine_on;
     var aging = 0.0;
     if p.alpha_g_per_ah > 0.0 {
-        aging = p.alpha_g_per_ah * c.sigma * (abs(c.i_a) / p.n_parallel) * dt / 3600.0;
+        aging = p.alpha_g_per_ah * c.sigma * (abs(c.i_a) * aged_share(p, c.i_a) / p.n_parallel) * dt / 3600.0;
     }
     return c.mdot_gps * dt + aging + select(0.0, p.start_penalty_g, start);
 }

@@ -365,6 +365,7 @@ fn evaluate(
     // needs it; decide computes the chosen candidate's.
     let i_cell = abs(cur.i) / p.n_parallel;
     c.c_rate = i_cell / p.cell_capacity_ah;
+    let i_aged = i_cell * aged_share(p, cur.i);
 
     // Delivered wheel torque and the energy terms apply needs.
     if sc.mode == MODE_STANDSTILL {
@@ -394,7 +395,7 @@ fn evaluate(
     c.h = lower;
     if p.alpha_g_per_ah > 0.0 && lower < bound {
         c.sigma = severity(p, c.c_rate);
-        c.h = energy + p.alpha_g_per_ah * c.sigma * i_cell / 3600.0 + penalty;
+        c.h = energy + p.alpha_g_per_ah * c.sigma * i_aged / 3600.0 + penalty;
     }
     return c;
 }
@@ -570,6 +571,12 @@ fn saturated_fallback(p: GpuParams, sc: StepConsts, inp: GpuStep, st: State) -> 
 
 // ecms::apply: state update (4.25) and accumulators. The accumulators are this chunk's partial
 // sums (the host folds them into f64).
+// ecms::aged_share: the share of a pack current the throughput counts (aging.throughput_directions:
+// 2, both directions; 1, discharge only).
+fn aged_share(p: GpuParams, i_a: f32) -> f32 {
+    return select(1.0, 0.0, p.throughput_directions == 1.0 && i_a < 0.0);
+}
+
 fn apply(
     c: Candidate,
     unmet: bool,
@@ -593,7 +600,7 @@ fn apply(
         (*acc).regen_j -= c.p_mg_w * dt;
     }
     (*acc).brake_j += c.e_brake_j;
-    let ah = abs(c.i_a) / p.n_parallel * dt / 3600.0;
+    let ah = abs(c.i_a) * aged_share(p, c.i_a) / p.n_parallel * dt / 3600.0;
     (*acc).ah_cell += ah;
     (*acc).ah_eff_cell += c.sigma * ah;
     (*acc).peak_c_rate = max((*acc).peak_c_rate, c.c_rate);

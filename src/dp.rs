@@ -98,7 +98,8 @@ pub fn flag_missed_targets(
 fn stage_cost(c: &Candidate, p: &Params, st: &State, dt: f64) -> f64 {
     let start = c.gear > 0 && !st.engine_on;
     let aging = if p.alpha_g_per_ah > 0.0 {
-        p.alpha_g_per_ah * c.sigma * (c.i_a.abs() / p.n_parallel) * dt / 3600.0
+        p.alpha_g_per_ah * c.sigma * (c.i_a.abs() * ecms::aged_share(p, c.i_a) / p.n_parallel) * dt
+            / 3600.0
     } else {
         0.0
     };

@@ -629,6 +629,19 @@ fn battery_terms(c: &mut Candidate, sc: &StepConsts, cur: &BatteryPoint, dt: f64
     c.e_chem_j = c.p_i_w * dt;
 }
 
+/// The share of a pack current `i_a` (A, > 0 discharging) that the cell's Ah-throughput counts
+/// (MODEL.md "Aging", the throughput convention `aging.throughput_directions`): 1 with both
+/// directions counted (A = sum |I_cell| dt / 3600); with one direction, 1 discharging and 0
+/// charging (A = the charge drawn, Wang et al.'s cycles x DOD x capacity).
+#[inline(always)]
+pub fn aged_share(p: &Params, i_a: f64) -> f64 {
+    if p.throughput_directions == 1.0 && i_a < 0.0 {
+        0.0
+    } else {
+        1.0
+    }
+}
+
 /// The C-rate and the equivalent consumption H of an evaluated candidate (MODEL.md "Energy
 /// management"): fuel, priced electricity, the start penalty, then the priced aging (only when
 /// it can still matter, see `bound`); +inf when infeasible.
@@ -646,6 +659,7 @@ fn priced(
     // needs it (alpha > 0 and the candidate can still win); `decide` computes the chosen one's.
     let i_cell = c.i_a.abs() / p.n_parallel;
     c.c_rate = i_cell / p.cell_capacity_ah;
+    let i_aged = i_cell * aged_share(p, c.i_a);
     let start = c.gear > 0 && !st.engine_on;
     if !c.feasible {
         c.h = f64::INFINITY;
@@ -658,7 +672,7 @@ fn priced(
     let lower = energy + penalty;
     c.h = if p.alpha_g_per_ah > 0.0 && lower < bound {
         c.sigma = severity(p, vc, c.c_rate);
-        energy + p.alpha_g_per_ah * c.sigma * i_cell / 3600.0 + penalty
+        energy + p.alpha_g_per_ah * c.sigma * i_aged / 3600.0 + penalty
     } else {
         lower
     };
@@ -1079,7 +1093,7 @@ pub fn apply(
         acc.regen_j -= c.p_mg_w * dt;
     }
     acc.brake_j += c.e_brake_j;
-    let ah = c.i_a.abs() / p.n_parallel * dt / 3600.0;
+    let ah = c.i_a.abs() * aged_share(p, c.i_a) / p.n_parallel * dt / 3600.0;
     acc.ah_cell += ah;
     acc.ah_eff_cell += c.sigma * ah;
     acc.peak_c_rate = acc.peak_c_rate.max(c.c_rate);

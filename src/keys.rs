@@ -65,6 +65,7 @@ const UNITS: &[(&str, &str)] = &[
     ("battery.soc_initial", "1 (SoC)"),
     ("auxiliaries.dcdc_efficiency", "1"),
     ("aging.c_nom", "C-rate (1/h)"),
+    ("aging.throughput_directions", "directions (1 or 2)"),
     ("ecms.s", "1"),
     ("ecms.s_price", "1"),
     ("ecms.kp", "1/SoC"),
@@ -258,6 +259,10 @@ const MEANINGS: &[(&str, &str)] = &[
         "nominal temperature of the aging severity factor",
     ),
     ("aging.eol_loss_pct", "capacity loss at end of life"),
+    (
+        "aging.throughput_directions",
+        "the charge the Ah-throughput counts: 2, moved in both directions (A = sum |I_cell| dt, the severity-factor literature and TUM's model of this cell); 1, drawn only (Wang et al.'s cycles x DOD x capacity)",
+    ),
     (
         "ecms.s",
         "ECMS equivalence factor (price of battery energy in fuel)",

@@ -194,7 +194,7 @@ macro_rules! gpu_params_with {
     };
 }
 crate::records::param_list!(gpu_params);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 256);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 272);
 
 /// Number of `Params` fields at the head of `GpuParams`.
 pub const GPU_PARAMS_FIELDS: usize = Params::FIELDS.len();

@@ -252,6 +252,12 @@ impl Params {
                 ));
             }
         }
+        if self.throughput_directions != 1.0 && self.throughput_directions != 2.0 {
+            return Err(format!(
+                "aging.throughput_directions must be 1 (the charge drawn) or 2 (both directions), got {}",
+                self.throughput_directions
+            ));
+        }
         Ok(())
     }
 

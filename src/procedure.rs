@@ -513,7 +513,9 @@ pub fn daily_life(
     for (&d, &share) in u.daily_km.iter().zip(&u.daily_share) {
         let (a_drive, soc_end) = drive_at(run, d, cs_distance_m);
         let (c_chg, _) = recharge(pt, p, charger, soc_end, p.soc_max);
-        let ah_chg = (p.soc_max - soc_end).max(0.0) * p.cell_capacity_ah;
+        // The recharge's throughput, where the convention counts charging (`aged_share`).
+        let ah_chg =
+            (p.soc_max - soc_end).max(0.0) * p.cell_capacity_ah * crate::ecms::aged_share(p, -1.0);
         let sigma = aging::severity(c_chg, p.cell_temp_k, p.c_nom, p.t_nom_k);
         ah_day += share * (a_drive + sigma * ah_chg);
         km_day += share * d;

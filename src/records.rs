@@ -70,6 +70,7 @@ macro_rules! param_list {
             c_nom: "aging.c_nom",
             t_nom_k: "aging.t_nom_c" + KELVIN_OFFSET,
             eol_loss_pct: "aging.eol_loss_pct",
+            throughput_directions: "aging.throughput_directions",
             s: "ecms.s",
             alpha_g_per_ah: "ecms.alpha_g_per_ah",
             kp: "ecms.kp",

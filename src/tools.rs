@@ -36,7 +36,11 @@ pub struct AgingFigures {
     pub gamma_ah: f64,
     /// The severity factor against the nominal C-rate and temperature.
     pub severity: f64,
-    /// Equivalent full cycles to end of life (one cycle moves twice the capacity).
+    /// The directions the throughput counts (`aging.throughput_directions`): 2, charge moved
+    /// both ways; 1, the charge drawn only.
+    pub throughput_directions: f64,
+    /// Equivalent full cycles to end of life: Gamma over the charge one cycle moves, twice the
+    /// capacity with both directions counted, once with one.
     pub equivalent_full_cycles: f64,
     /// Inputs outside the law's fitted ranges (an extrapolation), one sentence each.
     #[serde(skip)]
@@ -51,8 +55,14 @@ pub fn aging_figures(
     t_nom_c: f64,
     capacity_ah: f64,
     eol_pct: f64,
+    throughput_directions: f64,
 ) -> Result<AgingFigures> {
     let bad = |m: String| Err(Error::Usage(m));
+    if throughput_directions != 1.0 && throughput_directions != 2.0 {
+        return bad(format!(
+            "--throughput-directions must be 1 (the charge drawn) or 2 (both directions), got {throughput_directions}"
+        ));
+    }
     for (name, v) in [
         ("--c-rate", c_rate),
         ("--c-nom", c_nom),
@@ -97,7 +107,8 @@ pub fn aging_figures(
         b_factor: aging::b_factor(c_rate),
         gamma_ah,
         severity: aging::severity(c_rate, t, c_nom, tn),
-        equivalent_full_cycles: gamma_ah / (2.0 * capacity_ah),
+        throughput_directions,
+        equivalent_full_cycles: gamma_ah / (throughput_directions * capacity_ah),
         warnings,
     })
 }

@@ -512,6 +512,24 @@ fn aging_prints_the_hand_values() {
         "{text}"
     );
     assert!(text.contains("both directions"), "{text}");
+    // Counting the charge drawn only, one cycle moves the capacity once: 17824.93 / 2.3 = 7750.
+    let o = hevsweep(&[
+        "aging",
+        "--c-rate",
+        "1",
+        "--temp-c",
+        "25",
+        "--throughput-directions",
+        "1",
+    ]);
+    assert_ok(&o);
+    let text = stdout(&o);
+    assert_eq!(
+        value_after(&text, "equivalent full cycles"),
+        7750.0,
+        "{text}"
+    );
+    assert!(text.contains("the charge drawn only"), "{text}");
 
     // Off nominal: 2 C at 45 °C against (1 C, 25 °C): sigma = Gamma(1, 298.15) / Gamma(2, 318.15).
     let o = hevsweep(&["aging", "--c-rate", "2", "--temp-c", "45"]);

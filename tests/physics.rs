@@ -1352,6 +1352,11 @@ fn vector_search_decides_as_the_scalar_loop() {
             1 => p.soc_initial = p.soc_max - 0.01,
             2 => p.alpha_g_per_ah = 0.0,
             3 => p.alpha_g_per_ah = p.alpha_g_per_ah.max(0.5) * 20.0,
+            // Aging priced on the charge drawn only: charging candidates carry no aging term.
+            5 => {
+                p.alpha_g_per_ah = p.alpha_g_per_ah.max(0.5) * 5.0;
+                p.throughput_directions = 1.0;
+            }
             _ => {}
         }
         let c = &cycles[n % cycles.len()];
@@ -1490,4 +1495,56 @@ fn regeneration_near_full_charge_is_limited_by_the_charge_voltage() {
     });
     assert!(over, "with the window open no step would exceed 3.6 V");
     assert_balance_closes("stop near full charge", &full);
+}
+
+/// The throughput convention (`aging.throughput_directions`, MODEL.md "Aging"): with both
+/// directions the run's Ah-throughput is the sum of |I_cell| dt over the trace, with one the
+/// sum of the discharge only, and the severity-weighted throughput follows the same rule; with no
+/// aging price (the decisions do not depend on it) the two runs take the same candidates, so the
+/// counted charge halves roughly on a charge-sustaining cycle and the life grows to match.
+#[test]
+fn the_throughput_convention_counts_what_it_says() {
+    let d = base_design();
+    let pt = &d.powertrain;
+    let c = wltc3b();
+    let mut both = d.base;
+    both.alpha_g_per_ah = 0.0;
+    let mut drawn = both;
+    drawn.throughput_directions = 1.0;
+    let (t2, e2) = cpu::trace_variant(pt, &both, &c);
+    let (t1, e1) = cpu::trace_variant(pt, &drawn, &c);
+    let n_p = both.n_parallel;
+    let (mut all, mut out, mut eff_all, mut eff_out) = (0.0, 0.0, 0.0, 0.0);
+    for (s, r) in t2.iter().zip(&t1) {
+        assert_eq!(
+            s.choice.index, r.choice.index,
+            "the same decisions without an aging price"
+        );
+        let ah = s.choice.i_a.abs() / n_p * s.input.dt_s / 3600.0;
+        all += ah;
+        eff_all += s.choice.sigma * ah;
+        if s.choice.i_a > 0.0 {
+            out += ah;
+            eff_out += s.choice.sigma * ah;
+        }
+    }
+    let rel = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1e-12);
+    assert!(rel(e2.acc.ah_cell, all), "{} vs {all}", e2.acc.ah_cell);
+    assert!(rel(e1.acc.ah_cell, out), "{} vs {out}", e1.acc.ah_cell);
+    assert!(rel(e2.acc.ah_eff_cell, eff_all) && rel(e1.acc.ah_eff_cell, eff_out));
+    // Charge-sustaining over the cycle: the charge drawn is about half of all that moved.
+    let share = out / all;
+    assert!((0.45..0.6).contains(&share), "drawn share {share}");
+    let o2 = hevsweep::results::outcome(0, "both", &c.name, c.distance_m(), pt, &both, &e2);
+    let o1 = hevsweep::results::outcome(0, "drawn", &c.name, c.distance_m(), pt, &drawn, &e1);
+    assert!(rel(
+        o1.cycles_to_eol * e1.acc.ah_eff_cell,
+        o2.cycles_to_eol * e2.acc.ah_eff_cell
+    ));
+    assert!(o1.cycles_to_eol > 1.6 * o2.cycles_to_eol);
+    // Other values are refused, naming the key.
+    let mut bad = both;
+    bad.throughput_directions = 1.5;
+    let e = bad.validate().unwrap_err();
+    assert!(e.contains("aging.throughput_directions"), "{e}");
 }

@@ -336,6 +336,11 @@ fn daily_use_life_hand_worked() {
     let years = gamma / (per_day * 250.0);
     assert!((life.years_to_eol - years).abs() < 1e-9 * years);
     assert!((life.km_to_eol - years * 250.0 * 17.5).abs() < 1e-6 * life.km_to_eol);
+    // Counting the charge drawn only, the recharge adds nothing: the days' drives alone.
+    let mut drawn_run = run.clone();
+    drawn_run.params.throughput_directions = 1.0;
+    let drawn = procedure::daily_life(&d.powertrain, &drawn_run, &charger, &usage, 20_000.0);
+    assert!((drawn.ah_eff_per_day - (0.5 * 0.1 + 0.5 * 0.25)).abs() < 1e-12);
 
     // With calendar aging at a rest SoC of 0.9. Sum (A.2): the years at which the calendar loss
     // (A.1) and the cycle loss (Wang's law at the nominal rate on the year's A_eff) add to the EOL
@@ -390,11 +395,18 @@ fn daily_use_life_hand_worked() {
     assert!(p.soc_max > 0.9 && life_full.years_to_eol < y);
     // The bounds reported beside the design's choice are those of the sum and the shared state,
     // whatever the choice; without calendar aging both are the cycle life.
-    for (l, how) in [(&life_sum, "sum"), (&life_max, "max"), (&life_shared, "shared")] {
+    for (l, how) in [
+        (&life_sum, "sum"),
+        (&life_max, "max"),
+        (&life_shared, "shared"),
+    ] {
         assert_eq!(l.years_sum, y, "{how}");
         assert_eq!(l.years_shared, life_shared.years_to_eol, "{how}");
     }
-    assert_eq!((life.years_sum, life.years_shared), (life.years_to_eol, life.years_to_eol));
+    assert_eq!(
+        (life.years_sum, life.years_shared),
+        (life.years_to_eol, life.years_to_eol)
+    );
 }
 
 /// The base design's text with `extra` appended and `replace` applied.

@@ -533,11 +533,14 @@ def aging(
     t_nom_c: float = 25.0,
     capacity_ah: float = 2.3,
     eol_pct: float = 20.0,
+    throughput_directions: int = 2,
 ) -> dict:
     """The aging law for one cell at constant C-rate and temperature (``hevsweep aging``):
     ``b_factor``, ``gamma_ah``, ``severity``, ``equivalent_full_cycles`` and the inputs.
-    Inputs outside the fitted ranges give a ``UserWarning``."""
-    return _native.aging(c_rate, temp_c, c_nom, t_nom_c, capacity_ah, eol_pct)
+    ``throughput_directions``: 2, the throughput counts charge moved both ways (one full cycle
+    moves twice the capacity); 1, the charge drawn only. Inputs outside the fitted ranges give a
+    ``UserWarning``."""
+    return _native.aging(c_rate, temp_c, c_nom, t_nom_c, capacity_ah, eol_pct, float(throughput_directions))
 
 
 def cell(design: Union[Design, PathLike], c_rate: float, charge: bool = False) -> dict:

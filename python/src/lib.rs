@@ -781,7 +781,7 @@ fn uf(km: f64, dn_km: f64) -> PyResult<f64> {
 
 /// The aging law for one cell at constant C-rate and temperature (`hevsweep aging`).
 #[pyfunction]
-#[pyo3(signature = (c_rate, temp_c, c_nom=1.0, t_nom_c=25.0, capacity_ah=2.3, eol_pct=20.0))]
+#[pyo3(signature = (c_rate, temp_c, c_nom=1.0, t_nom_c=25.0, capacity_ah=2.3, eol_pct=20.0, throughput_directions=2.0))]
 fn aging(
     py: Python<'_>,
     c_rate: f64,
@@ -790,9 +790,18 @@ fn aging(
     t_nom_c: f64,
     capacity_ah: f64,
     eol_pct: f64,
+    throughput_directions: f64,
 ) -> PyResult<Py<PyAny>> {
-    let f = hevsweep::tools::aging_figures(c_rate, temp_c, c_nom, t_nom_c, capacity_ah, eol_pct)
-        .map_err(py_err)?;
+    let f = hevsweep::tools::aging_figures(
+        c_rate,
+        temp_c,
+        c_nom,
+        t_nom_c,
+        capacity_ah,
+        eol_pct,
+        throughput_directions,
+    )
+    .map_err(py_err)?;
     warn_all(py, &f.warnings)?;
     let text = serde_json::to_string(&f).map_err(|e| InternalError::new_err(e.to_string()))?;
     json_loads(py, &text)

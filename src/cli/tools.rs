@@ -78,6 +78,10 @@ pub struct AgingArgs {
     /// Capacity loss at end of life (%).
     #[arg(long = "eol-pct", default_value_t = 20.0)]
     pub eol_pct: f64,
+    /// The charge the throughput counts: 2, moved in both directions (the designs' choice); 1,
+    /// drawn only (Wang et al.'s cycles x DOD x capacity).
+    #[arg(long = "throughput-directions", default_value_t = 2.0)]
+    pub throughput_directions: f64,
 }
 
 #[derive(clap::Args)]
@@ -224,6 +228,7 @@ pub fn aging(a: &AgingArgs) -> Result<()> {
         a.t_nom_c,
         a.capacity_ah,
         a.eol_pct,
+        a.throughput_directions,
     )?;
     for w in &f.warnings {
         eprintln!("warning: {w}");
@@ -238,8 +243,13 @@ pub fn aging(a: &AgingArgs) -> Result<()> {
         "  severity sigma            {:.4}   (nominal {c_nom} C, {t_nom_c} °C)",
         f.severity
     );
+    let how = if f.throughput_directions == 1.0 {
+        "the charge drawn only: one cycle moves"
+    } else {
+        "in both directions: one cycle moves 2 x"
+    };
     println!(
-        "  equivalent full cycles    {:.0}   (throughput counted in both directions: one cycle moves 2 x {} Ah)",
+        "  equivalent full cycles    {:.0}   (throughput counted {how} {} Ah)",
         f.equivalent_full_cycles, f.capacity_ah
     );
     Ok(())

@@ -1,8 +1,9 @@
 //! Ah-throughput aging of the graphite/LiFePO4 cell (MODEL.md "Aging"; Wang et al., J. Power
 //! Sources 196 (2011) 3942, cycle-life fit of the A123 26650 cell).
 //!
-//! Throughput convention: charge moved in both directions counts, A = sum |I_cell| dt / 3600,
-//! so one equivalent full cycle moves 2 Q_cell.
+//! Throughput convention (`aging.throughput_directions`): 2, charge moved in both directions
+//! counts, A = sum |I_cell| dt / 3600, so one equivalent full cycle moves 2 Q_cell; 1, the charge
+//! drawn only, as Wang et al. count it (`ecms::aged_share`).
 
 /// Gas constant (J/(mol K)).
 pub const R_GAS: f64 = 8.314;

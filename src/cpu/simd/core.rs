@@ -768,12 +768,12 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
         let mut out = Evaluated {
             mask,
             energy: [0.0; MAX_LANES],
-            i_abs: [0.0; MAX_LANES],
+            i_a: [0.0; MAX_LANES],
         };
         // SAFETY: N <= MAX_LANES f64 each, unaligned stores.
         unsafe {
             S::store(out.energy.as_mut_ptr(), energy);
-            S::store(out.i_abs.as_mut_ptr(), S::abs(i));
+            S::store(out.i_a.as_mut_ptr(), i);
         }
         Some(out)
     }
@@ -783,14 +783,15 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
 type Bounds<'a, S> = Option<((<S as Lanes>::V, <S as Lanes>::V), &'a PricedBound<S>)>;
 
 /// A feasible candidate of a step: its index, fuel and priced electricity, start penalty and
-/// pack current |I| (what `ecms::priced` needs for H: the cell current |I| / n_p is divided out
-/// only for the candidates priced).
+/// pack current I (signed, > 0 discharging: what `ecms::priced` needs for H; the cell current
+/// |I| / n_p and the share the throughput counts, `ecms::aged_share`, are worked out only for the
+/// candidates priced).
 #[derive(Clone, Copy, Debug)]
 struct Feasible {
     index: u32,
     energy: f64,
     penalty: f64,
-    i_abs: f64,
+    i_a: f64,
     /// H with the aging term where `collect_step` has priced it already.
     priced: Option<f64>,
 }
@@ -805,9 +806,10 @@ impl Feasible {
     /// H with the aging term (`ecms::priced`).
     #[inline(always)]
     fn full(&self, p: &Params, vc: &VariantConsts) -> f64 {
-        let i_cell = self.i_abs / p.n_parallel;
+        let i_cell = self.i_a.abs() / p.n_parallel;
         let sigma = ecms::severity(p, vc, i_cell / p.cell_capacity_ah);
-        self.energy + p.alpha_g_per_ah * sigma * i_cell / 3600.0 + self.penalty
+        let i_aged = i_cell * ecms::aged_share(p, self.i_a);
+        self.energy + p.alpha_g_per_ah * sigma * i_aged / 3600.0 + self.penalty
     }
 
     /// `full`, priced once.
@@ -922,7 +924,7 @@ fn collect(f: &mut Vec<Feasible>, lanes: &Evaluated, penalty: f64, first: usize,
                 index: (first + l) as u32,
                 energy: lanes.energy[l],
                 penalty,
-                i_abs: lanes.i_abs[l],
+                i_a: lanes.i_a[l],
                 priced: None,
             });
         }
@@ -934,7 +936,7 @@ fn collect(f: &mut Vec<Feasible>, lanes: &Evaluated, penalty: f64, first: usize,
 struct Evaluated {
     mask: u32,
     energy: [f64; MAX_LANES],
-    i_abs: [f64; MAX_LANES],
+    i_a: [f64; MAX_LANES],
 }
 /// The search of one step in lanes of `S`: collect, choose, and where an H is NaN the scalar
 /// order over every feasible candidate.
@@ -1030,7 +1032,7 @@ unsafe fn collect_step<S: Lanes>(
             index: 0,
             energy: c.mdot_gps + sc.s * c.p_i_w / p.fuel_lhv_j_per_g,
             penalty: 0.0,
-            i_abs: c.i_a.abs(),
+            i_a: c.i_a,
             priced: None,
         });
     }
