@@ -21,7 +21,7 @@ mod records {
 
 /// The fields of `records::param_list!`.
 macro_rules! param_names {
-    ($( $field:ident : $key:literal $(* $scale:tt)? $(+ $offset:tt)? ),* $(,)?) => {
+    ($( $field:ident : $key:literal $(* $scale:tt)? $(+ $offset:tt)? $(default $def:literal)? ),* $(,)?) => {
         &[$( stringify!($field), )*]
     };
 }

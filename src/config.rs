@@ -287,18 +287,14 @@ impl Default for Procedure {
 /// The `[charger]` section: the off-board charge the CD test and daily use recharge with.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Charger {
-    /// Grid power while charging (kW, AC).
-    pub power_kw: f64,
-    /// Grid (AC) to pack terminals (DC).
+    /// Grid (AC) to pack terminals (DC). The charger's power is a parameter a study may sweep
+    /// (`charger.power_kw`, `Params::charger_power_kw`).
     pub efficiency: f64,
 }
 
 impl Default for Charger {
     fn default() -> Charger {
-        Charger {
-            power_kw: 3.7,
-            efficiency: 0.90,
-        }
+        Charger { efficiency: 0.90 }
     }
 }
 
@@ -312,8 +308,9 @@ pub struct Use {
     /// Calendar aging at rest (`aging::calendar_rate`) beside the cycle aging, combined so:
     /// None: cycle aging only.
     pub calendar: Option<aging::Combine>,
-    /// The SoC the pack rests at between drives, for calendar aging; None: soc_max (recharged on
-    /// arrival).
+    /// The SoC the pack rests at between drives, for calendar aging, held at one value; None: it
+    /// follows from the charging habit (`use.charge_target_soc`, `use.charge_at_departure`,
+    /// `use.charged_days_share`).
     pub rest_soc: Option<f64>,
 }
 
@@ -337,7 +334,6 @@ pub const PROCEDURE_KEYS: &[&str] = &[
     "procedure.s_low",
     "procedure.s_high",
     "procedure.max_iter",
-    "charger.power_kw",
     "charger.efficiency",
     "use.daily_km",
     "use.daily_share",
@@ -429,10 +425,11 @@ impl Settings {
                     }
                 }
             }
-            "charger.power_kw" => s.charger.power_kw = num(v, &key)?,
             "charger.efficiency" => s.charger.efficiency = num(v, &key)?,
             "use.daily_km" | "use.daily_share" | "use.days_per_year" | "use.calendar_aging"
             | "use.rest_soc" => {}
+            // The parameters of these sections (`Params`, sweepable): read with the variant's.
+            k if Params::KEYS.contains(&k) => {}
             _ => {
                 return Err(format!(
                     "unknown key {key} (known: {})",
@@ -522,12 +519,6 @@ impl Settings {
             return Err(format!(
                 "procedure.s_low and procedure.s_high must satisfy 0 < s_low < s_high, got {} and {}",
                 c.s_low, c.s_high
-            ));
-        }
-        if !(self.charger.power_kw > 0.0) {
-            return Err(format!(
-                "charger.power_kw must be > 0, got {}",
-                self.charger.power_kw
             ));
         }
         if !(self.charger.efficiency > 0.0 && self.charger.efficiency <= 1.0) {

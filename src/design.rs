@@ -364,9 +364,13 @@ impl Design {
     fn base_params(path: &Path, table: &Table) -> Result<Params> {
         let err = |msg: String| Error::input(path, msg);
         let mut base = Params::zero();
-        for key in Params::KEYS {
-            let v = lookup(table, key).ok_or_else(|| err(format!("missing key {key}")))?;
-            base.set(key, number(v, key).map_err(err)?);
+        for (key, default) in Params::KEYS.iter().zip(Params::DEFAULTS) {
+            let v = match (lookup(table, key), default) {
+                (Some(v), _) => number(v, key).map_err(err)?,
+                (None, Some(d)) => *d,
+                (None, None) => return Err(err(format!("missing key {key}"))),
+            };
+            base.set(key, v);
         }
         base.validate().map_err(err)?;
         for w in base.warnings() {

@@ -66,6 +66,9 @@ const UNITS: &[(&str, &str)] = &[
     ("auxiliaries.dcdc_efficiency", "1"),
     ("aging.c_nom", "C-rate (1/h)"),
     ("aging.throughput_directions", "directions (1 or 2)"),
+    ("use.charge_target_soc", "1 (SoC)"),
+    ("use.charge_at_departure", "0 or 1"),
+    ("use.charged_days_share", "1"),
     ("ecms.s", "1"),
     ("ecms.s_price", "1"),
     ("ecms.kp", "1/SoC"),
@@ -358,6 +361,18 @@ const MEANINGS: &[(&str, &str)] = &[
     ),
     ("charger.power_kw", "charger power (AC side)"),
     (
+        "use.charge_target_soc",
+        "the SoC a charge ends at (held to battery.soc_max)",
+    ),
+    (
+        "use.charge_at_departure",
+        "0: charged on arrival, the pack rests at the target; 1: charged just before departure, it rests at the SoC the drive ended at",
+    ),
+    (
+        "use.charged_days_share",
+        "the share of days the car is charged (the days evenly spread; on the others the next drive starts where the last ended)",
+    ),
+    (
         "charger.efficiency",
         "charging efficiency, grid to pack terminals",
     ),
@@ -373,7 +388,7 @@ const MEANINGS: &[(&str, &str)] = &[
     ),
     (
         "use.rest_soc",
-        "SoC the pack rests at between drives (default battery.soc_max)",
+        "holds the SoC the pack rests at between drives at one value (absent: it follows from the charging habit, use.charge_*)",
     ),
     (
         "controller.kind",
@@ -406,6 +421,12 @@ pub fn all() -> Vec<KeyInfo> {
         names.extend(shared.iter().copied().filter(in_section));
     }
     names.extend(crate::config::PROCEDURE_KEYS);
+    // The parameters of the optional sections ([charger], [use]).
+    let in_required = |k: &&'static str| {
+        k.split_once('.')
+            .is_some_and(|(a, _)| sections.contains(&a))
+    };
+    names.extend(Params::KEYS.iter().copied().filter(|k| !in_required(k)));
     names.extend(crate::config::CONTROLLER_KEYS);
     names
         .into_iter()

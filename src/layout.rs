@@ -151,7 +151,7 @@ const _: () = assert!(std::mem::size_of::<GpuStep>() == 32);
 /// `GpuParams` from the parameter list (`records::param_list!`): its fields in `Params` order,
 /// then the `VariantConsts` tail (`records::variant_consts_list!`) and the fixed-point window.
 macro_rules! gpu_params {
-    ($( $field:ident : $key:literal $(* $scale:tt)? $(+ $offset:tt)? ),* $(,)?) => {
+    ($( $field:ident : $key:literal $(* $scale:tt)? $(+ $offset:tt)? $(default $def:literal)? ),* $(,)?) => {
         crate::records::variant_consts_list!(gpu_params_with [$($field)*]);
     };
 }
@@ -194,7 +194,7 @@ macro_rules! gpu_params_with {
     };
 }
 crate::records::param_list!(gpu_params);
-const _: () = assert!(std::mem::size_of::<GpuParams>() == 272);
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 288);
 
 /// Number of `Params` fields at the head of `GpuParams`.
 pub const GPU_PARAMS_FIELDS: usize = Params::FIELDS.len();

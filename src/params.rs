@@ -4,11 +4,21 @@
 //! sweep may vary is a field here. Field names carry their units. The GPU path packs the same
 //! fields, in the same order, into `layout::GpuParams` (f32).
 
+/// A parameter's default from its list line: None where the line has none.
+macro_rules! param_default {
+    () => {
+        None
+    };
+    ($d:literal) => {
+        Some($d as f64)
+    };
+}
+
 /// Generates `Params`, its field-name table (the TOML dotted keys a variant or sweep axis uses) and
 /// by-name access, from the one list `records::param_list!`, so that names and fields cannot drift
 /// apart.
 macro_rules! params {
-    ($( $field:ident : $key:literal $(* $scale:tt)? $(+ $offset:tt)? ),* $(,)?) => {
+    ($( $field:ident : $key:literal $(* $scale:tt)? $(+ $offset:tt)? $(default $def:literal)? ),* $(,)?) => {
         #[derive(Clone, Copy, Debug, PartialEq)]
         pub struct Params { $( pub $field: f64, )* }
 
@@ -18,6 +28,10 @@ macro_rules! params {
 
             /// The name of each field, in field order.
             pub const FIELDS: &'static [&'static str] = &[ $( stringify!($field), )* ];
+
+            /// The value a design that leaves a key out gets (in the key's unit), field by field;
+            /// None: the key is required.
+            pub const DEFAULTS: &'static [Option<f64>] = &[ $( param_default!($($def)?), )* ];
 
             /// Every field 0 (a starting point for builders and tests).
             pub fn zero() -> Params { Params { $( $field: 0.0, )* } }
@@ -251,6 +265,26 @@ impl Params {
                     "{key} must be a whole number >= 1 and at most 1000000 (the largest pack taken), got {v}"
                 ));
             }
+        }
+        if !(self.charger_power_kw > 0.0 && self.charger_power_kw.is_finite()) {
+            return Err(format!(
+                "charger.power_kw must be a number > 0, got {}",
+                self.charger_power_kw
+            ));
+        }
+        for (key, v) in [
+            ("use.charge_target_soc", self.charge_target_soc),
+            ("use.charged_days_share", self.charged_days_share),
+        ] {
+            if !(v > 0.0 && v <= 1.0) {
+                return Err(format!("{key} must be in (0, 1], got {v}"));
+            }
+        }
+        if self.charge_at_departure != 0.0 && self.charge_at_departure != 1.0 {
+            return Err(format!(
+                "use.charge_at_departure must be 0 (charged on arrival) or 1 (just before departure), got {}",
+                self.charge_at_departure
+            ));
         }
         if self.throughput_directions != 1.0 && self.throughput_directions != 2.0 {
             return Err(format!(

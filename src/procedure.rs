@@ -301,6 +301,8 @@ pub struct WltpFigures {
     /// choice). Equal, and the cycle life, where `[use]` leaves calendar aging out.
     pub years_to_eol_sum: Option<f64>,
     pub years_to_eol_shared: Option<f64>,
+    /// The mean SoC the pack rests at between drives under `[use]`'s charging rule.
+    pub rest_soc_mean: Option<f64>,
 }
 
 /// The CS test's charge-balance correction (Sub-Annex 8 Appendix 2): applied when the battery
@@ -343,7 +345,7 @@ pub fn recharge(
     let voc = battery::pack_voc_v(p.n_series, curve_mean(&pt.cell.ocv_v, soc_from, soc_to));
     let (r_ch, _) = pt.cell.resistances_at(mid);
     let chg = battery::pack_branch(&pt.cell, voc, &r_ch, p.n_series, p.n_parallel, true);
-    let p_term = charger.power_kw * 1000.0 * charger.efficiency;
+    let p_term = p.charger_power_kw * 1000.0 * charger.efficiency;
     // Charging power is negative (4.23 sign); a charging current always exists.
     let (i, _) = battery::branch_current_a(&chg, -p_term);
     let i = (-i.unwrap_or(0.0)).min(p.pack_charge_limit_a());
@@ -451,6 +453,7 @@ pub fn figures(
         f.km_to_eol_use = Some(life.km_to_eol);
         f.years_to_eol_sum = Some(life.years_sum);
         f.years_to_eol_shared = Some(life.years_shared);
+        f.rest_soc_mean = Some(life.rest_soc_mean);
     }
     f
 }
@@ -465,6 +468,8 @@ pub struct Life {
     /// Under the sum (A.2) and the shared state (A.4): the bounds the figures report beside it.
     pub years_sum: f64,
     pub years_shared: f64,
+    /// The mean SoC the pack rests at between drives (the charging rule's, or `use.rest_soc`).
+    pub rest_soc_mean: f64,
 }
 
 /// Cumulative (distance km, severity-weighted cell Ah, SoC) of a day's drive of `d_km` from
@@ -496,10 +501,154 @@ pub fn drive_at(run: &WltpRun, d_km: f64, cs_distance_m: f64) -> (f64, f64) {
     (a0 + rate * (d_km - d0), s0)
 }
 
+/// The day's drive of `d_km` from SoC `soc` (<= soc_max): (severity-weighted cell Ah, the SoC
+/// it ends at), read off the CD test's curve from the point where the test had that SoC
+/// ([`drive_at`]; below the CD test's last SoC, the CS test's Ah per km).
+pub fn drive_from(run: &WltpRun, soc: f64, d_km: f64, cs_distance_m: f64) -> (f64, f64) {
+    let x0 = curve_distance_at(run, soc);
+    let (a0, _) = drive_at(run, x0, cs_distance_m);
+    let (a1, s1) = drive_at(run, x0 + d_km, cs_distance_m);
+    (a1 - a0, s1)
+}
+
+/// The distance (km) along the CD test's curve at which its SoC falls to `soc`: 0 at soc_max
+/// and above, the CD test's whole distance at or below its last SoC.
+fn curve_distance_at(run: &WltpRun, soc: f64) -> f64 {
+    let (mut d0, mut s0) = (0.0, run.params.soc_max);
+    if soc >= s0 {
+        return 0.0;
+    }
+    for r in &run.cd {
+        let d1 = d0 + r.distance_m / 1000.0;
+        if soc >= r.soc_end {
+            let f = if s0 > r.soc_end {
+                (s0 - soc) / (s0 - r.soc_end)
+            } else {
+                0.0
+            };
+            return d0 + f * (d1 - d0);
+        }
+        d0 = d1;
+        s0 = r.soc_end;
+    }
+    d0
+}
+
+/// Days of the charging pattern [`daily_life`] follows when the car is charged on a share of
+/// days only (52 weeks): days are charged evenly spread (day k when floor((k + 1) f) >
+/// floor(k f)), and the daily distances follow their shares evenly spread too.
+pub const CHARGING_PATTERN_DAYS: usize = 364;
+
+/// One day of daily use: its distance class, its start SoC, whether the car is charged after
+/// it. What the day adds: severity-weighted Ah (drive and charge), the SoC the pack rests at.
+struct Day {
+    ah_eff: f64,
+    rest_soc: f64,
+    /// The SoC the next day starts from.
+    next_soc: f64,
+}
+
+/// A day of `d_km` from `soc`, charged to the target after it when `charged` (on arrival or
+/// just before the next departure, `use.charge_at_departure`).
+fn day(
+    pt: &Powertrain,
+    run: &WltpRun,
+    charger: &Charger,
+    (soc, d_km, charged): (f64, f64, bool),
+    cs_distance_m: f64,
+) -> Day {
+    let p = &run.params;
+    let target = p.charge_target_soc.min(p.soc_max);
+    let (a_drive, soc_end) = drive_from(run, soc, d_km, cs_distance_m);
+    if !charged || soc_end >= target {
+        return Day {
+            ah_eff: a_drive,
+            rest_soc: soc_end,
+            next_soc: soc_end,
+        };
+    }
+    let (c_chg, _) = recharge(pt, p, charger, soc_end, target);
+    // The recharge's throughput, where the convention counts charging (`aged_share`).
+    let ah_chg = (target - soc_end) * p.cell_capacity_ah * crate::ecms::aged_share(p, -1.0);
+    let sigma = aging::severity(c_chg, p.cell_temp_k, p.c_nom, p.t_nom_k);
+    Day {
+        ah_eff: a_drive + sigma * ah_chg,
+        rest_soc: if p.charge_at_departure == 1.0 {
+            soc_end
+        } else {
+            target
+        },
+        next_soc: target,
+    }
+}
+
+/// The days' means under `u`: (severity-weighted Ah a day, km a day, mean calendar rate at the
+/// rest SoC, mean rest SoC). Charged every day, each day starts at the target, and the means are
+/// the shares' weighted sums; charged on a share of days only, they are the means over the
+/// [`CHARGING_PATTERN_DAYS`] days of the pattern, each day starting where the last ended.
+fn daily_means(
+    pt: &Powertrain,
+    run: &WltpRun,
+    charger: &Charger,
+    u: &Use,
+    cs_distance_m: f64,
+) -> (f64, f64, f64, f64) {
+    let p = &run.params;
+    let target = p.charge_target_soc.min(p.soc_max);
+    let rate = |soc: f64| aging::calendar_rate(u.rest_soc.unwrap_or(soc), p.cell_temp_k);
+    let (mut ah, mut km, mut cal, mut rest) = (0.0, 0.0, 0.0, 0.0);
+    if p.charged_days_share == 1.0 {
+        for (&d, &share) in u.daily_km.iter().zip(&u.daily_share) {
+            let x = day(pt, run, charger, (target, d, true), cs_distance_m);
+            ah += share * x.ah_eff;
+            km += share * d;
+            cal += share * rate(x.rest_soc);
+            rest += share * x.rest_soc;
+        }
+        if p.charge_at_departure == 0.0 {
+            // Every day rests at the target: its rate, not a sum of shares of it.
+            (cal, rest) = (rate(target), u.rest_soc.unwrap_or(target));
+        }
+        return (ah, km, cal, rest);
+    }
+    let f = p.charged_days_share;
+    let mut counts = vec![0.0; u.daily_km.len()];
+    let mut soc = target;
+    for k in 0..CHARGING_PATTERN_DAYS {
+        // The distance class furthest behind its share so far.
+        let c = (0..counts.len())
+            .max_by(|&i, &j| {
+                let lag = |m: usize| u.daily_share[m] * (k + 1) as f64 - counts[m];
+                lag(i).total_cmp(&lag(j)).then(j.cmp(&i))
+            })
+            .unwrap_or(0);
+        counts[c] += 1.0;
+        let charged = ((k + 1) as f64 * f).floor() > (k as f64 * f).floor();
+        let x = day(
+            pt,
+            run,
+            charger,
+            (soc, u.daily_km[c], charged),
+            cs_distance_m,
+        );
+        ah += x.ah_eff;
+        km += u.daily_km[c];
+        cal += rate(x.rest_soc);
+        rest += u.rest_soc.unwrap_or(x.rest_soc);
+        soc = x.next_soc;
+    }
+    let n = CHARGING_PATTERN_DAYS as f64;
+    (ah / n, km / n, cal / n, rest / n)
+}
+
 /// Years and km to end of life under daily use (MODEL.md "Aging" and "Battery life under daily
-/// use"): each day drives its distance from `soc_max` and recharges to `soc_max` at the charger's
-/// C-rate; the day's severity-weighted Ah (drive + charge, Wang's law through the severity factor)
-/// against Gamma(c_nom, T_nom), with calendar aging at rest when `use.calendar_aging` selects it ((A.2) to (A.4)).
+/// use"): each day drives its distance from where the last left the pack (the charge target on
+/// a day after charging) and, where it is charged, recharges to the target at the charger's
+/// C-rate; the day's severity-weighted Ah (drive + charge, Wang's law through the severity
+/// factor) against Gamma(c_nom, T_nom), with calendar aging at the SoC the pack rests at when
+/// `use.calendar_aging` selects it ((A.2) to (A.4)). The pack rests at the target when it is
+/// charged on arrival, at the drive's end SoC when it is charged just before departure or not
+/// at all (`use.rest_soc`, where given, overrides the rest SoC).
 pub fn daily_life(
     pt: &Powertrain,
     run: &WltpRun,
@@ -508,25 +657,12 @@ pub fn daily_life(
     cs_distance_m: f64,
 ) -> Life {
     let p = &run.params;
-    let mut ah_day = 0.0;
-    let mut km_day = 0.0;
-    for (&d, &share) in u.daily_km.iter().zip(&u.daily_share) {
-        let (a_drive, soc_end) = drive_at(run, d, cs_distance_m);
-        let (c_chg, _) = recharge(pt, p, charger, soc_end, p.soc_max);
-        // The recharge's throughput, where the convention counts charging (`aged_share`).
-        let ah_chg =
-            (p.soc_max - soc_end).max(0.0) * p.cell_capacity_ah * crate::ecms::aged_share(p, -1.0);
-        let sigma = aging::severity(c_chg, p.cell_temp_k, p.c_nom, p.t_nom_k);
-        ah_day += share * (a_drive + sigma * ah_chg);
-        km_day += share * d;
-    }
+    let (ah_day, km_day, mean_rate, rest_soc_mean) =
+        daily_means(pt, run, charger, u, cs_distance_m);
     // (A.2) to (A.4): calendar aging at the rest SoC with the cycle aging; without it, the
     // cycle life alone (no calendar rate, whose maximum is then the cycle life).
     let (cal_rate, combine) = match u.calendar {
-        Some(combine) => (
-            aging::calendar_rate(u.rest_soc.unwrap_or(p.soc_max), p.cell_temp_k),
-            combine,
-        ),
+        Some(combine) => (mean_rate, combine),
         None => (0.0, aging::Combine::Max),
     };
     let years_by = |combine| {
@@ -545,5 +681,6 @@ pub fn daily_life(
         km_to_eol: years * u.days_per_year * km_day,
         years_sum: years_by(aging::Combine::Sum),
         years_shared: years_by(aging::Combine::Shared),
+        rest_soc_mean,
     }
 }

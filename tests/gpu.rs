@@ -886,6 +886,7 @@ fn every_parameter_varies_per_variant() {
             "battery.n_series" | "battery.n_parallel" => p.set(key, v + 1.0),
             // The other throughput convention: the charge drawn only.
             "aging.throughput_directions" => p.set(key, 1.0),
+            "use.charge_at_departure" => p.set(key, 1.0),
             _ if v == 0.0 => p.set(key, 2.0),
             _ => {
                 p.set(key, v * 1.03) && p.validate().is_ok() || {

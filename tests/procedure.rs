@@ -250,7 +250,8 @@ fn cs_correction_follows_the_threshold() {
 #[test]
 fn daily_use_life_hand_worked() {
     let d = base_design();
-    let p = d.base;
+    let mut p = d.base;
+    p.charger_power_kw = 2.5;
     // One CD phase of 10 km: 0.2 effective cell Ah, SoC 0.95 -> 0.5; CS: 0.05 Ah per 20 km.
     let run = WltpRun {
         params: p,
@@ -285,10 +286,7 @@ fn daily_use_life_hand_worked() {
 
     // A charger whose current is known: P_term = 2 kW; solve (U + drop(I)) I = P by hand, the
     // charge drop of the resistance columns at the middle SoC, by bisection (no closed form).
-    let charger = Charger {
-        power_kw: 2.5,
-        efficiency: 0.8,
-    };
+    let charger = Charger { efficiency: 0.8 };
     let (c_rate, e_ac) = procedure::recharge(&d.powertrain, &p, &charger, 0.5, 0.95);
     let cell = &d.powertrain.cell();
     let term = |u: f64, mid: f64, i: f64| {
@@ -407,6 +405,79 @@ fn daily_use_life_hand_worked() {
         (life.years_sum, life.years_shared),
         (life.years_to_eol, life.years_to_eol)
     );
+
+    // Charging rules on the same run, 5 km a day, calendar aging on one state. Charged just
+    // before departure, every day: the pack rests where the drive left it (0.725).
+    let five = Use {
+        daily_km: vec![5.0],
+        daily_share: vec![1.0],
+        calendar: Some(aging::Combine::Shared),
+        rest_soc: None,
+        ..usage.clone()
+    };
+    let with = |f: &dyn Fn(&mut Params)| {
+        let mut r = run.clone();
+        f(&mut r.params);
+        procedure::daily_life(&d.powertrain, &r, &charger, &five, 20_000.0)
+    };
+    let rate_term = aging::rate_term(p.c_nom, p.t_nom_k);
+    let life_of = |ah_day: f64, rate: f64| {
+        aging::years_to_eol(
+            rate,
+            ah_day * 250.0,
+            rate_term,
+            p.eol_loss_pct,
+            aging::Combine::Shared,
+        )
+    };
+    let departure = with(&|q| q.charge_at_departure = 1.0);
+    assert!((departure.rest_soc_mean - 0.725).abs() < 1e-12);
+    assert!(
+        (departure.ah_eff_per_day - day5).abs() < 1e-12,
+        "the same drive and charge"
+    );
+    let want = life_of(day5, cal_rate(0.725));
+    assert!((departure.years_to_eol - want).abs() < 1e-9 * want);
+    let arrival = with(&|_| {});
+    assert_eq!(arrival.rest_soc_mean, p.soc_max);
+    assert!(
+        arrival.years_to_eol < departure.years_to_eol,
+        "a fuller rest ages faster"
+    );
+    // To a target of 0.8 on arrival: the day drives 5 km from 0.8 along the CD curve (3.33 to
+    // 8.33 km: 0.1 Ah, down to 0.575) and charges 0.575 -> 0.8; the pack rests at 0.8.
+    let target = with(&|q| q.charge_target_soc = 0.8);
+    let c_08 = {
+        let u = p.n_series * hevsweep::study::curve_mean(cell.ocv_v(), 0.575, 0.8);
+        solve(u, 0.5 * (0.575 + 0.8)) / p.n_parallel / p.cell_capacity_ah
+    };
+    let day_08 = 0.1 + sigma(c_08) * (0.8 - 0.575) * p.cell_capacity_ah;
+    assert!(
+        (target.ah_eff_per_day - day_08).abs() < 1e-9,
+        "{target:?} vs {day_08}"
+    );
+    assert!((target.rest_soc_mean - 0.8).abs() < 1e-12);
+    // A hand-made week: charged on 3 days in 7 (days 2, 4 and 6, evenly spread), on arrival.
+    // Rest SoCs 0.725, 0.5, 0.95, 0.725, 0.95, 0.725, 0.95; the third day starts at the CD test's
+    // end (0.5) and drives on the CS test's rate (0.05 Ah per 20 km); each charge is 0.5 -> 0.95.
+    let week = with(&|q| q.charged_days_share = 3.0 / 7.0);
+    let rests = [0.725, 0.5, 0.95, 0.725, 0.95, 0.725, 0.95];
+    let rest_mean = rests.iter().sum::<f64>() / 7.0;
+    assert!((week.rest_soc_mean - rest_mean).abs() < 1e-12, "{week:?}");
+    let charge = sigma(c_rate) * 0.45 * p.cell_capacity_ah;
+    let ah_week = (6.0 * 0.1 + 0.05 / 20.0 * 5.0 + 3.0 * charge) / 7.0;
+    assert!(
+        (week.ah_eff_per_day - ah_week).abs() < 1e-12,
+        "{} vs {ah_week}",
+        week.ah_eff_per_day
+    );
+    let rate_week = rests.iter().map(|&s| cal_rate(s)).sum::<f64>() / 7.0;
+    let want = life_of(ah_week, rate_week);
+    assert!(
+        (week.years_to_eol - want).abs() < 1e-9 * want,
+        "{} vs {want}",
+        week.years_to_eol
+    );
 }
 
 /// The base design's text with `extra` appended and `replace` applied.
@@ -504,7 +575,7 @@ fn bad_keys_in_the_new_sections_are_rejected_naming_file_and_key() {
     // The shipped base parses, with the sections as written.
     let d = base_design();
     assert_eq!(d.settings.procedure.kind, Kind::Single);
-    assert_eq!(d.settings.charger.power_kw, 3.7);
+    assert_eq!(d.base.charger_power_kw, 3.7);
     assert_eq!(d.settings.usage.as_ref().unwrap().daily_km.len(), 4);
     assert_eq!(d.s_price, 2.746);
     let ps = Design::load(&root().join("designs/pack_sizing.toml")).unwrap();
