@@ -55,6 +55,10 @@ pub const OBJECTIVE_COLUMNS: &[(&str, &str)] = &[
     ),
     ("years_to_eol", "Years to end of life, daily use (a)"),
     ("km_to_eol_use", "Distance to end of life, daily use (km)"),
+    ("rest_soc_mean", "Mean SoC at rest between drives (-)"),
+    ("uf_use", "Electric share of km, daily use (-)"),
+    ("fc_use_l_per_100km", "Fuel, daily use (L/100 km)"),
+    ("co2_use_g_per_km", "CO2, daily use (g/km)"),
     (
         "years_to_eol_sum",
         "Years to end of life, calendar + cycle loss (a)",

@@ -303,6 +303,12 @@ pub struct WltpFigures {
     pub years_to_eol_shared: Option<f64>,
     /// The mean SoC the pack rests at between drives under `[use]`'s charging rule.
     pub rest_soc_mean: Option<f64>,
+    /// The figures of `[use]`'s days and charging habit beside the regulation's UF-weighted
+    /// ones: the equivalent electric share of km (the utility factor of this use), fuel
+    /// (L/100 km) and CO2 (g/km) over the days (past the CD test, the CS test's fuel as burnt).
+    pub uf_use: Option<f64>,
+    pub fc_use_l_per_100km: Option<f64>,
+    pub co2_use_g_per_km: Option<f64>,
 }
 
 /// The CS test's charge-balance correction (Sub-Annex 8 Appendix 2): applied when the battery
@@ -387,14 +393,7 @@ pub fn figures(
     let cd = run.cd_phases();
     // + 0.0: an empty sum is -0.0, and no distance is 0.
     let r_cdc_m: f64 = cd.iter().map(|r| r.distance_m).sum::<f64>() + 0.0;
-    let mut aer_m = 0.0;
-    for r in &run.cd {
-        if r.fire_m.is_finite() {
-            aer_m += r.fire_m;
-            break;
-        }
-        aer_m += r.distance_m;
-    }
+    let aer_m = aer_m(run);
     let cd_km = r_cdc_m / 1000.0;
     let cd_fuel: f64 = cd.iter().map(|r| r.fuel_g).sum();
     let co2_cd_avg = per_km(cd_fuel * co2, cd_km);
@@ -454,6 +453,9 @@ pub fn figures(
         f.years_to_eol_sum = Some(life.years_sum);
         f.years_to_eol_shared = Some(life.years_shared);
         f.rest_soc_mean = Some(life.rest_soc_mean);
+        f.uf_use = Some(life.electric_share);
+        f.fc_use_l_per_100km = Some(life.fuel_g_per_km / density_g_per_l * 100.0);
+        f.co2_use_g_per_km = Some(life.fuel_g_per_km * co2);
     }
     f
 }
@@ -470,6 +472,11 @@ pub struct Life {
     pub years_shared: f64,
     /// The mean SoC the pack rests at between drives (the charging rule's, or `use.rest_soc`).
     pub rest_soc_mean: f64,
+    /// The days' equivalent electric share of km, 1 - their fuel per km over the CS test's (the
+    /// utility factor of this use and charging habit, as EAER is to the CD range), and their fuel
+    /// per km (g/km; past the CD test, the CS test's fuel as burnt).
+    pub electric_share: f64,
+    pub fuel_g_per_km: f64,
 }
 
 /// Cumulative (distance km, severity-weighted cell Ah, SoC) of a day's drive of `d_km` from
@@ -499,6 +506,44 @@ pub fn drive_at(run: &WltpRun, d_km: f64, cs_distance_m: f64) -> (f64, f64) {
         0.0
     };
     (a0 + rate * (d_km - d0), s0)
+}
+
+/// The CD test's all-electric range (m): the distance to its first fuel-burning step.
+fn aer_m(run: &WltpRun) -> f64 {
+    let mut aer = 0.0;
+    for r in &run.cd {
+        if r.fire_m.is_finite() {
+            return aer + r.fire_m;
+        }
+        aer += r.distance_m;
+    }
+    aer
+}
+
+/// The fuel (g) burnt over the first `d_km` of the CD test's curve, piecewise linear between
+/// phase ends and past the test's end at the CS test's fuel per km.
+fn fuel_at(run: &WltpRun, d_km: f64, cs_distance_m: f64) -> f64 {
+    let (mut d0, mut f0) = (0.0, 0.0);
+    for r in &run.cd {
+        let d1 = d0 + r.distance_m / 1000.0;
+        if d_km <= d1 {
+            let t = if d1 > d0 {
+                (d_km - d0) / (d1 - d0)
+            } else {
+                1.0
+            };
+            return f0 + t * r.fuel_g;
+        }
+        d0 = d1;
+        f0 += r.fuel_g;
+    }
+    let cs_km = cs_distance_m / 1000.0;
+    let rate = if cs_km > 0.0 {
+        run.cs.acc.fuel_g / cs_km
+    } else {
+        0.0
+    };
+    f0 + rate * (d_km - d0)
 }
 
 /// The day's drive of `d_km` from SoC `soc` (<= soc_max): (severity-weighted cell Ah, the SoC
@@ -546,6 +591,8 @@ struct Day {
     rest_soc: f64,
     /// The SoC the next day starts from.
     next_soc: f64,
+    /// Fuel burnt (g).
+    fuel_g: f64,
 }
 
 /// A day of `d_km` from `soc`, charged to the target after it when `charged` (on arrival or
@@ -560,11 +607,14 @@ fn day(
     let p = &run.params;
     let target = p.charge_target_soc.min(p.soc_max);
     let (a_drive, soc_end) = drive_from(run, soc, d_km, cs_distance_m);
+    let x0 = curve_distance_at(run, soc);
+    let fuel_g = fuel_at(run, x0 + d_km, cs_distance_m) - fuel_at(run, x0, cs_distance_m);
     if !charged || soc_end >= target {
         return Day {
             ah_eff: a_drive,
             rest_soc: soc_end,
             next_soc: soc_end,
+            fuel_g,
         };
     }
     let (c_chg, _) = recharge(pt, p, charger, soc_end, target);
@@ -579,12 +629,34 @@ fn day(
             target
         },
         next_soc: target,
+        fuel_g,
     }
 }
 
-/// The days' means under `u`: (severity-weighted Ah a day, km a day, mean calendar rate at the
-/// rest SoC, mean rest SoC). Charged every day, each day starts at the target, and the means are
-/// the shares' weighted sums; charged on a share of days only, they are the means over the
+/// The means over the days of daily use: severity-weighted Ah, km, calendar rate at the rest
+/// SoC, rest SoC and fuel (g), a day each.
+#[derive(Clone, Copy, Debug, Default)]
+struct Means {
+    ah: f64,
+    km: f64,
+    cal: f64,
+    rest: f64,
+    fuel_g: f64,
+}
+
+impl Means {
+    /// Adds `w` of a day of `km` resting at a calendar rate `cal`.
+    fn add(&mut self, w: f64, x: &Day, km: f64, cal: f64, rest: f64) {
+        self.ah += w * x.ah_eff;
+        self.km += w * km;
+        self.cal += w * cal;
+        self.rest += w * rest;
+        self.fuel_g += w * x.fuel_g;
+    }
+}
+
+/// The days' means under `u`. Charged every day, each day starts at the target, and the means
+/// are the shares' weighted sums; charged on a share of days only, they are the means over the
 /// [`CHARGING_PATTERN_DAYS`] days of the pattern, each day starting where the last ended.
 fn daily_means(
     pt: &Powertrain,
@@ -592,28 +664,27 @@ fn daily_means(
     charger: &Charger,
     u: &Use,
     cs_distance_m: f64,
-) -> (f64, f64, f64, f64) {
+) -> Means {
     let p = &run.params;
     let target = p.charge_target_soc.min(p.soc_max);
     let rate = |soc: f64| aging::calendar_rate(u.rest_soc.unwrap_or(soc), p.cell_temp_k);
-    let (mut ah, mut km, mut cal, mut rest) = (0.0, 0.0, 0.0, 0.0);
+    let mut m = Means::default();
     if p.charged_days_share == 1.0 {
         for (&d, &share) in u.daily_km.iter().zip(&u.daily_share) {
             let x = day(pt, run, charger, (target, d, true), cs_distance_m);
-            ah += share * x.ah_eff;
-            km += share * d;
-            cal += share * rate(x.rest_soc);
-            rest += share * x.rest_soc;
+            let rest = u.rest_soc.unwrap_or(x.rest_soc);
+            m.add(share, &x, d, rate(x.rest_soc), rest);
         }
         if p.charge_at_departure == 0.0 {
             // Every day rests at the target: its rate, not a sum of shares of it.
-            (cal, rest) = (rate(target), u.rest_soc.unwrap_or(target));
+            (m.cal, m.rest) = (rate(target), u.rest_soc.unwrap_or(target));
         }
-        return (ah, km, cal, rest);
+        return m;
     }
     let f = p.charged_days_share;
     let mut counts = vec![0.0; u.daily_km.len()];
     let mut soc = target;
+    let w = 1.0 / CHARGING_PATTERN_DAYS as f64;
     for k in 0..CHARGING_PATTERN_DAYS {
         // The distance class furthest behind its share so far.
         let c = (0..counts.len())
@@ -624,21 +695,12 @@ fn daily_means(
             .unwrap_or(0);
         counts[c] += 1.0;
         let charged = ((k + 1) as f64 * f).floor() > (k as f64 * f).floor();
-        let x = day(
-            pt,
-            run,
-            charger,
-            (soc, u.daily_km[c], charged),
-            cs_distance_m,
-        );
-        ah += x.ah_eff;
-        km += u.daily_km[c];
-        cal += rate(x.rest_soc);
-        rest += u.rest_soc.unwrap_or(x.rest_soc);
+        let d = u.daily_km[c];
+        let x = day(pt, run, charger, (soc, d, charged), cs_distance_m);
+        m.add(w, &x, d, rate(x.rest_soc), u.rest_soc.unwrap_or(x.rest_soc));
         soc = x.next_soc;
     }
-    let n = CHARGING_PATTERN_DAYS as f64;
-    (ah / n, km / n, cal / n, rest / n)
+    m
 }
 
 /// Years and km to end of life under daily use (MODEL.md "Aging" and "Battery life under daily
@@ -657,8 +719,12 @@ pub fn daily_life(
     cs_distance_m: f64,
 ) -> Life {
     let p = &run.params;
-    let (ah_day, km_day, mean_rate, rest_soc_mean) =
-        daily_means(pt, run, charger, u, cs_distance_m);
+    let m = daily_means(pt, run, charger, u, cs_distance_m);
+    let (ah_day, km_day, mean_rate, rest_soc_mean) = (m.ah, m.km, m.cal, m.rest);
+    // The days' fuel per km against the CS test's: the share of km the days drive as if on
+    // electricity (as EAER is to the CD test's range).
+    let fuel_g_per_km = m.fuel_g / m.km;
+    let cs_fuel_g_per_km = run.cs.acc.fuel_g / (cs_distance_m / 1000.0);
     // (A.2) to (A.4): calendar aging at the rest SoC with the cycle aging; without it, the
     // cycle life alone (no calendar rate, whose maximum is then the cycle life).
     let (cal_rate, combine) = match u.calendar {
@@ -682,5 +748,7 @@ pub fn daily_life(
         years_sum: years_by(aging::Combine::Sum),
         years_shared: years_by(aging::Combine::Shared),
         rest_soc_mean,
+        electric_share: 1.0 - fuel_g_per_km / cs_fuel_g_per_km,
+        fuel_g_per_km,
     }
 }

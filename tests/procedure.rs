@@ -471,6 +471,28 @@ fn daily_use_life_hand_worked() {
         "{} vs {ah_week}",
         week.ah_eff_per_day
     );
+    // Its days drive on electricity until the CD test's engine start (here its whole 10 km):
+    // all but the third day's 5 km, which starts at the CD test's end and burns the CS test's
+    // fuel (400 g per 20 km here): a utility factor of 6/7, 100 g over 35 km.
+    let mut fueled = run.clone();
+    fueled.cs.acc.fuel_g = 400.0;
+    fueled.params.charged_days_share = 3.0 / 7.0;
+    let fueled_week = procedure::daily_life(&d.powertrain, &fueled, &charger, &five, 20_000.0);
+    assert!(
+        (fueled_week.electric_share - 6.0 / 7.0).abs() < 1e-12,
+        "{fueled_week:?}"
+    );
+    assert!((fueled_week.fuel_g_per_km - 100.0 / 35.0).abs() < 1e-12);
+    fueled.params.charged_days_share = 1.0;
+    let fueled_daily = procedure::daily_life(&d.powertrain, &fueled, &charger, &five, 20_000.0);
+    assert_eq!(
+        (fueled_daily.electric_share, fueled_daily.fuel_g_per_km),
+        (1.0, 0.0)
+    );
+    assert!(
+        arrival.electric_share.is_nan(),
+        "no CS fuel to compare with"
+    );
     let rate_week = rests.iter().map(|&s| cal_rate(s)).sum::<f64>() / 7.0;
     let want = life_of(ah_week, rate_week);
     assert!(

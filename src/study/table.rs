@@ -308,6 +308,9 @@ fn not_finite_reason(name: &str, v: f64, o: &Outcome, x: &Extra) -> &'static str
         "eaer_km" if f.is_some_and(|f| !positive(f.r_cdc_km)) => {
             "the charge-depleting test covered no distance"
         }
+        "uf_use" if f.is_some_and(|f| !positive(f.co2_cs_g_per_km)) => {
+            "the charge-sustaining test burnt no fuel, so the share of km driven as on electricity is undefined"
+        }
         "eaer_km" if f.is_some_and(|f| !positive(f.co2_cs_g_per_km)) => {
             "the charge-sustaining test burnt no fuel, so the CO2 ratio that defines EAER is undefined"
         }
