@@ -483,7 +483,24 @@ pub struct Life {
 /// `soc_max`: the CD test's curve, piecewise linear between phase ends; past its end, the CS
 /// test's Ah per km and the SoC the CD test ended at.
 pub fn drive_at(run: &WltpRun, d_km: f64, cs_distance_m: f64) -> (f64, f64) {
-    let (mut d0, mut a0, mut s0) = (0.0, 0.0, run.params.soc_max);
+    let c = curve_at(run, d_km, cs_distance_m);
+    (c.ah_eff, c.soc)
+}
+
+/// A point of the CD test's curve ([`curve_at`]).
+#[derive(Clone, Copy, Debug)]
+struct CurvePoint {
+    /// Cumulative severity-weighted cell Ah and fuel (g), and the SoC there.
+    ah_eff: f64,
+    fuel_g: f64,
+    soc: f64,
+}
+
+/// The CD test's curve at `d_km` from its start: cumulative severity-weighted cell Ah and fuel,
+/// and the SoC, piecewise linear between phase ends; past the test's end, the CS test's Ah and
+/// fuel per km at the SoC the test ended at.
+fn curve_at(run: &WltpRun, d_km: f64, cs_distance_m: f64) -> CurvePoint {
+    let (mut d0, mut a0, mut f0, mut s0) = (0.0, 0.0, 0.0, run.params.soc_max);
     for r in &run.cd {
         let d1 = d0 + r.distance_m / 1000.0;
         let a1 = a0 + r.ah_eff_cell;
@@ -493,19 +510,24 @@ pub fn drive_at(run: &WltpRun, d_km: f64, cs_distance_m: f64) -> (f64, f64) {
             } else {
                 1.0
             };
-            return (a0 + f * (a1 - a0), s0 + f * (r.soc_end - s0));
+            return CurvePoint {
+                ah_eff: a0 + f * (a1 - a0),
+                fuel_g: f0 + f * r.fuel_g,
+                soc: s0 + f * (r.soc_end - s0),
+            };
         }
         d0 = d1;
         a0 = a1;
+        f0 += r.fuel_g;
         s0 = r.soc_end;
     }
     let cs_km = cs_distance_m / 1000.0;
-    let rate = if cs_km > 0.0 {
-        run.cs.acc.ah_eff_cell / cs_km
-    } else {
-        0.0
-    };
-    (a0 + rate * (d_km - d0), s0)
+    let per_km = |x: f64| if cs_km > 0.0 { x / cs_km } else { 0.0 };
+    CurvePoint {
+        ah_eff: a0 + per_km(run.cs.acc.ah_eff_cell) * (d_km - d0),
+        fuel_g: f0 + per_km(run.cs.acc.fuel_g) * (d_km - d0),
+        soc: s0,
+    }
 }
 
 /// The CD test's all-electric range (m): the distance to its first fuel-burning step.
@@ -520,40 +542,14 @@ fn aer_m(run: &WltpRun) -> f64 {
     aer
 }
 
-/// The fuel (g) burnt over the first `d_km` of the CD test's curve, piecewise linear between
-/// phase ends and past the test's end at the CS test's fuel per km.
-fn fuel_at(run: &WltpRun, d_km: f64, cs_distance_m: f64) -> f64 {
-    let (mut d0, mut f0) = (0.0, 0.0);
-    for r in &run.cd {
-        let d1 = d0 + r.distance_m / 1000.0;
-        if d_km <= d1 {
-            let t = if d1 > d0 {
-                (d_km - d0) / (d1 - d0)
-            } else {
-                1.0
-            };
-            return f0 + t * r.fuel_g;
-        }
-        d0 = d1;
-        f0 += r.fuel_g;
-    }
-    let cs_km = cs_distance_m / 1000.0;
-    let rate = if cs_km > 0.0 {
-        run.cs.acc.fuel_g / cs_km
-    } else {
-        0.0
-    };
-    f0 + rate * (d_km - d0)
-}
-
-/// The day's drive of `d_km` from SoC `soc` (<= soc_max): (severity-weighted cell Ah, the SoC
-/// it ends at), read off the CD test's curve from the point where the test had that SoC
-/// ([`drive_at`]; below the CD test's last SoC, the CS test's Ah per km).
-pub fn drive_from(run: &WltpRun, soc: f64, d_km: f64, cs_distance_m: f64) -> (f64, f64) {
+/// The day's drive of `d_km` from SoC `soc` (<= soc_max): (severity-weighted cell Ah, fuel
+/// (g), the SoC it ends at), read off the CD test's curve ([`curve_at`]) from the point where
+/// the test had that SoC (below the CD test's last SoC, the CS test's per km).
+pub fn drive_from(run: &WltpRun, soc: f64, d_km: f64, cs_distance_m: f64) -> (f64, f64, f64) {
     let x0 = curve_distance_at(run, soc);
-    let (a0, _) = drive_at(run, x0, cs_distance_m);
-    let (a1, s1) = drive_at(run, x0 + d_km, cs_distance_m);
-    (a1 - a0, s1)
+    let from = curve_at(run, x0, cs_distance_m);
+    let to = curve_at(run, x0 + d_km, cs_distance_m);
+    (to.ah_eff - from.ah_eff, to.fuel_g - from.fuel_g, to.soc)
 }
 
 /// The distance (km) along the CD test's curve at which its SoC falls to `soc`: 0 at soc_max
@@ -606,9 +602,7 @@ fn day(
 ) -> Day {
     let p = &run.params;
     let target = p.charge_target_soc.min(p.soc_max);
-    let (a_drive, soc_end) = drive_from(run, soc, d_km, cs_distance_m);
-    let x0 = curve_distance_at(run, soc);
-    let fuel_g = fuel_at(run, x0 + d_km, cs_distance_m) - fuel_at(run, x0, cs_distance_m);
+    let (a_drive, fuel_g, soc_end) = drive_from(run, soc, d_km, cs_distance_m);
     if !charged || soc_end >= target {
         return Day {
             ah_eff: a_drive,

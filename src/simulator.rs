@@ -137,20 +137,27 @@ impl GpuPath<'_> {
         }
         run
     }
+
+    /// What a failed batch does under the simulator's policy: an error, or `rerun` of its
+    /// variants (the CPU path's).
+    fn on_failure<'r>(&self, rerun: &'r gpu::Rerun<'r>) -> OnFailure<'r> {
+        match self.fallback {
+            Fallback::Error => OnFailure::Error,
+            Fallback::Cpu => OnFailure::Rerun(rerun),
+        }
+    }
+}
+
+/// A CPU path run as a rerun's ends and decisions.
+fn rerun_of(run: Result<Run>) -> (Vec<RunEnd>, Vec<u32>) {
+    let r = run.expect("the CPU path does not fail");
+    (r.ends, r.decisions.unwrap_or_default())
 }
 
 impl RunPath for GpuPath<'_> {
     fn ecms(&self, pt: &Powertrain, ps: &[Params], c: &Cycle, record: bool) -> Result<Run> {
-        let rerun = |vs: &[Params]| {
-            let r = CpuPath
-                .ecms(pt, vs, c, record)
-                .expect("the CPU path does not fail");
-            (r.ends, r.decisions.unwrap_or_default())
-        };
-        let on_failure = match self.fallback {
-            Fallback::Error => OnFailure::Error,
-            Fallback::Cpu => OnFailure::Rerun(&rerun),
-        };
+        let rerun = |vs: &[Params]| rerun_of(CpuPath.ecms(pt, vs, c, record));
+        let on_failure = self.on_failure(&rerun);
         Ok(GpuPath::run(self.gpu.run(pt, ps, c, record, on_failure)?))
     }
 
@@ -162,16 +169,8 @@ impl RunPath for GpuPath<'_> {
         o: &DpOptions,
         record: bool,
     ) -> Result<Run> {
-        let rerun = |vs: &[Params]| {
-            let r = CpuPath
-                .dp(pt, vs, c, o, record)
-                .expect("the CPU path does not fail");
-            (r.ends, r.decisions.unwrap_or_default())
-        };
-        let on_failure = match self.fallback {
-            Fallback::Error => OnFailure::Error,
-            Fallback::Cpu => OnFailure::Rerun(&rerun),
-        };
+        let rerun = |vs: &[Params]| rerun_of(CpuPath.dp(pt, vs, c, o, record));
+        let on_failure = self.on_failure(&rerun);
         Ok(GpuPath::run(
             self.gpu.run_dp(pt, ps, c, o, record, on_failure)?,
         ))

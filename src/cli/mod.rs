@@ -211,13 +211,12 @@ pub fn choice<T: Choice + Clone>() -> impl clap::builder::TypedValueParser<Value
 
 /// The simulator's choice of path on stderr: a warning always, the backend line unless `quiet`.
 /// (Its runs' warnings reach stderr through the program's sink, `hevsweep::warn`.)
-pub fn say(sim: hevsweep::simulator::Simulator, quiet: bool) -> hevsweep::simulator::Simulator {
+pub fn say(sim: &hevsweep::simulator::Simulator, quiet: bool) {
     for line in sim.said() {
         if !quiet || line.starts_with("warning") {
             eprintln!("{line}");
         }
     }
-    sim
 }
 
 pub fn gpu_config(chunk_steps: Option<u32>) -> GpuConfig {

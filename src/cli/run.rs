@@ -131,10 +131,8 @@ pub fn run(a: &RunArgs) -> Result<()> {
     }
     not_both(&design, "run")?;
     let cycles = cycles_for(&design, &a.cycles)?;
-    let sim = super::say(
-        Simulator::for_design(&design, a.path.backend, a.path.config())?,
-        a.study.quiet,
-    );
+    let sim = Simulator::for_design(&design, a.path.backend, a.path.config())?;
+    super::say(&sim, a.study.quiet);
     let out = &a.out;
     let _lock = study::open_for_rows(out, a.study.force, a.study.discard_unfinished)?;
     // A long variant (a DP) shows its own progress; the procedure's calls show theirs.
@@ -253,10 +251,8 @@ fn run_study(
         );
     }
     let cycles = study::study_cycles(&design, cycle_paths, &a.weights)?;
-    let sim = super::say(
-        Simulator::for_design(&design, path.backend, path.config())?,
-        a.quiet,
-    );
+    let sim = Simulator::for_design(&design, path.backend, path.config())?;
+    super::say(&sim, a.quiet);
     opts.device_batch = a.device_batch.unwrap_or(0);
     interrupt::on_signal_say_how_to_resume(out);
     let r = study::run_on(&design, &cycles, &opts, &sim)?;
@@ -388,10 +384,8 @@ pub fn trace(a: &TraceArgs) -> Result<()> {
     inputs.extend(a.cycle.as_deref());
     inputs.extend(design.cycle.as_deref());
     let _lock = study::open_for_file(out, &inputs, TRACE_HEADER, a.force)?;
-    let sim = super::say(
-        Simulator::for_design(&design, a.backend, GpuConfig::default())?,
-        false,
-    );
+    let sim = Simulator::for_design(&design, a.backend, GpuConfig::default())?;
+    super::say(&sim, false);
     hevsweep::progress::allow_within(true);
     let t = sim.trace_design(&design, variant, &v, &cycle)?;
     if let Some(note) = &t.note {

@@ -531,6 +531,16 @@ fn enumerate(
     Ok((kept, dropped))
 }
 
+/// Results rows per variant: one per cycle and a weighted one with several cycles; the WLTP
+/// procedure's one.
+fn rows_per_variant(design: &Design, cycles: &[StudyCycle]) -> usize {
+    if design.settings.procedure.kind == Kind::Wltp {
+        1
+    } else {
+        cycles.len() + usize::from(cycles.len() > 1)
+    }
+}
+
 /// Simulates the batches not yet recorded, consecutive ones up to the device batch in one call,
 /// and records each batch's rows; returns the variant-cycle runs simulated.
 #[allow(clippy::too_many_arguments)]
@@ -547,12 +557,7 @@ fn simulate_batches(
 ) -> Result<usize> {
     let mut bar = simulate_progress(batches, ck.state.batches_done, opts);
     let mut runs = 0usize;
-    // Rows per variant: one per cycle and a weighted one with several cycles; the procedure's one.
-    let per_variant = if design.settings.procedure.kind == Kind::Wltp {
-        1
-    } else {
-        cycles.len() + usize::from(cycles.len() > 1)
-    };
+    let per_variant = rows_per_variant(design, cycles);
     let group = opts.device_batch.max(opts.batch_size);
     let mut b = ck.state.batches_done;
     while b < batches.len() {
@@ -861,11 +866,7 @@ pub fn results_in_memory(
     check_controller_and_procedure(design, spec, cycles)?;
     let cal = spec.and_then(|s| s.calibrate);
     let shard = enumerate_shard(design, &set, opts, cycles.len())?;
-    let per_variant = if design.settings.procedure.kind == Kind::Wltp {
-        1
-    } else {
-        cycles.len() + usize::from(cycles.len() > 1)
-    };
+    let per_variant = rows_per_variant(design, cycles);
     crate::memory::check(
         &format!("the results of {} variant(s) in memory", shard.kept.len()),
         (shard.kept.len() * per_variant) as f64,

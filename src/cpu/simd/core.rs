@@ -643,12 +643,20 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             let dragged = S::ge(t_ice, g.t_motoring);
             ok = S::and(ok, S::or(not_motoring, dragged));
         }
-        if let (Some((cut, pb)), Some(eta)) = (bounds, &self.eta_bound) {
-            // The cut on a terminal power from the efficiency's bound (`EfficiencyBound`) and,
-            // engaged, the fuel's floor (`FuelFloor`), before both maps.
-            let p_mech = S::mul(t_mg, self.w_mg);
-            let motoring = S::gt(p_mech, zero);
-            let p_mg = S::mul(p_mech, S::select(motoring, eta.inv_hi, eta.hi));
+        // The terminal power's bound from the efficiency's ceiling (`EfficiencyBound`), the same
+        // for both cuts below.
+        let bound = match (bounds, &self.eta_bound) {
+            (Some((cut, pb)), Some(eta)) => {
+                let p_mech = S::mul(t_mg, self.w_mg);
+                let motoring = S::gt(p_mech, zero);
+                let p_mg = S::mul(p_mech, S::select(motoring, eta.inv_hi, eta.hi));
+                Some((cut, pb, S::add(p_mg, self.p_aux)))
+            }
+            _ => None,
+        };
+        if let Some((cut, pb, p_term)) = bound {
+            // The cut on that terminal power and, engaged, the fuel's floor (`FuelFloor`),
+            // before both maps.
             let fuel = match engine {
                 Some(g) => match &g.fuel_floor {
                     Some(floor) => S::select(not_motoring, S::max(floor.below(t_ice), zero), zero),
@@ -656,7 +664,7 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
                 },
                 None => zero,
             };
-            ok = self.cut(ok, pb, fuel, S::add(p_mg, self.p_aux), cut);
+            ok = self.cut(ok, pb, fuel, p_term, cut);
             if S::bits(ok) == 0 {
                 return None;
             }
@@ -665,12 +673,9 @@ impl<'a, S: Lanes> StepLanes<'a, S> {
             let fuel = S::max(g.fuel_map.bilinear(t_ice), zero);
             mdot = S::select(not_motoring, fuel, zero);
         }
-        if let (Some((cut, pb)), Some(eta)) = (bounds, &self.eta_bound) {
+        if let Some((cut, pb, p_term)) = bound {
             // The same with the fuel itself, before the machine's map.
-            let p_mech = S::mul(t_mg, self.w_mg);
-            let motoring = S::gt(p_mech, zero);
-            let p_mg = S::mul(p_mech, S::select(motoring, eta.inv_hi, eta.hi));
-            ok = self.cut(ok, pb, mdot, S::add(p_mg, self.p_aux), cut);
+            ok = self.cut(ok, pb, mdot, p_term, cut);
             if S::bits(ok) == 0 {
                 return None;
             }
