@@ -256,6 +256,17 @@ expect "warm study killed" 99 "" -- env HEVSWEEP_FAULT_AT=1 "$h" sweep warmstudy
 sed -i 's/,20$/,21/' warm.csv
 expect "its climate changed, resumed" fail "different study" -- sweep warmstudy.toml --out cw --resume --batch-size 2
 
+# --- 7. the cell's temperature term and a profile's temperature ----------------------------
+grep -v '^#' "$root/designs/maps/cell_anr26650m1.csv" | sed '2,$s/,[0-9.]*$/,-1/' > negcell.csv
+climate negcell.toml $'[battery]\ncell_table = "negcell.csv"'
+expect "negative activation energy" fail "negcell.csv|line 2, column 9: r_arrhenius_k -1 is negative" -- "$h" run negcell.toml --out ce1
+check "no output for a bad cell table" test ! -e ce1/results.csv
+grep -v '^#' "$root/designs/maps/cell_anr26650m1.csv" | sed '1s/,r_arrhenius_k$//; 1s/^soc,ocv_v,/soc,ocv_v,r_arrhenius_k,/' > ordercell.csv
+climate ordercell.toml $'[battery]\ncell_table = "ordercell.csv"'
+expect "activation energy out of place" fail "ordercell.csv|optionally followed by 'r_arrhenius_k'" -- "$h" run ordercell.toml --out ce2
+printf 'time_s,current_a,temp_c\n0,1,25\n1,-2,-274\n' > coldprofile.csv
+expect "profile below absolute zero" fail "coldprofile.csv|line 3, column 3 (temp_c)|outside -60 to 100" -- "$h" cell plain.toml --profile coldprofile.csv
+
 t1=$(date +%s)
 echo "adversarial: $pass passed, $fail failed in $((t1 - t0)) s" >&2
 [ "$fail" = 0 ]

@@ -147,15 +147,15 @@ fn step_consts(p: GpuParams, inp: GpuStep, st: State) -> StepConsts {
     let ss = segment(header.ocv_v.x_off, header.ocv_v.n, soc);
     let ocv0 = tables[header.ocv_v.y_off + ss.i];
     let ocv1 = tables[header.ocv_v.y_off + ss.i + 1u];
-    // The cell's dynamics (4.27 to 4.30), as StepConsts::set_state: the OCV shifted by the
-    // hysteresis and the RC branch's state, the RC's build-up as a resistance (a table without
-    // dynamics adds 0 and 0).
-    let dy = dynamics_at(ss, inp.dt_s);
+    // The cell's dynamics (4.27 to 4.31), as StepConsts::set_state: the OCV shifted by the
+    // hysteresis and the RC branch's state, the resistances at the pack's temperature, the RC's
+    // build-up as a resistance (a table without dynamics adds 0 and 0, its factor is 1).
+    let dy = dynamics_at(ss, inp.dt_s, st.cell_temp_k);
     let shift = dy.hyst_v * st.hyst - dy.mean * st.v_rc_v;
     let extra = dy.r1_ohm * (1.0 - dy.mean);
     let voc_p = pack_voc_v(p.n_series, ocv0 + ss.t * (ocv1 - ocv0) + shift);
-    let dis = pack_branch(voc_p, header.cell_r.r_discharge_off, ss, p.n_series, p.n_parallel, false, extra);
-    let chg = pack_branch(voc_p, header.cell_r.r_charge_off, ss, p.n_series, p.n_parallel, true, extra);
+    let dis = pack_branch(voc_p, header.cell_r.r_discharge_off, ss, p.n_series, p.n_parallel, false, dy.r_scale, extra);
+    let chg = pack_branch(voc_p, header.cell_r.r_charge_off, ss, p.n_series, p.n_parallel, true, dy.r_scale, extra);
     // Adaptive ECMS (E.1): s_i = max(s_floor,i, s0 + kp (SoC_ref - SoC_i)), SoC_ref linear in
     // distance; the floor (E.2) as ecms::s_floor.
     var frac = 0.0;
@@ -1001,7 +1001,7 @@ fn apply(
     }
     (*acc).soc_lowest = min((*acc).soc_lowest, fixed_to_f32(soc));
     // battery::cell_state_after (4.27, 4.28) at the step's start SoC, the cell's current I / n_p.
-    let dy = dynamics_at(segment(header.ocv_v.x_off, header.ocv_v.n, fixed_to_f32((*st).soc)), dt);
+    let dy = dynamics_at(segment(header.ocv_v.x_off, header.ocv_v.n, fixed_to_f32((*st).soc)), dt, (*st).cell_temp_k);
     let i_cell = c.i_a / p.n_parallel;
     (*st).v_rc_v = dy.decay * (*st).v_rc_v + (1.0 - dy.decay) * dy.r1_ohm * i_cell;
     if i_cell != 0.0 && dy.hyst_rate_per_ah != 0.0 {

@@ -1,65 +1,61 @@
 //! The cell table fitted to measurements of A123 26650 LiFePO4 cells at 25 °C (the files of
 //! designs/maps/measured/, described in its README), and the residuals of a table against them.
 //!
-//! The model it fits is the one-state cell of MODEL.md "Battery": U = OCV(SoC) - R(SoC, |I|) I
-//! with the resistance a table over SoC and current magnitude, charge and discharge apart, the
-//! drop R I linear in |I| between the table's current columns (4.24 over current). Every step is
-//! deterministic (sums in file order, a tridiagonal solve, no libm transcendental functions), so
-//! the same files give the same table bytes on every platform.
+//! The model it fits is the cell of MODEL.md "Battery" with its dynamics (4.24, 4.27 to 4.31):
+//! U = OCV(SoC) + M h - v_rc - f(T) R0 I, one RC branch (R1 f(T), tau), a one-state hysteresis
+//! (M, gamma) and the resistances' Arrhenius factor f(T) = exp(E (1/T - 1/T_ref)), T the cell's
+//! measured surface temperature. Every sample is modelled from the one before with the states
+//! carried exactly ([`model_voltages_v`]), so the fit is of the table the model then uses.
 //!
 //! Method (the numbers are the constants below):
-//! 1. SoC of every sample by Coulomb counting over the measured capacity: the pulse and drive-cycle
-//!    tests start full after a rest at 3.58-3.60 V (SoC 1); the CC-CV charges end full at the end
-//!    of their constant-voltage phase (SoC 1), which fixes their start.
-//! 2. Currents scaled to the 2.3 Ah ANR26650M1 by C-rate (I x 2.3 / 2.591); voltages unchanged;
-//!    so the table's resistances are the measured ones x 2.591 / 2.3.
-//! 3. OCV: the IR-corrected C/30 discharge curve of the OCV test, at the table's SoC points. The
-//!    charge/discharge gap (hysteresis) is carried by the charge resistances (see the README).
-//! 4. Charge columns at 1, 2 and 4 C (the 2.5, 5 and 10 A CC-CV tests): per test, the smoothed
-//!    least-squares curve over SoC of the sample resistance (U - OCV) / |I| during the CC phase,
-//!    after its first [`SKIP_S`] s and at SoC >= [`CHARGE_MIN_SOC`] (below, the SoC anchor of
-//!    step 1 is too uncertain on the steep OCV). Past the SoC where a test reached the 3.6 V
-//!    limit, its column follows the rise of the column of the next lower current, which charged
-//!    further, scaled to meet it there.
-//! 5. Discharge column at 1 C: the same from the C/1 discharge of the pulse test (SoC 1 to 0.52).
-//! 6. Columns at the 20 A pulse current (7.7 C): the first 20 A discharge pulse from rest gives the
-//!    mean (U_rest - U) / |I| over its 10 s; the charge value is that times the ratio of the mean
-//!    step resistances (U - U_before) / (I - I_before) of the alternating charge and discharge
-//!    pulses that follow. The pulses are all at SoC 0.51: over SoC these columns take the shape
-//!    of the 4 C charge and 1 C discharge columns, scaled to the pulse value there.
-//! 7. Discharge columns at 2 and 4 C (no data): the drop R I linear in current between the 1 C
-//!    and the pulse columns, which is what the table's own interpolation does between them.
-//! 8. Where a column's drop would not exceed that of the column below by at least
-//!    [`MIN_SLOPE_OHM`] x the current step (where steady 1 C data meet short-pulse data near full
-//!    charge), it is raised to that; the loader requires the drop to grow with current.
+//! 1. **Capacity** of the tested cells from the CC-CV charges: each starts at rest, empty, and
+//!    ends full; its start SoC is where the dataset's OCV estimate (`ocv_plett`) meets the rest
+//!    voltage before the charge, and its capacity is the Ah it charged over 1 - that SoC. The
+//!    mean of the three is the capacity Q of every test (the OCV test's 2.591 Ah at C/30 is 4 %
+//!    more than these cells hold).
+//! 2. SoC of every sample by Coulomb counting over Q: the pulse and drive-cycle tests start full
+//!    after a rest at 3.58-3.60 V (SoC 1); the CC-CV charges end full. Currents are scaled to the
+//!    2.3 Ah ANR26650M1 by C-rate (I x 2.3 / Q), so resistances are the measured ones x Q / 2.3.
+//! 3. **OCV and hysteresis** from the C/30 curves of the OCV test (IR-corrected): the half-gap
+//!    G(SoC) is half the charge curve minus the discharge curve; M = m G, and the table's OCV is
+//!    the discharge curve + m G, so that h = -1 (after a discharge) gives the discharge curve
+//!    (made non-decreasing over SoC by a running maximum, which moves it by 0.1 mV at most).
+//! 4. **Shape** from the pulse test (its C/1 discharge to SoC 0.5, the rest, the 20 A pulse
+//!    train that warms the cell from 26 to 32 °C, the rest after): R0 for discharge and for
+//!    charge, R1, tau, gamma, E and m, constant over SoC and current, by least squares over
+//!    every sample of those steps (Levenberg-Marquardt from [`SHAPE_START`]).
+//! 5. **Level** of the drive-cycle test's cell, from that test's part before its current
+//!    profile (its C/1 discharge to SoC 0.5 and the rest after): R0 times the ratio of the
+//!    voltage steps (U after - U before) / (I after - I before) at the end of the two tests' C/1
+//!    discharges (same current, SoC and temperature, one sample apart), then R1 times the factor
+//!    that best fits that discharge and rest (golden-section search). The profile itself is held
+//!    out.
+//! 6. The table: one resistance column (at the 20 A pulse current; R holds at every current),
+//!    on the OCV test's SoC points; the dynamic columns and `r_arrhenius_k` constant over SoC.
 
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::maps::{segment, CellTable, Curve1};
+use crate::maps::{CellTable, Curve1};
 use crate::model::battery;
 
-/// Capacity of the measured ANR26650M1-B cells at 25 °C, Ah (the data README).
-pub const MEASURED_CAPACITY_AH: f64 = 2.591;
 /// Capacity of the design's ANR26650M1, Ah (the A123 specification sheet).
 pub const TABLE_CAPACITY_AH: f64 = 2.3;
-/// The SoC points of the table: dense where the OCV bends (both ends).
-pub const TABLE_SOC: [f64; 29] = [
-    0.0, 0.01, 0.02, 0.03, 0.05, 0.075, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6,
-    0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.925, 0.95, 0.965, 0.98, 0.99, 1.0,
-];
-/// The measured test currents of the columns, A of the 2.591 Ah cell: the 2.5, 5 and 10 A CC-CV
-/// charges (and the 2.5 A C/1 discharge) and the 20 A pulses; the table holds them x 2.3 / 2.591.
-pub const COLUMN_MEASURED_A: [f64; 4] = [2.5, 5.0, 10.0, 20.0];
-/// Seconds skipped at the start of each CC phase (the polarisation building up from rest).
-pub const SKIP_S: f64 = 30.0;
-/// Lowest SoC of the charge samples fitted.
-pub const CHARGE_MIN_SOC: f64 = 0.1;
-/// Weight of the first-difference penalty between neighbouring SoC points, per fitted sample
-/// (sets how far a curve reaches over SoC points without data: it holds its last value there).
-pub const SMOOTHING: f64 = 1e-4;
-/// Least increase of the drop per ampere between columns, Ω (step 8 of the method).
-pub const MIN_SLOPE_OHM: f64 = 0.001;
+/// The measured current of the table's one resistance column, A of the tested cell: the pulse
+/// test's 20 A; the table holds it x 2.3 / Q.
+pub const COLUMN_MEASURED_A: f64 = 20.0;
+/// Where the shape fit starts: R0 discharge and charge (Ω), R1 (Ω), tau (s), gamma (1/Ah),
+/// E = E_a / R (K), m (the hysteresis' share of the half-gap). From the data README's first look
+/// (10-11 mΩ steps, 14.7 mΩ after 10 s) and a hysteresis about half the C/30 gap.
+pub const SHAPE_START: [f64; 7] = [0.0106, 0.0121, 0.0193, 33.3, 1.0, 3155.0, 0.5];
+/// The Levenberg-Marquardt iterations at most, and the relative fall of the squared residual
+/// below which it stops.
+pub const LM_ITERATIONS: usize = 200;
+pub const LM_TOLERANCE: f64 = 1e-12;
+/// The bracket of the golden-section search for R1's level factor (step 5), and its width at
+/// the end.
+pub const LEVEL_BRACKET: (f64, f64) = (0.3, 3.0);
+pub const LEVEL_TOLERANCE: f64 = 1e-7;
 
 /// The data files, by name in the data folder.
 pub const OCV_FILE: &str = "a123_m1b_ocv_25c.csv";
@@ -72,7 +68,8 @@ pub const PULSE_FILE: &str = "a123_m1b_pulses_25c.csv";
 pub const UDDS_FILE: &str = "a123_m1b_udds_25c.csv";
 
 /// One measured sample, in the table's units: SoC, current (A of the 2.3 Ah cell, > 0
-/// discharges, the model's sign), terminal voltage (V), and time since its test step began (s).
+/// discharges, the model's sign), terminal voltage (V), cell temperature (K), and time since its
+/// test step began (s).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sample {
     pub step: u32,
@@ -82,9 +79,10 @@ pub struct Sample {
     pub soc: f64,
     pub i_a: f64,
     pub u_v: f64,
+    pub temp_k: f64,
 }
 
-/// Where a test's SoC is anchored (step 1 of the method).
+/// Where a test's SoC is anchored (step 2 of the method).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Anchor {
     /// Full (SoC 1) at the first sample.
@@ -93,9 +91,16 @@ pub enum Anchor {
     FullAtEnd,
 }
 
-/// Scale from measured to table current (the C-rate scaling).
-fn current_scale() -> f64 {
-    TABLE_CAPACITY_AH / MEASURED_CAPACITY_AH
+/// One row of a measured time series as in the file: time (s), step, current (A, > 0 charges),
+/// terminal voltage (V), net charge in (chg_ah - dis_ah, Ah), surface temperature (°C).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Row {
+    pub time_s: f64,
+    pub step: u32,
+    pub current_a: f64,
+    pub voltage_v: f64,
+    pub net_ah: f64,
+    pub temp_c: f64,
 }
 
 /// The header index of each named column, or an error naming the file.
@@ -142,8 +147,8 @@ fn records(path: &Path) -> Result<(csv::StringRecord, Vec<csv::StringRecord>)> {
 }
 
 /// Reads a time series (columns time_s, step, current_a positive = charge, voltage_v, chg_ah,
-/// dis_ah) as samples in the table's units.
-pub fn read_series(path: &Path, anchor: Anchor) -> Result<Vec<Sample>> {
+/// dis_ah, temp_c) as it is in the file.
+pub fn read_rows(path: &Path) -> Result<Vec<Row>> {
     let (header, rows) = records(path)?;
     let names = [
         "time_s",
@@ -152,259 +157,474 @@ pub fn read_series(path: &Path, anchor: Anchor) -> Result<Vec<Sample>> {
         "voltage_v",
         "chg_ah",
         "dis_ah",
+        "temp_c",
     ];
     let col = columns(path, &header, &names)?;
-    let mut raw = Vec::with_capacity(rows.len());
+    let mut out = Vec::with_capacity(rows.len());
     for (k, r) in rows.iter().enumerate() {
-        let mut v = [0.0; 6];
+        let mut v = [0.0; 7];
         for (j, name) in names.iter().enumerate() {
             v[j] = number(path, k + 2, name, r.get(col[j]).unwrap_or(""))?;
         }
-        raw.push(v);
-    }
-    let net_ah = |v: &[f64; 6]| v[4] - v[5];
-    let soc0 = match anchor {
-        Anchor::FullAtStart => 1.0 - net_ah(&raw[0]) / MEASURED_CAPACITY_AH,
-        Anchor::FullAtEnd => 1.0 - net_ah(&raw[raw.len() - 1]) / MEASURED_CAPACITY_AH,
-    };
-    let mut out = Vec::with_capacity(raw.len());
-    let mut step_start = (f64::NAN, raw[0][0]);
-    let mut t_prev = raw[0][0];
-    for v in &raw {
-        if v[1] != step_start.0 {
-            step_start = (v[1], v[0]);
-        }
-        out.push(Sample {
+        out.push(Row {
+            time_s: v[0],
             step: v[1] as u32,
-            t_in_step_s: v[0] - step_start.1,
-            dt_s: v[0] - t_prev,
-            soc: soc0 + net_ah(v) / MEASURED_CAPACITY_AH,
-            i_a: -v[2] * current_scale(),
-            u_v: v[3],
+            current_a: v[2],
+            voltage_v: v[3],
+            net_ah: v[4] - v[5],
+            temp_c: v[6],
         });
-        t_prev = v[0];
     }
     Ok(out)
 }
 
-/// The OCV curve of the model (step 3 of the method): the file's `v_dis_C30_IRcorr` over `soc`.
-pub fn read_ocv(path: &Path) -> Result<Curve1> {
-    let (header, rows) = records(path)?;
-    let col = columns(path, &header, &["soc", "v_dis_C30_IRcorr"])?;
-    let mut x = Vec::with_capacity(rows.len());
-    let mut y = Vec::with_capacity(rows.len());
-    for (k, r) in rows.iter().enumerate() {
-        x.push(number(path, k + 2, "soc", r.get(col[0]).unwrap_or(""))?);
-        y.push(number(
-            path,
-            k + 2,
-            "v_dis_C30_IRcorr",
-            r.get(col[1]).unwrap_or(""),
-        )?);
-    }
-    Curve1::new(x, y).map_err(|e| Error::input(path, e))
-}
-
-/// The least-squares curve over the SoC points `knots` through points (SoC, value), linear
-/// between knots, with the penalty `SMOOTHING x n` on the squared differences of neighbouring
-/// knots: the normal equations are tridiagonal, solved by elimination in order.
-pub fn fit_curve(points: &[(f64, f64)], knots: &[f64]) -> Vec<f64> {
-    let n = knots.len();
-    let mut diag = vec![0.0; n];
-    let mut off = vec![0.0; n - 1];
-    let mut rhs = vec![0.0; n];
-    for &(s, v) in points {
-        let (j, t) = segment(knots, s);
-        let (w0, w1) = (1.0 - t, t);
-        diag[j] += w0 * w0;
-        diag[j + 1] += w1 * w1;
-        off[j] += w0 * w1;
-        rhs[j] += w0 * v;
-        rhs[j + 1] += w1 * v;
-    }
-    let lambda = SMOOTHING * points.len() as f64;
-    for j in 0..n - 1 {
-        diag[j] += lambda;
-        diag[j + 1] += lambda;
-        off[j] -= lambda;
-    }
-    // Forward elimination, then back substitution (the system is symmetric positive definite).
-    let mut c = vec![0.0; n];
-    let mut d = vec![0.0; n];
-    c[0] = off[0] / diag[0];
-    d[0] = rhs[0] / diag[0];
-    for j in 1..n {
-        let m = diag[j] - off[j - 1] * c[j - 1];
-        if j < n - 1 {
-            c[j] = off[j] / m;
+/// A test's rows as samples in the table's units (step 2 of the method): SoC by Coulomb
+/// counting over `capacity_ah` from the anchor, currents x 2.3 / `capacity_ah` in the model's
+/// sign.
+pub fn samples(rows: &[Row], anchor: Anchor, capacity_ah: f64) -> Vec<Sample> {
+    let net0 = match anchor {
+        Anchor::FullAtStart => rows[0].net_ah,
+        Anchor::FullAtEnd => rows[rows.len() - 1].net_ah,
+    };
+    let scale = TABLE_CAPACITY_AH / capacity_ah;
+    let mut out = Vec::with_capacity(rows.len());
+    let mut step_start = (u32::MAX, rows[0].time_s);
+    let mut t_prev = rows[0].time_s;
+    for r in rows {
+        if r.step != step_start.0 {
+            step_start = (r.step, r.time_s);
         }
-        d[j] = (rhs[j] - off[j - 1] * d[j - 1]) / m;
+        out.push(Sample {
+            step: r.step,
+            t_in_step_s: r.time_s - step_start.1,
+            dt_s: r.time_s - t_prev,
+            soc: 1.0 + (r.net_ah - net0) / capacity_ah,
+            i_a: -r.current_a * scale,
+            u_v: r.voltage_v,
+            temp_k: r.temp_c + 273.15,
+        });
+        t_prev = r.time_s;
     }
-    let mut x = vec![0.0; n];
-    x[n - 1] = d[n - 1];
-    for j in (0..n - 1).rev() {
-        x[j] = d[j] - c[j] * x[j + 1];
-    }
-    x
+    out
 }
 
-/// The measurements, read once.
+/// The OCV test's curves over SoC (V): the IR-corrected C/30 discharge and charge curves and the
+/// dataset's OCV estimate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OcvCurves {
+    pub discharge: Curve1,
+    pub charge: Curve1,
+    pub estimate: Curve1,
+}
+
+/// Reads the OCV test's curves (columns soc, v_dis_C30_IRcorr, v_chg_C30_IRcorr, ocv_plett).
+pub fn read_ocv(path: &Path) -> Result<OcvCurves> {
+    let (header, rows) = records(path)?;
+    let names = ["soc", "v_dis_C30_IRcorr", "v_chg_C30_IRcorr", "ocv_plett"];
+    let col = columns(path, &header, &names)?;
+    let mut v: [Vec<f64>; 4] = Default::default();
+    for (k, r) in rows.iter().enumerate() {
+        for j in 0..4 {
+            v[j].push(number(path, k + 2, names[j], r.get(col[j]).unwrap_or(""))?);
+        }
+    }
+    let curve =
+        |y: &Vec<f64>| Curve1::new(v[0].clone(), y.clone()).map_err(|e| Error::input(path, e));
+    Ok(OcvCurves {
+        discharge: curve(&v[1])?,
+        charge: curve(&v[2])?,
+        estimate: curve(&v[3])?,
+    })
+}
+
+/// The least SoC where a rising curve reaches `v` (linear between points; its first point where
+/// `v` is below the curve, its last where above).
+fn soc_where(c: &Curve1, v: f64) -> f64 {
+    if v <= c.y[0] {
+        return c.x[0];
+    }
+    for k in 1..c.x.len() {
+        if c.y[k] >= v {
+            let t = (v - c.y[k - 1]) / (c.y[k] - c.y[k - 1]);
+            return c.x[k - 1] + t * (c.x[k] - c.x[k - 1]);
+        }
+    }
+    c.x[c.x.len() - 1]
+}
+
+/// The capacity of one CC-CV charge (step 1 of the method): (the Ah it charged, its start SoC).
+pub fn charge_capacity(rows: &[Row], ocv: &OcvCurves) -> (f64, f64) {
+    let charged = rows[rows.len() - 1].net_ah - rows[0].net_ah;
+    (charged, soc_where(&ocv.estimate, rows[0].voltage_v))
+}
+
+/// The measurements, read once, with the capacity they are counted over.
 pub struct Data {
-    pub ocv: Curve1,
+    pub ocv: OcvCurves,
+    /// Q, Ah (step 1).
+    pub capacity_ah: f64,
     pub cccv: Vec<Vec<Sample>>,
     pub pulses: Vec<Sample>,
     pub udds: Vec<Sample>,
 }
 
-/// Reads the data files from `dir`.
+/// Reads the data files from `dir` and counts their SoC over the capacity of step 1.
 pub fn read_data(dir: &Path) -> Result<Data> {
+    let ocv = read_ocv(&dir.join(OCV_FILE))?;
+    let cccv_rows: Vec<Vec<Row>> = CCCV_FILES
+        .iter()
+        .map(|f| read_rows(&dir.join(f)))
+        .collect::<Result<_>>()?;
+    let mut q = 0.0;
+    for (rows, f) in cccv_rows.iter().zip(CCCV_FILES) {
+        let (charged, soc0) = charge_capacity(rows, &ocv);
+        if !(charged > 0.0 && soc0 < 0.5) {
+            return Err(Error::input(
+                dir.join(f),
+                format!("a CC-CV charge from empty should charge > 0 Ah from a start SoC below 0.5: {charged} Ah from SoC {soc0}"),
+            ));
+        }
+        q += charged / (1.0 - soc0);
+    }
+    let capacity_ah = q / CCCV_FILES.len() as f64;
+    let pulses = read_rows(&dir.join(PULSE_FILE))?;
+    let udds = read_rows(&dir.join(UDDS_FILE))?;
     Ok(Data {
-        ocv: read_ocv(&dir.join(OCV_FILE))?,
-        cccv: CCCV_FILES
+        cccv: cccv_rows
             .iter()
-            .map(|f| read_series(&dir.join(f), Anchor::FullAtEnd))
-            .collect::<Result<_>>()?,
-        pulses: read_series(&dir.join(PULSE_FILE), Anchor::FullAtStart)?,
-        udds: read_series(&dir.join(UDDS_FILE), Anchor::FullAtStart)?,
+            .map(|r| samples(r, Anchor::FullAtEnd, capacity_ah))
+            .collect(),
+        pulses: samples(&pulses, Anchor::FullAtStart, capacity_ah),
+        udds: samples(&udds, Anchor::FullAtStart, capacity_ah),
+        ocv,
+        capacity_ah,
     })
 }
 
 // The steps of the test programs (the data README): CC-CV charges: 2 = CC, 3 = CV; pulse test:
-// 3 = C/1 discharge, 4 = rest, 5 = 20 A discharge pulses, 6 = 20 A charge pulses; drive-cycle
-// test: 3 = C/1 discharge, 5 = the current profile.
+// 3 = C/1 discharge, 4 = rest, 5 = 20 A discharge pulses, 6 = 20 A charge pulses, 8 = rest;
+// drive-cycle test: 3 = C/1 discharge, 4 = rest, 5 = the current profile (6 its rests).
 const CC_STEP: u32 = 2;
 const CV_STEP: u32 = 3;
 const C1_STEP: u32 = 3;
 const REST_STEP: u32 = 4;
 const DISCHARGE_PULSE_STEP: u32 = 5;
 const CHARGE_PULSE_STEP: u32 = 6;
+const FINAL_REST_STEP: u32 = 8;
 const PROFILE_STEP: u32 = 5;
+const PROFILE_REST_STEP: u32 = 6;
 
-/// The pulse values of step 6 of the method: (the from-rest discharge resistance, the charge to
-/// discharge ratio of the alternating pulses, the mean SoC of the pulses).
-fn pulse_values(pulses: &[Sample]) -> (f64, f64, f64) {
-    let mut u_rest = f64::NAN;
-    let mut first = (0.0, 0usize);
-    let mut in_first = true;
-    let mut step_r = [(0.0, 0usize); 2];
-    let mut soc = (0.0, 0usize);
-    let mut before: Option<Sample> = None;
-    let mut prev: Option<Sample> = None;
-    for s in pulses {
-        let pulse = s.step == DISCHARGE_PULSE_STEP || s.step == CHARGE_PULSE_STEP;
-        if s.step == REST_STEP {
-            u_rest = s.u_v;
-        }
-        if pulse {
-            soc.0 += s.soc;
-            soc.1 += 1;
-            if s.step == CHARGE_PULSE_STEP {
-                in_first = false;
-            }
-            if in_first {
-                first.0 += (u_rest - s.u_v) / s.i_a;
-                first.1 += 1;
-            }
-            if let Some(p) = prev {
-                if p.step != s.step {
-                    before = (p.step == DISCHARGE_PULSE_STEP || p.step == CHARGE_PULSE_STEP)
-                        .then_some(p);
-                }
-            }
-            if let Some(b) = before {
-                let k = (s.step == CHARGE_PULSE_STEP) as usize;
-                step_r[k].0 += (b.u_v - s.u_v) / (s.i_a - b.i_a);
-                step_r[k].1 += 1;
-            }
-        }
-        prev = Some(*s);
-    }
-    let mean = |(sum, n): (f64, usize)| sum / n as f64;
-    (mean(first), mean(step_r[1]) / mean(step_r[0]), mean(soc))
+/// The pulse test's steps the shape is fitted on (step 4 of the method).
+pub const SHAPE_STEPS: [u32; 5] = [
+    C1_STEP,
+    REST_STEP,
+    DISCHARGE_PULSE_STEP,
+    CHARGE_PULSE_STEP,
+    FINAL_REST_STEP,
+];
+/// The drive-cycle test's steps its level is fitted on (step 5).
+pub const LEVEL_STEPS: [u32; 2] = [C1_STEP, REST_STEP];
+
+/// The cell's parameters, constant over SoC and current (steps 4 and 5 of the method).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CellParams {
+    pub r0_discharge_ohm: f64,
+    pub r0_charge_ohm: f64,
+    pub r1_ohm: f64,
+    pub tau_s: f64,
+    pub gamma_per_ah: f64,
+    /// E_a / R of R0 and R1 (K).
+    pub arrhenius_k: f64,
+    /// m: M = m x the half-gap of the C/30 curves.
+    pub hyst_share: f64,
 }
 
-/// The curve of values `y` at the SoC points `knots`, evaluated at `soc` (linear, clamped).
-fn at_knots(knots: &[f64], y: &[f64], soc: f64) -> f64 {
-    let (i, t) = segment(knots, soc);
-    y[i] + t * (y[i + 1] - y[i])
+impl CellParams {
+    fn from_array(v: [f64; 7]) -> CellParams {
+        CellParams {
+            r0_discharge_ohm: v[0],
+            r0_charge_ohm: v[1],
+            r1_ohm: v[2],
+            tau_s: v[3],
+            gamma_per_ah: v[4],
+            arrhenius_k: v[5],
+            hyst_share: v[6],
+        }
+    }
+}
+
+/// The table of `p` (step 6 of the method) for a cell whose current scale is 2.3 / `capacity_ah`.
+pub fn table_of(p: &CellParams, ocv: &OcvCurves, capacity_ah: f64) -> Result<CellTable> {
+    let x = ocv.discharge.x.clone();
+    let n = x.len();
+    let half: Vec<f64> = (0..n)
+        .map(|k| (0.5 * (ocv.charge.y[k] - ocv.discharge.y[k])).max(0.0))
+        .collect();
+    let m: Vec<f64> = half.iter().map(|g| p.hyst_share * g).collect();
+    // The OCV may not fall with the SoC (the loader's rule): where the half-gap falls faster
+    // than the discharge curve rises (by 0.1 mV near SoC 0.83), the running maximum.
+    let mut u: Vec<f64> = (0..n).map(|k| ocv.discharge.y[k] + m[k]).collect();
+    for k in 1..n {
+        u[k] = u[k].max(u[k - 1]);
+    }
+    let curve = |y: Vec<f64>| Curve1::new(x.clone(), y).map_err(Error::Usage);
+    let flat = |v: f64| curve(vec![v; n]);
+    let current = COLUMN_MEASURED_A * TABLE_CAPACITY_AH / capacity_ah;
+    CellTable::with_dynamics(
+        curve(u)?,
+        vec![current],
+        vec![flat(p.r0_charge_ohm)?],
+        vec![flat(p.r0_discharge_ohm)?],
+        flat(p.r1_ohm)?,
+        flat(p.tau_s)?,
+        curve(m)?,
+        flat(p.gamma_per_ah)?,
+    )?
+    .with_arrhenius(flat(p.arrhenius_k)?)
+}
+
+/// Model minus measured voltage (V) at the samples of `steps` of a test run through `table`.
+fn errors(
+    table: &CellTable,
+    samples: &[Sample],
+    anchor: Anchor,
+    steps: &[u32],
+    out: &mut Vec<f64>,
+) {
+    let v = model_voltages_v(table, samples, anchor);
+    for (s, u) in samples.iter().zip(v) {
+        if steps.contains(&s.step) {
+            out.push(u - s.u_v);
+        }
+    }
+}
+
+/// The shape fit's free values: the logarithms of R0 (both), R1, tau and gamma (kept > 0), E
+/// in kK, m.
+fn to_free(p: &[f64; 7]) -> [f64; 7] {
+    [
+        p[0].ln(),
+        p[1].ln(),
+        p[2].ln(),
+        p[3].ln(),
+        p[4].ln(),
+        p[5] / 1000.0,
+        p[6],
+    ]
+}
+
+fn from_free(z: &[f64; 7]) -> [f64; 7] {
+    [
+        z[0].exp(),
+        z[1].exp(),
+        z[2].exp(),
+        z[3].exp(),
+        z[4].exp(),
+        z[5] * 1000.0,
+        z[6],
+    ]
+}
+
+/// Solves the symmetric positive definite system `a x = b` (n x n, row-major) by Cholesky;
+/// None where it is not positive definite.
+fn solve_spd(a: &[f64], b: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= l[i * n + k] * l[j * n + k];
+            }
+            if i == j {
+                if s.is_nan() || s <= 0.0 {
+                    return None;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    let mut y = vec![0.0; n];
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i * n + k] * y[k];
+        }
+        y[i] = s / l[i * n + i];
+    }
+    let mut x = vec![0.0; n];
+    for i in (0..n).rev() {
+        let mut s = y[i];
+        for k in i + 1..n {
+            s -= l[k * n + i] * x[k];
+        }
+        x[i] = s / l[i * n + i];
+    }
+    Some(x)
+}
+
+/// Levenberg-Marquardt on `residuals` (of the free values) from `z0`, the Jacobian by forward
+/// differences: the free values at the least sum of squares found.
+fn levenberg_marquardt(
+    residuals: &dyn Fn(&[f64; 7]) -> Option<Vec<f64>>,
+    z0: [f64; 7],
+) -> [f64; 7] {
+    let cost = |r: &[f64]| r.iter().map(|e| e * e).sum::<f64>();
+    let mut z = z0;
+    let Some(mut r) = residuals(&z) else {
+        return z;
+    };
+    let mut c = cost(&r);
+    let mut lambda = 1e-3;
+    for _ in 0..LM_ITERATIONS {
+        let m = r.len();
+        let mut jac = vec![0.0; 7 * m];
+        for j in 0..7 {
+            let h = 1e-6 * z[j].abs().max(1.0);
+            let mut zj = z;
+            zj[j] += h;
+            let Some(rj) = residuals(&zj) else {
+                return z;
+            };
+            for i in 0..m {
+                jac[j * m + i] = (rj[i] - r[i]) / h;
+            }
+        }
+        let mut jtj = vec![0.0; 49];
+        let mut jtr = [0.0; 7];
+        for a in 0..7 {
+            for b in 0..=a {
+                let s: f64 = (0..m).map(|i| jac[a * m + i] * jac[b * m + i]).sum();
+                jtj[a * 7 + b] = s;
+                jtj[b * 7 + a] = s;
+            }
+            jtr[a] = (0..m).map(|i| jac[a * m + i] * r[i]).sum();
+        }
+        let mut improved = false;
+        for _ in 0..30 {
+            let mut a = jtj.clone();
+            for d in 0..7 {
+                a[d * 7 + d] += lambda * jtj[d * 7 + d].max(1e-30);
+            }
+            let neg: Vec<f64> = jtr.iter().map(|v| -v).collect();
+            if let Some(step) = solve_spd(&a, &neg, 7) {
+                let mut zn = z;
+                for d in 0..7 {
+                    zn[d] += step[d];
+                }
+                if let Some(rn) = residuals(&zn) {
+                    let cn = cost(&rn);
+                    if cn < c {
+                        let fall = (c - cn) / c;
+                        (z, r, c) = (zn, rn, cn);
+                        lambda = (lambda * 0.3).max(1e-12);
+                        improved = true;
+                        if fall < LM_TOLERANCE {
+                            return z;
+                        }
+                        break;
+                    }
+                }
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    z
+}
+
+/// The minimum of `f` over [a, b] by golden-section search, to [`LEVEL_TOLERANCE`].
+fn golden_section(f: &dyn Fn(f64) -> f64, (mut a, mut b): (f64, f64)) -> f64 {
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+    let (mut fc, mut fd) = (f(c), f(d));
+    while b - a > LEVEL_TOLERANCE {
+        if fc < fd {
+            (b, d, fd) = (d, c, fc);
+            c = b - g * (b - a);
+            fc = f(c);
+        } else {
+            (a, c, fc) = (c, d, fd);
+            d = a + g * (b - a);
+            fd = f(d);
+        }
+    }
+    0.5 * (a + b)
+}
+
+/// The step resistance at the end of a test's C/1 discharge (Ω): (U after - U before) / (I
+/// after - I before) over the first sample of the rest (step 5 of the method).
+pub fn end_of_discharge_step_ohm(samples: &[Sample]) -> Option<f64> {
+    let k = (1..samples.len())
+        .find(|&k| samples[k - 1].step == C1_STEP && samples[k].step == REST_STEP)?;
+    let (a, b) = (&samples[k - 1], &samples[k]);
+    Some(-(b.u_v - a.u_v) / (b.i_a - a.i_a))
+}
+
+/// What the fit found (steps 1, 4 and 5 of the method).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fit {
+    pub table: CellTable,
+    /// The parameters of the table (the drive-cycle test's cell).
+    pub params: CellParams,
+    /// The pulse test's cell (the shape, step 4).
+    pub shape: CellParams,
+    /// RMS (mV) of the shape over the pulse test's steps [`SHAPE_STEPS`].
+    pub shape_rms_mv: f64,
+    /// Q, Ah (step 1).
+    pub capacity_ah: f64,
+    /// The level factors of R0 and R1 (step 5).
+    pub level: (f64, f64),
 }
 
 /// The fitted table (the method of the module doc).
-pub fn fit(data: &Data) -> CellTable {
-    let knots = TABLE_SOC.to_vec();
-    let ocv_y: Vec<f64> = knots.iter().map(|&s| data.ocv.eval(s)).collect();
-    let ocv = Curve1::new(knots.clone(), ocv_y).expect("the SoC points are increasing");
-    let r_of = |s: &Sample| (s.soc, (ocv.eval(s.soc) - s.u_v) / s.i_a);
-    let mut charge: Vec<Vec<f64>> = Vec::new();
-    for test in &data.cccv {
-        let pts: Vec<(f64, f64)> = test
-            .iter()
-            .filter(|s| s.step == CC_STEP && s.t_in_step_s >= SKIP_S && s.soc >= CHARGE_MIN_SOC)
-            .map(r_of)
-            .collect();
-        let mut r = fit_curve(&pts, &knots);
-        // Past the SoC where this test reached 3.6 V, the column takes the rise of the column
-        // below it (the lower current reached further), scaled to meet it there.
-        let end = pts.iter().fold(0.0f64, |m, p| m.max(p.0));
-        if let Some(below) = charge.last() {
-            let k = at_knots(&knots, &r, end) / at_knots(&knots, below, end);
-            for j in 0..knots.len() {
-                if knots[j] > end {
-                    r[j] = below[j] * k;
-                }
-            }
-        }
-        charge.push(r);
-    }
-    let c1: Vec<(f64, f64)> = data
-        .pulses
-        .iter()
-        .filter(|s| s.step == C1_STEP && s.t_in_step_s >= SKIP_S)
-        .map(r_of)
-        .collect();
-    let dis_1c = fit_curve(&c1, &knots);
-    let (r_pulse_dis, ratio, pulse_soc) = pulse_values(&data.pulses);
-    let scaled = |shape: &[f64], value: f64| -> Vec<f64> {
-        let k = value / at_knots(&knots, shape, pulse_soc);
-        shape.iter().map(|r| r * k).collect()
+pub fn fit(data: &Data) -> Result<Fit> {
+    let q = data.capacity_ah;
+    let shape_errors = |v: &[f64; 7]| -> Option<Vec<f64>> {
+        let t = table_of(&CellParams::from_array(*v), &data.ocv, q).ok()?;
+        let mut e = Vec::new();
+        errors(&t, &data.pulses, Anchor::FullAtStart, &SHAPE_STEPS, &mut e);
+        Some(e)
     };
-    let charge_pulse = scaled(&charge[2], r_pulse_dis * ratio);
-    let dis_pulse = scaled(&dis_1c, r_pulse_dis);
-    let currents: Vec<f64> = COLUMN_MEASURED_A
-        .iter()
-        .map(|i| i * current_scale())
-        .collect();
-    let n = knots.len();
-    let mut r_ch = vec![
-        charge[0].clone(),
-        charge[1].clone(),
-        charge[2].clone(),
-        charge_pulse,
-    ];
-    let mut r_dis = vec![dis_1c.clone(), vec![0.0; n], vec![0.0; n], dis_pulse];
-    for j in 0..n {
-        let (d1, d4) = (r_dis[0][j] * currents[0], r_dis[3][j] * currents[3]);
-        for k in 1..3 {
-            let t = (currents[k] - currents[0]) / (currents[3] - currents[0]);
-            r_dis[k][j] = (d1 + t * (d4 - d1)) / currents[k];
-        }
-        for r in [&mut r_ch, &mut r_dis] {
-            for k in 1..4 {
-                let floor =
-                    r[k - 1][j] * currents[k - 1] + MIN_SLOPE_OHM * (currents[k] - currents[k - 1]);
-                if r[k][j] * currents[k] < floor {
-                    r[k][j] = floor / currents[k];
-                }
-            }
-        }
-    }
-    let curves = |cols: Vec<Vec<f64>>| -> Vec<Curve1> {
-        cols.into_iter()
-            .map(|y| Curve1::new(knots.clone(), y).expect("the SoC points are increasing"))
-            .collect()
+    let z = levenberg_marquardt(&|z| shape_errors(&from_free(z)), to_free(&SHAPE_START));
+    let shape = CellParams::from_array(from_free(&z));
+    let rms = |e: &[f64]| 1000.0 * (e.iter().map(|e| e * e).sum::<f64>() / e.len() as f64).sqrt();
+    let shape_rms_mv = rms(&shape_errors(&from_free(&z)).unwrap_or_default());
+    let step = |s: &[Sample], name: &str| {
+        end_of_discharge_step_ohm(s).ok_or_else(|| {
+            Error::Usage(format!(
+                "the {name} has no C/1 discharge (step 3) followed by a rest (step 4)"
+            ))
+        })
     };
-    CellTable::new(ocv.clone(), currents, curves(r_ch), curves(r_dis))
-        .expect("the fit keeps the table's shape and its resistances above the floor")
+    let k0 = step(&data.udds, UDDS_FILE)? / step(&data.pulses, PULSE_FILE)?;
+    let with_r1 = |k1: f64| CellParams {
+        r0_discharge_ohm: shape.r0_discharge_ohm * k0,
+        r0_charge_ohm: shape.r0_charge_ohm * k0,
+        r1_ohm: shape.r1_ohm * k1,
+        ..shape
+    };
+    let level_cost = |k1: f64| -> f64 {
+        let Ok(t) = table_of(&with_r1(k1), &data.ocv, q) else {
+            return f64::INFINITY;
+        };
+        let mut e = Vec::new();
+        errors(&t, &data.udds, Anchor::FullAtStart, &LEVEL_STEPS, &mut e);
+        e.iter().map(|e| e * e).sum()
+    };
+    let k1 = golden_section(&level_cost, LEVEL_BRACKET);
+    let params = with_r1(k1);
+    Ok(Fit {
+        table: table_of(&params, &data.ocv, q)?,
+        params,
+        shape,
+        shape_rms_mv,
+        capacity_ah: q,
+        level: (k0, k1),
+    })
 }
 
 /// The model's terminal voltage of one cell of `table` at `soc` and current `i_a` (> 0
@@ -417,7 +637,7 @@ pub fn cell_voltage_v(table: &CellTable, soc: f64, i_a: f64) -> f64 {
 }
 
 /// The hysteresis state a test starts in: +1 where it starts full after a charge, -1 where it
-/// starts empty after a discharge (step 1 of the method).
+/// starts empty after a discharge (step 2 of the method).
 fn start_hyst(anchor: Anchor) -> f64 {
     match anchor {
         Anchor::FullAtStart => 1.0,
@@ -427,9 +647,10 @@ fn start_hyst(anchor: Anchor) -> f64 {
 
 /// The model's terminal voltage at every sample of a test (MODEL.md 4.27 to 4.29), the states
 /// carried from sample to sample exactly: over the interval before sample k the previous
-/// sample's current is held, at the SoC of the interval's start; sample k's voltage is the
-/// instantaneous one under its own current. The RC branch starts at rest, the hysteresis at
-/// [`start_hyst`]. For a table without dynamics it is [`cell_voltage_v`] at every sample.
+/// sample's current is held, at the SoC and temperature of the interval's start; sample k's
+/// voltage is the instantaneous one under its own current at its own temperature (4.31). The
+/// RC branch starts at rest, the hysteresis at [`start_hyst`]. For a table without dynamics it
+/// is [`cell_voltage_v`] at every sample.
 pub fn model_voltages_v(table: &CellTable, samples: &[Sample], anchor: Anchor) -> Vec<f64> {
     let mut state = battery::CellState {
         v_rc_v: 0.0,
@@ -439,11 +660,13 @@ pub fn model_voltages_v(table: &CellTable, samples: &[Sample], anchor: Anchor) -
     for (k, s) in samples.iter().enumerate() {
         if k > 0 && s.dt_s > 0.0 {
             let p = &samples[k - 1];
-            let d = table.dynamics_at(p.soc, s.dt_s);
+            let d = table.dynamics_at_temp(p.soc, s.dt_s, p.temp_k);
             state = battery::cell_state_after(&d, &state, p.i_a, s.dt_s);
         }
-        let m_v = table.hyst_v().eval(s.soc);
-        out.push(battery::cell_voltage_v(table, s.soc, m_v, &state, s.i_a));
+        let d = table.dynamics_at_temp(s.soc, 0.0, s.temp_k);
+        out.push(battery::cell_voltage_v(
+            table, s.soc, d.hyst_v, d.r_scale, &state, s.i_a,
+        ));
     }
     out
 }
@@ -512,9 +735,11 @@ fn residual(test: String, role: Role, samples: &[Modelled]) -> Residual {
     }
 }
 
-/// What `gen-maps` reports of a fit: the residuals per test and the held-out profile's losses.
+/// What `gen-maps` reports of a fit: the fit's values, the residuals per test and the held-out
+/// profile's losses.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Report {
+    pub fit: Fit,
     pub residuals: Vec<Residual>,
     /// (measured, model), [`profile_loss_wh`].
     pub profile_loss_wh: (f64, f64),
@@ -523,8 +748,8 @@ pub struct Report {
     pub profile_charge_loss_wh: (f64, f64),
 }
 
-/// The residuals of `table` against every test under current (samples at rest are left out: a
-/// one-state model gives the OCV there, and a resting cell is still relaxing).
+/// The residuals of `table` against every test under current (samples at rest are left out,
+/// but for the rests inside the held-out profile).
 pub fn residuals(table: &CellTable, data: &Data) -> Vec<Residual> {
     let under = |v: &[Modelled], step: u32| -> Vec<Modelled> {
         v.iter()
@@ -539,41 +764,33 @@ pub fn residuals(table: &CellTable, data: &Data) -> Vec<Residual> {
         .collect();
     let pulses = with_model(table, &data.pulses, Anchor::FullAtStart);
     let udds = with_model(table, &data.udds, Anchor::FullAtStart);
-    let mut first_pulse = Vec::new();
-    for p in &pulses {
-        if p.0.step == CHARGE_PULSE_STEP {
-            break;
-        }
-        if p.0.step == DISCHARGE_PULSE_STEP {
-            first_pulse.push(*p);
-        }
-    }
     let mut rows: Vec<(String, Role, Vec<Modelled>)> = Vec::new();
-    for (phase, step, role) in [
-        ("CC", CC_STEP, Role::Fitted),
-        ("CV", CV_STEP, Role::NotFitted),
-    ] {
+    for (phase, step) in [("CC", CC_STEP), ("CV", CV_STEP)] {
         for (test, c) in cccv.iter().zip(["1 C", "2 C", "4 C"]) {
-            rows.push((format!("CC-CV {c}: {phase} phase"), role, under(test, step)));
+            rows.push((
+                format!("CC-CV {c}: {phase} phase"),
+                Role::NotFitted,
+                under(test, step),
+            ));
         }
     }
-    let series: [(&str, Role, &[Modelled], u32); 5] = [
+    let series: [(&str, Role, &[Modelled], u32); 6] = [
         ("pulse test: C/1 discharge", Role::Fitted, &pulses, C1_STEP),
         (
             "pulse test: 20 A discharge pulses",
-            Role::NotFitted,
+            Role::Fitted,
             &pulses,
             DISCHARGE_PULSE_STEP,
         ),
         (
             "pulse test: 20 A charge pulses",
-            Role::NotFitted,
+            Role::Fitted,
             &pulses,
             CHARGE_PULSE_STEP,
         ),
         (
             "drive-cycle test: C/1 discharge",
-            Role::HeldOut,
+            Role::Fitted,
             &udds,
             C1_STEP,
         ),
@@ -583,16 +800,21 @@ pub fn residuals(table: &CellTable, data: &Data) -> Vec<Residual> {
             &udds,
             PROFILE_STEP,
         ),
+        (
+            "drive-cycle test: current profile, rests between",
+            Role::HeldOut,
+            &udds,
+            PROFILE_REST_STEP,
+        ),
     ];
     for (k, (name, role, v, step)) in series.into_iter().enumerate() {
-        rows.push((name.to_string(), role, under(v, step)));
-        if k == 0 {
-            rows.push((
-                "pulse test: first 20 A pulse".to_string(),
-                Role::Fitted,
-                first_pulse.clone(),
-            ));
-        }
+        // The profile and its rests whole, at every current (k 4 and 5).
+        let keep: Vec<Modelled> = if k >= 4 {
+            v.iter().filter(|(s, _)| s.step == step).copied().collect()
+        } else {
+            under(v, step)
+        };
+        rows.push((name.to_string(), role, keep));
     }
     rows.into_iter()
         .map(|(name, role, v)| residual(name, role, &v))
@@ -600,9 +822,10 @@ pub fn residuals(table: &CellTable, data: &Data) -> Vec<Residual> {
 }
 
 /// The energy lost in the cell over the drive-cycle test's current profile (Wh, of the 2.3 Ah
-/// cell): sum of (OCV - U) I dt with the table's OCV, for the measured terminal voltage and for
-/// the model's, as (measured, model). What the powertrain model spends in the pack is the
-/// second; its difference to the first is the loss the model gets wrong.
+/// cell): sum of (OCV - U) I dt with the OCV the C/30 discharge curve (the cell after a
+/// discharge), for the measured terminal voltage and for the model's, as (measured, model).
+/// What the powertrain model spends in the pack is the second; its difference to the first is
+/// the loss the model gets wrong.
 pub fn profile_loss_wh(table: &CellTable, data: &Data) -> (f64, f64) {
     profile_loss_where(table, data, |_| true)
 }
@@ -622,7 +845,7 @@ fn profile_loss_where(table: &CellTable, data: &Data, keep: impl Fn(f64) -> bool
         .iter()
         .filter(|(s, _)| s.step == PROFILE_STEP && keep(s.i_a))
     {
-        let ocv = table.ocv_v.eval(s.soc);
+        let ocv = data.ocv.discharge.eval(s.soc);
         measured += (ocv - s.u_v) * s.i_a * s.dt_s;
         model += (ocv - u) * s.i_a * s.dt_s;
     }

@@ -360,17 +360,16 @@ impl StepConsts {
     ) {
         let (dis, chg) = (&mut self.dis, &mut self.chg);
         let (n_s, n_p) = (p.n_series, p.n_parallel);
-        // A cell with dynamics (4.27 to 4.30): the step-mean voltage is the OCV shifted by the
+        // A cell with dynamics (4.27 to 4.31): the step-mean voltage is the OCV shifted by the
         // hysteresis and the RC branch's state, with the RC's own build-up as a resistance, so
         // the current stays (4.24)'s closed form; Voc_p is that effective voltage.
         let voc_p = if dynamic(pt, st) {
-            let d = pt.cell.dynamics_at(st.soc, dt);
+            // The resistances at the pack's temperature (4.31).
+            let d = pt.cell.dynamics_at_temp(st.soc, dt, st.cell_temp_k);
             let cs = cell_state(st);
-            let (shift, extra) = (
-                battery::dynamic_shift_v(&d, &cs),
-                battery::dynamic_extra_ohm(&d),
-            );
-            battery::pack_branches_dyn_into(&pt.cell, st.soc, n_s, n_p, shift, extra, dis, chg)
+            let shift = battery::dynamic_shift_v(&d, &cs);
+            let r = (d.r_scale, battery::dynamic_extra_ohm(&d));
+            battery::pack_branches_dyn_into(&pt.cell, st.soc, n_s, n_p, shift, r, dis, chg)
         } else {
             battery::pack_branches_into(&pt.cell, st.soc, n_s, n_p, dis, chg)
         };
@@ -1223,8 +1222,9 @@ pub fn apply(
     let soc = c.soc_next.clamp(0.0, 1.0);
     acc.soc_lowest = acc.soc_lowest.min(soc);
     if dynamic(pt, st) {
-        // (4.27), (4.28) at the step's start SoC, the cell carrying 1 / n_p of the current.
-        let d = pt.cell.dynamics_at(st.soc, dt);
+        // (4.27), (4.28) at the step's start SoC and temperature (4.31), the cell carrying
+        // 1 / n_p of the current.
+        let d = pt.cell.dynamics_at_temp(st.soc, dt, st.cell_temp_k);
         let next = battery::cell_state_after(&d, &cell_state(st), c.i_a / p.n_parallel, dt);
         (st.v_rc_v, st.hyst) = (next.v_rc_v, next.hyst);
     }

@@ -112,9 +112,14 @@ pod_struct! {
         rc_tau_off: u32,
         hyst_v_off: u32,
         hyst_rate_off: u32,
+        /// E_a / R of the resistances over SoC (4.31; 0 in a table without it).
+        r_arrhenius_off: u32,
+        _pad0: u32,
+        _pad1: u32,
+        _pad2: u32,
     }
 }
-const _: () = assert!(std::mem::size_of::<GpuCellR>() == 32);
+const _: () = assert!(std::mem::size_of::<GpuCellR>() == 48);
 
 pod_struct! {
     /// Where each map of the `Powertrain` sits in the table array, plus the control grid. Bound as
@@ -134,7 +139,7 @@ pod_struct! {
         u_min: f32,
     }
 }
-const _: () = assert!(std::mem::size_of::<GpuTables>() == 176);
+const _: () = assert!(std::mem::size_of::<GpuTables>() == 192);
 
 pod_struct! {
     /// One cycle step (`cycle::StepInput`) plus the distance driven before and after it, summed on
@@ -391,6 +396,10 @@ pub fn pack_tables(pt: &Powertrain) -> PackedTables {
         rc_tau_off: push(cell.rc_tau_s.y()),
         hyst_v_off: push(cell.hyst_v.y()),
         hyst_rate_off: push(cell.hyst_rate_per_ah.y()),
+        r_arrhenius_off: push(cell.r_arrhenius_k.y()),
+        _pad0: 0,
+        _pad1: 0,
+        _pad2: 0,
     };
     let mut grid = |g: &crate::maps::Grid2| GpuGrid2 {
         x_off: push(g.x()),

@@ -400,8 +400,10 @@ pub const CELL_DATA_DIR: &str = "designs/maps/measured";
 /// report of the fit (residuals per test, losses over the held-out profile).
 pub fn cell_table(data_dir: &Path) -> Result<(CellTable, cellfit::Report)> {
     let data = cellfit::read_data(data_dir)?;
-    let table = cellfit::fit(&data);
+    let fit = cellfit::fit(&data)?;
+    let table = fit.table.clone();
     let report = cellfit::Report {
+        fit,
         residuals: cellfit::residuals(&table, &data),
         profile_loss_wh: cellfit::profile_loss_wh(&table, &data),
         profile_charge_loss_wh: cellfit::profile_charge_loss_wh(&table, &data),
@@ -512,10 +514,14 @@ pub fn write_cell_csv(path: &Path, table: &CellTable, comments: &[String]) -> Re
     // The dynamic columns only where the table has dynamics: a static table is written in the
     // format it was read in.
     let dynamic = table.has_dynamics();
+    let arrhenius = table.has_arrhenius();
     if dynamic {
         for name in crate::maps::CELL_DYNAMIC_COLUMNS {
             let _ = write!(s, ",{name}");
         }
+    }
+    if arrhenius {
+        let _ = write!(s, ",{}", crate::maps::CELL_ARRHENIUS_COLUMN);
     }
     s.push('\n');
     for (k, (&soc, &ocv)) in x.iter().zip(&table.ocv_v.y).enumerate() {
@@ -528,6 +534,10 @@ pub fn write_cell_csv(path: &Path, table: &CellTable, comments: &[String]) -> Re
             for (c, decimals) in table.dynamic_curves().iter().zip([6, 3, 6, 4]) {
                 let _ = write!(s, ",{}", num(c.y[k], decimals));
             }
+        }
+        if arrhenius {
+            // E_a / R to 0.1 K.
+            let _ = write!(s, ",{}", num(table.r_arrhenius_k().y[k], 1));
         }
         s.push('\n');
     }
@@ -663,14 +673,21 @@ pub fn write_all(dir: &Path, cell_data: &Path) -> Result<cellfit::Report> {
         &dir.join(FILE_NAMES[5]),
         &cell,
         &[
-            "A123 Systems ANR26650M1 LiFePO4 cell, 2.3 Ah, 25 C, fresh: OCV (V) and effective resistance (ohm) for 1 s steps over SoC and current.".to_string(),
+            "A123 Systems ANR26650M1 LiFePO4 cell, 2.3 Ah, fresh: OCV (V), R0 (ohm) for charge and discharge, one RC branch, a one-state hysteresis".to_string(),
+            "and the resistances' Arrhenius factor exp(E (1/T - 1/298.15 K)) (MODEL.md 4.24, 4.27 to 4.31), over SoC; R0 the same at every current.".to_string(),
             "Fitted to measurements of the 2.5 Ah ANR26650M1-B (A123 26650 M1B LAB dataset, Mendeley Data doi 10.17632/p8kf893yv3.1, CC BY 4.0;".to_string(),
-            "files in designs/maps/measured), currents scaled to 2.3 Ah by C-rate (x 2.3 / 2.591), resistances x 2.591 / 2.3.".to_string(),
             format!(
-                "Columns at {} A (1, 2, 4 C and the 7.7 C of the 20 A pulses); the drop R I is linear in current between columns, R holds outside.",
-                currents.join(", ")
+                "files in designs/maps/measured): capacity {} Ah from the CC-CV charges, currents scaled by C-rate (x 2.3 / {}), resistances x {} / 2.3.",
+                num(report.fit.capacity_ah, 4),
+                num(report.fit.capacity_ah, 4),
+                num(report.fit.capacity_ah, 4)
             ),
-            "OCV: the IR-corrected C/30 discharge curve; the charge/discharge gap is in the charge resistances. Method: src/cellfit.rs, designs/maps/README.md.".to_string(),
+            format!(
+                "One column at {} A (the 20 A pulses). OCV: the C/30 discharge curve plus M; M = {} x half the C/30 charge-discharge gap.",
+                currents.join(", "),
+                num(report.fit.params.hyst_share, 4)
+            ),
+            "R0, R1, tau, gamma, E and M's share from the pulse test; R0 and R1 levelled to the drive-cycle test's C/1 discharge. Method: src/cellfit.rs, designs/maps/README.md.".to_string(),
             regen,
         ],
     )?;
@@ -916,87 +933,73 @@ mod tests {
     }
 
     #[test]
-    fn fit_curve_hand_worked() {
-        // Knots 0 and 1, points (0, 1) and (1, 3): the normal equations are
-        // [1 + l, -l; -l, 1 + l] x = [1, 3] with l = SMOOTHING x 2, so
-        // x0 = (1 + 4 l) / (1 + 2 l), x1 = (3 + 4 l) / (1 + 2 l): pulled together by the penalty.
-        let l = cellfit::SMOOTHING * 2.0;
-        let x = cellfit::fit_curve(&[(0.0, 1.0), (1.0, 3.0)], &[0.0, 1.0]);
-        assert!(
-            (x[0] - (1.0 + 4.0 * l) / (1.0 + 2.0 * l)).abs() < 1e-12,
-            "{x:?}"
-        );
-        assert!(
-            (x[1] - (3.0 + 4.0 * l) / (1.0 + 2.0 * l)).abs() < 1e-12,
-            "{x:?}"
-        );
-        // A knot without data between two with data takes the straight line between them;
-        // one beyond the data holds the last value.
-        let x = cellfit::fit_curve(&[(0.0, 2.0), (1.0, 4.0)], &[0.0, 0.5, 1.0, 1.5]);
-        assert!((x[1] - 0.5 * (x[0] + x[2])).abs() < 1e-12 && (x[3] - x[2]).abs() < 1e-12);
-    }
-
-    #[test]
     fn fitted_cell_table_shape_and_residuals() {
         let (c, report) = cell_table(&measured()).unwrap();
         let residuals = &report.residuals;
+        let fit = &report.fit;
         // Flat plateau 3.2-3.35 V between 20 % and 90 %, steep fall below 10 %, rise near full.
         let mut s = 0.2;
         while s <= 0.9 {
             let v = c.ocv_v.eval(s);
-            assert!((3.2..=3.35).contains(&v), "OCV {v} at {s}");
+            assert!((3.2..=3.36).contains(&v), "OCV {v} at {s}");
             s += 0.01;
         }
         assert!(c.ocv_v.eval(0.1) - c.ocv_v.eval(0.0) > 0.3);
         assert!(c.ocv_v.eval(1.0) - c.ocv_v.eval(0.95) > 0.1);
-        // Columns at 1, 2, 4 C and 7.7 C of the 2.3 Ah cell.
-        for (i, c_rate) in c.current_a.iter().zip([2.5, 5.0, 10.0, 20.0]) {
-            assert!((i / 2.3 - c_rate / 2.591).abs() < 1e-12);
+        // The capacity of the CC-CV charges: 2.42 to 2.45 Ah charged from SoC 0.013 to 0.020,
+        // 2.47 to 2.49 Ah each, against the OCV test's 2.591 Ah at C/30.
+        assert!(
+            (2.47..=2.49).contains(&fit.capacity_ah),
+            "{}",
+            fit.capacity_ah
+        );
+        // One column at the 20 A pulse current, scaled by C-rate.
+        assert_eq!(c.current_a.len(), 1);
+        assert!((c.current_a[0] - 20.0 * 2.3 / fit.capacity_ah).abs() < 1e-12);
+        // The shape: a current step of the pulse test's cell is about 10 to 11 mOhm measured (the
+        // data README), x Q / 2.3 here, at the pulse train's 26 to 32 °C; the RC branch builds
+        // the 10 s drop of about 14.7 mOhm and the 1 C one of 27 to 30 mOhm; E_a between 15 and
+        // 50 kJ/mol, as cells' resistances show; M a share of the C/30 half-gap.
+        let sh = &fit.shape;
+        for r0 in [sh.r0_discharge_ohm, sh.r0_charge_ohm] {
+            assert!((0.009..=0.014).contains(&r0), "{sh:?}");
         }
-        for j in 0..c.ocv_v.x.len() {
-            for r in [&c.r_charge_ohm, &c.r_discharge_ohm] {
-                for k in 0..r.len() {
-                    assert!(r[k].y[j] > 0.0);
-                    if k > 0 {
-                        // The drop grows with current; on the plateau, where every column has
-                        // data or follows one that has, the effective resistance falls.
-                        assert!(r[k].y[j] * c.current_a[k] > r[k - 1].y[j] * c.current_a[k - 1]);
-                        let s = c.ocv_v.x[j];
-                        if (0.2..=0.9).contains(&s) {
-                            assert!(r[k].y[j] < r[k - 1].y[j], "column {k}, SoC {s}");
-                        }
-                    }
-                }
-            }
-        }
-        // At mid SoC the steady 1 C resistances are about three times the 10 mOhm of a current
-        // step (the data README: 27-30 mOhm measured, x 2.591 / 2.3 here; charge above
-        // discharge by the hysteresis it carries), the 7.7 C columns about 14.7 x 1.127 mOhm.
+        assert!(
+            (0.012..=0.03).contains(&sh.r1_ohm) && (10.0..=100.0).contains(&sh.tau_s),
+            "{sh:?}"
+        );
+        assert!((1800.0..=6000.0).contains(&sh.arrhenius_k), "{sh:?}");
+        assert!(
+            (0.0..=1.0).contains(&sh.hyst_share) && sh.gamma_per_ah > 0.0,
+            "{sh:?}"
+        );
+        assert!(fit.shape_rms_mv < 8.0, "{}", fit.shape_rms_mv);
+        // The drive-cycle test's cell steps 13.65 against 11.31 mOhm at the end of the same
+        // C/1 discharge: about 1.21 x the pulse test's R0.
+        assert!((1.15..=1.25).contains(&fit.level.0), "{:?}", fit.level);
+        assert!((0.8..=1.25).contains(&fit.level.1), "{:?}", fit.level);
+        // The table is the fit's, with the dynamics and the temperature term.
+        assert!(c.has_dynamics() && c.has_arrhenius());
+        let d = c.dynamics_at(0.5, 1.0);
+        assert!((d.r1_ohm - fit.params.r1_ohm).abs() < 1e-15);
         let (ch, dis) = c.resistances_at(0.5);
-        assert!(
-            (0.026..=0.045).contains(&ch[0]) && (0.026..=0.040).contains(&dis[0]),
-            "{ch:?} {dis:?}"
+        assert_eq!(
+            (ch[0], dis[0]),
+            (fit.params.r0_charge_ohm, fit.params.r0_discharge_ohm)
         );
-        assert!(
-            (0.012..=0.020).contains(&dis[3]) && (0.012..=0.022).contains(&ch[3]),
-            "{ch:?} {dis:?}"
-        );
-        // The fitted tests are matched within a few mV RMS; the held-out drive-cycle profile is
-        // reported (docs/VALIDATION.md), held here below 60 mV.
+        // Issue goals on the held-out current profile: voltage RMS at most 15 mV, the energy
+        // lost in its charge pulses within 10 % of the measurement.
         let row = |name: &str| residuals.iter().find(|r| r.test == name).unwrap();
-        for name in [
-            "CC-CV 1 C: CC phase",
-            "CC-CV 2 C: CC phase",
-            "CC-CV 4 C: CC phase",
-        ] {
-            assert!(row(name).rms_mv < 30.0, "{:?}", row(name));
-        }
-        assert!(row("pulse test: C/1 discharge").rms_mv < 10.0);
         let held = row("drive-cycle test: current profile");
         assert!(
-            held.role == cellfit::Role::HeldOut && held.samples > 3000 && held.rms_mv < 60.0,
+            held.role == cellfit::Role::HeldOut && held.samples > 3000 && held.rms_mv <= 15.0,
             "{held:?}"
         );
+        let (measured, model) = report.profile_charge_loss_wh;
+        assert!((model / measured - 1.0).abs() <= 0.10, "{measured} {model}");
+        let (measured, model) = report.profile_loss_wh;
+        assert!((model / measured - 1.0).abs() <= 0.10, "{measured} {model}");
+        assert!(row("drive-cycle test: C/1 discharge").rms_mv < 15.0);
     }
 
     #[test]

@@ -493,12 +493,21 @@ pub struct CellTable {
     /// gamma, the rate at which h moves towards its bound per Ah of cell throughput (1/Ah, >= 0;
     /// 4.28).
     pub(crate) hyst_rate_per_ah: Curve1,
+    /// E_a / R of the resistances R0 and R1 (K, >= 0) over SoC: at cell temperature T they are
+    /// the table's times exp(E_a / R (1 / T - 1 / T_ref)), T_ref = [`CELL_TABLE_TEMP_K`] (4.31).
+    pub(crate) r_arrhenius_k: Curve1,
     /// Whether any dynamic curve differs from the static cell's (set where the curves are).
     pub(crate) dynamic: bool,
 }
 
 /// The names of the cell table's optional dynamic columns, in the order of the file.
 pub const CELL_DYNAMIC_COLUMNS: [&str; 4] = ["rc_r_ohm", "rc_tau_s", "hyst_v", "hyst_rate_per_ah"];
+
+/// The optional column after the dynamic ones: E_a / R of the resistances (K, 4.31).
+pub const CELL_ARRHENIUS_COLUMN: &str = "r_arrhenius_k";
+
+/// The temperature the table's resistances hold at (K): the measurements' 25 °C (4.31).
+pub const CELL_TABLE_TEMP_K: f64 = 298.15;
 
 /// The values of the dynamic curves in a table without them: no RC branch (R1 = 0, tau = 1 s)
 /// and no hysteresis (M = 0, gamma = 0), which is the static cell exactly.
@@ -511,8 +520,11 @@ pub struct Dynamics {
     pub decay: f64,
     /// tau/dt (1 - decay): the step mean of v_rc's free part (4.30).
     pub mean: f64,
-    /// R1 of the RC branch (Ω).
+    /// R1 of the RC branch (Ω), at the cell's temperature (times `r_scale`).
     pub r1_ohm: f64,
+    /// exp(E_a / R (1 / T - 1 / T_ref)), the factor of the resistances R0 and R1 at the cell's
+    /// temperature (4.31); 1 at T_ref or with E_a = 0.
+    pub r_scale: f64,
     /// M, the hysteresis half-gap (V).
     pub hyst_v: f64,
     /// gamma (1/Ah of cell throughput).
@@ -562,6 +574,7 @@ impl CellTable {
         }
         let flat = |v: f64| Curve1::new(ocv_v.x.clone(), vec![v; ocv_v.x.len()]);
         let [r1, tau, m, gamma] = CELL_STATIC_DYNAMICS.map(|v| flat(v).expect("the OCV's axis"));
+        let arrhenius = flat(0.0).expect("the OCV's axis");
         Ok(CellTable {
             ocv_v,
             current_a,
@@ -571,6 +584,7 @@ impl CellTable {
             rc_tau_s: tau,
             hyst_v: m,
             hyst_rate_per_ah: gamma,
+            r_arrhenius_k: arrhenius,
             dynamic: false,
         })
     }
@@ -608,16 +622,49 @@ impl CellTable {
         t.rc_tau_s = rc_tau_s;
         t.hyst_v = hyst_v;
         t.hyst_rate_per_ah = hyst_rate_per_ah;
-        t.dynamic = t
-            .dynamic_curves()
-            .iter()
-            .zip(CELL_STATIC_DYNAMICS)
-            .any(|(c, v)| c.y.iter().any(|y| *y != v));
+        t.set_dynamic();
         Ok(t)
     }
 
-    /// Whether any dynamic curve differs from the static cell's ([`CELL_STATIC_DYNAMICS`]):
-    /// the writer adds the dynamic columns then.
+    /// This table with its resistances R0 and R1 depending on the cell's temperature (4.31):
+    /// `r_arrhenius_k` is E_a / R (K, finite and >= 0) over the OCV's SoC axis; a usage error
+    /// naming the column otherwise.
+    pub fn with_arrhenius(mut self, r_arrhenius_k: Curve1) -> crate::Result<CellTable> {
+        if r_arrhenius_k.x != self.ocv_v.x
+            || !r_arrhenius_k.y.iter().all(|v| v.is_finite() && *v >= 0.0)
+        {
+            return Err(crate::Error::Usage(format!(
+                "cell table: {CELL_ARRHENIUS_COLUMN} must lie on the OCV's SoC axis, finite and >= 0"
+            )));
+        }
+        self.r_arrhenius_k = r_arrhenius_k;
+        self.set_dynamic();
+        Ok(self)
+    }
+
+    /// Sets `dynamic`: whether any dynamic curve differs from the static cell's.
+    fn set_dynamic(&mut self) {
+        self.dynamic = self
+            .dynamic_curves()
+            .iter()
+            .zip(CELL_STATIC_DYNAMICS)
+            .any(|(c, v)| c.y.iter().any(|y| *y != v))
+            || self.has_arrhenius();
+    }
+
+    /// Whether the resistances depend on the temperature (any E_a / R > 0): the writer adds the
+    /// column then.
+    pub fn has_arrhenius(&self) -> bool {
+        self.r_arrhenius_k.y.iter().any(|v| *v != 0.0)
+    }
+
+    /// E_a / R of the resistances (K) over SoC (4.31).
+    pub fn r_arrhenius_k(&self) -> &Curve1 {
+        &self.r_arrhenius_k
+    }
+
+    /// Whether any dynamic curve differs from the static cell's ([`CELL_STATIC_DYNAMICS`]) or
+    /// the resistances depend on the temperature: the writer adds the dynamic columns then.
     pub fn has_dynamics(&self) -> bool {
         self.dynamic
     }
@@ -654,9 +701,15 @@ impl CellTable {
 
     /// The cell's dynamics over a step of `dt_s` at `soc` (MODEL.md 4.27, 4.30): the RC
     /// branch's decay e^(-dt/tau) and step mean tau/dt (1 - e^(-dt/tau)) of its free part, with
-    /// R1, M and gamma at the SoC (the SoC segment found once). A step of dt <= 0 has decay 1
-    /// and mean 1 (the limit).
+    /// R1, M and gamma at the SoC (the SoC segment found once), the resistances at the table's
+    /// temperature. A step of dt <= 0 has decay 1 and mean 1 (the limit).
     pub fn dynamics_at(&self, soc: f64, dt_s: f64) -> Dynamics {
+        self.dynamics_at_temp(soc, dt_s, CELL_TABLE_TEMP_K)
+    }
+
+    /// [`CellTable::dynamics_at`] with the cell at `temp_k`: R1 and the factor of R0 scaled by
+    /// (4.31). With E_a = 0 or at T_ref the factor is 1 exactly.
+    pub fn dynamics_at_temp(&self, soc: f64, dt_s: f64, temp_k: f64) -> Dynamics {
         let (i, t) = self.ocv_v.segment(soc);
         let at = |c: &Curve1| c.y[i] + t * (c.y[i + 1] - c.y[i]);
         let tau = at(&self.rc_tau_s);
@@ -668,10 +721,17 @@ impl CellTable {
         } else {
             (1.0, 1.0)
         };
+        let e_k = at(&self.r_arrhenius_k);
+        let r_scale = if e_k == 0.0 {
+            1.0
+        } else {
+            (e_k * (1.0 / temp_k - 1.0 / CELL_TABLE_TEMP_K)).exp()
+        };
         Dynamics {
             decay,
             mean,
-            r1_ohm: at(&self.rc_r_ohm),
+            r1_ohm: at(&self.rc_r_ohm) * r_scale,
+            r_scale,
             hyst_v: at(&self.hyst_v),
             hyst_rate_per_ah: at(&self.hyst_rate_per_ah),
         }
@@ -1027,44 +1087,51 @@ fn cell_currents(path: &Path, header: &Row, cells: &[String]) -> Result<Vec<f64>
     Ok(currents)
 }
 
-/// Whether a header ends with the dynamic columns [`CELL_DYNAMIC_COLUMNS`] (all four, in order),
-/// or an error when it names some of them but not so.
-fn cell_dynamic_columns(path: &Path, header: &Row) -> Result<bool> {
+/// How many dynamic columns a header ends with: the four of [`CELL_DYNAMIC_COLUMNS`] in order,
+/// optionally followed by [`CELL_ARRHENIUS_COLUMN`] (4 or 5), or none (0); an error when it
+/// names some of them but not so.
+fn cell_dynamic_columns(path: &Path, header: &Row) -> Result<usize> {
     let cells = &header.cells;
-    let tail = cells.len() >= 4 && cells[cells.len() - 4..] == CELL_DYNAMIC_COLUMNS;
-    if !tail
-        && cells
-            .iter()
-            .any(|c| CELL_DYNAMIC_COLUMNS.contains(&c.as_str()))
-    {
+    let four_at = |end: usize| end >= 4 && cells[end - 4..end] == CELL_DYNAMIC_COLUMNS;
+    let n = cells.len();
+    let with_arrhenius = n >= 5 && cells[n - 1] == CELL_ARRHENIUS_COLUMN && four_at(n - 1);
+    let count = if with_arrhenius {
+        5
+    } else if four_at(n) {
+        4
+    } else {
+        0
+    };
+    let named = cells[..n - count]
+        .iter()
+        .any(|c| CELL_DYNAMIC_COLUMNS.contains(&c.as_str()) || c.as_str() == CELL_ARRHENIUS_COLUMN);
+    if named {
         return Err(Error::input(
             path,
             format!(
-                "line {}: the dynamic columns must be all four of '{}', in that order, after the resistance columns (or none of them)",
+                "line {}: the dynamic columns must be all four of '{}', in that order, after the resistance columns, optionally followed by '{CELL_ARRHENIUS_COLUMN}' (or none of them)",
                 header.line,
                 CELL_DYNAMIC_COLUMNS.join(",")
             ),
         ));
     }
-    Ok(tail)
+    Ok(count)
 }
 
 /// Loads a cell table: header `soc,ocv_v` then the resistance columns ([`cell_currents`]),
 /// optionally followed by the dynamic columns `rc_r_ohm,rc_tau_s,hyst_v,hyst_rate_per_ah`
 /// (R1 >= 0 Ω, tau > 0 s, M >= 0 V, gamma >= 0 1/Ah; MODEL.md 4.27 to 4.30; without them the
-/// static cell: R1 = 0, tau = 1, M = 0, gamma = 0); SoC strictly increasing from 0 to 1
+/// static cell: R1 = 0, tau = 1, M = 0, gamma = 0) and, after them, optionally `r_arrhenius_k`
+/// (E_a / R >= 0 K of the resistances, 4.31; without it 0: the resistances at any temperature
+/// are the table's); SoC strictly increasing from 0 to 1
 /// inclusive, OCV > 0 and never falling with the SoC, resistances > 0, and on every row a
 /// voltage drop R I that grows with the current, with a discharge power I (OCV - R I) that
 /// grows too (so that the pack current of a power is unique, 4.24).
 pub fn load_cell_table(path: &Path) -> Result<CellTable> {
     let rows = read_rows(path)?;
     let header = &rows[0];
-    let dynamic = cell_dynamic_columns(path, header)?;
-    let n_dyn = if dynamic {
-        CELL_DYNAMIC_COLUMNS.len()
-    } else {
-        0
-    };
+    let n_dyn = cell_dynamic_columns(path, header)?;
+    let dynamic = n_dyn > 0;
     let currents = cell_currents(path, header, &header.cells[..header.cells.len() - n_dyn])?;
     let n = currents.len();
     let width = 2 + 2 * n + n_dyn;
@@ -1094,7 +1161,10 @@ pub fn load_cell_table(path: &Path) -> Result<CellTable> {
             values.push(v);
         }
         for (k, col) in (2 + 2 * n..width).enumerate() {
-            let what = CELL_DYNAMIC_COLUMNS[k];
+            let what = CELL_DYNAMIC_COLUMNS
+                .get(k)
+                .copied()
+                .unwrap_or(CELL_ARRHENIUS_COLUMN);
             let v = parse_cell(path, row.line, col, what, &row.cells[col])?;
             let problem = if k == 1 { not_positive(v) } else { negative(v) };
             if let Some(problem) = problem {
@@ -1165,7 +1235,14 @@ pub fn load_cell_table(path: &Path) -> Result<CellTable> {
         let mut d = dyn_y.into_iter().map(curve);
         let mut next = || d.next().expect("four dynamic columns");
         let (r1, tau, m, gamma) = (next()?, next()?, next()?, next()?);
-        CellTable::with_dynamics(ocv, currents, r_ch, r_dis, r1, tau, m, gamma)
+        let t = CellTable::with_dynamics(ocv, currents, r_ch, r_dis, r1, tau, m, gamma);
+        match d.next() {
+            Some(e) => {
+                let e = e?;
+                t.and_then(|t| t.with_arrhenius(e))
+            }
+            None => t,
+        }
     } else {
         CellTable::new(ocv, currents, r_ch, r_dis)
     };
@@ -1972,6 +2049,66 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("rc_tau_s must lie on the OCV's SoC axis"), "{e}");
+    }
+
+    #[test]
+    fn the_arrhenius_column_loads_after_the_dynamic_ones_and_is_checked() {
+        let head4 = format!(
+            "{},rc_r_ohm,rc_tau_s,hyst_v,hyst_rate_per_ah",
+            CURRENT_HEAD.trim_end()
+        );
+        let rows = |e0: &str, e1: &str| {
+            format!("0,3.0,0.030,0.020,0.040,0.016,0.01,30,0.015,4,{e0}\n1,3.4,0.050,0.030,0.020,0.010,0.02,30,0.025,4,{e1}\n")
+        };
+        let head5 = format!("{head4},r_arrhenius_k\n");
+        let c =
+            load_cell_table(&files("cell.csv", &format!("{head5}{}", rows("3000", "4000"))).cell)
+                .unwrap();
+        assert!(c.has_arrhenius() && c.has_dynamics());
+        // E = 3500 K at SoC 0.5; at 0 °C f = exp(3500 (1/273.15 - 1/298.15)) = 2.928279.
+        let d = c.dynamics_at_temp(0.5, 1.0, 273.15);
+        assert!((d.r_scale - 2.928_279).abs() < 1e-6, "{}", d.r_scale);
+        assert!((d.r1_ohm - 0.015 * d.r_scale).abs() < 1e-15);
+        assert_eq!(c.dynamics_at(0.5, 1.0).r_scale, 1.0);
+        // All zero: the resistances do not depend on the temperature, and the table is the
+        // one with the four columns alone.
+        let zero = load_cell_table(&files("cell.csv", &format!("{head5}{}", rows("0", "0"))).cell)
+            .unwrap();
+        let four = rows("0", "0").replace(",0\n", "\n");
+        let without =
+            load_cell_table(&files("cell.csv", &format!("{head4}\n{four}")).cell).unwrap();
+        assert!(!zero.has_arrhenius());
+        assert_eq!(zero, without);
+        for (e0, problem) in [
+            ("-1", "column 11: r_arrhenius_k -1 is negative"),
+            ("x", "column 11: r_arrhenius_k 'x' is not a number"),
+            ("inf", "column 11: r_arrhenius_k"),
+        ] {
+            let msg = error_of("cell.csv", &format!("{head5}{}", rows(e0, "3000")));
+            assert!(
+                msg.contains("line 2") && msg.contains(problem),
+                "{e0}: {msg}"
+            );
+        }
+        // Alone, or before the dynamic columns: refused, naming the order.
+        for head in [
+            format!("{},r_arrhenius_k\n", CURRENT_HEAD.trim_end()),
+            format!(
+                "{},r_arrhenius_k,rc_r_ohm,rc_tau_s,hyst_v,hyst_rate_per_ah\n",
+                CURRENT_HEAD.trim_end()
+            ),
+        ] {
+            let msg = error_of("cell.csv", &format!("{head}{}", rows("3000", "3000")));
+            assert!(
+                msg.contains("optionally followed by 'r_arrhenius_k'"),
+                "{msg}"
+            );
+        }
+        // The writer keeps it: a table written and read back is the same table.
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("cell.csv");
+        crate::mapgen::write_cell_csv(&out, &c, &[]).unwrap();
+        assert_eq!(load_cell_table(&out).unwrap(), c);
     }
 
     #[test]

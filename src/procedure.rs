@@ -405,19 +405,27 @@ const CV_STEP_SOC: f64 = 0.0025;
 /// the charger holds the voltage (the CV phase): from the SoC where the constant current's
 /// voltage meets the limit, each interval of [`CV_STEP_SOC`] charges at the current whose
 /// terminal voltage is the limit at the interval's middle SoC (at most the constant current's),
-/// at the limit's voltage.
+/// at the limit's voltage. The cell charges in its steady state (docs/MODEL.md "Battery life
+/// under daily use"): a charge lasts far longer than the RC branch's tau and drives the
+/// hysteresis to its charge side, so the OCV seen is OCV + M (h = +1) and the RC branch adds R1
+/// to every column (v_rc = R1 I), both at cell temperature `temp_k` (4.31).
 pub fn recharge(
     pt: &Powertrain,
     p: &Params,
     charger: &Charger,
-    soc_from: f64,
-    soc_to: f64,
+    (soc_from, soc_to): (f64, f64),
+    temp_k: f64,
 ) -> Recharge {
     let soc_to = soc_to.max(soc_from);
     let cc = |from: f64, to: f64| -> (f64, f64) {
         let mid = 0.5 * (from + to);
-        let voc = battery::pack_voc_v(p.n_series, curve_mean(&pt.cell.ocv_v, from, to));
-        let (r_ch, _) = pt.cell.resistances_at(mid);
+        let d = pt.cell.dynamics_at_temp(mid, 0.0, temp_k);
+        let ocv = curve_mean(&pt.cell.ocv_v, from, to) + d.hyst_v;
+        let voc = battery::pack_voc_v(p.n_series, ocv);
+        let (mut r_ch, _) = pt.cell.resistances_at(mid);
+        for r in r_ch.iter_mut().take(pt.cell.current_a.len()) {
+            *r = *r * d.r_scale + d.r1_ohm;
+        }
         let chg = battery::pack_branch(&pt.cell, voc, &r_ch, p.n_series, p.n_parallel, true);
         let p_term = p.charger_power_kw * 1000.0 * charger.efficiency;
         // Charging power is negative (4.23 sign); a charging current always exists.
@@ -430,7 +438,7 @@ pub fn recharge(
     let ah = |dsoc: f64| dsoc * p.pack_capacity_ah();
     let (i_cc, u_cc) = cc(soc_from, soc_to);
     let u_max = p.n_series * p.cell_v_max;
-    let soc_cv = cv_start_soc(pt, p, i_cc, soc_from, soc_to);
+    let soc_cv = cv_start_soc(pt, p, i_cc, (soc_from, soc_to), temp_k);
     let Some(soc_cv) = soc_cv else {
         let e_term_j = ah(soc_to - soc_from) * 3600.0 * u_cc;
         return Recharge {
@@ -449,7 +457,7 @@ pub fn recharge(
     let mut s = soc_cv;
     while s < soc_to {
         let e = (s + CV_STEP_SOC).min(soc_to);
-        let i = cv_current_a(pt, p, 0.5 * (s + e)).min(i_cc);
+        let i = cv_current_a(pt, p, 0.5 * (s + e), temp_k).min(i_cc);
         parts.push((to_c(i), (e - s) / total));
         e_term_j += ah(e - s) * 3600.0 * u_max;
         s = e;
@@ -460,17 +468,42 @@ pub fn recharge(
     }
 }
 
-/// The pack's terminal voltage charging at `i_a` (A, > 0) at `soc` (the charge branch there).
-fn charge_voltage_v(pt: &Powertrain, p: &Params, soc: f64, i_a: f64) -> f64 {
-    let (_, _, chg) = battery::pack_branches(&pt.cell, soc, p.n_series, p.n_parallel);
+/// The pack's steady charge branch at `soc` and `temp_k` ([`recharge`]): OCV + M, every column's
+/// R0 scaled (4.31) plus R1.
+fn charge_branch(pt: &Powertrain, p: &Params, soc: f64, temp_k: f64) -> battery::Branch {
+    let d = pt.cell.dynamics_at_temp(soc, 0.0, temp_k);
+    let (mut dis, mut chg) = (battery::Branch::default(), battery::Branch::default());
+    let r = (d.r_scale, d.r1_ohm);
+    battery::pack_branches_dyn_into(
+        &pt.cell,
+        soc,
+        p.n_series,
+        p.n_parallel,
+        d.hyst_v,
+        r,
+        &mut dis,
+        &mut chg,
+    );
+    chg
+}
+
+/// The pack's terminal voltage charging at `i_a` (A, > 0) at `soc` (the steady charge branch).
+fn charge_voltage_v(pt: &Powertrain, p: &Params, soc: f64, i_a: f64, temp_k: f64) -> f64 {
+    let chg = charge_branch(pt, p, soc, temp_k);
     battery::branch_voltage_v(&chg, chg.segment_of_current(i_a), -i_a)
 }
 
 /// The SoC in (`from`, `to`) where charging at `i_a` meets the cell voltage limit (the first on a
 /// grid of [`CV_STEP_SOC`], refined by bisection), None where it does not before `to`.
-fn cv_start_soc(pt: &Powertrain, p: &Params, i_a: f64, from: f64, to: f64) -> Option<f64> {
+fn cv_start_soc(
+    pt: &Powertrain,
+    p: &Params,
+    i_a: f64,
+    (from, to): (f64, f64),
+    temp_k: f64,
+) -> Option<f64> {
     let u_max = p.n_series * p.cell_v_max;
-    let over = |s: f64| charge_voltage_v(pt, p, s, i_a) > u_max;
+    let over = |s: f64| charge_voltage_v(pt, p, s, i_a, temp_k) > u_max;
     if i_a <= 0.0 || !over(to) {
         return None;
     }
@@ -496,9 +529,9 @@ fn cv_start_soc(pt: &Powertrain, p: &Params, i_a: f64, from: f64, to: f64) -> Op
 /// The charging current (A, pack) whose terminal voltage at `soc` is the cell limit: on the
 /// charge branch U = E_s + G_s |I|, so |I| = (n_s v_max - E_s) / G_s on the segment holding it;
 /// a small floor (C/100) where the OCV itself is at the limit.
-fn cv_current_a(pt: &Powertrain, p: &Params, soc: f64) -> f64 {
+fn cv_current_a(pt: &Powertrain, p: &Params, soc: f64, temp_k: f64) -> f64 {
     let u_max = p.n_series * p.cell_v_max;
-    let (_, _, chg) = battery::pack_branches(&pt.cell, soc, p.n_series, p.n_parallel);
+    let chg = charge_branch(pt, p, soc, temp_k);
     let floor = 0.01 * p.pack_capacity_ah();
     for s in 0..=chg.n_knots {
         let i = (u_max - chg.e_v[s]) / chg.g_ohm[s];
@@ -558,7 +591,14 @@ pub fn figures(
     // The grid energy to recharge after the whole CD test, shared among the CD phases by their
     // battery energy.
     let soc_end = run.cd.last().map_or(p.soc_max, |r| r.soc_end);
-    let e_ac_j = recharge(pt, p, &settings.charger, soc_end, p.soc_max).e_ac_j;
+    let e_ac_j = recharge(
+        pt,
+        p,
+        &settings.charger,
+        (soc_end, p.soc_max),
+        p.cell_temp_k,
+    )
+    .e_ac_j;
     let de_cd: f64 = cd.iter().map(|r| r.batt_j).sum();
 
     let (mut uf_sum, mut d, mut uf_prev) = (0.0, 0.0, 0.0);
@@ -764,7 +804,9 @@ fn day(
             fuel_g,
         };
     }
-    let charge = recharge(pt, p, charger, soc_end, target);
+    // At the year's mean charging temperature (the months weighted by their days).
+    let t_charge = Year::mean(&year.charging_k, |t| t);
+    let charge = recharge(pt, p, charger, (soc_end, target), t_charge);
     // The recharge's throughput, where the convention counts charging (`aged_share`).
     let ah_chg = (target - soc_end) * p.cell_capacity_ah * crate::ecms::aged_share(p, -1.0);
     // The recharge's severity over its parts (its CV phase at falling C-rates), at the months'

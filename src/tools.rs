@@ -116,8 +116,8 @@ pub fn aging_figures(
 /// The most one-second steps a constant-current cell run takes.
 pub const CELL_MAX_STEPS: usize = 10_000_000;
 
-/// One cell of the design's first variant under constant current from rest, in 1 s steps
-/// (`battery::constant_current_run`), the C-rate checked.
+/// One cell of the design's first variant under constant current from rest, in 1 s steps, at
+/// the design's `battery.cell_temp_c` (`battery::constant_current_run`), the C-rate checked.
 pub fn cell_run(design: &Design, c_rate: f64, charge: bool) -> Result<battery::CellRun> {
     if !(c_rate.is_finite() && c_rate > 0.0) {
         return Err(Error::Usage(format!(
@@ -144,6 +144,7 @@ pub fn cell_run(design: &Design, c_rate: f64, charge: bool) -> Result<battery::C
         c_rate,
         charge,
         1.0,
+        p.cell_temp_k,
     ))
 }
 
@@ -161,10 +162,25 @@ pub fn cell_json(c_rate: f64, run: &battery::CellRun) -> serde_json::Value {
     })
 }
 
-/// A current profile read from a CSV file: the `time_s` column (s, strictly increasing) and the
-/// `current_a` column (A, positive = charge, as in the measured data); other columns are
-/// ignored. At least 2 rows.
-pub fn read_current_profile(path: &std::path::Path) -> Result<(Vec<f64>, Vec<f64>)> {
+/// The cell temperatures a current profile may give (°C, inclusive).
+pub const PROFILE_TEMP_RANGE_C: (f64, f64) = (-60.0, 100.0);
+
+/// A current profile read from a CSV file ([`read_current_profile`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CurrentProfile {
+    /// Time of each row (s, strictly increasing).
+    pub time_s: Vec<f64>,
+    /// Current of each row (A, positive = charge, as in the measured data).
+    pub current_a: Vec<f64>,
+    /// The cell's temperature at each row (°C), where the file has a `temp_c` column.
+    pub temp_c: Option<Vec<f64>>,
+}
+
+/// A current profile read from a CSV file: the `time_s` column (s, strictly increasing), the
+/// `current_a` column (A, positive = charge, as in the measured data) and optionally the cell
+/// temperature `temp_c` (°C, within [`PROFILE_TEMP_RANGE_C`]); other columns are ignored. At
+/// least 2 rows.
+pub fn read_current_profile(path: &std::path::Path) -> Result<CurrentProfile> {
     let bytes = crate::input::read_capped(path, crate::input::MAX_TABLE_BYTES)
         .map_err(|e| Error::input(path, format!("cannot read the file: {e}")))?;
     let text = std::str::from_utf8(&bytes)
@@ -186,7 +202,8 @@ pub fn read_current_profile(path: &std::path::Path) -> Result<(Vec<f64>, Vec<f64
         })
     };
     let (ct, ci) = (column("time_s")?, column("current_a")?);
-    let (mut t, mut i) = (Vec::new(), Vec::new());
+    let c_temp = column("temp_c").ok();
+    let (mut t, mut i, mut temp) = (Vec::new(), Vec::new(), Vec::new());
     for row in &rows[1..] {
         let value = |col: usize, name: &str| -> Result<f64> {
             let cell = row.cells.get(col).map(String::as_str).unwrap_or("");
@@ -218,6 +235,21 @@ pub fn read_current_profile(path: &std::path::Path) -> Result<(Vec<f64>, Vec<f64
                 ));
             }
         }
+        if let Some(c) = c_temp {
+            let v = value(c, "temp_c")?;
+            let (lo, hi) = PROFILE_TEMP_RANGE_C;
+            if !(lo..=hi).contains(&v) {
+                return Err(Error::input(
+                    path,
+                    format!(
+                        "line {}, column {} (temp_c): {v} °C is outside {lo} to {hi} °C",
+                        row.line,
+                        c + 1
+                    ),
+                ));
+            }
+            temp.push(v);
+        }
         t.push(tk);
         i.push(ik);
     }
@@ -230,12 +262,17 @@ pub fn read_current_profile(path: &std::path::Path) -> Result<(Vec<f64>, Vec<f64
             ),
         ));
     }
-    Ok((t, i))
+    Ok(CurrentProfile {
+        time_s: t,
+        current_a: i,
+        temp_c: c_temp.map(|_| temp),
+    })
 }
 
 /// One cell of the design's first variant through the current profile in `path`
 /// ([`read_current_profile`]; `battery::profile_run`), from `soc_initial` (default the design's
-/// `battery.soc_initial`) at rest.
+/// `battery.soc_initial`) at rest, at the profile's `temp_c` where it has one, else at the
+/// design's `battery.cell_temp_c` (the resistances' temperature, 4.31).
 pub fn cell_profile(
     design: &Design,
     path: &std::path::Path,
@@ -248,17 +285,22 @@ pub fn cell_profile(
             "--soc-initial must be between 0 and 1, got {soc0}"
         )));
     }
-    let (t, i) = read_current_profile(path)?;
+    let profile = read_current_profile(path)?;
     // The file's sign (positive = charge) to the model's (positive = discharge).
-    let i_model: Vec<f64> = i.iter().map(|i| -i).collect();
+    let i_model: Vec<f64> = profile.current_a.iter().map(|i| -i).collect();
+    let temp_k: Vec<f64> = match &profile.temp_c {
+        Some(c) => c.iter().map(|c| c + 273.15).collect(),
+        None => vec![p.cell_temp_k; profile.time_s.len()],
+    };
     Ok(battery::profile_run(
         &design.powertrain.cell,
         p.cell_capacity_ah,
         p.cell_v_min,
         p.cell_v_max,
         soc0,
-        &t,
+        &profile.time_s,
         &i_model,
+        &temp_k,
     ))
 }
 

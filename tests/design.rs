@@ -418,7 +418,7 @@ fn explicit_variants_load_in_order_with_overrides_applied() {
 fn rejects_a_non_positive_s_and_an_initial_soc_outside_the_window() {
     let t = base_text();
     for s in ["0.0", "-1.0"] {
-        let bad = t.replacen("\ns = 2.746 ", &format!("\ns = {s} "), 1);
+        let bad = t.replacen("\ns = 2.776 ", &format!("\ns = {s} "), 1);
         assert_ne!(bad, t);
         rejects(&bad, &["ecms.s must be > 0"]);
     }

@@ -12,19 +12,11 @@ use hevsweep::dp;
 use hevsweep::ecms::{self, State, VariantConsts};
 use hevsweep::params::Params;
 
-/// The first `n` samples of a cycle.
-/// The base design with its pack held at battery.cell_temp_c (`thermal.lumped` = 0): the DP's
-/// own model, whose state is the SoC and the engine's alone (docs/MODEL.md "Dynamic
-/// programming"), so that its optimum can be held to brute force and to the ECMS.
-fn held_design() -> hevsweep::design::Design {
-    let mut d = base_design();
-    d.base.thermal_lumped = 0.0;
-    for v in &mut d.variants {
-        v.params.thermal_lumped = 0.0;
-    }
-    d
-}
+// `held_design()` (tests/common): the pack held at battery.cell_temp_c and the one-state cell,
+// the DP's own model, whose state is the SoC and the engine's alone (docs/MODEL.md "Dynamic
+// programming"), so that its optimum can be held to brute force and to the ECMS.
 
+/// The first `n` samples of a cycle.
 fn head(c: &Cycle, n: usize) -> Cycle {
     Cycle {
         name: format!("{}_head{n}", c.name),

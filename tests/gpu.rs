@@ -1085,7 +1085,9 @@ fn charge_voltage_limits_regeneration_on_both_paths() {
     ) else {
         return;
     };
-    let d = design();
+    // The one-state cell of the hand-worked tests, whose resistance rises near full: the shipped
+    // cell's R0 is constant over SoC and meets 3.6 V under these pulses only above SoC 0.99.
+    let d = common::held_design();
     let mut speed: Vec<f64> = (0..10)
         .map(|k| (70.0 / 3.6 - 2.5 * k as f64).max(0.0))
         .collect();
@@ -1589,5 +1591,52 @@ fn the_cells_dynamic_states_on_the_gpu_match_the_cpu() {
             a.state.hyst,
             b.state.hyst
         );
+    }
+}
+
+/// The shipped cell on the kernel (docs/MODEL.md (4.27) to (4.31)): its RC branch, hysteresis
+/// and the resistances' temperature factor, with the lumped thermal model from a cold and a hot
+/// start (the factor then moves every step), give the CPU path's results within the validate
+/// tolerances on WLTC class 3b, and the same end temperature and states.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
+fn the_shipped_cell_with_its_temperature_on_the_gpu_matches_the_cpu() {
+    let Some((gpu, _turn)) = device(
+        "the_shipped_cell_with_its_temperature_on_the_gpu_matches_the_cpu",
+        GpuConfig::default(),
+    ) else {
+        return;
+    };
+    let d = common::base_design();
+    assert!(d.powertrain.cell().has_arrhenius());
+    let c = cycle("wltc_class3b");
+    let vars: Vec<Variant> = [(12.0, -5.0), (8.0, 40.0), (16.0, 25.0)]
+        .iter()
+        .enumerate()
+        .map(|(k, &(np, t0_c))| {
+            let mut p = d.base;
+            p.n_parallel = np;
+            p.thermal_lumped = 1.0;
+            p.temp_initial_k = t0_c + 273.15;
+            Variant {
+                name: format!("warm{k}"),
+                params: p,
+            }
+        })
+        .collect();
+    let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
+    let cpu_ends = cpu::run_batch(&d.powertrain, &params, &c);
+    let cpu_rows = validate::outcomes(&d.powertrain, &vars, &c, &cpu_ends);
+    let gpu_out = gpu
+        .run(&d.powertrain, &params, &c, false, OnFailure::Error)
+        .unwrap();
+    let gpu_rows = validate::outcomes(&d.powertrain, &vars, &c, &gpu_out.ends);
+    let r = compare(&c.name, &cpu_rows, &gpu_rows);
+    eprintln!("{}", r.table());
+    assert_passed(&r);
+    for (a, b) in cpu_ends.iter().zip(&gpu_out.ends) {
+        assert!((a.state.cell_temp_k - b.state.cell_temp_k).abs() < 0.01);
+        assert!((a.state.v_rc_v - b.state.v_rc_v).abs() < 1e-4);
+        assert!((a.state.hyst - b.state.hyst).abs() < 1e-3);
     }
 }

@@ -8,9 +8,9 @@ mod common;
 
 use common::*;
 
-/// The base design with its pack held at battery.cell_temp_c (`thermal.lumped` = 0): the
-/// physics of the step without the thermal model, which the hand checks switch on where they
-/// say so.
+/// `held_design()` (tests/common: the pack held at battery.cell_temp_c, the one-state cell) with
+/// `sets`, one variant: the physics of the step without the thermal model and the cell's
+/// dynamics, which the hand checks switch on where they say so.
 fn held_design_with(sets: &[(&str, f64)]) -> hevsweep::design::Design {
     let mut d = held_design();
     let p = params_with(&d.base, sets);
@@ -21,14 +21,6 @@ fn held_design_with(sets: &[(&str, f64)]) -> hevsweep::design::Design {
     d
 }
 
-fn held_design() -> hevsweep::design::Design {
-    let mut d = base_design();
-    d.base.thermal_lumped = 0.0;
-    for v in &mut d.variants {
-        v.params.thermal_lumped = 0.0;
-    }
-    d
-}
 use hevsweep::cpu::{self, TraceStep};
 use hevsweep::cycle::{Cycle, StepInput};
 use hevsweep::design::Powertrain;
@@ -1767,4 +1759,53 @@ fn the_cells_dynamic_states_follow_the_current() {
     let a = cpu::run_batch(&zero.powertrain, &[zero.base], &cycle);
     let b = cpu::run_batch(&held_design().powertrain, &[zero.base], &cycle);
     assert_eq!(a[0].acc, b[0].acc);
+}
+
+/// The shipped cell's resistances follow the pack's temperature (docs/MODEL.md (4.31)): the same
+/// pure-electric drive at 50 km/h (same power at the terminals) loses in the cells f(T) =
+/// exp(E_a / R (1/T - 1/298.15)) times what it loses at 25 °C and a little more (the factor
+/// scales R0 and R1 alike; the current that delivers the power moves with the loss), more when
+/// colder, less when warmer.
+#[test]
+fn a_colder_pack_loses_more_in_its_cells() {
+    let d = base_design();
+    let cell = d.powertrain.cell();
+    assert!(cell.has_arrhenius());
+    let e_k = cell.r_arrhenius_k().y()[0];
+    let cycle = constant(50.0 / 3.6, 300);
+    let loss_at = |t_c: f64| -> f64 {
+        let p = params_with(
+            &d.base,
+            &[
+                ("thermal.lumped", 0.0),
+                ("battery.cell_temp_c", t_c),
+                ("ecms.s", 0.1),
+                ("ecms.s_floor", 0.1),
+            ],
+        );
+        let (rows, _) = cpu::trace_variant(&d.powertrain, &p, &cycle);
+        assert!(
+            rows.iter().all(|r| r.choice.gear == 0),
+            "pure electric at {t_c} °C"
+        );
+        rows.iter().map(|r| r.choice.e_batt_loss_j).sum()
+    };
+    let base = loss_at(25.0);
+    assert!(base > 0.0);
+    for t_c in [10.0, 40.0] {
+        let f = (e_k * (1.0 / (t_c + 273.15) - 1.0 / 298.15)).exp();
+        let ratio = loss_at(t_c) / base;
+        // The current to deliver the power grows with the loss: the ratio is a little beyond
+        // f, on the side away from 1.
+        let (lo, hi) = if f > 1.0 {
+            (f, 1.05 * f)
+        } else {
+            (0.95 * f, f)
+        };
+        assert!(
+            (lo..=hi).contains(&ratio),
+            "{t_c} °C: loss x {ratio}, factor {f}"
+        );
+    }
+    assert!(loss_at(10.0) > base && loss_at(40.0) < base);
 }

@@ -286,7 +286,8 @@ fn hand_run(p: Params, cs_fuel_g: f64) -> WltpRun {
 
 #[test]
 fn daily_use_life_hand_worked() {
-    let d = base_design();
+    // The one-state cell: the charger's current by hand from its resistance columns.
+    let d = held_design();
     let mut p = d.base;
     p.charger_power_kw = 2.5;
     // The pack held at battery.cell_temp_c (the climate's temperatures: the next test).
@@ -300,7 +301,7 @@ fn daily_use_life_hand_worked() {
     // A charger whose current is known: P_term = 2 kW; solve (U + drop(I)) I = P by hand, the
     // charge drop of the resistance columns at the middle SoC, by bisection (no closed form).
     let charger = Charger { efficiency: 0.8 };
-    let r = procedure::recharge(&d.powertrain, &p, &charger, 0.5, 0.95);
+    let r = procedure::recharge(&d.powertrain, &p, &charger, (0.5, 0.95), p.cell_temp_k);
     assert_eq!(r.parts.len(), 1, "no CV phase at 2.5 kW up to 0.95");
     let (c_rate, e_ac) = (r.c_rate(), r.e_ac_j);
     let cell = &d.powertrain.cell();
@@ -659,7 +660,7 @@ fn bad_keys_in_the_new_sections_are_rejected_naming_file_and_key() {
             "use.days_per_year",
         ),
         (
-            vec![("s_price = 2.746", "s_price = 0.0")],
+            vec![("s_price = 2.776", "s_price = 0.0")],
             "",
             "ecms.s_price",
         ),
@@ -694,7 +695,7 @@ fn bad_keys_in_the_new_sections_are_rejected_naming_file_and_key() {
     assert_eq!(d.settings.procedure.kind, Kind::Single);
     assert_eq!(d.base.charger_power_kw, 3.7);
     assert_eq!(d.settings.usage.as_ref().unwrap().daily_km.len(), 4);
-    assert_eq!(d.s_price, 2.746);
+    assert_eq!(d.s_price, 2.776);
     let ps = Design::load(&root().join("designs/pack_sizing.toml")).unwrap();
     assert_eq!(ps.settings.procedure.kind, Kind::Wltp);
 }
@@ -816,12 +817,13 @@ fn a_simulator_that_drops_variants_is_an_internal_error() {
 #[test]
 fn the_charger_holds_the_voltage_near_full() {
     use hevsweep::model::battery;
-    let d = base_design();
+    // The one-state cell (its branches are the charger's at rest and in steady state alike).
+    let d = held_design();
     let mut p = d.base;
     p.n_parallel = 6.0;
     p.charger_power_kw = 11.0;
     let charger = Charger { efficiency: 0.9 };
-    let r = procedure::recharge(&d.powertrain, &p, &charger, 0.5, 1.0);
+    let r = procedure::recharge(&d.powertrain, &p, &charger, (0.5, 1.0), p.cell_temp_k);
     assert!(r.parts.len() > 2, "{:?}", r.parts);
     let share: f64 = r.parts.iter().map(|x| x.1).sum();
     assert!((share - 1.0).abs() < 1e-12, "{share}");
@@ -862,7 +864,9 @@ fn the_charger_holds_the_voltage_near_full() {
     let soc_cv = 0.5 + r.parts[0].1 * 0.5;
     eprintln!("CV phase from SoC {soc_cv:.4}, {} parts", r.parts.len());
     let (_, _, chg) = battery::pack_branches(d.powertrain.cell(), soc_cv, p.n_series, p.n_parallel);
-    let i_cc_here = to_a(procedure::recharge(&d.powertrain, &p, &charger, 0.5, soc_cv).c_rate());
+    let i_cc_here = to_a(
+        procedure::recharge(&d.powertrain, &p, &charger, (0.5, soc_cv), p.cell_temp_k).c_rate(),
+    );
     let u = battery::branch_voltage_v(&chg, chg.segment_of_current(i_cc_here), -i_cc_here);
     assert!(
         (u - u_max).abs() < 1e-3 * u_max,
@@ -875,6 +879,57 @@ fn the_charger_holds_the_voltage_near_full() {
     let hand: f64 = r.parts.iter().map(|(c, w)| w * sev(*c)).sum();
     assert!((r.mean(sev) - hand).abs() < 1e-12 * hand);
     // The base pack at 3.7 kW to the window's top: constant current all the way.
-    let base = procedure::recharge(&d.powertrain, &d.base, &charger, 0.3, d.base.soc_max);
+    let base = procedure::recharge(
+        &d.powertrain,
+        &d.base,
+        &charger,
+        (0.3, d.base.soc_max),
+        d.base.cell_temp_k,
+    );
     assert_eq!(base.parts.len(), 1);
+}
+
+/// The shipped cell charges in its steady state (docs/MODEL.md "Battery life under daily use"):
+/// the charger's terminal voltage is n_s (mean OCV + M + (f R0 + f R1) I_cell), the RC branch
+/// full and the hysteresis on its charge side, and a colder charge (4.31) draws the same power
+/// at a higher voltage, so at a lower current.
+#[test]
+fn the_charger_sees_the_cells_steady_charge_voltage() {
+    let d = base_design();
+    let cell = d.powertrain.cell();
+    assert!(cell.has_dynamics() && cell.has_arrhenius());
+    let p = d.base;
+    let charger = Charger { efficiency: 0.9 };
+    let at = |t_k: f64| procedure::recharge(&d.powertrain, &p, &charger, (0.3, 0.6), t_k);
+    let warm = at(p.cell_temp_k);
+    assert_eq!(warm.parts.len(), 1, "no CV phase at 3.7 kW to SoC 0.6");
+    let i_cell = warm.c_rate() * p.cell_capacity_ah;
+    // By hand: the OCV's mean over 0.3..0.6 (trapezoids on the table's points), M, R0 and R1 at
+    // the middle SoC 0.45, factor 1 at 25 °C.
+    let (x, y) = (cell.ocv_v().x(), cell.ocv_v().y());
+    let mut area = 0.0;
+    for k in 1..x.len() {
+        let (a, b) = (x[k - 1].max(0.3), x[k].min(0.6));
+        if b > a {
+            let (ya, yb) = (lerp(x, y, a), lerp(x, y, b));
+            area += 0.5 * (ya + yb) * (b - a);
+        }
+    }
+    let ocv = area / 0.3 + lerp(cell.hyst_v().x(), cell.hyst_v().y(), 0.45);
+    let r = lerp(cell.r_charge_ohm()[0].x(), cell.r_charge_ohm()[0].y(), 0.45)
+        + lerp(cell.rc_r_ohm().x(), cell.rc_r_ohm().y(), 0.45);
+    let u = p.n_series * (ocv + r * i_cell);
+    let p_term = u * i_cell * p.n_parallel;
+    assert!(
+        (p_term - p.charger_power_kw * 1000.0 * 0.9).abs() < 1e-6 * p_term,
+        "{p_term} W at {i_cell} A a cell"
+    );
+    // Colder: the resistances x f(5 °C) = 2.5, the same power at a lower current.
+    let cold = at(278.15);
+    assert!(
+        cold.c_rate() < warm.c_rate(),
+        "{} {}",
+        cold.c_rate(),
+        warm.c_rate()
+    );
 }

@@ -269,7 +269,7 @@ fn shard_specs_parse() {
 
 #[test]
 fn constraints_drop_hand_counted_variants() {
-    // Cell OCV at SoC 0.5 is 3.2817 V: 90 s -> 295.353 V, 96 s -> 315.0432 V, 102 s -> 334.7334 V.
+    // Cell OCV at SoC 0.5 is 3.2936 V: 90 s -> 296.424 V, 96 s -> 316.1856 V, 102 s -> 335.9472 V.
     // Mass: 1788.8 kg + n_s n_p 0.070 kg x 1.5; the 1925.3 kg ceiling allows n_s n_p <= 1300.
     let d = design_with(
         r#"
@@ -284,7 +284,7 @@ mass_kg_max = 1925.3
     );
     let s = SweepSpec::from_design(&d).unwrap().unwrap();
     let v = Constraints::pack_voltage_v(&d.powertrain, &s.params(3));
-    assert!((v - 315.0432).abs() < 1e-9, "{v}");
+    assert!((v - 316.1856).abs() < 1e-9, "{v}");
     let why: Vec<Option<&str>> = (0..s.len())
         .map(|i| s.constraints.check(&d.powertrain, &s.params(i)))
         .collect();

@@ -44,7 +44,7 @@ struct Branch {
 // D_k = R_k I_k; between I_(k-1) and I_k, G = (D_k - D_(k-1)) / (I_k - I_(k-1)) and
 // E = Voc -+ (D_(k-1) - G I_(k-1)); below the first and above the last column E = Voc, G = R_0 or
 // R_(n-1); |P_k| = I_k (Voc -+ D_k) (minus discharging, plus charging).
-fn pack_branch(voc_p: f32, r_off: u32, ss: Segment, n_s: f32, n_p: f32, charge: bool, extra_ohm: f32) -> Branch {
+fn pack_branch(voc_p: f32, r_off: u32, ss: Segment, n_s: f32, n_p: f32, charge: bool, r_scale: f32, extra_ohm: f32) -> Branch {
     let cr = header.cell_r;
     let n_soc = header.ocv_v.n;
     let n = cr.n_current;
@@ -56,7 +56,7 @@ fn pack_branch(voc_p: f32, r_off: u32, ss: Segment, n_s: f32, n_p: f32, charge: 
     for (var k = 0u; k < n; k++) {
         let r0 = tables[r_off + k * n_soc + ss.i];
         let r1 = tables[r_off + k * n_soc + ss.i + 1u];
-        let r = pack_resistance_ohm(n_s, n_p, r0 + ss.t * (r1 - r0) + extra_ohm);
+        let r = pack_resistance_ohm(n_s, n_p, (r0 + ss.t * (r1 - r0)) * r_scale + extra_ohm);
         let i = n_p * tables[cr.current_off + k];
         let d = r * i;
         b.p_knot_w[k] = i * (voc_p - side * d);
@@ -119,13 +119,18 @@ fn soc_allowed(soc: Fixed, soc_next: Fixed, soc_min: Fixed, soc_max: Fixed) -> b
         && (fixed_ge(soc_max, soc_next) || fixed_ge(soc, soc_next));
 }
 
-// maps::CellTable::dynamics_at at the SoC segment ss over a step of dt (MODEL.md 4.27, 4.30): the
-// RC branch's decay e^(-dt/tau) and step mean tau/dt (1 - e^(-dt/tau)) (by its series below
-// dt/tau = 1/64, where 1 - e^(-x) would lose the digits), R1, M and gamma.
+// maps::CellTable::dynamics_at_temp at the SoC segment ss over a step of dt with the cell at
+// temp_k (MODEL.md 4.27, 4.30, 4.31): the RC branch's decay e^(-dt/tau) and step mean
+// tau/dt (1 - e^(-dt/tau)) (by its series below dt/tau = 1/64, where 1 - e^(-x) would lose the
+// digits), R1 at the temperature, the resistances' factor, M and gamma.
+// maps::CELL_TABLE_TEMP_K: the temperature the cell table's resistances hold at (K, 4.31).
+const CELL_TABLE_TEMP_K: f32 = 298.15;
+
 struct Dynamics {
     decay: f32,
     mean: f32,
     r1_ohm: f32,
+    r_scale: f32,
     hyst_v: f32,
     hyst_rate_per_ah: f32,
 }
@@ -136,7 +141,7 @@ fn cell_curve_at(off: u32, ss: Segment) -> f32 {
     return y0 + ss.t * (y1 - y0);
 }
 
-fn dynamics_at(ss: Segment, dt_s: f32) -> Dynamics {
+fn dynamics_at(ss: Segment, dt_s: f32, temp_k: f32) -> Dynamics {
     let cr = header.cell_r;
     let x = dt_s / cell_curve_at(cr.rc_tau_off, ss);
     var mean = 1.0 - x / 2.0 + x * x / 6.0 - x * x * x / 24.0;
@@ -144,10 +149,18 @@ fn dynamics_at(ss: Segment, dt_s: f32) -> Dynamics {
     if x > 0.015625 {
         mean = (1.0 - decay) / x;
     }
+    // (4.31), 1 / T - 1 / T_ref as (T_ref - T) / (T T_ref): no cancellation of two near
+    // reciprocals in f32.
+    let e_k = cell_curve_at(cr.r_arrhenius_off, ss);
+    var r_scale = 1.0;
+    if e_k != 0.0 {
+        r_scale = exp(e_k * (CELL_TABLE_TEMP_K - temp_k) / (temp_k * CELL_TABLE_TEMP_K));
+    }
     return Dynamics(
         decay,
         mean,
-        cell_curve_at(cr.rc_r_off, ss),
+        cell_curve_at(cr.rc_r_off, ss) * r_scale,
+        r_scale,
         cell_curve_at(cr.hyst_v_off, ss),
         cell_curve_at(cr.hyst_rate_off, ss),
     );

@@ -32,7 +32,8 @@ struct GpuGrid2 {
 
 // Rust twin: layout::GpuCellR. The cell table's resistance columns inside `tables`: currents at
 // current_off, column k over the SoC axis of GpuTables.ocv_v at r_charge_off + k n_soc and
-// r_discharge_off + k n_soc; the cell's dynamics (R1, tau, M, gamma) over the same axis.
+// r_discharge_off + k n_soc; the cell's dynamics (R1, tau, M, gamma) and E_a / R of the
+// resistances (4.31) over the same axis.
 struct GpuCellR {
     current_off: u32,
     n_current: u32,
@@ -42,6 +43,10 @@ struct GpuCellR {
     rc_tau_off: u32,
     hyst_v_off: u32,
     hyst_rate_off: u32,
+    r_arrhenius_off: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 // Rust twin: layout::GpuTables. The powertrain's maps and control grid (a uniform).

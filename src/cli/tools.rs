@@ -182,10 +182,38 @@ pub fn gen_maps(a: &GenMapsArgs) -> Result<()> {
         "cell table against {}: model minus measured terminal voltage",
         cell_data.display()
     );
+    let f = &fit.fit;
+    let show = |p: &hevsweep::cellfit::CellParams| {
+        format!(
+            "R0 {:.2} (discharge) and {:.2} mOhm (charge), R1 {:.2} mOhm, tau {:.1} s, gamma {:.3} per Ah, E_a/R {:.0} K, M {:.3} x the C/30 half-gap",
+            1000.0 * p.r0_discharge_ohm,
+            1000.0 * p.r0_charge_ohm,
+            1000.0 * p.r1_ohm,
+            p.tau_s,
+            p.gamma_per_ah,
+            p.arrhenius_k,
+            p.hyst_share
+        )
+    };
+    println!(
+        "capacity of the tested cells (CC-CV charges): {:.4} Ah",
+        f.capacity_ah
+    );
+    println!(
+        "shape (pulse test, {:.1} mV RMS): {}",
+        f.shape_rms_mv,
+        show(&f.shape)
+    );
+    println!(
+        "level (drive-cycle test's C/1 discharge): R0 x {:.4}, R1 x {:.4}: {}",
+        f.level.0,
+        f.level.1,
+        show(&f.params)
+    );
     print!("{}", hevsweep::cellfit::residual_table(&fit.residuals));
     let (measured, model) = fit.profile_loss_wh;
     println!(
-        "energy lost in the cell over the held-out current profile: {measured:.4} Wh measured, {model:.4} Wh in the model ({:+.1} %)",
+        "energy lost in the cell over the held-out current profile (against the C/30 discharge curve): {measured:.4} Wh measured, {model:.4} Wh in the model ({:+.1} %)",
         100.0 * (model / measured - 1.0)
     );
     let (measured, model) = fit.profile_charge_loss_wh;

@@ -205,27 +205,44 @@ pub fn cell_step_mean_voltage_v(
     s: &CellState,
     i_a: f64,
 ) -> f64 {
-    shifted_cell_voltage_v(cell, soc, dynamic_shift_v(d, s), dynamic_extra_ohm(d), i_a)
+    shifted_cell_voltage_v(
+        cell,
+        soc,
+        dynamic_shift_v(d, s),
+        dynamic_extra_ohm(d),
+        d.r_scale,
+        i_a,
+    )
 }
 
 /// The instantaneous terminal voltage of a cell at `soc`, current `i_a` and states `s` (4.29):
-/// U = OCV(SoC) + M(SoC) h - v_rc - R0(SoC, |I|) I. `m_v` is M at the SoC.
-pub fn cell_voltage_v(cell: &CellTable, soc: f64, m_v: f64, s: &CellState, i_a: f64) -> f64 {
-    shifted_cell_voltage_v(cell, soc, m_v * s.hyst - s.v_rc_v, 0.0, i_a)
+/// U = OCV(SoC) + M(SoC) h - v_rc - f R0(SoC, |I|) I. `m_v` is M at the SoC, `r_scale` the
+/// temperature's factor f of the resistances (4.31; 1 at the table's temperature).
+pub fn cell_voltage_v(
+    cell: &CellTable,
+    soc: f64,
+    m_v: f64,
+    r_scale: f64,
+    s: &CellState,
+    i_a: f64,
+) -> f64 {
+    shifted_cell_voltage_v(cell, soc, m_v * s.hyst - s.v_rc_v, 0.0, r_scale, i_a)
 }
 
 /// One cell's terminal voltage at `soc` and current `i_a` (A, > 0 discharges) on the branches
-/// of its OCV shifted by `shift_v` and its resistances raised by `extra_ohm`
-/// ([`pack_branches_dyn_into`] for one cell), on the side of the current's sign.
+/// of its OCV shifted by `shift_v` and its resistances scaled by `r_scale` and raised by
+/// `extra_ohm` ([`pack_branches_dyn_into`] for one cell), on the side of the current's sign.
 fn shifted_cell_voltage_v(
     cell: &CellTable,
     soc: f64,
     shift_v: f64,
     extra_ohm: f64,
+    r_scale: f64,
     i_a: f64,
 ) -> f64 {
     let (mut dis, mut chg) = (Branch::default(), Branch::default());
-    pack_branches_dyn_into(cell, soc, 1.0, 1.0, shift_v, extra_ohm, &mut dis, &mut chg);
+    let r = (r_scale, extra_ohm);
+    pack_branches_dyn_into(cell, soc, 1.0, 1.0, shift_v, r, &mut dis, &mut chg);
     let b = if i_a < 0.0 { &chg } else { &dis };
     branch_voltage_v(b, b.segment_of_current(i_a.abs()), i_a)
 }
@@ -247,10 +264,11 @@ pub fn cell_state_after(d: &Dynamics, s: &CellState, i_a: f64, dt_s: f64) -> Cel
     CellState { v_rc_v, hyst }
 }
 
-/// The pack twin of [`pack_branches_into`] with the dynamics folded in (4.30): Voc_p =
-/// n_s (OCV + `shift_cell_v`), every column's cell resistance plus `extra_cell_ohm`, scaled to
-/// the pack as there (R_p = n_s / n_p R). Returns Voc_p, the effective open-circuit voltage of
-/// the step. With shift and extra 0 it is [`pack_branches_into`] to the bit.
+/// The pack twin of [`pack_branches_into`] with the dynamics folded in (4.30, 4.31): Voc_p =
+/// n_s (OCV + `shift_cell_v`), every column's cell resistance times f plus `extra`, where
+/// `(f, extra) = r_cell`, scaled to the pack as there (R_p = n_s / n_p R). Returns Voc_p, the
+/// effective open-circuit voltage of the step. With shift 0 and `r_cell` (1, 0) it is
+/// [`pack_branches_into`] to the bit.
 #[allow(clippy::too_many_arguments)]
 pub fn pack_branches_dyn_into(
     cell: &CellTable,
@@ -258,15 +276,16 @@ pub fn pack_branches_dyn_into(
     n_s: f64,
     n_p: f64,
     shift_cell_v: f64,
-    extra_cell_ohm: f64,
+    r_cell: (f64, f64),
     dis: &mut Branch,
     chg: &mut Branch,
 ) -> f64 {
     let voc_p = pack_voc_v(n_s, cell.ocv_v.eval(soc) + shift_cell_v);
     let (mut r_ch, mut r_dis) = cell.resistances_at(soc);
+    let (scale, extra) = r_cell;
     for k in 0..cell.current_a.len() {
-        r_ch[k] += extra_cell_ohm;
-        r_dis[k] += extra_cell_ohm;
+        r_ch[k] = r_ch[k] * scale + extra;
+        r_dis[k] = r_dis[k] * scale + extra;
     }
     *dis = pack_branch(cell, voc_p, &r_dis, n_s, n_p, false);
     *chg = pack_branch(cell, voc_p, &r_ch, n_s, n_p, true);
@@ -324,11 +343,14 @@ pub struct CellRun {
     pub stop_reason: StopReason,
 }
 
-/// One cell of capacity `capacity_ah` at constant current `c_rate` x capacity from rest, in steps
-/// of `dt_s`, from SoC 0.95 down (or 0.05 up when `charge`): each step's terminal voltage is the
-/// table's at the step's start SoC (4.24 over current, the branch of the current's sign), the
-/// step is taken while that voltage lies in [v_min, v_max], and the SoC follows (4.25). The run
-/// stops at the first step whose voltage leaves the window or whose end SoC would pass 0 or 1.
+/// One cell of capacity `capacity_ah` at constant current `c_rate` x capacity from rest (v_rc = 0,
+/// h = 0), in steps of `dt_s`, at cell temperature `temp_k`, from SoC 0.95 down (or 0.05 up
+/// when `charge`): each step's terminal voltage is the instantaneous one at the step's start
+/// SoC and states under the current (4.29, 4.31; for a table without dynamics the table's
+/// OCV minus its drop, 4.24 over current), the step is taken while that voltage lies in
+/// [v_min, v_max], and the SoC (4.25) and the states (4.27, 4.28) follow. The run stops at the
+/// first step whose voltage leaves the window or whose end SoC would pass 0 or 1.
+#[allow(clippy::too_many_arguments)]
 pub fn constant_current_run(
     cell: &CellTable,
     capacity_ah: f64,
@@ -337,6 +359,7 @@ pub fn constant_current_run(
     c_rate: f64,
     charge: bool,
     dt_s: f64,
+    temp_k: f64,
 ) -> CellRun {
     let i = if charge { -c_rate } else { c_rate } * capacity_ah;
     let mut soc = if charge {
@@ -353,10 +376,10 @@ pub fn constant_current_run(
         stop_reason: StopReason::SocEnd,
     };
     let mut ah = 0.0;
+    let mut state = CellState::default();
     loop {
-        let (_, dis, chg) = pack_branches(cell, soc, 1.0, 1.0);
-        let b = if charge { &chg } else { &dis };
-        let u = branch_voltage_v(b, b.segment_of_current(i.abs()), i);
+        let d = cell.dynamics_at_temp(soc, dt_s, temp_k);
+        let u = cell_voltage_v(cell, soc, d.hyst_v, d.r_scale, &state, i);
         if !(u >= v_min && u <= v_max) {
             run.stop_reason = StopReason::VoltageLimit;
             break;
@@ -369,6 +392,7 @@ pub fn constant_current_run(
             run.stop_reason = StopReason::SocEnd;
             break;
         }
+        state = cell_state_after(&d, &state, i, dt_s);
         soc = next;
         ah += i.abs() * dt_s / 3600.0;
     }
@@ -414,8 +438,10 @@ pub struct ProfileRun {
 /// 4.28 with the dynamics at the interval's start SoC, the SoC by 4.25); the last row has no
 /// interval, and its voltage is that at its time under the previous row's current (the end of
 /// the last interval). The run stops at the first row whose voltage leaves [v_min, v_max]
-/// (not reported) or whose interval would take the SoC past 0 or 1. `time_s` must increase
-/// strictly and hold as many rows as `i_a`, at least 2.
+/// (not reported) or whose interval would take the SoC past 0 or 1. The cell is at `temp_k[k]`
+/// (K) at row k: the resistances' factor (4.31) there, and over its interval. `time_s` must
+/// increase strictly and hold as many rows as `i_a` and `temp_k`, at least 2.
+#[allow(clippy::too_many_arguments)]
 pub fn profile_run(
     cell: &CellTable,
     capacity_ah: f64,
@@ -424,8 +450,9 @@ pub fn profile_run(
     soc0: f64,
     time_s: &[f64],
     i_a: &[f64],
+    temp_k: &[f64],
 ) -> ProfileRun {
-    let n = time_s.len().min(i_a.len());
+    let n = time_s.len().min(i_a.len()).min(temp_k.len());
     let mut run = ProfileRun {
         time_s: Vec::with_capacity(n),
         voltage_v: Vec::with_capacity(n),
@@ -436,8 +463,8 @@ pub fn profile_run(
     for k in 0..n {
         let last = k + 1 == n;
         let i = if last && k > 0 { i_a[k - 1] } else { i_a[k] };
-        let m_v = cell.hyst_v.eval(soc);
-        let u = cell_voltage_v(cell, soc, m_v, &state, i);
+        let d = cell.dynamics_at_temp(soc, 0.0, temp_k[k]);
+        let u = cell_voltage_v(cell, soc, d.hyst_v, d.r_scale, &state, i);
         if !(u >= v_min && u <= v_max) {
             run.stop_reason = ProfileStop::VoltageLimit;
             break;
@@ -454,7 +481,7 @@ pub fn profile_run(
             run.stop_reason = ProfileStop::SocEnd;
             break;
         }
-        state = cell_state_after(&cell.dynamics_at(soc, dt), &state, i, dt);
+        state = cell_state_after(&cell.dynamics_at_temp(soc, dt, temp_k[k]), &state, i, dt);
         soc = next;
     }
     run
@@ -588,6 +615,41 @@ mod tests {
     }
 
     #[test]
+    fn the_resistances_follow_the_cell_temperature_by_arrhenius() {
+        // E = 3000 K (4.31): at 0 °C f = exp(3000 (1/273.15 - 1/298.15)) = exp(0.920895)
+        // = 2.511618, at 35 °C exp(3000 (1/308.15 - 1/298.15)) = exp(-0.326523) = 0.721422.
+        let c = |v: f64| Curve1::new(vec![0.0, 1.0], vec![v, v]).unwrap();
+        let cell = dyn_table(0.02, 20.0, 0.0, 0.0)
+            .with_arrhenius(c(3000.0))
+            .unwrap();
+        assert!(cell.has_dynamics() && cell.has_arrhenius());
+        let cold = cell.dynamics_at_temp(0.5, 1.0, 273.15);
+        let warm = cell.dynamics_at_temp(0.5, 1.0, 308.15);
+        assert!((cold.r_scale - 2.511_618).abs() < 1e-6, "{}", cold.r_scale);
+        assert!((warm.r_scale - 0.721_422).abs() < 1e-6, "{}", warm.r_scale);
+        assert!((cold.r1_ohm - 0.02 * cold.r_scale).abs() < 1e-15);
+        // At the table's 25 °C the factor is 1 exactly, and the cell is the table's.
+        let at_ref = cell.dynamics_at_temp(0.5, 1.0, crate::maps::CELL_TABLE_TEMP_K);
+        assert_eq!(at_ref, cell.dynamics_at(0.5, 1.0));
+        assert_eq!(at_ref.r_scale, 1.0);
+        // A 10 A discharge from rest at SoC 0.5 (OCV 3.3 V, R0 10 mOhm): U = 3.3 - f 0.01 x 10.
+        let rest = CellState::default();
+        for d in [cold, warm, at_ref] {
+            let u = cell_voltage_v(&cell, 0.5, 0.0, d.r_scale, &rest, 10.0);
+            assert!((u - (3.3 - d.r_scale * 0.1)).abs() < 1e-12, "{u}");
+        }
+        // The RC branch builds to f R1 I: after 60 s at 5 A from rest at 0 °C,
+        // 2.511618 x 0.1 (1 - e^-3) = 0.238657 V.
+        let d = cell.dynamics_at_temp(0.5, 60.0, 273.15);
+        let s = cell_state_after(&d, &rest, 5.0, 60.0);
+        assert!((s.v_rc_v - 0.238_657).abs() < 1e-6, "{}", s.v_rc_v);
+        // Colder loses more: the step-mean voltage under the same current is lower.
+        let u_cold = cell_step_mean_voltage_v(&cell, 0.5, &cold, &rest, 10.0);
+        let u_warm = cell_step_mean_voltage_v(&cell, 0.5, &warm, &rest, 10.0);
+        assert!(u_cold < u_warm, "{u_cold} {u_warm}");
+    }
+
+    #[test]
     fn rc_branch_is_exact_against_its_step_response() {
         // R1 = 20 mOhm, tau = 20 s, 5 A from rest: v_rc(t) = 0.1 (1 - e^(-t/20)) V.
         let cell = dyn_table(0.02, 20.0, 0.0, 0.0);
@@ -708,8 +770,16 @@ mod tests {
             for soc in [0.0, 0.13, 0.5, 0.77, 1.0] {
                 let (voc, dis, chg) = pack_branches(&table, soc, 96.0, 3.0);
                 let (mut dis2, mut chg2) = (Branch::default(), Branch::default());
-                let voc2 =
-                    pack_branches_dyn_into(&table, soc, 96.0, 3.0, 0.0, 0.0, &mut dis2, &mut chg2);
+                let voc2 = pack_branches_dyn_into(
+                    &table,
+                    soc,
+                    96.0,
+                    3.0,
+                    0.0,
+                    (1.0, 0.0),
+                    &mut dis2,
+                    &mut chg2,
+                );
                 assert_eq!(voc.to_bits(), voc2.to_bits());
                 for (a, b) in [(&dis, &dis2), (&chg, &chg2)] {
                     assert_eq!(a.n_knots, b.n_knots);
@@ -728,7 +798,8 @@ mod tests {
         // and extra 5 mOhm give Voc_p = 96 x 3.29 and the one-column line R_p = 32 x 0.015.
         let t = dyn_table(0.0, 1.0, 0.0, 0.0);
         let (mut dis, mut chg) = (Branch::default(), Branch::default());
-        let voc = pack_branches_dyn_into(&t, 0.5, 96.0, 3.0, -0.01, 0.005, &mut dis, &mut chg);
+        let voc =
+            pack_branches_dyn_into(&t, 0.5, 96.0, 3.0, -0.01, (1.0, 0.005), &mut dis, &mut chg);
         assert!((voc - 96.0 * 3.29).abs() < 1e-12);
         assert!((dis.g_ohm[0] - 32.0 * 0.015).abs() < 1e-12 && (chg.g_ohm[1] - 0.48).abs() < 1e-12);
     }

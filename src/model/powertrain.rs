@@ -94,6 +94,12 @@ impl Powertrain {
         Ok(self)
     }
 
+    /// The same powertrain with another cell table.
+    pub fn with_cell(mut self, cell: CellTable) -> Powertrain {
+        self.cell = cell;
+        self
+    }
+
     /// The same powertrain with `n_split` split values per gear.
     pub fn with_n_split(self, n_split: usize) -> Result<Powertrain> {
         let u_min = self.u_min;

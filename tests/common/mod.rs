@@ -205,20 +205,52 @@ pub fn write(path: &Path, text: &str) {
     std::fs::write(path, text).unwrap_or_else(|e| panic!("write {}: {e}", path.display()));
 }
 
-/// The base design with a cell table that has dynamics: the shipped table plus the columns
+/// The one-state cell of the hand-worked tests: tests/data/cell_one_state.csv, the table shipped
+/// before the cell had dynamics (OCV and effective resistances over SoC and four current
+/// columns; see its header).
+pub fn one_state_cell() -> hevsweep::maps::CellTable {
+    hevsweep::maps::load_cell_table(&root().join("tests/data/cell_one_state.csv")).unwrap()
+}
+
+/// The base design with the pack held (`thermal.lumped` = 0), the one-state cell
+/// ([`one_state_cell`]) and its s: the fixed-temperature, one-state physics of the hand-worked
+/// tests.
+pub fn held_design() -> Design {
+    let mut d = base_design();
+    // The one-state cell's charge-sustaining calibration on WLTC class 3b (delta SoC +0.0001),
+    // as the base design had it with that cell.
+    d.base = params_with(&d.base, &[("thermal.lumped", 0.0), ("ecms.s", 2.746)]);
+    d.s_price = 2.746;
+    for v in &mut d.variants {
+        v.params = params_with(&v.params, &[("thermal.lumped", 0.0), ("ecms.s", 2.746)]);
+    }
+    d.powertrain = d.powertrain.clone().with_cell(one_state_cell());
+    d
+}
+
+/// The base design with a cell table that has dynamics: the one-state cell's ([`one_state_cell`]) OCV and
+/// resistances plus the columns
 /// rc_r_ohm, rc_tau_s, hyst_v, hyst_rate_per_ah at every SoC (R1 `r1` ohm, tau `tau` s, M `m`
 /// V, gamma `gamma` per Ah), written into `dir`. The design keeps the pack held
 /// (`thermal.lumped` = 0).
 pub fn design_with_dynamics(dir: &Path, r1: f64, tau: f64, m: f64, gamma: f64) -> Design {
-    let shipped = std::fs::read_to_string(root().join("designs/maps/cell_anr26650m1.csv")).unwrap();
+    let shipped = std::fs::read_to_string(root().join("tests/data/cell_one_state.csv")).unwrap();
     let mut out = String::new();
+    // The static columns: soc, ocv_v and the charge and discharge resistance columns.
+    let mut width = 0;
     for line in shipped.lines() {
         if line.starts_with('#') {
             out += line;
         } else if line.starts_with("soc") {
-            out += &format!("{line},rc_r_ohm,rc_tau_s,hyst_v,hyst_rate_per_ah");
+            let cells: Vec<&str> = line.split(',').collect();
+            width = cells.iter().take_while(|c| **c != "rc_r_ohm").count();
+            out += &format!(
+                "{},rc_r_ohm,rc_tau_s,hyst_v,hyst_rate_per_ah",
+                cells[..width].join(",")
+            );
         } else {
-            out += &format!("{line},{r1},{tau},{m},{gamma}");
+            let cells: Vec<&str> = line.split(',').collect();
+            out += &format!("{},{r1},{tau},{m},{gamma}", cells[..width].join(","));
         }
         out.push('\n');
     }
