@@ -1,5 +1,6 @@
 // The DP of src/dp.rs (MODEL.md "Dynamic programming", (D.1) to (D.4); "DP on the GPU"): the
-// backward pass one invocation per (variant, engine layer, SoC point) and one dispatch per step,
+// backward pass one invocation per (variant, engine layer, SoC point), a variant's padded to
+// whole workgroups, and one dispatch per step,
 // the forward pass one invocation per variant, `chunk.step_count` steps per dispatch. Functions
 // carry the names of their Rust twins in dp.rs with a dp_ prefix. The candidates, their physics
 // and the step's accumulation are those of the ECMS kernel, included whole (step_consts,
@@ -135,38 +136,173 @@ fn dp_choose(p: GpuParams, g: GpuDpGrid, inp: GpuStep, st: State, k1: u32) -> Dp
     return best;
 }
 
+// One candidate's part that does not depend on the SoC (dp.rs's Drive): evaluate's wheel
+// torque split, its engine and machine checks, the machine's and the pack's terminal power and
+// the fuel rate, in the same f32 operations, so that with battery_at it is evaluate's result for
+// every candidate the DP can choose. ok = 0: a candidate evaluate rejects whatever the SoC.
+struct DpDrive {
+    p_mg: f32,
+    p_batt: f32,
+    mdot: f32,
+    gear: u32,
+    ok: u32,
+}
+
+fn dp_drive(p: GpuParams, sc: StepConsts, inp: GpuStep, index: u32) -> DpDrive {
+    let ctl = control(sc.mode, index);
+    let gear = ctl.gear;
+    let u = ctl.u;
+    var d = DpDrive(0.0, 0.0, 0.0, gear, 0u);
+    var t_wh = sc.t_wh_ev;
+    var t_front = 0.0;
+    var t_rear = 0.0;
+    var gc = GearConsts();
+    if sc.mode == MODE_STANDSTILL {
+        t_wh = 0.0;
+    } else if sc.mode == MODE_BRAKING {
+        t_rear = u * t_wh;
+    } else if gear == 0u {
+        t_rear = t_wh;
+    } else {
+        gc = gear_consts(p, sc, inp, gear);
+        t_wh = gc.t_wh;
+        if t_wh <= 0.0 {
+            return d;
+        }
+        t_front = (1.0 - u) * t_wh;
+        t_rear = u * t_wh;
+        if !gc.w_op.some
+            || shaft_torque_nm(t_front, gc.ratio, p.front_efficiency) > gc.engine.full_load_nm
+        {
+            return d;
+        }
+    }
+    let t_mg = shaft_torque_nm(t_rear, p.rear_final_drive, p.rear_efficiency);
+    if !within_limits_at(sc.mg, t_mg, p.mg_max_speed_rad_s) {
+        return d;
+    }
+    d.p_mg = machine_power_w(sc, t_mg);
+    d.p_batt = d.p_mg + sc.p_aux_batt_w;
+    if gear > 0u {
+        let t_ice = shaft_torque_nm(t_front, gc.ratio, p.front_efficiency);
+        if t_ice > gc.engine.full_load_nm {
+            return d;
+        }
+        let mdot = fuel_rate_at(t_ice, gc.engine);
+        if !mdot.some {
+            return d;
+        }
+        d.mdot = mdot.value;
+    }
+    d.ok = 1u;
+    return d;
+}
+
+// A step's candidates' SoC-free parts, WORKGROUP_SIZE at a time, shared by the workgroup's grid
+// points (one variant's), and two scalars made uniform for the barriers.
+var<workgroup> dp_wg_drives: array<DpDrive, WORKGROUP_SIZE>;
+var<workgroup> dp_wg_stride: u32;
+var<workgroup> dp_wg_candidates: u32;
+
 // The backward pass at step chunk.step_begin (D.2, D.3): every (variant, layer, point) writes
-// its J and psi from step k + 1's. Where no candidate is a choice, fallback: the ECMS's unmet
-// fallback (unmet_decision) and the tables at its next state.
+// its J and psi from step k + 1's. A workgroup holds one variant's points (a variant's
+// invocations padded to whole workgroups): its invocations compute the step's candidates'
+// SoC-free parts (dp_drive) a tile at a time into workgroup memory, once for all its points, and
+// each point then solves only the pack at its SoC (battery_at) for each, in the candidates'
+// order, as dp_choose does with evaluate. Where no candidate is a choice, fallback: the ECMS's
+// unmet fallback (unmet_decision) and the tables at its next state.
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn dp_backward(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let e = (wid.y * nwg.x + wid.x) * WORKGROUP_SIZE + lid;
+    let group = wid.y * nwg.x + wid.x;
     // The stride is the same for every variant of the batch.
-    let stride = dp_grid[0].stride;
-    let v = e / stride;
+    if lid == 0u {
+        dp_wg_stride = dp_grid[0].stride;
+    }
+    let stride = workgroupUniformLoad(&dp_wg_stride);
+    let groups = (stride + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let v = group / groups;
     if v >= chunk.n_variants {
         return;
     }
-    let node = e % stride;
+    let node = (group % groups) * WORKGROUP_SIZE + lid;
     let g = dp_grid[v];
     let l = node / g.n;
-    if l >= g.layers {
-        return;
-    }
+    let at_point = node < stride && l < g.layers;
     let k = chunk.step_begin;
     let inp = steps[k];
     let p = params[v];
-    // The backward pass holds the pack at battery.cell_temp_c, at rest (dp.rs).
-    let st = State(dp_node(g, node % g.n), l == 1u, inp.distance_m, p.cell_temp_k, 0.0, 0.0);
-    let ch = dp_choose(p, g, inp, st, k + 1u);
-    var out = vec2<f32>(ch.j, ch.psi);
-    if !ch.found {
+    // The backward pass holds the pack at battery.cell_temp_c, at rest (dp.rs). A padding
+    // invocation takes point 0's state: it computes drives, not a point.
+    let i = select(0u, node % g.n, at_point);
+    let st = State(dp_node(g, i), at_point && l == 1u, inp.distance_m, p.cell_temp_k, 0.0, 0.0);
+    let sc = step_consts(p, inp, st);
+    if lid == 0u {
+        dp_wg_candidates = sc.n_candidates;
+    }
+    let n_candidates = workgroupUniformLoad(&dp_wg_candidates);
+    let k1 = k + 1u;
+    var ok = false;
+    var ok_index = 0u;
+    var ok_j = 0.0;
+    var best = DpChoice(false, 0u, 0.0, 0.0);
+    for (var base = 0u; base < n_candidates; base += WORKGROUP_SIZE) {
+        var d = DpDrive(0.0, 0.0, 0.0, 0u, 0u);
+        if base + lid < n_candidates {
+            d = dp_drive(p, sc, inp, base + lid);
+        }
+        // The tile before is read by every point before it is overwritten.
+        workgroupBarrier();
+        dp_wg_drives[lid] = d;
+        workgroupBarrier();
+        if !at_point {
+            continue;
+        }
+        let m = min(WORKGROUP_SIZE, n_candidates - base);
+        for (var j = 0u; j < m; j++) {
+            let dj = dp_wg_drives[j];
+            if dj.ok == 0u {
+                continue;
+            }
+            let cur = battery_at(p, sc, st, inp.dt_s, dj.p_mg, dj.p_batt);
+            if !cur.ok || !dp_holds(g, cur.soc_next) {
+                continue;
+            }
+            // The fields dp_stage_cost reads, as evaluate sets them.
+            var c = Candidate();
+            c.gear = dj.gear;
+            c.mdot_gps = dj.mdot;
+            c.i_a = cur.i;
+            if p.alpha_g_per_ah > 0.0 {
+                c.sigma = severity(p, abs(cur.i) / p.n_parallel / p.cell_capacity_ah);
+            }
+            let index = base + j;
+            let nx = dp_next(g, k1, cur.soc_next, dj.gear > 0u);
+            let total = dp_stage_cost(c, p, st, inp.dt_s) + nx.x;
+            if nx.y <= DP_PSI_FEASIBLE && (!ok || total < ok_j) {
+                ok = true;
+                ok_index = index;
+                ok_j = total;
+            }
+            if !best.found || nx.y < best.psi || (nx.y == best.psi && total < best.j) {
+                best = DpChoice(true, index, total, nx.y);
+            }
+        }
+    }
+    if !at_point {
+        return;
+    }
+    if ok {
+        best.index = ok_index;
+        best.j = ok_j;
+    }
+    var out = vec2<f32>(best.j, best.psi);
+    if !best.found {
         let c = unmet_decision(p, inp, st);
-        let nx = dp_next(g, k + 1u, c.soc_next, c.gear > 0u);
+        let nx = dp_next(g, k1, c.soc_next, c.gear > 0u);
         out = vec2<f32>(dp_stage_cost(c, p, st, inp.dt_s) + nx.x, nx.y);
     }
     dp_tables[g.base + k * g.stride + node] = bitcast<vec2<u32>>(out);

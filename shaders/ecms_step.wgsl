@@ -464,10 +464,26 @@ fn battery_point(
     dt: f32,
     t_mg: f32,
 ) -> BatteryPoint {
-    let w_mg = sc.mg.w_rad_s;
+    let p_mg = machine_power_w(sc, t_mg);
+    return battery_at(p, sc, st, dt, p_mg, p_mg + sc.p_aux_batt_w);
+}
+
+// The machine's electric power at torque t_mg at the step's speed (4.21, 4.21a, 4.22): the part
+// of battery_point that does not depend on the SoC.
+fn machine_power_w(sc: StepConsts, t_mg: f32) -> f32 {
     let eta = efficiency_at_speed(header.mg_efficiency, t_mg, sc.mg.efficiency_speed);
-    let p_mg = electric_power_w(t_mg, w_mg, eta, sc.mg_drag_w);
-    let p_batt = p_mg + sc.p_aux_batt_w;
+    return electric_power_w(t_mg, sc.mg.w_rad_s, eta, sc.mg_drag_w);
+}
+
+// battery_point from the terminal power p_batt (of machine power p_mg): the pack at the state.
+fn battery_at(
+    p: GpuParams,
+    sc: StepConsts,
+    st: State,
+    dt: f32,
+    p_mg: f32,
+    p_batt: f32,
+) -> BatteryPoint {
     var b = sc.dis;
     if p_batt < 0.0 {
         b = sc.chg;

@@ -5,7 +5,9 @@
 //! per (variant, step 0..=K, engine layer, SoC point), then the points' SoCs in fixed point,
 //! 8 ((K + 1) layers + 1) points bytes a variant.
 //! The backward pass is one dispatch per step, from K - 1 down to 0, one invocation per
-//! (variant, layer, point), each reading step k + 1's slice and writing step k's; the host writes
+//! (variant, layer, point), a variant's padded to whole workgroups so that its points share the
+//! step's candidates' SoC-free parts in workgroup memory, each reading step k + 1's slice and
+//! writing step k's; the host writes
 //! step K's (J = 0, psi = target - x). The forward pass then runs on the GPU too, one invocation
 //! per variant over chunks of steps, re-optimising at the exact state with step k + 1's tables
 //! (as `dp::solve_variant` does), and accumulates with the ECMS kernel's `apply`: the decisions
@@ -416,7 +418,10 @@ impl Gpu {
         stats: &mut RunStats,
     ) -> Result<()> {
         let d = &self.device;
-        let grid_b = self.grid(b.n * stride);
+        // A variant's (layer, point) invocations padded to whole workgroups: one workgroup holds
+        // one variant's points, which share the step's candidates' drives (shaders/dp_step.wgsl).
+        let wg = self.config.workgroup_size as usize;
+        let grid_b = self.grid(b.n * stride.div_ceil(wg) * wg);
         stats.grid = (stats.grid.0.max(grid_b.0), stats.grid.1.max(grid_b.1));
         let order: Vec<usize> = (0..b.k_steps).rev().collect();
         let mut in_flight: Option<wgpu::SubmissionIndex> = None;
