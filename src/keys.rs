@@ -255,7 +255,7 @@ const MEANINGS: &[(&str, &str)] = &[
     ),
     ("battery.cell_v_min", "cell discharge cut-off voltage"),
     ("battery.cell_v_max", "cell charge cut-off voltage"),
-    ("battery.cell_temp_c", "cell temperature, held constant"),
+    ("battery.cell_temp_c", "cell temperature where the pack is held (thermal.lumped = 0): its aging and resistances (MODEL.md 4.31); the temperature the controllers price aging at"),
     (
         "auxiliaries.power_w",
         "auxiliary electric load, drawn throughout",
