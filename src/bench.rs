@@ -244,25 +244,40 @@ impl Case<'_> {
     /// The GPU path on every variant, `runs` times (the device was opened by the caller, whose
     /// time is `setup_s`).
     pub fn gpu(&self, g: &Gpu, setup_s: f64) -> Result<BenchRow> {
-        self.gpu_with(g, setup_s, "gpu", |vars| {
-            g.run(self.pt, vars, self.cycle, false, OnFailure::Error)
+        self.gpu_with(g, setup_s, "gpu", |vars, cycle| {
+            g.run(self.pt, vars, cycle, false, OnFailure::Error)
         })
     }
 
-    /// A GPU-side simulator `run` (the ECMS kernel, or the DP's) on every variant, `runs` times;
-    /// the rows say `backend`.
+    /// A GPU-side simulator `run` (the ECMS kernel, or the DP's) of variants over a cycle on
+    /// every variant and the case's cycle, `runs` times; the rows say `backend`. Before the
+    /// timed runs one untimed run of the first variant over the cycle's first
+    /// [`WARM_UP_SAMPLES`] samples builds what a driver builds at a pipeline's first dispatch
+    /// (lavapipe compiles the shader then: 17 s for the step kernel with a new WORKGROUP_SIZE, 25 s
+    /// for the DP's, the first time), so that the timings are of the runs alone.
     pub fn gpu_with<T>(
         &self,
         g: &Gpu,
         setup_s: f64,
         backend: &str,
-        run: impl Fn(&[Params]) -> Result<T>,
+        run: impl Fn(&[Params], &Cycle) -> Result<T>,
     ) -> Result<BenchRow> {
+        let n = self.cycle.time_s.len().min(WARM_UP_SAMPLES);
+        let head = Cycle {
+            name: format!("{}_warm_up", self.cycle.name),
+            time_s: self.cycle.time_s[..n].to_vec(),
+            speed_mps: self.cycle.speed_mps[..n].to_vec(),
+            grade: self.cycle.grade[..n.min(self.cycle.grade.len())].to_vec(),
+            phase: self.cycle.phase.get(..n).map(<[u32]>::to_vec).unwrap_or_default(),
+        };
+        if let Some(first) = self.variants.first() {
+            std::hint::black_box(run(std::slice::from_ref(first), &head)?);
+        }
         let mut walls = Vec::with_capacity(self.runs);
         let before = g.counters();
         for _ in 0..self.runs {
             let t = Instant::now();
-            let out = run(self.variants)?;
+            let out = run(self.variants, self.cycle)?;
             walls.push(t.elapsed().as_secs_f64());
             std::hint::black_box(out);
         }
@@ -277,6 +292,9 @@ impl Case<'_> {
             .with_device(g, &before, self.runs))
     }
 }
+
+/// The samples of the GPU rows' untimed warm-up run ([`Case::gpu_with`]).
+pub const WARM_UP_SAMPLES: usize = 3;
 
 /// The CPU's name and the thread count of the rayon pool.
 pub fn cpu_adapter() -> String {

@@ -311,7 +311,7 @@ impl Paths<'_> {
         gpu_sim: &Simulator,
         g: &Gpu,
     ) -> Result<hevsweep::bench::BenchRow> {
-        let (pt, cycle, design, setup_s) = (case.pt, case.cycle, self.design, self.setup_s);
+        let (pt, design, setup_s) = (case.pt, self.design, self.setup_s);
         Ok(match self.proc {
             Some(pr) => {
                 let mut segment = gpu_sim.segment(pt);
@@ -322,8 +322,8 @@ impl Paths<'_> {
             }
             None if dp(design) => {
                 let opts = design.controller.dp;
-                let mut r = case.gpu_with(g, setup_s, "gpu-dp", |vs| {
-                    g.run_dp(pt, vs, cycle, &opts, false, OnFailure::Error)
+                let mut r = case.gpu_with(g, setup_s, "gpu-dp", |vs, c| {
+                    g.run_dp(pt, vs, c, &opts, false, OnFailure::Error)
                 })?;
                 r.candidate_evals_per_s *= dp_points(design);
                 r
