@@ -268,7 +268,12 @@ impl Case<'_> {
             time_s: self.cycle.time_s[..n].to_vec(),
             speed_mps: self.cycle.speed_mps[..n].to_vec(),
             grade: self.cycle.grade[..n.min(self.cycle.grade.len())].to_vec(),
-            phase: self.cycle.phase.get(..n).map(<[u32]>::to_vec).unwrap_or_default(),
+            phase: self
+                .cycle
+                .phase
+                .get(..n)
+                .map(<[u32]>::to_vec)
+                .unwrap_or_default(),
         };
         if let Some(first) = self.variants.first() {
             std::hint::black_box(run(std::slice::from_ref(first), &head)?);
