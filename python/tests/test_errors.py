@@ -168,8 +168,10 @@ def test_the_gil_is_released_during_a_run(base):
     result = {}
 
     def work():
-        result["df"] = hs.run(base, variants={"battery.n_parallel": [6 + k % 12 for k in range(48)]},
+        t0 = time.monotonic()
+        result["df"] = hs.run(base, variants={"battery.n_parallel": [6 + k % 12 for k in range(240)]},
                               backend="cpu")
+        result["span"] = (t0, time.monotonic())
 
     t = threading.Thread(target=work)
     t.start()
@@ -177,6 +179,10 @@ def test_the_gil_is_released_during_a_run(base):
         ticks.append(time.monotonic())
         time.sleep(0.005)
     t.join()
-    assert result["df"].height == 48
-    # The run took a while and this thread kept ticking through it.
-    assert len(ticks) > 20
+    assert result["df"].height == 240
+    # This thread kept ticking through the run: at least a quarter of the 5 ms ticks its span holds
+    # (a held GIL would leave none), and the run long enough for that to mean something.
+    t0, t1 = result["span"]
+    during = [x for x in ticks if t0 <= x <= t1]
+    assert t1 - t0 > 0.1, t1 - t0
+    assert len(during) >= 0.25 * (t1 - t0) / 0.005, (len(during), t1 - t0)
