@@ -104,13 +104,39 @@ struct DpChoice {
 // choose (D.2, D.3): among the candidates whose next state has psi <= DP_PSI_FEASIBLE, the least
 // stage cost + J (strict <, ties to the lower index); when there is none, the least psi (ties to
 // the lower cost + J, then the lower index). A candidate whose next SoC leaves the grid is not a
-// choice. The psi returned is the least one either way.
+// choice. The psi returned is the least one either way. DpPick holds what the candidates offered
+// so far, in their order (dp_offer), and dp_picked the choice.
+struct DpPick {
+    ok: bool,
+    ok_index: u32,
+    ok_j: f32,
+    best: DpChoice,
+}
+
+fn dp_offer(pick: ptr<function, DpPick>, index: u32, total: f32, psi: f32) {
+    if psi <= DP_PSI_FEASIBLE && (!(*pick).ok || total < (*pick).ok_j) {
+        (*pick).ok = true;
+        (*pick).ok_index = index;
+        (*pick).ok_j = total;
+    }
+    let b = (*pick).best;
+    if !b.found || psi < b.psi || (psi == b.psi && total < b.j) {
+        (*pick).best = DpChoice(true, index, total, psi);
+    }
+}
+
+fn dp_picked(pick: DpPick) -> DpChoice {
+    var best = pick.best;
+    if pick.ok {
+        best.index = pick.ok_index;
+        best.j = pick.ok_j;
+    }
+    return best;
+}
+
 fn dp_choose(p: GpuParams, g: GpuDpGrid, inp: GpuStep, st: State, k1: u32) -> DpChoice {
     let sc = step_consts(p, inp, st);
-    var ok = false;
-    var ok_index = 0u;
-    var ok_j = 0.0;
-    var best = DpChoice(false, 0u, 0.0, 0.0);
+    var pick = DpPick();
     var gc = GearConsts();
     for (var index = 0u; index < sc.n_candidates; index++) {
         gc = next_gear_consts(p, sc, inp, gc, index);
@@ -119,27 +145,16 @@ fn dp_choose(p: GpuParams, g: GpuDpGrid, inp: GpuStep, st: State, k1: u32) -> Dp
             continue;
         }
         let nx = dp_next(g, k1, c.soc_next, c.gear > 0u);
-        let total = dp_stage_cost(c, p, st, inp.dt_s) + nx.x;
-        if nx.y <= DP_PSI_FEASIBLE && (!ok || total < ok_j) {
-            ok = true;
-            ok_index = index;
-            ok_j = total;
-        }
-        if !best.found || nx.y < best.psi || (nx.y == best.psi && total < best.j) {
-            best = DpChoice(true, index, total, nx.y);
-        }
+        dp_offer(&pick, index, dp_stage_cost(c, p, st, inp.dt_s) + nx.x, nx.y);
     }
-    if ok {
-        best.index = ok_index;
-        best.j = ok_j;
-    }
-    return best;
+    return dp_picked(pick);
 }
 
-// One candidate's part that does not depend on the SoC (dp.rs's Drive): evaluate's wheel
-// torque split, its engine and machine checks, the machine's and the pack's terminal power and
-// the fuel rate, in the same f32 operations, so that with battery_at it is evaluate's result for
-// every candidate the DP can choose. ok = 0: a candidate evaluate rejects whatever the SoC.
+// One candidate's part that does not depend on the SoC (the twin of ecms::drive, with the fields
+// the DP reads): evaluate's split, its engine and machine checks, the machine's and the pack's
+// terminal power and the fuel rate, with the same functions, so that with battery_solution it is
+// evaluate's result for every candidate the DP can choose. ok = 0: a candidate evaluate rejects
+// whatever the SoC.
 struct DpDrive {
     p_mg: f32,
     p_batt: f32,
@@ -151,44 +166,24 @@ struct DpDrive {
 fn dp_drive(p: GpuParams, sc: StepConsts, inp: GpuStep, index: u32) -> DpDrive {
     let ctl = control(sc.mode, index);
     let gear = ctl.gear;
-    let u = ctl.u;
     var d = DpDrive(0.0, 0.0, 0.0, gear, 0u);
-    var t_wh = sc.t_wh_ev;
-    var t_front = 0.0;
-    var t_rear = 0.0;
     var gc = GearConsts();
-    if sc.mode == MODE_STANDSTILL {
-        t_wh = 0.0;
-    } else if sc.mode == MODE_BRAKING {
-        t_rear = u * t_wh;
-    } else if gear == 0u {
-        t_rear = t_wh;
-    } else {
+    if gear > 0u {
         gc = gear_consts(p, sc, inp, gear);
-        t_wh = gc.t_wh;
-        if t_wh <= 0.0 {
-            return d;
-        }
-        t_front = (1.0 - u) * t_wh;
-        t_rear = u * t_wh;
-        if !gc.w_op.some
-            || shaft_torque_nm(t_front, gc.ratio, p.front_efficiency) > gc.engine.full_load_nm
-        {
-            return d;
-        }
     }
-    let t_mg = shaft_torque_nm(t_rear, p.rear_final_drive, p.rear_efficiency);
+    let sp = split(sc, gc, gear, ctl.u);
+    if !sp.ok || (gear > 0u && !engine_fits(p, gc, sp.t_front)) {
+        return d;
+    }
+    let t_mg = shaft_torque_nm(sp.t_rear, p.rear_final_drive, p.rear_efficiency);
     if !within_limits_at(sc.mg, t_mg, p.mg_max_speed_rad_s) {
         return d;
     }
-    d.p_mg = machine_power_w(sc, t_mg);
-    d.p_batt = d.p_mg + sc.p_aux_batt_w;
+    let pw = machine_power(sc, t_mg);
+    d.p_mg = pw.x;
+    d.p_batt = pw.y;
     if gear > 0u {
-        let t_ice = shaft_torque_nm(t_front, gc.ratio, p.front_efficiency);
-        if t_ice > gc.engine.full_load_nm {
-            return d;
-        }
-        let mdot = fuel_rate_at(t_ice, gc.engine);
+        let mdot = fuel_rate_at(shaft_torque_nm(sp.t_front, gc.ratio, p.front_efficiency), gc.engine);
         if !mdot.some {
             return d;
         }
@@ -208,7 +203,7 @@ var<workgroup> dp_wg_candidates: u32;
 // its J and psi from step k + 1's. A workgroup holds one variant's points (a variant's
 // invocations padded to whole workgroups): its invocations compute the step's candidates'
 // SoC-free parts (dp_drive) a tile at a time into workgroup memory, once for all its points, and
-// each point then solves only the pack at its SoC (battery_at) for each, in the candidates'
+// each point then solves only the pack at its SoC (battery_solution) for each, in the candidates'
 // order, as dp_choose does with evaluate. Where no candidate is a choice, fallback: the ECMS's
 // unmet fallback (unmet_decision) and the tables at its next state.
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -245,10 +240,7 @@ fn dp_backward(
     }
     let n_candidates = workgroupUniformLoad(&dp_wg_candidates);
     let k1 = k + 1u;
-    var ok = false;
-    var ok_index = 0u;
-    var ok_j = 0.0;
-    var best = DpChoice(false, 0u, 0.0, 0.0);
+    var pick = DpPick();
     for (var base = 0u; base < n_candidates; base += WORKGROUP_SIZE) {
         var d = DpDrive(0.0, 0.0, 0.0, 0u, 0u);
         if base + lid < n_candidates {
@@ -267,7 +259,7 @@ fn dp_backward(
             if dj.ok == 0u {
                 continue;
             }
-            let cur = battery_at(p, sc, st, inp.dt_s, dj.p_mg, dj.p_batt);
+            let cur = battery_solution(p, sc, st, inp.dt_s, dj.p_mg, dj.p_batt);
             if !cur.ok || !dp_holds(g, cur.soc_next) {
                 continue;
             }
@@ -279,26 +271,14 @@ fn dp_backward(
             if p.alpha_g_per_ah > 0.0 {
                 c.sigma = severity(p, abs(cur.i) / p.n_parallel / p.cell_capacity_ah);
             }
-            let index = base + j;
             let nx = dp_next(g, k1, cur.soc_next, dj.gear > 0u);
-            let total = dp_stage_cost(c, p, st, inp.dt_s) + nx.x;
-            if nx.y <= DP_PSI_FEASIBLE && (!ok || total < ok_j) {
-                ok = true;
-                ok_index = index;
-                ok_j = total;
-            }
-            if !best.found || nx.y < best.psi || (nx.y == best.psi && total < best.j) {
-                best = DpChoice(true, index, total, nx.y);
-            }
+            dp_offer(&pick, base + j, dp_stage_cost(c, p, st, inp.dt_s) + nx.x, nx.y);
         }
     }
     if !at_point {
         return;
     }
-    if ok {
-        best.index = ok_index;
-        best.j = ok_j;
-    }
+    let best = dp_picked(pick);
     var out = vec2<f32>(best.j, best.psi);
     if !best.found {
         let c = unmet_decision(p, inp, st);

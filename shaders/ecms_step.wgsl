@@ -270,6 +270,39 @@ fn rejected(c: Candidate) -> Candidate {
     return r;
 }
 
+// ecms::split: the wheel torque (4.13 to 4.16), the wheel-side torque the engine must deliver and
+// the machine's (< 0: generating); ok false where an engaged gear's own inertia would have to be
+// braked (not a traction candidate, and never the fallback's choice).
+struct Split {
+    ok: bool,
+    t_wh: f32,
+    t_front: f32,
+    t_rear: f32,
+}
+
+fn split(sc: StepConsts, gc: GearConsts, gear: u32, u: f32) -> Split {
+    if sc.mode == MODE_STANDSTILL {
+        return Split(true, 0.0, 0.0, 0.0);
+    }
+    if sc.mode == MODE_BRAKING {
+        return Split(true, sc.t_wh_ev, 0.0, u * sc.t_wh_ev);
+    }
+    if gear == 0u {
+        return Split(true, sc.t_wh_ev, 0.0, sc.t_wh_ev);
+    }
+    if gc.t_wh <= 0.0 {
+        return Split(false, gc.t_wh, 0.0, 0.0);
+    }
+    return Split(true, gc.t_wh, (1.0 - u) * gc.t_wh, u * gc.t_wh);
+}
+
+// The cheap engine checks of an engaged gear (ecms::drive's): its speed in range and the shaft
+// torque of the front wheel-side torque within the full-load curve.
+fn engine_fits(p: GpuParams, gc: GearConsts, t_front: f32) -> bool {
+    return gc.w_op.some
+        && !(shaft_torque_nm(t_front, gc.ratio, p.front_efficiency) > gc.engine.full_load_nm);
+}
+
 // ecms::evaluate. `saturate`: the fallback when no candidate is feasible (torques clipped to
 // their limits, machine off when the pack cannot take its power, delivered torque reported).
 // Without `saturate` an infeasible candidate is never chosen, so evaluate returns as soon as one
@@ -296,33 +329,18 @@ fn evaluate(
     c.feasible = true;
 
     // Wheel torque and its split (4.13 to 4.16).
-    var t_wh = sc.t_wh_ev;
-    var t_front = 0.0; // wheel-side torque the engine must deliver
-    var t_rear = 0.0; // wheel-side torque of the machine (< 0: generating)
+    let sp = split(sc, gc, gear, u);
+    if !sp.ok {
+        return rejected(c);
+    }
+    let t_wh = sp.t_wh;
+    var t_front = sp.t_front;
+    let t_rear = sp.t_rear;
     var t_brk = 0.0; // friction brakes (<= 0)
-    if sc.mode == MODE_STANDSTILL {
-        t_wh = 0.0;
-    } else if sc.mode == MODE_BRAKING {
-        t_rear = u * t_wh;
-    } else if gear == 0u {
-        t_rear = t_wh;
-    } else {
-        t_wh = gc.t_wh;
-        if t_wh <= 0.0 {
-            // The engine's own inertia would have to be braked: not a traction candidate, and
-            // never the fallback's choice.
-            return rejected(c);
-        }
-        t_front = (1.0 - u) * t_wh;
-        t_rear = u * t_wh;
-        // Cheap engine checks first: a gear whose speed is out of range, or a torque above the
-        // full-load curve, rejects the candidate before the battery is solved.
-        if !saturate
-            && (!gc.w_op.some
-                || shaft_torque_nm(t_front, gc.ratio, p.front_efficiency) > gc.engine.full_load_nm)
-        {
-            return rejected(c);
-        }
+    // Cheap engine checks first: a gear whose speed is out of range, or a torque above the
+    // full-load curve, rejects the candidate before the battery is solved.
+    if gear > 0u && !saturate && !engine_fits(p, gc, t_front) {
+        return rejected(c);
     }
 
     // Machine (4.9, 4.16, 4.21, 4.22).
@@ -464,19 +482,22 @@ fn battery_point(
     dt: f32,
     t_mg: f32,
 ) -> BatteryPoint {
-    let p_mg = machine_power_w(sc, t_mg);
-    return battery_at(p, sc, st, dt, p_mg, p_mg + sc.p_aux_batt_w);
+    let pw = machine_power(sc, t_mg);
+    return battery_solution(p, sc, st, dt, pw.x, pw.y);
 }
 
-// The machine's electric power at torque t_mg at the step's speed (4.21, 4.21a, 4.22): the part
-// of battery_point that does not depend on the SoC.
-fn machine_power_w(sc: StepConsts, t_mg: f32) -> f32 {
+// ecms::machine_power: the machine's electric power at torque t_mg at the step's speed (4.21,
+// 4.21a, 4.22) and the pack's terminal power with the auxiliaries (4.23), (P_mg, P_batt): the
+// part of battery_point that does not depend on the SoC.
+fn machine_power(sc: StepConsts, t_mg: f32) -> vec2<f32> {
     let eta = efficiency_at_speed(header.mg_efficiency, t_mg, sc.mg.efficiency_speed);
-    return electric_power_w(t_mg, sc.mg.w_rad_s, eta, sc.mg_drag_w);
+    let p_mg = electric_power_w(t_mg, sc.mg.w_rad_s, eta, sc.mg_drag_w);
+    return vec2<f32>(p_mg, p_mg + sc.p_aux_batt_w);
 }
 
-// battery_point from the terminal power p_batt (of machine power p_mg): the pack at the state.
-fn battery_at(
+// ecms::battery_solution: the pack's current for terminal power p_batt (of machine power p_mg) at
+// the state's branches (4.24) and its limits.
+fn battery_solution(
     p: GpuParams,
     sc: StepConsts,
     st: State,
@@ -678,18 +699,13 @@ fn search_h(
     bound: f32,
 ) -> f32 {
     let dt = inp.dt_s;
-    var t_front = 0.0;
-    var t_rear = 0.0;
-    if sc.mode == MODE_BRAKING {
-        t_rear = u * sc.t_wh_ev;
-    } else if gear == 0u {
-        t_rear = sc.t_wh_ev;
-    } else {
-        // The caller skips a gear whose wheel torque is not positive or whose speed is out of
-        // range.
-        t_front = (1.0 - u) * gc.t_wh;
-        t_rear = u * gc.t_wh;
+    // The caller skips a gear whose wheel torque is not positive or whose speed is out of range.
+    let sp = split(sc, gc, gear, u);
+    if !sp.ok {
+        return F32_MAX;
     }
+    let t_front = sp.t_front;
+    let t_rear = sp.t_rear;
     var t_ice = 0.0;
     if gear > 0u {
         t_ice = shaft_torque_nm(t_front, gc.ratio, p.front_efficiency);
@@ -733,9 +749,7 @@ fn search_h(
         }
     }
     // battery_point: the machine's power, then the pack.
-    let eta = efficiency_at_speed(header.mg_efficiency, t_mg, sc.mg.efficiency_speed);
-    let p_mg = electric_power_w(t_mg, w_mg, eta, sc.mg_drag_w);
-    let p_batt = p_mg + sc.p_aux_batt_w;
+    let p_batt = machine_power(sc, t_mg).y;
     if cut && above_bound(cuts, mdot, p_batt, penalty, bound) {
         return F32_MAX;
     }

@@ -263,18 +263,9 @@ impl Case<'_> {
         run: impl Fn(&[Params], &Cycle) -> Result<T>,
     ) -> Result<BenchRow> {
         let n = self.cycle.time_s.len().min(WARM_UP_SAMPLES);
-        let head = Cycle {
-            name: format!("{}_warm_up", self.cycle.name),
-            time_s: self.cycle.time_s[..n].to_vec(),
-            speed_mps: self.cycle.speed_mps[..n].to_vec(),
-            grade: self.cycle.grade[..n.min(self.cycle.grade.len())].to_vec(),
-            phase: self
-                .cycle
-                .phase
-                .get(..n)
-                .map(<[u32]>::to_vec)
-                .unwrap_or_default(),
-        };
+        let head = self
+            .cycle
+            .samples(0..n, format!("{}_warm_up", self.cycle.name));
         if let Some(first) = self.variants.first() {
             std::hint::black_box(run(std::slice::from_ref(first), &head)?);
         }

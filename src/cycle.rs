@@ -227,17 +227,19 @@ impl Cycle {
     pub fn phases(&self) -> Vec<Cycle> {
         self.phase_steps()
             .into_iter()
-            .map(|(k, r)| {
-                let samples = r.start..r.end + 1;
-                Cycle {
-                    name: format!("{}_p{k}", self.name),
-                    time_s: self.time_s[samples.clone()].to_vec(),
-                    speed_mps: self.speed_mps[samples.clone()].to_vec(),
-                    grade: self.grade[samples].to_vec(),
-                    phase: Vec::new(),
-                }
-            })
+            .map(|(k, r)| self.samples(r.start..r.end + 1, format!("{}_p{k}", self.name)))
             .collect()
+    }
+
+    /// The samples `r` (in range) as a cycle of their own named `name`, of one phase.
+    pub fn samples(&self, r: std::ops::Range<usize>, name: String) -> Cycle {
+        Cycle {
+            name,
+            time_s: self.time_s[r.clone()].to_vec(),
+            speed_mps: self.speed_mps[r.clone()].to_vec(),
+            grade: self.grade[r].to_vec(),
+            phase: Vec::new(),
+        }
     }
 
     /// Number of steps: one fewer than the samples.

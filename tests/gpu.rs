@@ -1568,28 +1568,36 @@ fn the_cells_dynamic_states_on_the_gpu_match_the_cpu() {
             }
         })
         .collect();
+    assert_cell_states_match(&gpu, &d, &vars, &c);
+}
+
+/// The variants on both paths: every column within the validate tolerances, and the end states
+/// of the cell (v_rc within 0.1 mV, h within 1e-3) and of the pack (within 0.01 K) alike.
+fn assert_cell_states_match(gpu: &Gpu, d: &Design, vars: &[Variant], c: &Cycle) {
     let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
-    let cpu_ends = cpu::run_batch(&d.powertrain, &params, &c);
-    let cpu_rows = validate::outcomes(&d.powertrain, &vars, &c, &cpu_ends);
+    let cpu_ends = cpu::run_batch(&d.powertrain, &params, c);
+    let cpu_rows = validate::outcomes(&d.powertrain, vars, c, &cpu_ends);
     let gpu_out = gpu
-        .run(&d.powertrain, &params, &c, false, OnFailure::Error)
+        .run(&d.powertrain, &params, c, false, OnFailure::Error)
         .unwrap();
-    let gpu_rows = validate::outcomes(&d.powertrain, &vars, &c, &gpu_out.ends);
+    let gpu_rows = validate::outcomes(&d.powertrain, vars, c, &gpu_out.ends);
     let r = compare(&c.name, &cpu_rows, &gpu_rows);
     eprintln!("{}", r.table());
     assert_passed(&r);
     for (a, b) in cpu_ends.iter().zip(&gpu_out.ends) {
+        let (x, y) = (&a.state, &b.state);
         assert!(
-            (a.state.v_rc_v - b.state.v_rc_v).abs() < 1e-4,
+            (x.v_rc_v - y.v_rc_v).abs() < 1e-4,
             "{} {}",
-            a.state.v_rc_v,
-            b.state.v_rc_v
+            x.v_rc_v,
+            y.v_rc_v
         );
+        assert!((x.hyst - y.hyst).abs() < 1e-3, "{} {}", x.hyst, y.hyst);
         assert!(
-            (a.state.hyst - b.state.hyst).abs() < 1e-3,
+            (x.cell_temp_k - y.cell_temp_k).abs() < 0.01,
             "{} {}",
-            a.state.hyst,
-            b.state.hyst
+            x.cell_temp_k,
+            y.cell_temp_k
         );
     }
 }
@@ -1624,19 +1632,5 @@ fn the_shipped_cell_with_its_temperature_on_the_gpu_matches_the_cpu() {
             }
         })
         .collect();
-    let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
-    let cpu_ends = cpu::run_batch(&d.powertrain, &params, &c);
-    let cpu_rows = validate::outcomes(&d.powertrain, &vars, &c, &cpu_ends);
-    let gpu_out = gpu
-        .run(&d.powertrain, &params, &c, false, OnFailure::Error)
-        .unwrap();
-    let gpu_rows = validate::outcomes(&d.powertrain, &vars, &c, &gpu_out.ends);
-    let r = compare(&c.name, &cpu_rows, &gpu_rows);
-    eprintln!("{}", r.table());
-    assert_passed(&r);
-    for (a, b) in cpu_ends.iter().zip(&gpu_out.ends) {
-        assert!((a.state.cell_temp_k - b.state.cell_temp_k).abs() < 0.01);
-        assert!((a.state.v_rc_v - b.state.v_rc_v).abs() < 1e-4);
-        assert!((a.state.hyst - b.state.hyst).abs() < 1e-3);
-    }
+    assert_cell_states_match(&gpu, &d, &vars, &c);
 }
