@@ -260,7 +260,7 @@ pub fn solve_variant(
     opts: &DpOptions,
     target: f64,
 ) -> (RunEnd, Vec<u32>) {
-    solve(pt, p, steps, distance_m, opts, target, true)
+    solve(pt, p, steps, distance_m, opts, target, true, true)
 }
 
 /// [`solve_variant`] with every candidate of every grid point evaluated (no cuts, `Cuts`): the
@@ -274,9 +274,11 @@ pub fn solve_variant_exhaustive(
     opts: &DpOptions,
     target: f64,
 ) -> (RunEnd, Vec<u32>) {
-    solve(pt, p, steps, distance_m, opts, target, false)
+    solve(pt, p, steps, distance_m, opts, target, false, true)
 }
 
+/// `show`: the variant's progress (not for variants solved side by side).
+#[allow(clippy::too_many_arguments)]
 fn solve(
     pt: &Powertrain,
     p: &Params,
@@ -285,6 +287,7 @@ fn solve(
     opts: &DpOptions,
     target: f64,
     cut: bool,
+    show: bool,
 ) -> (RunEnd, Vec<u32>) {
     let ctx = Ctx {
         pt,
@@ -293,7 +296,7 @@ fn solve(
     };
     let width = layers(p) * grid(p, opts, target).n;
     // A long variant (the base design's WLTC at 3201 points takes seconds) shows its passes.
-    let mut bar = if steps.len() * width >= DP_PROGRESS_FROM {
+    let mut bar = if show && steps.len() * width >= DP_PROGRESS_FROM {
         crate::progress::within("dp variant", "steps", 2 * steps.len() as u64)
     } else {
         crate::progress::Progress::new("", "", 0, 0, true)
@@ -427,19 +430,31 @@ impl Tables {
         let (sc_step, drives) = ctx.drives(inp, &at(0));
         let cuts = Cuts::new(ctx, &drives, self.layers, inp.dt_s);
         let next = self.next(k);
-        let cells: Vec<(f64, f64)> = (0..width)
+        let layers = self.layers;
+        // A grid point's layers together: their candidates end at the same next SoC.
+        let points: Vec<[(f64, f64); 2]> = (0..n)
             .into_par_iter()
-            .map_init(Scratch::default, |scratch, node| {
-                let st = at(node);
-                let pack = &packs[node % n];
-                let chosen = match cuts.choose(ctx, pack, &st, &next, scratch) {
-                    Ok(c) => c,
-                    // A NaN or a grid point without bounds: every candidate, as without cuts.
-                    Err(()) => ctx.choose_every(&sc_step, &drives, inp, &st, &next),
+            .map_init(Scratch::default, |scratch, i| {
+                let mut cells = [(0.0, 0.0); 2];
+                let chosen = if layers == 2 {
+                    cuts.choose(ctx, &packs[i], &[at(i), at(n + i)], &next, scratch)
+                } else {
+                    let c = cuts.choose(ctx, &packs[i], &[at(i)], &next, scratch);
+                    c.map(|[c]| [c, None])
                 };
-                ctx.settle(chosen, inp, &st, &next)
+                for (l, cell) in cells.iter_mut().enumerate().take(layers) {
+                    let st = at(l * n + i);
+                    let chosen = match chosen {
+                        Ok(chosen) => chosen[l],
+                        // A NaN or a grid point without bounds: every candidate, as without cuts.
+                        Err(()) => ctx.choose_every(&sc_step, &drives, inp, &st, &next),
+                    };
+                    *cell = ctx.settle(chosen, inp, &st, &next);
+                }
+                cells
             })
             .collect();
+        let cells = (0..width).map(|node| points[node % n][node / n]).collect();
         self.store(k, cells);
     }
 
@@ -480,10 +495,29 @@ impl Tables {
     }
 }
 
+/// A grid point's choice: the candidate's index, its cost-to-go and psi.
+type Chosen = (u32, f64, f64);
+
 /// The cuts' margin: a bound skips a candidate only when it clears what it is compared with by
 /// this much of the magnitudes involved. Their rounding is below 1e-12 of them, so a skipped
 /// candidate is strictly worse in exact arithmetic and in floating point.
 const CUT_MARGIN: f64 = 1e-9;
+
+/// Whether linear interpolation between `v`'s values, as `Grid::interp_at` computes it, can
+/// only fall or stay as the SoC rises (MODEL.md (D.10)): every value finite and at most the one
+/// before, and v_i + (v_i+1 - v_i) exactly v_i+1 (so that a segment's end meets the next one's
+/// start from above; each operation of the interpolation is monotone in t).
+fn falls_exactly(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+        && v.windows(2)
+            .all(|w| w[1] <= w[0] && w[0] + (w[1] - w[0]) == w[1])
+}
+
+/// The least terminal power (W) that is surely above `p_w` by more than the rounding of a pack
+/// current computed from either (MODEL.md (D.10)): their currents are then in the same order.
+fn above(p_w: f64) -> f64 {
+    p_w + CUT_MARGIN * (1.0 + p_w.abs())
+}
 
 /// How far a computed next SoC may lie outside its candidate's SoC bounds by rounding (the
 /// bounds and the SoC are within 1e-15 of their exact values).
@@ -499,12 +533,64 @@ struct PointPack {
     k: Option<[f64; 4]>,
 }
 
-/// A grid point's per-candidate bounds, reused from point to point by a thread.
+/// The candidates a grid point evaluated before its blocks' pass, and its choices, reused from
+/// point to point by a thread.
 #[derive(Default)]
 struct Scratch {
-    lb_j: Vec<f64>,
-    lb_psi: Vec<f64>,
-    done: Vec<bool>,
+    done: Vec<usize>,
+    /// The positions of the last point's feasible choices among the step's candidates.
+    hint: [Option<usize>; 2],
+}
+
+/// Whether a candidate (or a block of them) of bounds `lj` on its cost + J and `lp` on its psi
+/// can change neither of `best`'s choices (MODEL.md (D.9), (D.10)): no lower cost among the
+/// feasible, and no lower psi. Where the psi is exact, an equal one changes nothing once a
+/// feasible candidate is found, and before that only with a lower cost. Where psi falls over the
+/// window and the candidate draws more power than one already evaluated (`beyond_ref`), it ends
+/// at a lower SoC, so at a psi no lower; an equal one matters as for the exact psi.
+#[inline(always)]
+fn skip(best: &Best, exact: bool, falls: bool, lj: f64, lp: f64, beyond_ref: bool) -> bool {
+    let no_ok = lj > best.ok_bar || lp > PSI_FEASIBLE;
+    let tie_harmless = best.ok.is_some() || lj > best.psi_j_bar;
+    let no_psi = if exact {
+        lp > best.psi_s || (lp == best.psi_s && tie_harmless)
+    } else {
+        lp > best.psi_bar || (falls && beyond_ref && tie_harmless)
+    };
+    no_ok && no_psi
+}
+
+/// Candidates next to each other in index order (one gear's neighbouring splits, one layer),
+/// with what their bounds need (MODEL.md (D.11)).
+struct Block {
+    start: usize,
+    end: usize,
+    layer: usize,
+    /// The least and greatest positive and negative parts of the terminal power.
+    pp: (f64, f64),
+    pn: (f64, f64),
+    /// The least terminal power.
+    p_min: f64,
+    /// The least stage cost without aging, at engine off and on.
+    g_min: [f64; 2],
+}
+
+/// Candidates in a block: a bound per block costs about as much as one per candidate.
+const BLOCK: usize = 8;
+
+impl Block {
+    /// The least of the block's candidates' bounds on cost + J and on psi, each computed as for
+    /// one candidate (`Cuts::choose`): every operation is monotone in its operand, and a product
+    /// with a fixed factor is least at an end of the operand's range.
+    #[inline(always)]
+    fn bounds<const M: usize>(&self, eo: [usize; M], lj: &Line, lp: &Line) -> ([f64; M], f64) {
+        let least = |b: f64, (lo, hi): (f64, f64)| (b * lo).min(b * hi);
+        let (pp, pn) = (least(lj.bd, self.pp), least(lj.bc, self.pn));
+        (
+            eo.map(|e| self.g_min[e] + lj.a + pp + pn),
+            lp.a + least(lp.bd, self.pp) + least(lp.bc, self.pn),
+        )
+    }
 }
 
 /// A line below J or psi of one layer over a SoC window, as a bound on the candidates: a
@@ -518,9 +604,13 @@ struct Line {
     /// The window is flat (psi only): every candidate's next psi is `a` itself, not just above
     /// it.
     exact: bool,
+    /// The values over the window do not rise with the SoC, and interpolating between them
+    /// cannot either in floating point (psi only, MODEL.md (D.10)): a candidate whose next SoC is
+    /// at most another's has a psi at least the other's.
+    falls: bool,
 }
 
-/// One step's candidates as the cuts read them (MODEL.md (D.7) to (D.9)), SoC-free, built once
+/// One step's candidates as the cuts read them (MODEL.md (D.7) to (D.11)), SoC-free, built once
 /// per step: those that `ecms::complete` may find feasible, the ones reading next layer 0 first.
 struct Cuts<'a> {
     drives: Vec<&'a Drive>,
@@ -528,6 +618,8 @@ struct Cuts<'a> {
     split: usize,
     p_pos: Vec<f64>,
     p_neg: Vec<f64>,
+    /// The candidates in blocks of [`BLOCK`], in index order.
+    blocks: Vec<Block>,
     /// The stage cost without its aging term, at engine off and on (D.8).
     g: [Vec<f64>; 2],
     p_min: f64,
@@ -561,7 +653,7 @@ impl Cuts<'_> {
         drives.extend(all.iter().filter(|d| d.feasible() && on(d)));
         let pw: Vec<f64> = drives.iter().map(|d| d.p_batt_w()).collect();
         // (D.8): stage_cost_of with no aging, the same sums.
-        let g = [false, true].map(|engine_on| {
+        let g: [Vec<f64>; 2] = [false, true].map(|engine_on| {
             drives
                 .iter()
                 .map(|d| {
@@ -576,10 +668,37 @@ impl Cuts<'_> {
                 .total_cmp(&pw[b])
                 .then(drives[a].index().cmp(&drives[b].index()))
         });
+        let p_pos: Vec<f64> = pw.iter().map(|&x| x.max(0.0)).collect();
+        let p_neg: Vec<f64> = pw.iter().map(|&x| x.min(0.0)).collect();
+        let range = |v: &[f64]| {
+            v.iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                    (a.min(x), b.max(x))
+                })
+        };
+        let least = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+        let mut blocks = Vec::new();
+        for (layer, (from, to)) in [(0, split), (split, drives.len())].into_iter().enumerate() {
+            let mut start = from;
+            while start < to {
+                let end = (start + BLOCK).min(to);
+                blocks.push(Block {
+                    start,
+                    end,
+                    layer,
+                    pp: range(&p_pos[start..end]),
+                    pn: range(&p_neg[start..end]),
+                    p_min: least(&pw[start..end]),
+                    g_min: [least(&g[0][start..end]), least(&g[1][start..end])],
+                });
+                start = end;
+            }
+        }
         Cuts {
             split,
-            p_pos: pw.iter().map(|&x| x.max(0.0)).collect(),
-            p_neg: pw.iter().map(|&x| x.min(0.0)).collect(),
+            p_pos,
+            p_neg,
+            blocks,
             g,
             p_min: pw.iter().copied().fold(f64::INFINITY, f64::min),
             p_max: pw.iter().copied().fold(f64::NEG_INFINITY, f64::max),
@@ -590,23 +709,26 @@ impl Cuts<'_> {
         }
     }
 
-    /// `Ctx::choose` at a grid point with the cuts (D.9): the same (index, J, psi). Err where
-    /// the point has no bounds, or a J, psi or cost is NaN (the caller then evaluates every
-    /// candidate).
-    fn choose(
+    /// `Ctx::choose` at a grid point's states with the cuts (D.9): the same (index, J, psi) for
+    /// each of `sts`, one or two states at the same SoC (the engine off, then on). Their
+    /// candidates end at the same next SoC with the same J and psi there, so a candidate is
+    /// evaluated once for both, and skipped where its bounds leave it for both. Err where the
+    /// point has no bounds, or a J, psi or cost is NaN (the caller then evaluates every candidate
+    /// at each state).
+    fn choose<const M: usize>(
         &self,
         ctx: &Ctx,
         pack: &PointPack,
-        st: &State,
+        sts: &[State; M],
         next: &NextTables,
         scratch: &mut Scratch,
-    ) -> Result<Option<(u32, f64, f64)>, ()> {
+    ) -> Result<[Option<Chosen>; M], ()> {
         let nd = self.drives.len();
         if nd == 0 {
-            return Ok(None);
+            return Ok([None; M]);
         }
         let k = pack.k.ok_or(())?;
-        let x = st.soc;
+        let x = sts[0].soc;
         // The SoC window every candidate's next SoC lies in (D.7).
         let move_of =
             |pw: f64, kd: f64, kc: f64| self.per_amp * pw * if pw >= 0.0 { kd } else { kc };
@@ -620,171 +742,248 @@ impl Cuts<'_> {
                 self.split < nd
             };
             if used {
-                let (j, psi) = next.layer(l);
-                *line = (
-                    self.line(next.grid, j, lo, hi, x, k, false).ok_or(())?,
-                    self.line(next.grid, psi, lo, hi, x, k, true).ok_or(())?,
-                );
+                *line = self
+                    .lines(next.grid, next.layer(l), lo, hi, x, k)
+                    .ok_or(())?;
             }
         }
-        // Every candidate's bounds, and the one of least bound on J.
-        let g = &self.g[st.engine_on as usize];
-        scratch.lb_j.resize(nd, 0.0);
-        scratch.lb_psi.resize(nd, 0.0);
-        for (range, (lj, lp)) in [(0..self.split, lines[0]), (self.split..nd, lines[1])] {
-            for c in range {
-                let (pp, pn) = (self.p_pos[c], self.p_neg[c]);
-                scratch.lb_j[c] = g[c] + lj.a + lj.bd * pp + lj.bc * pn;
-                scratch.lb_psi[c] = lp.a + lp.bd * pp + lp.bc * pn;
+        let eo = sts.map(|st| st.engine_on as usize);
+        let mut best = [(); M].map(|_| Best::default());
+        let best = &mut best;
+        // Per layer, the least terminal power of an evaluated candidate that had a psi (D.10).
+        let mut p_ref = [f64::INFINITY; 2];
+        let layer = |c: usize| (c >= self.split) as usize;
+        // The candidates evaluated before the blocks' pass (`scratch.done`): the choices of the
+        // point this thread settled last (a neighbour: most often this point's choices too),
+        // then the most charging until one has a psi, then, for a state without a feasible one
+        // yet, the one of least bound on J.
+        for i in 0..M {
+            if let Some(h) = scratch.hint[i].filter(|&h| h < nd && !scratch.done.contains(&h)) {
+                if self.evaluate(ctx, pack, sts, next, h, best)? {
+                    p_ref[layer(h)] = p_ref[layer(h)].min(self.p(h));
+                }
+                scratch.done.push(h);
             }
         }
-        let mut least = 0;
-        for c in 1..nd {
-            if scratch.lb_j[c] < scratch.lb_j[least] {
-                least = c;
-            }
-        }
-        let mut best = Best::default();
-        scratch.done.clear();
-        scratch.done.resize(nd, false);
         for &c in &self.by_p {
-            self.evaluate(ctx, pack, st, next, c, &mut best)?;
-            scratch.done[c] = true;
-            if best.psi.is_some() {
+            // A candidate with a psi gives every state one.
+            if best[0].psi.is_some() {
                 break;
             }
+            if scratch.done.contains(&c) {
+                continue;
+            }
+            if self.evaluate(ctx, pack, sts, next, c, best)? {
+                p_ref[layer(c)] = p_ref[layer(c)].min(self.p(c));
+            }
+            // Rarely more than one or two: those before are not feasible.
+            scratch.done.push(c);
         }
-        if !scratch.done[least] {
-            self.evaluate(ctx, pack, st, next, least, &mut best)?;
-            scratch.done[least] = true;
-        }
-        for (range, exact) in [
-            (0..self.split, lines[0].1.exact),
-            (self.split..nd, lines[1].1.exact),
-        ] {
-            for c in range {
-                if scratch.done[c] {
-                    continue;
+        for i in 0..M {
+            if best[i].ok.is_some() {
+                continue;
+            }
+            // The candidates of every block whose bound (D.11) is below the least found.
+            let g = &self.g[eo[i]];
+            let bound_j = |c: usize| {
+                let lj = lines[layer(c)].0;
+                g[c] + lj.a + lj.bd * self.p_pos[c] + lj.bc * self.p_neg[c]
+            };
+            let (mut least, mut least_j) = (0, f64::INFINITY);
+            for blk in &self.blocks {
+                let (lj, lp) = lines[blk.layer];
+                if blk.bounds(eo, &lj, &lp).0[i] < least_j {
+                    for c in blk.start..blk.end {
+                        let cj = bound_j(c);
+                        if cj < least_j {
+                            (least, least_j) = (c, cj);
+                        }
+                    }
                 }
-                let (lj, lp) = (scratch.lb_j[c], scratch.lb_psi[c]);
-                // (D.9): no lower cost among the feasible, and no lower psi; where the psi is
-                // exact, an equal one changes nothing once a feasible candidate is found, and
-                // before that only with a lower cost.
-                let no_ok = lj > best.ok_bar || lp > PSI_FEASIBLE;
-                let no_psi = if exact {
-                    lp > best.psi_s
-                        || (lp == best.psi_s && (best.ok.is_some() || lj > best.psi_j_bar))
-                } else {
-                    lp > best.psi_bar
-                };
-                if no_ok && no_psi {
-                    continue;
+            }
+            if !scratch.done.contains(&least) {
+                if self.evaluate(ctx, pack, sts, next, least, best)? {
+                    p_ref[layer(least)] = p_ref[layer(least)].min(self.p(least));
                 }
-                self.evaluate(ctx, pack, st, next, c, &mut best)?;
+                scratch.done.push(least);
             }
         }
-        Ok(best.psi.map(|(bi, bj, bpsi)| match best.ok {
-            Some((i, j)) => (i, j, bpsi),
-            None => (bi, bj, bpsi),
-        }))
+        for blk in &self.blocks {
+            let l = blk.layer;
+            let (exact, falls) = (lines[l].1.exact, lines[l].1.falls);
+            // (D.9) and (D.10), as for one candidate below, for the whole block at once (D.11).
+            let (bj, bp) = blk.bounds(eo, &lines[l].0, &lines[l].1);
+            let beyond = blk.p_min > above(p_ref[l]);
+            if (0..M).all(|i| skip(&best[i], exact, falls, bj[i], bp, beyond)) {
+                continue;
+            }
+            let (lj, lp) = lines[l];
+            for c in blk.start..blk.end {
+                let (pp, pn) = (self.p_pos[c], self.p_neg[c]);
+                let cp = lp.a + lp.bd * pp + lp.bc * pn;
+                let beyond = self.p(c) > above(p_ref[l]);
+                let leave = |i: usize| {
+                    let cj = self.g[eo[i]][c] + lj.a + lj.bd * pp + lj.bc * pn;
+                    skip(&best[i], exact, falls, cj, cp, beyond)
+                };
+                if (0..M).all(leave) || scratch.done.contains(&c) {
+                    continue;
+                }
+                if self.evaluate(ctx, pack, sts, next, c, best)? {
+                    p_ref[l] = p_ref[l].min(self.p(c));
+                }
+            }
+        }
+        scratch.done.clear();
+        let mut out = [None; M];
+        for i in 0..M {
+            scratch.hint[i] = best[i].ok.map(|_| best[i].ok_pos);
+            out[i] = best[i].psi.map(|(bi, bj, bpsi)| match best[i].ok {
+                Some((oi, oj)) => (oi, oj, bpsi),
+                None => (bi, bj, bpsi),
+            });
+        }
+        Ok(out)
     }
 
-    /// The line below `v` (one layer of J or psi at step k + 1) over the SoC window [lo, hi],
-    /// as a bound on the candidates at SoC x (`Line`); None where a value is not finite. v is
-    /// linear between grid points, so v - beta y is least at a grid point or an end of the
-    /// window for any slope beta; beta is the chord's over the window.
+    /// The lines below J and below psi (one layer of step k + 1) over the SoC window [lo, hi],
+    /// as bounds on the candidates at SoC x (`Line`); None where a value is not finite. Each
+    /// table is linear between grid points, so v - beta y is least at a grid point or an end of
+    /// the window for any slope beta; beta is the chord's over the window.
     #[allow(clippy::too_many_arguments)]
-    fn line(
+    fn lines(
         &self,
         grid: Grid,
-        v: &[f64],
+        (j, psi): (&[f64], &[f64]),
         lo: f64,
         hi: f64,
         x: f64,
         k: [f64; 4],
-        flat: bool,
-    ) -> Option<Line> {
+    ) -> Option<(Line, Line)> {
         let (lo, hi) = (lo.max(grid.x(0)), hi.min(grid.x(grid.n - 1)));
         // A NaN end fails this too.
         if lo.partial_cmp(&hi).is_none_or(|o| o.is_gt()) {
             return None;
         }
         let (la, lb) = (grid.locate(lo), grid.locate(hi));
-        let (va, vb) = (Grid::interp_at(v, la), Grid::interp_at(v, lb));
-        let beta = if hi > lo { (vb - va) / (hi - lo) } else { 0.0 };
-        let mut alpha = (va - beta * lo).min(vb - beta * hi);
-        let mut top = va.abs().max(vb.abs());
-        for (j, &vj) in v.iter().enumerate().take(lb.0 + 1).skip(la.0 + 1) {
-            alpha = alpha.min(vj - beta * grid.x(j));
-            top = top.max(vj.abs());
+        let chord = |v: &[f64]| {
+            let (va, vb) = (Grid::interp_at(v, la), Grid::interp_at(v, lb));
+            let beta = if hi > lo { (vb - va) / (hi - lo) } else { 0.0 };
+            (
+                va,
+                beta,
+                (va - beta * lo).min(vb - beta * hi),
+                va.abs().max(vb.abs()),
+            )
+        };
+        let (_, j_beta, mut j_alpha, mut j_top) = chord(j);
+        let (pa, p_beta, mut p_alpha, mut p_top) = chord(psi);
+        for i in la.0 + 1..=lb.0 {
+            let xi = grid.x(i);
+            j_alpha = j_alpha.min(j[i] - j_beta * xi);
+            j_top = j_top.max(j[i].abs());
+            p_alpha = p_alpha.min(psi[i] - p_beta * xi);
+            p_top = p_top.max(psi[i].abs());
         }
-        // Every value the window's interpolation reads is the same: v is that value exactly at
-        // every SoC of the window (v_i + t (v_i+1 - v_i) = v_i).
-        if flat && v[la.0..=lb.0 + 1].iter().all(|&vj| vj == va) && va.is_finite() {
-            return Some(Line {
-                a: va,
+        // psi over the window: every value its interpolation reads the same (psi is that value
+        // exactly at every SoC of the window: v_i + t (v_i+1 - v_i) = v_i), or falling (D.10):
+        // v_i + t (v_i+1 - v_i) is monotone in t on each segment (each operation is), and where
+        // v_i + (v_i+1 - v_i) is v_i+1 itself it meets the next segment's start from above.
+        let window = &psi[la.0..=lb.0 + 1];
+        let flat = pa.is_finite() && window.iter().all(|&v| v == pa);
+        let falls = falls_exactly(window);
+        let line = |alpha: f64, beta: f64, top: f64, falls: bool| {
+            let alpha = alpha - CUT_MARGIN * (1.0 + alpha.abs() + beta.abs() + top);
+            // The candidate's end of its SoC range where the line is least (D.7): the top one
+            // where the line falls, the bottom one where it rises.
+            let (kd, kc) = if beta <= 0.0 {
+                (k[0], k[3])
+            } else {
+                (k[1], k[2])
+            };
+            let line = Line {
+                a: alpha + beta * x,
+                bd: -beta * self.per_amp * kd,
+                bc: -beta * self.per_amp * kc,
+                exact: false,
+                falls,
+            };
+            (line.a.is_finite() && line.bd.is_finite() && line.bc.is_finite()).then_some(line)
+        };
+        let psi_line = if flat {
+            Line {
+                a: pa,
                 bd: 0.0,
                 bc: 0.0,
                 exact: true,
-            });
-        }
-        let alpha = alpha - CUT_MARGIN * (1.0 + alpha.abs() + beta.abs() + top);
-        // The candidate's end of its SoC range where the line is least (D.7): the top one where
-        // the line falls, the bottom one where it rises.
-        let (kd, kc) = if beta <= 0.0 {
-            (k[0], k[3])
+                falls: true,
+            }
         } else {
-            (k[1], k[2])
+            line(p_alpha, p_beta, p_top, falls)?
         };
-        let line = Line {
-            a: alpha + beta * x,
-            bd: -beta * self.per_amp * kd,
-            bc: -beta * self.per_amp * kc,
-            exact: false,
-        };
-        (line.a.is_finite() && line.bd.is_finite() && line.bc.is_finite()).then_some(line)
+        Some((line(j_alpha, j_beta, j_top, false)?, psi_line))
     }
 
-    /// Candidate c evaluated exactly as `Ctx::choose` does and taken into `best`; Err on a NaN.
-    fn evaluate(
+    /// Candidate c's terminal power (W).
+    fn p(&self, c: usize) -> f64 {
+        self.p_pos[c] + self.p_neg[c]
+    }
+
+    /// Candidate c evaluated exactly as `Ctx::choose` does at each of `sts` (one SoC) and taken
+    /// into its `best`: Ok(true) where it has a next psi (feasible for the step physics, its next
+    /// SoC on the grid), Err on a NaN.
+    fn evaluate<const M: usize>(
         &self,
         ctx: &Ctx,
         pack: &PointPack,
-        st: &State,
+        sts: &[State; M],
         next: &NextTables,
         c: usize,
-        best: &mut Best,
-    ) -> Result<(), ()> {
+        best: &mut [Best; M],
+    ) -> Result<bool, ()> {
         let (p, d, dt) = (ctx.p, self.drives[c], self.dt);
-        let Some((soc_next, i_a)) = ecms::battery_end(d, p, &ctx.vc, &pack.sc, st, dt) else {
-            return Ok(());
+        // The battery reads the state's SoC alone.
+        let Some((soc_next, i_a)) = ecms::battery_end(d, p, &ctx.vc, &pack.sc, &sts[0], dt) else {
+            return Ok(false);
         };
         if !next.grid.holds(soc_next) {
-            return Ok(());
+            return Ok(false);
         }
         let (j1, psi1) = next.at(soc_next, d.gear() > 0);
         let ok = psi1 <= PSI_FEASIBLE;
-        let total = if p.alpha_g_per_ah > 0.0 {
-            // The aging term is >= 0: where the cost without it is already above the best
-            // feasible one and psi cannot lower the least (nor, equal to it, matter once a
-            // feasible candidate is found), the severity is not needed.
-            let lower = self.g[st.engine_on as usize][c] + j1;
-            let no_psi = psi1 > best.psi_s || (psi1 == best.psi_s && best.ok.is_some());
-            if no_psi && (!ok || lower > best.ok_j) {
-                return if lower.is_nan() { Err(()) } else { Ok(()) };
+        let mut sigma = None;
+        for (st, best) in sts.iter().zip(best.iter_mut()) {
+            let g = self.g[st.engine_on as usize][c];
+            let total = if p.alpha_g_per_ah > 0.0 {
+                // The aging term is >= 0: where the cost without it is already above the best
+                // feasible one and psi cannot lower the least (nor, equal to it, matter once a
+                // feasible candidate is found), the severity is not needed.
+                let lower = g + j1;
+                let no_psi = psi1 > best.psi_s || (psi1 == best.psi_s && best.ok.is_some());
+                if no_psi && (!ok || lower > best.ok_j) {
+                    if lower.is_nan() {
+                        return Err(());
+                    }
+                    continue;
+                }
+                // `ecms::complete`'s C-rate and severity (`priced`).
+                let sigma = *sigma.get_or_insert_with(|| {
+                    let c_rate = i_a.abs() / p.n_parallel / p.cell_capacity_ah;
+                    ecms::severity(p, &ctx.vc, c_rate)
+                });
+                stage_cost_of(d.mdot_gps(), d.gear(), i_a, sigma, p, st, dt) + j1
+            } else {
+                g + j1
+            };
+            if total.is_nan() || psi1.is_nan() {
+                return Err(());
             }
-            // `ecms::complete`'s C-rate and severity (`priced`).
-            let c_rate = i_a.abs() / p.n_parallel / p.cell_capacity_ah;
-            let sigma = ecms::severity(p, &ctx.vc, c_rate);
-            stage_cost_of(d.mdot_gps(), d.gear(), i_a, sigma, p, st, dt) + j1
-        } else {
-            self.g[st.engine_on as usize][c] + j1
-        };
-        if total.is_nan() || psi1.is_nan() {
-            return Err(());
+            best.take(d.index(), total, psi1, ok);
+            if best.ok.is_some_and(|(i, _)| i == d.index()) {
+                best.ok_pos = c;
+            }
         }
-        best.take(d.index(), total, psi1, ok);
-        Ok(())
+        Ok(true)
     }
 }
 
@@ -793,6 +992,8 @@ impl Cuts<'_> {
 /// skipped.
 struct Best {
     ok: Option<(u32, f64)>,
+    /// The feasible choice's position among the step's candidates (`Cuts::drives`).
+    ok_pos: usize,
     ok_j: f64,
     ok_bar: f64,
     psi: Option<(u32, f64, f64)>,
@@ -806,6 +1007,7 @@ impl Default for Best {
     fn default() -> Best {
         Best {
             ok: None,
+            ok_pos: 0,
             ok_j: f64::INFINITY,
             ok_bar: f64::INFINITY,
             psi: None,
@@ -910,11 +1112,9 @@ pub fn run_batch(
     cycle: &Cycle,
     opts: &DpOptions,
 ) -> Vec<RunEnd> {
-    let steps = cycle.step_inputs();
-    let d = cycle.distance_m();
-    variants
-        .iter()
-        .map(|p| run_variant(pt, p, &steps, d, opts))
+    solve_batch(pt, variants, cycle, opts)
+        .into_iter()
+        .map(|(e, _)| e)
         .collect()
 }
 
@@ -925,21 +1125,74 @@ pub fn run_batch_recorded(
     cycle: &Cycle,
     opts: &DpOptions,
 ) -> (Vec<RunEnd>, Vec<u32>) {
-    let steps = cycle.step_inputs();
-    let d = cycle.distance_m();
+    let solved = solve_batch(pt, vars, cycle, opts);
     let mut ends = Vec::with_capacity(vars.len());
-    let mut dec = Vec::with_capacity(vars.len() * steps.len());
-    for p in vars {
-        let (e, ds) = solve_variant(pt, p, &steps, d, opts, opts.target(p));
+    let mut dec = Vec::with_capacity(solved.iter().map(|(_, d)| d.len()).sum());
+    for (e, ds) in solved {
         ends.push(e);
         dec.extend(ds);
     }
     (ends, dec)
 }
 
+/// Every variant's [`solve_variant`], in order. Variants run side by side, a thread each (its
+/// grid points then in parallel only where a thread is idle), where the threads' tables fit in
+/// a share of the memory: a variant alone forks and joins its grid points at every step, which
+/// costs a DP of 201 points about a quarter of its time on two cores (docs/PERFORMANCE.md).
+fn solve_batch(
+    pt: &Powertrain,
+    vars: &[Params],
+    cycle: &Cycle,
+    opts: &DpOptions,
+) -> Vec<(RunEnd, Vec<u32>)> {
+    let steps = cycle.step_inputs();
+    let d = cycle.distance_m();
+    let solve_one =
+        |p: &Params, bar: bool| solve(pt, p, &steps, d, opts, opts.target(p), true, bar);
+    let table_bytes = vars
+        .iter()
+        .map(|p| tables_bytes(p, opts, steps.len()))
+        .fold(0.0, f64::max);
+    let threads = rayon::current_num_threads().min(vars.len()) as f64;
+    if vars.len() > 1
+        && threads * table_bytes <= SIDE_BY_SIDE_SHARE * crate::memory::available_bytes()
+    {
+        vars.par_iter().map(|p| solve_one(p, false)).collect()
+    } else {
+        // Inside the pool, so that each step's points are split among its threads without the
+        // caller handing them over and waiting at every step.
+        rayon::scope(|_| vars.iter().map(|p| solve_one(p, true)).collect())
+    }
+}
+
+/// The share of the available memory that variants solved side by side may hold in tables.
+const SIDE_BY_SIDE_SHARE: f64 = 0.25;
+
+/// What a variant's J and psi tables hold (bytes): two f64 per step, layer and grid point.
+fn tables_bytes(p: &Params, opts: &DpOptions, k_steps: usize) -> f64 {
+    let width = layers(p) * grid(p, opts, opts.target(p)).n;
+    16.0 * ((k_steps + 1) * width) as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// (D.10)'s condition by hand: a rise, a value that does not survive the interpolation's
+    /// rounding, and a value that is not finite each fail it.
+    #[test]
+    fn falling_psi_is_recognised_exactly() {
+        assert!(falls_exactly(&[0.5, 0.25, 0.25, -0.125]));
+        assert!(falls_exactly(&[0.3, 0.2]));
+        assert!(!falls_exactly(&[0.2, 0.3]));
+        // 0.2 + (-0.1 - 0.2) is -0.10000000000000003 in f64, and 1 + (-1e-17 - 1) is 0: each
+        // segment would end below the next one's start.
+        assert!(!falls_exactly(&[0.2, -0.1]));
+        assert!(!falls_exactly(&[1.0, -1e-17]));
+        assert!(!falls_exactly(&[f64::INFINITY, f64::INFINITY]));
+        assert!(!falls_exactly(&[0.1, f64::NAN]));
+        assert!(!falls_exactly(&[0.1, f64::NEG_INFINITY]));
+    }
 
     /// The cut backward pass writes the same J and psi, bit for bit, at every step, layer and
     /// grid point as the one that evaluates every candidate (MODEL.md (D.9)); tests/dp.rs holds
@@ -949,10 +1202,17 @@ mod tests {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
         let d = crate::design::Design::load(&root.join("designs/renegade_4xe.toml")).unwrap();
         let cycle = Cycle::load(&root.join("cycles/wltc_class3b.csv")).unwrap();
-        let steps = &cycle.step_inputs()[..300];
+        let all_steps = cycle.step_inputs();
         let mut aged = d.base;
         assert!(aged.set("ecms.alpha_g_per_ah", 100.0) && aged.set("engine.start_penalty_g", 0.3));
-        for p in [d.base, aged] {
+        // The cycle's start (urban, from standstill) and its end (the extra-high phase and its
+        // braking to a stop), from the terminal condition back.
+        for (p, steps) in [
+            (d.base, &all_steps[..300]),
+            (aged, &all_steps[..300]),
+            (d.base, &all_steps[1500..]),
+            (aged, &all_steps[1500..]),
+        ] {
             let ctx = Ctx {
                 pt: &d.powertrain,
                 p: &p,
