@@ -969,7 +969,7 @@ impl Cuts<'_> {
                 // `ecms::complete`'s C-rate and severity (`priced`).
                 let sigma = *sigma.get_or_insert_with(|| {
                     let c_rate = i_a.abs() / p.n_parallel / p.cell_capacity_ah;
-                    ecms::severity(p, &ctx.vc, c_rate)
+                    ecms::severity_uncached(p, &ctx.vc, c_rate)
                 });
                 stage_cost_of(d.mdot_gps(), d.gear(), i_a, sigma, p, st, dt) + j1
             } else {

@@ -865,11 +865,17 @@ pub fn severity(p: &Params, vc: &VariantConsts, c_rate: f64) -> f64 {
     if let Some(&(_, sigma)) = kept.iter().find(|(k, _)| *k == key) {
         return sigma;
     }
-    let sigma = (aging::rate_term(c_rate, p.cell_temp_k) / vc.rate_nom).powf(1.0 / aging::Z);
+    let sigma = severity_uncached(p, vc, c_rate);
     let mut next = [(key, sigma); SEVERITIES_KEPT];
     next[1..].copy_from_slice(&kept[..SEVERITIES_KEPT - 1]);
     SEVERITIES.set(next);
     sigma
+}
+
+/// [`severity`] computed, not looked up: the same number, for callers whose C-rates hardly repeat
+/// (the DP's grid points), where the lookup costs more than it saves.
+pub fn severity_uncached(p: &Params, vc: &VariantConsts, c_rate: f64) -> f64 {
+    (aging::rate_term(c_rate, p.cell_temp_k) / vc.rate_nom).powf(1.0 / aging::Z)
 }
 
 /// How many severities `severity` keeps.
