@@ -580,3 +580,38 @@ fn dp_cuts_change_no_decision() {
     }
     assert_eq!(cases, ps.len() * grids.len() * 2);
 }
+
+/// A batch's variants solved side by side (a thread each, `dp::run_batch_recorded`) give each
+/// variant's own run end and decisions, in the batch's order, as it gives alone.
+#[test]
+fn a_batch_side_by_side_is_its_variants_alone() {
+    let d = base_design();
+    let pt = &d.powertrain;
+    let cycle = wltc_cut(300, "wltc_head300");
+    let steps = cycle.step_inputs();
+    let mut ps: Vec<Params> = hevsweep::gpu::sample::random_variants(&d.base, 5, 11)
+        .into_iter()
+        .map(|v| v.params)
+        .collect();
+    ps.push(params_with(&d.base, &[("engine.start_penalty_g", 0.4)]));
+    let opts = DpOptions {
+        soc_points: 101,
+        soc_range: None,
+        soc_target: None,
+    };
+    let (ends, decisions) = dp::run_batch_recorded(pt, &ps, &cycle, &opts);
+    assert_eq!(ends.len(), ps.len());
+    assert_eq!(decisions.len(), ps.len() * steps.len());
+    for (v, p) in ps.iter().enumerate() {
+        let (end, dec) =
+            dp::solve_variant(pt, p, &steps, cycle.distance_m(), &opts, opts.target(p));
+        assert_eq!(ends[v], end, "variant {v}: run end");
+        assert_eq!(
+            &decisions[v * steps.len()..(v + 1) * steps.len()],
+            &dec[..],
+            "variant {v}: decisions"
+        );
+    }
+    // The variants differ: a batch that returned one variant's run for all would fail above.
+    assert!(ends.windows(2).any(|w| w[0] != w[1]));
+}
