@@ -193,6 +193,168 @@ fn dp_drive(p: GpuParams, sc: StepConsts, inp: GpuStep, index: u32) -> DpDrive {
     return d;
 }
 
+// The cuts of dp.rs at a grid point (MODEL.md (D.7) to (D.9)) in f32, with margins: a candidate
+// is left out only where lower bounds on its cost + J and its psi show that it can change neither
+// the feasible choice nor the least psi (dp_offer), so the choices are those of the loop over
+// every candidate (SEARCH_CUTS = false). The bounds need no battery solution.
+
+// A line below one layer of J or psi over the point's SoC window, as a bound on a candidate of
+// terminal power P: a + bd max(P, 0) + bc min(P, 0).
+struct DpLine {
+    a: f32,
+    bd: f32,
+    bc: f32,
+}
+
+// What the bounds of a point need: whether it has them, and per layer the lines below J and psi.
+struct DpCuts {
+    on: bool,
+    j0: DpLine,
+    psi0: DpLine,
+    j1: DpLine,
+    psi1: DpLine,
+}
+
+// The cuts' margin: 1e-5 of the magnitudes a bound is made of, far above their f32 roundings
+// (about 1e-7 of them).
+const DP_CUT_MARGIN: f32 = 1e-5;
+
+// (D.7): bounds on the pack current of a terminal power P from the point's branches,
+// (1/E_max of the discharge branch, 1/U_min of it, 1/U_max of the charge branch, 1/E_min of it);
+// none (x < 0) where a segment's slope is negative or a voltage not positive.
+fn dp_current_bounds(p: GpuParams, sc: StepConsts) -> vec4<f32> {
+    var e_max_d = 0.0;
+    var u_min_d = F32_MAX;
+    var e_min_c = F32_MAX;
+    var u_max_c = 0.0;
+    for (var s = 0u; s <= sc.dis.n_knots; s++) {
+        let e = sc.dis.e_v[s];
+        let g = sc.dis.g_ohm[s];
+        if !(e > 0.0 && g >= 0.0) {
+            return vec4<f32>(-1.0);
+        }
+        e_max_d = max(e_max_d, e);
+        u_min_d = min(u_min_d, e - g * p.i_discharge_max_a);
+    }
+    for (var s = 0u; s <= sc.chg.n_knots; s++) {
+        let e = sc.chg.e_v[s];
+        let g = sc.chg.g_ohm[s];
+        if !(e > 0.0 && g >= 0.0) {
+            return vec4<f32>(-1.0);
+        }
+        e_min_c = min(e_min_c, e);
+        u_max_c = max(u_max_c, e + g * p.i_charge_max_a);
+    }
+    if !(u_min_d > 0.0) {
+        return vec4<f32>(-1.0);
+    }
+    return vec4<f32>(1.0 / e_max_d, 1.0 / u_min_d, 1.0 / u_max_c, 1.0 / e_min_c);
+}
+
+// The line below layer l's J (c = 0) or psi (c = 1) of step k1 over the window [x + dlo, x + dhi]
+// (SoC offsets from the point's x): the chord's slope beta over the window, and alpha the least
+// of v - beta d at the window's ends and at every grid point in it (v is linear between grid
+// points, so v - beta d is least at one of them), lowered by the margin. A candidate's next SoC
+// lies between -per_amp P kb.y and -per_amp P kb.x (P >= 0; kb.z and kb.w charging), and the line
+// is least at the end its slope sets. `ok` false where a value is not finite.
+struct DpLineOk {
+    ok: bool,
+    line: DpLine,
+}
+
+fn dp_line(
+    g: GpuDpGrid,
+    k1: u32,
+    l: u32,
+    c: u32,
+    x: Fixed,
+    dlo: f32,
+    dhi: f32,
+    kb: vec4<f32>,
+    per_amp: f32,
+) -> DpLineOk {
+    let e_lo = fixed_add(x, fixed_from_f32(dlo));
+    let e_hi = fixed_add(x, fixed_from_f32(dhi));
+    let engine_on = l == 1u;
+    let v_lo = dp_next(g, k1, e_lo, engine_on)[c];
+    let v_hi = dp_next(g, k1, e_hi, engine_on)[c];
+    let beta = (v_hi - v_lo) / (dhi - dlo);
+    var alpha = min(v_lo - beta * dlo, v_hi - beta * dhi);
+    var top = max(abs(v_lo), abs(v_hi));
+    // The grid points in the window, and one more on each side (a superset only lowers alpha).
+    let origin = Fixed(g.lo_hi, g.lo_lo);
+    let f_lo = fixed_to_f32(dp_fixed_sub(e_lo, origin)) / g.step;
+    let f_hi = fixed_to_f32(dp_fixed_sub(e_hi, origin)) / g.step;
+    let last = f32(g.n - 1u);
+    let i0 = u32(clamp(floor(f_lo), 0.0, last));
+    let i1 = u32(clamp(ceil(f_hi), 0.0, last));
+    let off = g.base + k1 * g.stride + l * g.n;
+    for (var i = i0; i <= i1; i++) {
+        let v = dp_load(off + i)[c];
+        let d = fixed_to_f32(dp_fixed_sub(dp_node(g, i), x));
+        alpha = min(alpha, v - beta * d);
+        top = max(top, abs(v));
+    }
+    alpha -= DP_CUT_MARGIN * (1.0 + abs(alpha) + top + abs(beta) * (dhi - dlo));
+    var kd = kb.x;
+    var kc = kb.w;
+    if beta > 0.0 {
+        kd = kb.y;
+        kc = kb.z;
+    }
+    let line = DpLine(alpha, -beta * per_amp * kd, -beta * per_amp * kc);
+    let finite = abs(line.a) < F32_MAX && abs(line.bd) < F32_MAX && abs(line.bc) < F32_MAX;
+    return DpLineOk(finite, line);
+}
+
+fn dp_cuts(p: GpuParams, g: GpuDpGrid, sc: StepConsts, x: Fixed, k1: u32, dt: f32) -> DpCuts {
+    var cuts = DpCuts();
+    let kb = dp_current_bounds(p, sc);
+    if !SEARCH_CUTS || kb.x < 0.0 {
+        return cuts;
+    }
+    let per_amp = dt / (3600.0 * p.q_pack_ah);
+    // Every candidate's next SoC within the pack's current limits (an infeasible one is no
+    // choice), widened by the margin.
+    let dlo = -per_amp * p.i_discharge_max_a * (1.0 + DP_CUT_MARGIN) - 1e-9;
+    let dhi = per_amp * p.i_charge_max_a * (1.0 + DP_CUT_MARGIN) + 1e-9;
+    let j0 = dp_line(g, k1, 0u, 0u, x, dlo, dhi, kb, per_amp);
+    let psi0 = dp_line(g, k1, 0u, 1u, x, dlo, dhi, kb, per_amp);
+    cuts.on = j0.ok && psi0.ok;
+    cuts.j0 = j0.line;
+    cuts.psi0 = psi0.line;
+    if g.layers == 2u {
+        let j1 = dp_line(g, k1, 1u, 0u, x, dlo, dhi, kb, per_amp);
+        let psi1 = dp_line(g, k1, 1u, 1u, x, dlo, dhi, kb, per_amp);
+        cuts.on = cuts.on && j1.ok && psi1.ok;
+        cuts.j1 = j1.line;
+        cuts.psi1 = psi1.line;
+    }
+    return cuts;
+}
+
+fn dp_line_at(line: DpLine, p_w: f32) -> f32 {
+    return line.a + line.bd * max(p_w, 0.0) + line.bc * min(p_w, 0.0);
+}
+
+// Whether drive d (with stage cost at least `cost_lo`) can change neither of pick's choices:
+// no lower cost among the feasible (or no feasible psi), and no lower psi.
+fn dp_left_out(cuts: DpCuts, pick: DpPick, g: GpuDpGrid, d: DpDrive, cost_lo: f32) -> bool {
+    if !cuts.on || !pick.best.found {
+        return false;
+    }
+    var lj = cuts.j0;
+    var lp = cuts.psi0;
+    if g.layers == 2u && d.gear > 0u {
+        lj = cuts.j1;
+        lp = cuts.psi1;
+    }
+    let j_lo = cost_lo + dp_line_at(lj, d.p_batt);
+    let psi_lo = dp_line_at(lp, d.p_batt);
+    let no_ok = psi_lo > DP_PSI_FEASIBLE || (pick.ok && j_lo > pick.ok_j);
+    return no_ok && psi_lo > pick.best.psi;
+}
+
 // A step's candidates' SoC-free parts, WORKGROUP_SIZE at a time, shared by the workgroup's grid
 // points (one variant's), and two scalars made uniform for the barriers.
 var<workgroup> dp_wg_drives: array<DpDrive, WORKGROUP_SIZE>;
@@ -241,6 +403,10 @@ fn dp_backward(
     let n_candidates = workgroupUniformLoad(&dp_wg_candidates);
     let k1 = k + 1u;
     var pick = DpPick();
+    var cuts = DpCuts();
+    if at_point {
+        cuts = dp_cuts(p, g, sc, st.soc, k1, inp.dt_s);
+    }
     for (var base = 0u; base < n_candidates; base += WORKGROUP_SIZE) {
         var d = DpDrive(0.0, 0.0, 0.0, 0u, 0u);
         if base + lid < n_candidates {
@@ -257,6 +423,12 @@ fn dp_backward(
         for (var j = 0u; j < m; j++) {
             let dj = dp_wg_drives[j];
             if dj.ok == 0u {
+                continue;
+            }
+            // dp_stage_cost without its aging term, the same sums (D.8).
+            let start = dj.gear > 0u && !st.engine_on;
+            let cost_lo = dj.mdot * inp.dt_s + 0.0 + select(0.0, p.start_penalty_g, start);
+            if dp_left_out(cuts, pick, g, dj, cost_lo) {
                 continue;
             }
             let cur = battery_solution(p, sc, st, inp.dt_s, dj.p_mg, dj.p_batt);

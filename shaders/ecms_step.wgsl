@@ -33,8 +33,8 @@
 @group(0) @binding(7) var<storage, read_write> decisions: array<u32>;
 
 override WORKGROUP_SIZE: u32 = 64u;
-// decide's search with its cuts (true), or every candidate in index order (false: the tests'
-// reference, GpuConfig::search_cuts).
+// decide's search and the DP's backward pass (dp_step.wgsl) with their cuts (true), or every
+// candidate in index order (false: the tests' reference, GpuConfig::search_cuts).
 override SEARCH_CUTS: bool = true;
 
 // ecms::Mode

@@ -308,6 +308,75 @@ fn the_kernel_cuts_keep_every_decision() {
     }
 }
 
+/// The DP kernel's cuts (the lines below J and psi over a point's SoC window, the bounds on a
+/// candidate's current: MODEL.md (D.7) to (D.9) in f32 with their margins) leave the backward
+/// pass's tables, and so every forward decision, as the loop over every candidate gives them:
+/// random variants (aging priced on most), one with a start penalty (two engine layers), one from
+/// SoC_min, over the start of WLTC and over the extra-high end, on a coarse and a narrow grid.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
+fn the_dp_kernel_cuts_keep_every_decision() {
+    let Some((cut_gpu, _turn)) = device(
+        "the_dp_kernel_cuts_keep_every_decision",
+        GpuConfig::default(),
+    ) else {
+        return;
+    };
+    let full_gpu = Gpu::open_any(GpuConfig {
+        search_cuts: false,
+        ..GpuConfig::default()
+    })
+    .unwrap();
+    let d = design();
+    let mut vars = random_variants(&d.base, 6, 17);
+    vars[0].params.soc_initial = vars[0].params.soc_min;
+    vars[1].params.start_penalty_g = 0.4;
+    vars[2].params.alpha_g_per_ah = 0.0;
+    let params: Vec<Params> = vars.iter().map(|v| v.params).collect();
+    let w = cycle("wltc_class3b");
+    let tail = Cycle {
+        name: "wltc_class3b_last300".into(),
+        time_s: w.time_s[1500..]
+            .iter()
+            .map(|t| t - w.time_s[1500])
+            .collect(),
+        speed_mps: w.speed_mps[1500..].to_vec(),
+        grade: w.grade[1500..].to_vec(),
+        phase: w.phase[1500..].to_vec(),
+    };
+    let grids = [
+        (101, None),
+        (
+            61,
+            Some((d.base.soc_initial - 0.02, d.base.soc_initial + 0.02)),
+        ),
+    ];
+    let (mut decided, mut expected) = (0, 0);
+    for c in [cut(&w, 300), tail] {
+        for (points, range) in grids {
+            let opts = hevsweep::config::DpOptions {
+                soc_points: points,
+                soc_range: range,
+                soc_target: None,
+            };
+            let a = cut_gpu
+                .run_dp(&d.powertrain, &params, &c, &opts, true, OnFailure::Error)
+                .unwrap();
+            let b = full_gpu
+                .run_dp(&d.powertrain, &params, &c, &opts, true, OnFailure::Error)
+                .unwrap();
+            assert_eq!(a.decisions, b.decisions, "{}, {points} points", c.name);
+            for (x, y) in a.ends.iter().zip(&b.ends) {
+                assert_eq!(x.acc, y.acc, "{}, {points} points", c.name);
+                assert_eq!(x.state, y.state, "{}, {points} points", c.name);
+            }
+            decided += a.decisions.as_ref().map_or(0, |v| v.len());
+            expected += params.len() * c.step_inputs().len();
+        }
+    }
+    assert_eq!(decided, expected);
+}
+
 /// Several batches (forced small) of several chunks each give bit-for-bit the results of one
 /// batch with the same chunks, and match the CPU path.
 #[test]

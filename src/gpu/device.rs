@@ -303,7 +303,12 @@ impl Gpu {
         let forward_layout =
             bind_group_layout(d, "dp_forward", &["chunk"]).map_err(Error::Device)?;
         let wg = self.config.workgroup_size;
-        let backward = compute_pipeline(d, &module, &backward_layout, "dp_backward", wg);
+        let constants = [
+            ("WORKGROUP_SIZE", wg as f64),
+            ("SEARCH_CUTS", self.config.search_cuts as u32 as f64),
+        ];
+        let backward =
+            compute_pipeline_with(d, &module, &backward_layout, "dp_backward", &constants);
         let forward = compute_pipeline(d, &module, &forward_layout, "dp_forward", wg);
         scopes.check("building the DP pipelines")?;
         self.check_alive("building the DP pipelines")?;

@@ -39,8 +39,9 @@ pub struct GpuConfig {
     pub wait_timeout_s: f64,
     /// Test hook: a failure injected before the second dispatch of the first batch.
     pub fault: Option<Fault>,
-    /// The step kernel's search with its cuts (the default); false: every candidate in index
-    /// order (the kernel's `SEARCH_CUTS` override), which the tests hold the cut search to.
+    /// The step kernel's search and the DP kernel's backward pass with their cuts (the default);
+    /// false: every candidate in index order (the kernels' `SEARCH_CUTS` override), which the
+    /// tests hold the cut searches to.
     pub search_cuts: bool,
 }
 
