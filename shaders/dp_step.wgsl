@@ -73,8 +73,16 @@ fn dp_next(g: GpuDpGrid, k1: u32, x: Fixed, engine_on: bool) -> vec2<f32> {
     if f >= f32(g.n - 1u) {
         return dp_load(off + g.n - 1u);
     }
-    let i = min(u32(floor(f)), g.n - 2u);
-    let t = fixed_to_f32(dp_fixed_sub(x, dp_node(g, i))) / g.step;
+    var i = min(u32(floor(f)), g.n - 2u);
+    // The segment by exact comparisons (f's rounding can put x one segment off next to a grid
+    // point), and the weight at most 1: the interpolation is then monotone in x wherever the
+    // values are and v_i + (v_i+1 - v_i) is v_i+1 (MODEL.md (D.10)).
+    if i > 0u && !fixed_ge(x, dp_node(g, i)) {
+        i -= 1u;
+    } else if i + 2u < g.n && fixed_ge(x, dp_node(g, i + 1u)) {
+        i += 1u;
+    }
+    let t = min(fixed_to_f32(dp_fixed_sub(x, dp_node(g, i))) / g.step, 1.0);
     let a = dp_load(off + i);
     if t == 0.0 {
         return a;
@@ -213,6 +221,12 @@ struct DpCuts {
     psi0: DpLine,
     j1: DpLine,
     psi1: DpLine,
+    // Per layer, whether psi falls exactly over the window (D.10), and the least terminal power
+    // of an offered candidate (one with a psi) so far.
+    falls0: bool,
+    falls1: bool,
+    p_ref0: f32,
+    p_ref1: f32,
 }
 
 // The cuts' margin: 1e-5 of the magnitudes a bound is made of, far above their f32 roundings
@@ -260,6 +274,9 @@ fn dp_current_bounds(p: GpuParams, sc: StepConsts) -> vec4<f32> {
 struct DpLineOk {
     ok: bool,
     line: DpLine,
+    // The values over the window (and a grid point beyond each end) fall exactly (dp.rs
+    // falls_exactly): the interpolation cannot rise with the SoC there.
+    falls: bool,
 }
 
 fn dp_line(
@@ -286,14 +303,18 @@ fn dp_line(
     let f_lo = fixed_to_f32(dp_fixed_sub(e_lo, origin)) / g.step;
     let f_hi = fixed_to_f32(dp_fixed_sub(e_hi, origin)) / g.step;
     let last = f32(g.n - 1u);
-    let i0 = u32(clamp(floor(f_lo), 0.0, last));
-    let i1 = u32(clamp(ceil(f_hi), 0.0, last));
+    let i0 = u32(clamp(floor(f_lo) - 1.0, 0.0, last));
+    let i1 = u32(clamp(ceil(f_hi) + 1.0, 0.0, last));
     let off = g.base + k1 * g.stride + l * g.n;
+    var falls = true;
+    var before = 0.0;
     for (var i = i0; i <= i1; i++) {
         let v = dp_load(off + i)[c];
         let d = fixed_to_f32(dp_fixed_sub(dp_node(g, i), x));
         alpha = min(alpha, v - beta * d);
         top = max(top, abs(v));
+        falls = falls && abs(v) < F32_MAX && (i == i0 || (v <= before && before + (v - before) == v));
+        before = v;
     }
     alpha -= DP_CUT_MARGIN * (1.0 + abs(alpha) + top + abs(beta) * (dhi - dlo));
     var kd = kb.x;
@@ -304,7 +325,7 @@ fn dp_line(
     }
     let line = DpLine(alpha, -beta * per_amp * kd, -beta * per_amp * kc);
     let finite = abs(line.a) < F32_MAX && abs(line.bd) < F32_MAX && abs(line.bc) < F32_MAX;
-    return DpLineOk(finite, line);
+    return DpLineOk(finite, line, falls);
 }
 
 fn dp_cuts(p: GpuParams, g: GpuDpGrid, sc: StepConsts, x: Fixed, k1: u32, dt: f32) -> DpCuts {
@@ -323,12 +344,16 @@ fn dp_cuts(p: GpuParams, g: GpuDpGrid, sc: StepConsts, x: Fixed, k1: u32, dt: f3
     cuts.on = j0.ok && psi0.ok;
     cuts.j0 = j0.line;
     cuts.psi0 = psi0.line;
+    cuts.falls0 = psi0.falls;
+    cuts.p_ref0 = F32_MAX;
+    cuts.p_ref1 = F32_MAX;
     if g.layers == 2u {
         let j1 = dp_line(g, k1, 1u, 0u, x, dlo, dhi, kb, per_amp);
         let psi1 = dp_line(g, k1, 1u, 1u, x, dlo, dhi, kb, per_amp);
         cuts.on = cuts.on && j1.ok && psi1.ok;
         cuts.j1 = j1.line;
         cuts.psi1 = psi1.line;
+        cuts.falls1 = psi1.falls;
     }
     return cuts;
 }
@@ -339,20 +364,40 @@ fn dp_line_at(line: DpLine, p_w: f32) -> f32 {
 
 // Whether drive d (with stage cost at least `cost_lo`) can change neither of pick's choices:
 // no lower cost among the feasible (or no feasible psi), and no lower psi.
+// (D.10): where psi falls over the window, a candidate drawing more power than an offered one
+// (by more than 1e-5 of it, far above the roundings of an f32 current) ends at a SoC no higher,
+// so at a psi no lower; an equal psi matters only before a feasible one is found, and then only
+// with a lower cost.
 fn dp_left_out(cuts: DpCuts, pick: DpPick, g: GpuDpGrid, d: DpDrive, cost_lo: f32) -> bool {
     if !cuts.on || !pick.best.found {
         return false;
     }
     var lj = cuts.j0;
     var lp = cuts.psi0;
+    var falls = cuts.falls0;
+    var p_ref = cuts.p_ref0;
     if g.layers == 2u && d.gear > 0u {
         lj = cuts.j1;
         lp = cuts.psi1;
+        falls = cuts.falls1;
+        p_ref = cuts.p_ref1;
     }
     let j_lo = cost_lo + dp_line_at(lj, d.p_batt);
     let psi_lo = dp_line_at(lp, d.p_batt);
     let no_ok = psi_lo > DP_PSI_FEASIBLE || (pick.ok && j_lo > pick.ok_j);
-    return no_ok && psi_lo > pick.best.psi;
+    let beyond = p_ref < F32_MAX && d.p_batt > p_ref + DP_CUT_MARGIN * (1.0 + abs(p_ref));
+    let no_psi = psi_lo > pick.best.psi
+        || (falls && beyond && (pick.ok || j_lo > pick.best.j));
+    return no_ok && no_psi;
+}
+
+// An offered candidate's power as the reference of its layer (D.10).
+fn dp_offered(cuts: ptr<function, DpCuts>, g: GpuDpGrid, d: DpDrive) {
+    if g.layers == 2u && d.gear > 0u {
+        (*cuts).p_ref1 = min((*cuts).p_ref1, d.p_batt);
+    } else {
+        (*cuts).p_ref0 = min((*cuts).p_ref0, d.p_batt);
+    }
 }
 
 // A step's candidates' SoC-free parts, WORKGROUP_SIZE at a time, shared by the workgroup's grid
@@ -435,6 +480,7 @@ fn dp_backward(
             if !cur.ok || !dp_holds(g, cur.soc_next) {
                 continue;
             }
+            dp_offered(&cuts, g, dj);
             // The fields dp_stage_cost reads, as evaluate sets them.
             var c = Candidate();
             c.gear = dj.gear;
