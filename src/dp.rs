@@ -729,6 +729,8 @@ impl Cuts<'_> {
         }
         let k = pack.k.ok_or(())?;
         let x = sts[0].soc;
+        // A point before may have ended on a NaN (Err) with candidates still marked.
+        scratch.done.clear();
         // The SoC window every candidate's next SoC lies in (D.7).
         let move_of =
             |pw: f64, kd: f64, kc: f64| self.per_amp * pw * if pw >= 0.0 { kd } else { kc };
@@ -1177,6 +1179,57 @@ fn tables_bytes(p: &Params, opts: &DpOptions, k_steps: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The cut choice does not depend on what its scratch holds from the points before (a point
+    /// that ended on a NaN leaves its evaluated candidates marked, and a hint may name any
+    /// candidate): with the point's own choice marked as already evaluated and a stale hint, it
+    /// still makes exactly the choice of every candidate.
+    #[test]
+    fn the_cut_choice_ignores_a_stale_scratch() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let d = crate::design::Design::load(&root.join("designs/renegade_4xe.toml")).unwrap();
+        let cycle = Cycle::load(&root.join("cycles/wltc_class3b.csv")).unwrap();
+        let steps = &cycle.step_inputs()[..400];
+        let p = d.base;
+        let ctx = Ctx {
+            pt: &d.powertrain,
+            p: &p,
+            vc: VariantConsts::new(&p, cycle.distance_m()),
+        };
+        let opts = DpOptions {
+            soc_points: 101,
+            ..DpOptions::default()
+        };
+        let target = opts.target(&p);
+        let mut bar = crate::progress::Progress::new("", "", 0, 0, true);
+        let t = backward(&ctx, steps, &opts, target, true, &mut bar);
+        let packs = Cuts::packs(&ctx, &t.grid, &steps[0]);
+        let bits = |c: Option<Chosen>| c.map(|(i, j, s)| (i, j.to_bits(), s.to_bits()));
+        let mut checked = 0;
+        for k in (100..380).step_by(10) {
+            let next = t.next(k);
+            let inp = &steps[k];
+            let (sc_step, drives) = ctx.drives(inp, &held(&p, t.grid.x(0), false, 0.0));
+            let cuts = Cuts::new(&ctx, &drives, t.layers, inp.dt_s);
+            for i in 0..t.grid.n {
+                let st = held(&p, t.grid.x(i), false, 0.0);
+                let want = ctx.choose_every(&sc_step, &drives, inp, &st, &next);
+                let Some((index, _, _)) = want else { continue };
+                let Some(at) = cuts.drives.iter().position(|d| d.index() == index) else {
+                    continue;
+                };
+                let mut scratch = Scratch {
+                    done: vec![at, 0],
+                    hint: [Some(cuts.drives.len() - 1), None],
+                };
+                if let Ok([got]) = cuts.choose(&ctx, &packs[i], &[st], &next, &mut scratch) {
+                    assert_eq!(bits(got), bits(want), "step {k}, point {i}");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 1000, "{checked} points checked");
+    }
 
     /// (D.10)'s condition by hand: a rise, a value that does not survive the interpolation's
     /// rounding, and a value that is not finite each fail it.
