@@ -1211,7 +1211,7 @@ mod tests {
             let inp = &steps[k];
             let (sc_step, drives) = ctx.drives(inp, &held(&p, t.grid.x(0), false, 0.0));
             let cuts = Cuts::new(&ctx, &drives, t.layers, inp.dt_s);
-            for i in 0..t.grid.n {
+            for (i, pack) in packs.iter().enumerate() {
                 let st = held(&p, t.grid.x(i), false, 0.0);
                 let want = ctx.choose_every(&sc_step, &drives, inp, &st, &next);
                 let Some((index, _, _)) = want else { continue };
@@ -1222,7 +1222,7 @@ mod tests {
                     done: vec![at, 0],
                     hint: [Some(cuts.drives.len() - 1), None],
                 };
-                if let Ok([got]) = cuts.choose(&ctx, &packs[i], &[st], &next, &mut scratch) {
+                if let Ok([got]) = cuts.choose(&ctx, pack, &[st], &next, &mut scratch) {
                     assert_eq!(bits(got), bits(want), "step {k}, point {i}");
                     checked += 1;
                 }
