@@ -265,36 +265,52 @@ fn dp_current_bounds(p: GpuParams, sc: StepConsts) -> vec4<f32> {
     return vec4<f32>(1.0 / e_max_d, 1.0 / u_min_d, 1.0 / u_max_c, 1.0 / e_min_c);
 }
 
-// The line below layer l's J (c = 0) or psi (c = 1) of step k1 over the window [x + dlo, x + dhi]
-// (SoC offsets from the point's x): the chord's slope beta over the window, and alpha the least
-// of v - beta d at the window's ends and at every grid point in it (v is linear between grid
-// points, so v - beta d is least at one of them), lowered by the margin. A candidate's next SoC
-// lies between -per_amp P kb.y and -per_amp P kb.x (P >= 0; kb.z and kb.w charging), and the line
-// is least at the end its slope sets. `ok` false where a value is not finite.
-struct DpLineOk {
+// Cuts::lines: the lines below layer l's J and psi of step k1 over the window [x + dlo, x + dhi]
+// (SoC offsets from the point's x), in one pass: per table the chord's slope beta over the
+// window, and alpha the least of v - beta d at the window's ends and at every grid point in it
+// (v is linear between grid points, so v - beta d is least at one of them), lowered by the margin.
+// A candidate's next SoC lies between -per_amp P kb.y and -per_amp P kb.x (P >= 0; kb.z and kb.w
+// charging), and a line is least at the end its slope sets. `ok` false where a value is not
+// finite; `falls`: psi's values over the window (and a grid point beyond each end) fall exactly
+// (dp.rs falls_exactly), so its interpolation cannot rise with the SoC there (D.10).
+struct DpLines {
     ok: bool,
-    line: DpLine,
-    // The values over the window (and a grid point beyond each end) fall exactly (dp.rs
-    // falls_exactly): the interpolation cannot rise with the SoC there.
+    j: DpLine,
+    psi: DpLine,
     falls: bool,
 }
 
-fn dp_line(
+fn dp_line_of(alpha: f32, beta: f32, top: f32, span: f32, kb: vec4<f32>, per_amp: f32) -> DpLine {
+    let a = alpha - DP_CUT_MARGIN * (1.0 + abs(alpha) + top + abs(beta) * span);
+    var kd = kb.x;
+    var kc = kb.w;
+    if beta > 0.0 {
+        kd = kb.y;
+        kc = kb.z;
+    }
+    return DpLine(a, -beta * per_amp * kd, -beta * per_amp * kc);
+}
+
+fn dp_finite(line: DpLine) -> bool {
+    return abs(line.a) < F32_MAX && abs(line.bd) < F32_MAX && abs(line.bc) < F32_MAX;
+}
+
+fn dp_lines(
     g: GpuDpGrid,
     k1: u32,
     l: u32,
-    c: u32,
     x: Fixed,
     dlo: f32,
     dhi: f32,
     kb: vec4<f32>,
     per_amp: f32,
-) -> DpLineOk {
+) -> DpLines {
     let e_lo = fixed_add(x, fixed_from_f32(dlo));
     let e_hi = fixed_add(x, fixed_from_f32(dhi));
     let engine_on = l == 1u;
-    let v_lo = dp_next(g, k1, e_lo, engine_on)[c];
-    let v_hi = dp_next(g, k1, e_hi, engine_on)[c];
+    // (J, psi) at the window's ends.
+    let v_lo = dp_next(g, k1, e_lo, engine_on);
+    let v_hi = dp_next(g, k1, e_hi, engine_on);
     let beta = (v_hi - v_lo) / (dhi - dlo);
     var alpha = min(v_lo - beta * dlo, v_hi - beta * dhi);
     var top = max(abs(v_lo), abs(v_hi));
@@ -309,23 +325,17 @@ fn dp_line(
     var falls = true;
     var before = 0.0;
     for (var i = i0; i <= i1; i++) {
-        let v = dp_load(off + i)[c];
+        let v = dp_load(off + i);
         let d = fixed_to_f32(dp_fixed_sub(dp_node(g, i), x));
         alpha = min(alpha, v - beta * d);
         top = max(top, abs(v));
-        falls = falls && abs(v) < F32_MAX && (i == i0 || (v <= before && before + (v - before) == v));
-        before = v;
+        falls = falls && abs(v.y) < F32_MAX && (i == i0 || (v.y <= before && before + (v.y - before) == v.y));
+        before = v.y;
     }
-    alpha -= DP_CUT_MARGIN * (1.0 + abs(alpha) + top + abs(beta) * (dhi - dlo));
-    var kd = kb.x;
-    var kc = kb.w;
-    if beta > 0.0 {
-        kd = kb.y;
-        kc = kb.z;
-    }
-    let line = DpLine(alpha, -beta * per_amp * kd, -beta * per_amp * kc);
-    let finite = abs(line.a) < F32_MAX && abs(line.bd) < F32_MAX && abs(line.bc) < F32_MAX;
-    return DpLineOk(finite, line, falls);
+    let span = dhi - dlo;
+    let j = dp_line_of(alpha.x, beta.x, top.x, span, kb, per_amp);
+    let psi = dp_line_of(alpha.y, beta.y, top.y, span, kb, per_amp);
+    return DpLines(dp_finite(j) && dp_finite(psi), j, psi, falls);
 }
 
 fn dp_cuts(p: GpuParams, g: GpuDpGrid, sc: StepConsts, x: Fixed, k1: u32, dt: f32) -> DpCuts {
@@ -339,21 +349,19 @@ fn dp_cuts(p: GpuParams, g: GpuDpGrid, sc: StepConsts, x: Fixed, k1: u32, dt: f3
     // choice), widened by the margin.
     let dlo = -per_amp * p.i_discharge_max_a * (1.0 + DP_CUT_MARGIN) - 1e-9;
     let dhi = per_amp * p.i_charge_max_a * (1.0 + DP_CUT_MARGIN) + 1e-9;
-    let j0 = dp_line(g, k1, 0u, 0u, x, dlo, dhi, kb, per_amp);
-    let psi0 = dp_line(g, k1, 0u, 1u, x, dlo, dhi, kb, per_amp);
-    cuts.on = j0.ok && psi0.ok;
-    cuts.j0 = j0.line;
-    cuts.psi0 = psi0.line;
-    cuts.falls0 = psi0.falls;
+    let l0 = dp_lines(g, k1, 0u, x, dlo, dhi, kb, per_amp);
+    cuts.on = l0.ok;
+    cuts.j0 = l0.j;
+    cuts.psi0 = l0.psi;
+    cuts.falls0 = l0.falls;
     cuts.p_ref0 = F32_MAX;
     cuts.p_ref1 = F32_MAX;
     if g.layers == 2u {
-        let j1 = dp_line(g, k1, 1u, 0u, x, dlo, dhi, kb, per_amp);
-        let psi1 = dp_line(g, k1, 1u, 1u, x, dlo, dhi, kb, per_amp);
-        cuts.on = cuts.on && j1.ok && psi1.ok;
-        cuts.j1 = j1.line;
-        cuts.psi1 = psi1.line;
-        cuts.falls1 = psi1.falls;
+        let l1 = dp_lines(g, k1, 1u, x, dlo, dhi, kb, per_amp);
+        cuts.on = cuts.on && l1.ok;
+        cuts.j1 = l1.j;
+        cuts.psi1 = l1.psi;
+        cuts.falls1 = l1.falls;
     }
     return cuts;
 }
@@ -362,13 +370,13 @@ fn dp_line_at(line: DpLine, p_w: f32) -> f32 {
     return line.a + line.bd * max(p_w, 0.0) + line.bc * min(p_w, 0.0);
 }
 
-// Whether drive d (with stage cost at least `cost_lo`) can change neither of pick's choices:
+// skip: whether drive d (with stage cost at least `cost_lo`) can change neither of pick's choices:
 // no lower cost among the feasible (or no feasible psi), and no lower psi.
 // (D.10): where psi falls over the window, a candidate drawing more power than an offered one
 // (by more than 1e-5 of it, far above the roundings of an f32 current) ends at a SoC no higher,
 // so at a psi no lower; an equal psi matters only before a feasible one is found, and then only
 // with a lower cost.
-fn dp_left_out(cuts: DpCuts, pick: DpPick, g: GpuDpGrid, d: DpDrive, cost_lo: f32) -> bool {
+fn dp_skip(cuts: DpCuts, pick: DpPick, g: GpuDpGrid, d: DpDrive, cost_lo: f32) -> bool {
     if !cuts.on || !pick.best.found {
         return false;
     }
@@ -385,10 +393,16 @@ fn dp_left_out(cuts: DpCuts, pick: DpPick, g: GpuDpGrid, d: DpDrive, cost_lo: f3
     let j_lo = cost_lo + dp_line_at(lj, d.p_batt);
     let psi_lo = dp_line_at(lp, d.p_batt);
     let no_ok = psi_lo > DP_PSI_FEASIBLE || (pick.ok && j_lo > pick.ok_j);
-    let beyond = p_ref < F32_MAX && d.p_batt > p_ref + DP_CUT_MARGIN * (1.0 + abs(p_ref));
+    let beyond = p_ref < F32_MAX && d.p_batt > dp_above(p_ref);
     let no_psi = psi_lo > pick.best.psi
         || (falls && beyond && (pick.ok || j_lo > pick.best.j));
     return no_ok && no_psi;
+}
+
+// above: the least terminal power surely above p_w by more than the roundings of an f32 pack
+// current computed from either (D.10).
+fn dp_above(p_w: f32) -> f32 {
+    return p_w + DP_CUT_MARGIN * (1.0 + abs(p_w));
 }
 
 // An offered candidate's power as the reference of its layer (D.10).
@@ -473,7 +487,7 @@ fn dp_backward(
             // dp_stage_cost without its aging term, the same sums (D.8).
             let start = dj.gear > 0u && !st.engine_on;
             let cost_lo = dj.mdot * inp.dt_s + 0.0 + select(0.0, p.start_penalty_g, start);
-            if dp_left_out(cuts, pick, g, dj, cost_lo) {
+            if dp_skip(cuts, pick, g, dj, cost_lo) {
                 continue;
             }
             let cur = battery_solution(p, sc, st, inp.dt_s, dj.p_mg, dj.p_batt);

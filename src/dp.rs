@@ -761,9 +761,7 @@ impl Cuts<'_> {
         // yet, the one of least bound on J.
         for i in 0..M {
             if let Some(h) = scratch.hint[i].filter(|&h| h < nd && !scratch.done.contains(&h)) {
-                if self.evaluate(ctx, pack, sts, next, h, best)? {
-                    p_ref[layer(h)] = p_ref[layer(h)].min(self.p(h));
-                }
+                self.evaluate(ctx, pack, sts, next, h, best, &mut p_ref)?;
                 scratch.done.push(h);
             }
         }
@@ -775,9 +773,7 @@ impl Cuts<'_> {
             if scratch.done.contains(&c) {
                 continue;
             }
-            if self.evaluate(ctx, pack, sts, next, c, best)? {
-                p_ref[layer(c)] = p_ref[layer(c)].min(self.p(c));
-            }
+            self.evaluate(ctx, pack, sts, next, c, best, &mut p_ref)?;
             // Rarely more than one or two: those before are not feasible.
             scratch.done.push(c);
         }
@@ -804,9 +800,7 @@ impl Cuts<'_> {
                 }
             }
             if !scratch.done.contains(&least) {
-                if self.evaluate(ctx, pack, sts, next, least, best)? {
-                    p_ref[layer(least)] = p_ref[layer(least)].min(self.p(least));
-                }
+                self.evaluate(ctx, pack, sts, next, least, best, &mut p_ref)?;
                 scratch.done.push(least);
             }
         }
@@ -831,9 +825,7 @@ impl Cuts<'_> {
                 if (0..M).all(leave) || scratch.done.contains(&c) {
                     continue;
                 }
-                if self.evaluate(ctx, pack, sts, next, c, best)? {
-                    p_ref[l] = p_ref[l].min(self.p(c));
-                }
+                self.evaluate(ctx, pack, sts, next, c, best, &mut p_ref)?;
             }
         }
         scratch.done.clear();
@@ -932,8 +924,9 @@ impl Cuts<'_> {
     }
 
     /// Candidate c evaluated exactly as `Ctx::choose` does at each of `sts` (one SoC) and taken
-    /// into its `best`: Ok(true) where it has a next psi (feasible for the step physics, its next
-    /// SoC on the grid), Err on a NaN.
+    /// into its `best`; where it has a next psi (feasible for the step physics, its next SoC on
+    /// the grid), its power taken into its layer's least in `p_ref` (D.10). Err on a NaN.
+    #[allow(clippy::too_many_arguments)]
     fn evaluate<const M: usize>(
         &self,
         ctx: &Ctx,
@@ -942,14 +935,15 @@ impl Cuts<'_> {
         next: &NextTables,
         c: usize,
         best: &mut [Best; M],
-    ) -> Result<bool, ()> {
+        p_ref: &mut [f64; 2],
+    ) -> Result<(), ()> {
         let (p, d, dt) = (ctx.p, self.drives[c], self.dt);
         // The battery reads the state's SoC alone.
         let Some((soc_next, i_a)) = ecms::battery_end(d, p, &ctx.vc, &pack.sc, &sts[0], dt) else {
-            return Ok(false);
+            return Ok(());
         };
         if !next.grid.holds(soc_next) {
-            return Ok(false);
+            return Ok(());
         }
         let (j1, psi1) = next.at(soc_next, d.gear() > 0);
         let ok = psi1 <= PSI_FEASIBLE;
@@ -985,7 +979,9 @@ impl Cuts<'_> {
                 best.ok_pos = c;
             }
         }
-        Ok(true)
+        let l = (c >= self.split) as usize;
+        p_ref[l] = p_ref[l].min(self.p(c));
+        Ok(())
     }
 }
 

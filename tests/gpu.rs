@@ -268,6 +268,18 @@ fn random_variants_match_cpu_on_two_cycles() {
     assert_passed(&r);
 }
 
+/// The device twice, with the kernels' cuts (the default) and without them (`search_cuts =
+/// false`: every candidate in index order), and the device turn.
+fn with_and_without_cuts(test: &str) -> Option<(Gpu, Gpu, std::sync::MutexGuard<'static, ()>)> {
+    let (cut, turn) = device(test, GpuConfig::default())?;
+    let full = Gpu::open_any(GpuConfig {
+        search_cuts: false,
+        ..GpuConfig::default()
+    })
+    .unwrap();
+    Some((cut, full, turn))
+}
+
 /// The step kernel's cuts (the running least H against the bounds from the fuel's floor lines,
 /// the efficiency's ceiling and the priced electricity; the last engaged choice first) leave
 /// every decision as the search over every candidate in index order gives it, to the bit, and
@@ -278,16 +290,11 @@ fn random_variants_match_cpu_on_two_cycles() {
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn the_kernel_cuts_keep_every_decision() {
-    let Some((cut_gpu, _turn)) =
-        device("the_kernel_cuts_keep_every_decision", GpuConfig::default())
+    let Some((cut_gpu, full_gpu, _turn)) =
+        with_and_without_cuts("the_kernel_cuts_keep_every_decision")
     else {
         return;
     };
-    let full_gpu = Gpu::open_any(GpuConfig {
-        search_cuts: false,
-        ..GpuConfig::default()
-    })
-    .unwrap();
     let d = design();
     let mut vars = random_variants(&d.base, 96, 31);
     vars[0].params.soc_initial = vars[0].params.soc_min;
@@ -316,17 +323,11 @@ fn the_kernel_cuts_keep_every_decision() {
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do): cargo test -- --ignored, as scripts/test.sh does where one is found"]
 fn the_dp_kernel_cuts_keep_every_decision() {
-    let Some((cut_gpu, _turn)) = device(
-        "the_dp_kernel_cuts_keep_every_decision",
-        GpuConfig::default(),
-    ) else {
+    let Some((cut_gpu, full_gpu, _turn)) =
+        with_and_without_cuts("the_dp_kernel_cuts_keep_every_decision")
+    else {
         return;
     };
-    let full_gpu = Gpu::open_any(GpuConfig {
-        search_cuts: false,
-        ..GpuConfig::default()
-    })
-    .unwrap();
     let d = design();
     let mut vars = random_variants(&d.base, 6, 17);
     vars[0].params.soc_initial = vars[0].params.soc_min;
